@@ -1,0 +1,93 @@
+// CorrPyramid / AltCorrPyramid: DROID's pyramids built from at:: ops around the d3flow correlation ops.
+#include "core/ops/corr_pyramid.h"
+
+#include <torch/torch.h>
+
+#include "core/ops/correlation.h"
+
+namespace d3flow {
+namespace ops {
+namespace {
+void CheckPyramidOptions(int64_t num_levels, int64_t radius) {
+  TORCH_CHECK(num_levels >= 1 && num_levels <= 8, "num_levels must be in [1, 8], got ", num_levels);
+  TORCH_CHECK(radius >= 0 && radius <= 32, "radius must be in [0, 32], got ", radius);
+}
+// coords [B, E, h, w, 2] -> [B*E, 2, h, w] scaled by 1/2^level.
+at::Tensor LevelCoords(const at::Tensor& coords, int64_t level) {
+  const int64_t b = coords.size(0), e = coords.size(1), h = coords.size(2), w = coords.size(3);
+  return (coords.permute({0, 1, 4, 2, 3}).reshape({b * e, 2, h, w}) / static_cast<double>(1 << level))
+      .contiguous();
+}
+}  // namespace
+
+CorrPyramid::CorrPyramid(const at::Tensor& fmap1, const at::Tensor& fmap2, int64_t num_levels, int64_t radius)
+    : num_levels_(num_levels), radius_(radius) {
+  EnsureOpsRegistered();
+  CheckPyramidOptions(num_levels, radius);
+  TORCH_CHECK(fmap1.dim() == 5 && fmap1.sizes() == fmap2.sizes(),
+              "CorrPyramid: fmap1 and fmap2 must both be [B, E, C, h, w], got ", fmap1.sizes(), " and ",
+              fmap2.sizes());
+  batch_ = fmap1.size(0);
+  edges_ = fmap1.size(1);
+  ht_ = fmap1.size(3);
+  wd_ = fmap1.size(4);
+  const int64_t c = fmap1.size(2), be = batch_ * edges_, hw = ht_ * wd_;
+  auto f1 = fmap1.reshape({be, c, hw}) * kCorrFeatureScale;
+  auto f2 = fmap2.reshape({be, c, hw}) * kCorrFeatureScale;
+  auto corr = at::matmul(f1.transpose(1, 2), f2);  // [BE, hw, hw]
+  corr = corr.reshape({be * hw, 1, ht_, wd_});
+  for (int64_t l = 0; l < num_levels_; ++l) {
+    levels_.push_back(corr.reshape({be, ht_, wd_, corr.size(2), corr.size(3)}));
+    if (l + 1 < num_levels_) corr = at::avg_pool2d(corr, {2, 2}, {2, 2});
+  }
+}
+
+at::Tensor CorrPyramid::Lookup(const at::Tensor& coords) const {
+  TORCH_CHECK(coords.dim() == 5 && coords.size(0) == batch_ && coords.size(1) == edges_ && coords.size(2) == ht_ &&
+                  coords.size(3) == wd_ && coords.size(4) == 2,
+              "CorrPyramid::Lookup: coords must be [", batch_, ", ", edges_, ", ", ht_, ", ", wd_, ", 2], got ",
+              coords.sizes());
+  std::vector<at::Tensor> out;
+  for (int64_t l = 0; l < num_levels_; ++l) {
+    auto c = LevelCoords(coords.to(levels_[l].scalar_type()), l);
+    out.push_back(CorrIndex(levels_[l], c, radius_).reshape({batch_, edges_, -1, ht_, wd_}));
+  }
+  return at::cat(out, 2);
+}
+
+AltCorrPyramid::AltCorrPyramid(const at::Tensor& fmaps, int64_t num_levels, int64_t radius)
+    : num_levels_(num_levels), radius_(radius) {
+  EnsureOpsRegistered();
+  CheckPyramidOptions(num_levels, radius);
+  TORCH_CHECK(fmaps.dim() == 5, "AltCorrPyramid: fmaps must be [B, N, C, h, w], got ", fmaps.sizes());
+  const int64_t b = fmaps.size(0), n = fmaps.size(1), c = fmaps.size(2);
+  auto f = fmaps.reshape({b * n, c, fmaps.size(3), fmaps.size(4)}) * kCorrFeatureScale;
+  for (int64_t l = 0; l < num_levels_; ++l) {
+    levels_.push_back(f.permute({0, 2, 3, 1}).reshape({b, n, f.size(2), f.size(3), c}));
+    // Pooling the target features equals pooling the volume over its target dims (the dot product is linear).
+    if (l + 1 < num_levels_) f = at::avg_pool2d(f, {2, 2}, {2, 2});
+  }
+}
+
+at::Tensor AltCorrPyramid::Lookup(const at::Tensor& coords, const at::Tensor& ii, const at::Tensor& jj) const {
+  const auto& l0 = levels_[0];
+  TORCH_CHECK(ii.dim() == 1 && jj.dim() == 1 && ii.size(0) == jj.size(0), "AltCorrPyramid::Lookup: ii, jj must be [E]");
+  const int64_t b = l0.size(0), e = ii.size(0), h = l0.size(2), w = l0.size(3), c = l0.size(4);
+  TORCH_CHECK(coords.dim() == 5 && coords.size(0) == b && coords.size(1) == e && coords.size(2) == h &&
+                  coords.size(3) == w && coords.size(4) == 2,
+              "AltCorrPyramid::Lookup: coords must be [", b, ", ", e, ", ", h, ", ", w, ", 2], got ",
+              coords.sizes());
+  auto iid = ii.to(l0.device(), at::kLong), jjd = jj.to(l0.device(), at::kLong);
+  auto f1 = l0.index_select(1, iid).reshape({b * e, h, w, c});
+  std::vector<at::Tensor> out;
+  for (int64_t l = 0; l < num_levels_; ++l) {
+    const auto& lv = levels_[l];
+    auto f2 = lv.index_select(1, jjd).reshape({b * e, lv.size(2), lv.size(3), c});
+    auto cl = LevelCoords(coords.to(l0.scalar_type()), l);
+    out.push_back(AltCorr(f1, f2, cl, radius_).reshape({b, e, -1, h, w}));
+  }
+  return at::cat(out, 2);
+}
+
+}  // namespace ops
+}  // namespace d3flow

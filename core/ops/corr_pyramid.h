@@ -1,0 +1,55 @@
+// DROID's correlation pyramids over the edges of a frame graph: the stored all-pairs volume (CorrPyramid) and
+// the on-the-fly variant that stores only pooled feature maps (AltCorrPyramid). Both return the same features.
+//
+// Scaling (DROID, modules/corr.py): each feature map is divided by 4 before the dot product, so
+// corr = <f_i, f_j> / 16 (not RAFT's 1/sqrt(C): with C = 128 that would be 1/11.3). Level l (l = 0..L-1) pools
+// the target dimensions of level 0 by 2^l x 2^l averages (floor for odd sizes, like avg_pool2d) and is looked up
+// at coords / 2^l. Channels: level-major, then DROID's window layout (ops/correlation.h): L * (2r+1)^2 = 196 for
+// L = 4, r = 3.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include <ATen/core/Tensor.h>
+
+namespace d3flow {
+namespace ops {
+
+constexpr double kCorrFeatureScale = 0.25;  // DROID: fmap / 4.0 on both sides
+
+class CorrPyramid {
+ public:
+  // fmap1, fmap2: [B, E, C, h, w] float32/float64, same device: source (frame ii) and target (frame jj)
+  // features of each edge. Memory: B*E*(h*w)^2 * 4/3 elements.
+  CorrPyramid(const at::Tensor& fmap1, const at::Tensor& fmap2, int64_t num_levels = 4, int64_t radius = 3);
+
+  // coords: [B, E, h, w, 2] (x, y) target pixel coordinates at level 0 (1/8 image resolution).
+  // returns [B, E, num_levels * (2r+1)^2, h, w].
+  at::Tensor Lookup(const at::Tensor& coords) const;
+
+  int64_t num_channels() const { return num_levels_ * (2 * radius_ + 1) * (2 * radius_ + 1); }
+
+ private:
+  int64_t num_levels_, radius_;
+  int64_t batch_, edges_, ht_, wd_;
+  std::vector<at::Tensor> levels_;  // [B*E, h, w, h >> l, w >> l]
+};
+
+class AltCorrPyramid {
+ public:
+  // fmaps: [B, N, C, h, w] float32/float64: the features of all frames (not per edge).
+  AltCorrPyramid(const at::Tensor& fmaps, int64_t num_levels = 4, int64_t radius = 3);
+
+  // coords: [B, E, h, w, 2]; ii, jj: [E] int64 frame indices (source, target). returns [B, E, L*(2r+1)^2, h, w].
+  at::Tensor Lookup(const at::Tensor& coords, const at::Tensor& ii, const at::Tensor& jj) const;
+
+  int64_t num_channels() const { return num_levels_ * (2 * radius_ + 1) * (2 * radius_ + 1); }
+
+ private:
+  int64_t num_levels_, radius_;
+  std::vector<at::Tensor> levels_;  // [B, N, h >> l, w >> l, C], already scaled by kCorrFeatureScale
+};
+
+}  // namespace ops
+}  // namespace d3flow

@@ -1,0 +1,37 @@
+// Correlation lookup ops (DROID's CorrSampler and altcorr) as dispatcher ops `d3flow::corr_index` and
+// `d3flow::alt_corr`, with CPU and CUDA kernels and autograd.
+//
+// Window layout (DROID's, kept so that DROID's corr_encoder weights apply unchanged): for radius r the output
+// has (2r+1) x (2r+1) channels indexed [i][j], i = x offset + r (column), j = y offset + r (row); entry [i][j]
+// is the bilinear sample of the target map at (x0 - r + i, y0 - r + j), where (x0, y0) = coords[n, :, y, x] is
+// (column, row) in target pixels. Each of the four bilinear corners that falls outside the target contributes 0
+// (zero padding). Non-finite coordinates give an all-zero window.
+//
+// Gradients flow to the volume / feature maps only; the coordinates are treated as constants (as in DROID,
+// whose update loop detaches them). Throws c10::Error on bad shapes, dtypes or devices.
+#pragma once
+
+#include <cstdint>
+
+#include <ATen/core/Tensor.h>
+
+namespace d3flow {
+namespace ops {
+
+// Forces the registrations of libd3flow_ops to be linked and loaded; cheap, call it from users' constructors.
+void EnsureOpsRegistered();
+
+// Window lookup in a correlation volume.
+//   volume: [N, h1, w1, h2, w2] float32/float64, any device; one h2 x w2 target map per source pixel.
+//   coords: [N, 2, h1, w1] same dtype/device: (x, y) target coordinates of each source pixel.
+//   returns [N, 2r+1, 2r+1, h1, w1] (layout above).
+at::Tensor CorrIndex(const at::Tensor& volume, const at::Tensor& coords, int64_t radius);
+
+// On-the-fly correlation: dot products of fmap1[n, y, x, :] with bilinearly sampled fmap2[n, :, :, :]
+// (equal to CorrIndex on the volume fmap1 . fmap2^T, without storing it).
+//   fmap1: [N, h1, w1, C] float32/float64 (channels last), fmap2: [N, h2, w2, C] same dtype/device,
+//   coords: [N, 2, h1, w1] same dtype/device.  returns [N, 2r+1, 2r+1, h1, w1].
+at::Tensor AltCorr(const at::Tensor& fmap1, const at::Tensor& fmap2, const at::Tensor& coords, int64_t radius);
+
+}  // namespace ops
+}  // namespace d3flow

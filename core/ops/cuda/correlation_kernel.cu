@@ -1,0 +1,218 @@
+// CUDA kernels of d3flow::corr_index / alt_corr (forward and backward), registered for the CUDA dispatch key.
+// One thread per source pixel; same window arithmetic as the CPU kernels (correlation_window.h).
+#include <ATen/ATen.h>
+#include <ATen/Dispatch.h>
+#include <ATen/cuda/CUDAContext.h>
+#include <c10/cuda/CUDAException.h>
+#include <c10/cuda/CUDAGuard.h>
+#include <torch/library.h>
+
+#include "core/ops/correlation_impl.h"
+#include "core/ops/correlation_window.h"
+
+namespace d3flow {
+namespace ops {
+namespace {
+
+using detail::CornerWeight;
+using detail::MakeWindow;
+
+constexpr int kThreads = 256;
+
+inline int Blocks(int64_t n) { return static_cast<int>((n + kThreads - 1) / kThreads); }
+
+template <typename T>
+__device__ T PositionGradDev(const T* g, int64_t plane, int rd, int a, int b, T dx, T dy) {
+  T acc = 0;
+  for (int i = a - 1; i <= a; ++i) {
+    if (i < 0 || i >= rd) continue;
+    for (int j = b - 1; j <= b; ++j) {
+      if (j < 0 || j >= rd) continue;
+      acc += g[(i * rd + j) * plane] * CornerWeight(a, b, i, j, dx, dy);
+    }
+  }
+  return acc;
+}
+
+// mode 0: volume lookup (src = volume [N*plane, h2*w2]); mode 1: alt (src = fmap1 [N*plane, C], tgt = fmap2).
+template <typename T, bool kAlt>
+__global__ void ForwardKernel(const T* __restrict__ src, const T* __restrict__ tgt, const T* __restrict__ crd,
+                              T* __restrict__ out, int64_t n, int64_t plane, int h2, int w2, int64_t c, int r) {
+  const int64_t p = blockIdx.x * static_cast<int64_t>(blockDim.x) + threadIdx.x;
+  if (p >= n * plane) return;
+  const int64_t k = p / plane, pix = p % plane;
+  int xf, yf;
+  T dx, dy;
+  if (!MakeWindow<T>(crd[(k * 2) * plane + pix], crd[(k * 2 + 1) * plane + pix], r, h2, w2, &xf, &yf, &dx, &dy))
+    return;
+  const int rd = 2 * r + 1;
+  T* o = out + k * rd * rd * plane + pix;
+  for (int a = 0; a <= rd; ++a) {
+    const int x1 = xf - r + a;
+    if (x1 < 0 || x1 >= w2) continue;
+    for (int b = 0; b <= rd; ++b) {
+      const int y1 = yf - r + b;
+      if (y1 < 0 || y1 >= h2) continue;
+      T s = 0;
+      if (kAlt) {
+        const T* f1 = src + p * c;
+        const T* f2 = tgt + ((k * h2 + y1) * w2 + x1) * c;
+        for (int64_t ch = 0; ch < c; ++ch) s += f1[ch] * f2[ch];
+      } else {
+        s = src[p * h2 * w2 + y1 * w2 + x1];
+      }
+      if (a > 0 && b > 0) o[((a - 1) * rd + (b - 1)) * plane] += s * dx * dy;
+      if (a > 0 && b < rd) o[((a - 1) * rd + b) * plane] += s * dx * (T(1) - dy);
+      if (a < rd && b > 0) o[(a * rd + (b - 1)) * plane] += s * (T(1) - dx) * dy;
+      if (a < rd && b < rd) o[(a * rd + b) * plane] += s * (T(1) - dx) * (T(1) - dy);
+    }
+  }
+}
+
+template <typename T>
+__global__ void CorrIndexBackwardKernel(const T* __restrict__ g, const T* __restrict__ crd, T* __restrict__ gvol,
+                                        int64_t n, int64_t plane, int h2, int w2, int r) {
+  const int64_t p = blockIdx.x * static_cast<int64_t>(blockDim.x) + threadIdx.x;
+  if (p >= n * plane) return;
+  const int64_t k = p / plane, pix = p % plane;
+  int xf, yf;
+  T dx, dy;
+  if (!MakeWindow<T>(crd[(k * 2) * plane + pix], crd[(k * 2 + 1) * plane + pix], r, h2, w2, &xf, &yf, &dx, &dy))
+    return;
+  const int rd = 2 * r + 1;
+  const T* gp = g + k * rd * rd * plane + pix;
+  for (int a = 0; a <= rd; ++a) {
+    const int x1 = xf - r + a;
+    if (x1 < 0 || x1 >= w2) continue;
+    for (int b = 0; b <= rd; ++b) {
+      const int y1 = yf - r + b;
+      if (y1 < 0 || y1 >= h2) continue;
+      gvol[p * h2 * w2 + y1 * w2 + x1] += PositionGradDev(gp, plane, rd, a, b, dx, dy);  // own slice: no race
+    }
+  }
+}
+
+template <typename T>
+__global__ void AltCorrBackwardKernel(const T* __restrict__ g, const T* __restrict__ f1, const T* __restrict__ f2,
+                                      const T* __restrict__ crd, T* __restrict__ g1, T* __restrict__ g2, int64_t n,
+                                      int64_t plane, int h2, int w2, int64_t c, int r) {
+  const int64_t p = blockIdx.x * static_cast<int64_t>(blockDim.x) + threadIdx.x;
+  if (p >= n * plane) return;
+  const int64_t k = p / plane, pix = p % plane;
+  int xf, yf;
+  T dx, dy;
+  if (!MakeWindow<T>(crd[(k * 2) * plane + pix], crd[(k * 2 + 1) * plane + pix], r, h2, w2, &xf, &yf, &dx, &dy))
+    return;
+  const int rd = 2 * r + 1;
+  const T* gp = g + k * rd * rd * plane + pix;
+  for (int a = 0; a <= rd; ++a) {
+    const int x1 = xf - r + a;
+    if (x1 < 0 || x1 >= w2) continue;
+    for (int b = 0; b <= rd; ++b) {
+      const int y1 = yf - r + b;
+      if (y1 < 0 || y1 >= h2) continue;
+      const T gpos = PositionGradDev(gp, plane, rd, a, b, dx, dy);
+      if (gpos == T(0)) continue;
+      const int64_t off = ((k * h2 + y1) * w2 + x1) * c;
+      for (int64_t ch = 0; ch < c; ++ch) {
+        g1[p * c + ch] += gpos * f2[off + ch];
+        atomicAdd(g2 + off + ch, gpos * f1[p * c + ch]);  // target pixels are shared between source pixels
+      }
+    }
+  }
+}
+
+at::Tensor CorrIndexCuda(const at::Tensor& volume_in, const at::Tensor& coords_in, int64_t radius) {
+  detail::CheckCorrIndexArgs(volume_in, coords_in, radius);
+  TORCH_CHECK(volume_in.is_cuda(), "corr_index (CUDA): volume must be a CUDA tensor");
+  c10::cuda::CUDAGuard guard(volume_in.device());
+  const int64_t n = volume_in.size(0), plane = volume_in.size(1) * volume_in.size(2);
+  const int h2 = volume_in.size(3), w2 = volume_in.size(4), rd = 2 * radius + 1;
+  auto out = at::zeros({n, rd, rd, volume_in.size(1), volume_in.size(2)}, volume_in.options());
+  if (out.numel() == 0 || volume_in.numel() == 0) return out;
+  auto volume = volume_in.contiguous(), coords = coords_in.contiguous();
+  auto stream = at::cuda::getCurrentCUDAStream();
+  AT_DISPATCH_FLOATING_TYPES(volume.scalar_type(), "corr_index_cuda", [&] {
+    ForwardKernel<scalar_t, false><<<Blocks(n * plane), kThreads, 0, stream>>>(
+        volume.data_ptr<scalar_t>(), nullptr, coords.data_ptr<scalar_t>(), out.data_ptr<scalar_t>(), n, plane, h2,
+        w2, 0, radius);
+    C10_CUDA_KERNEL_LAUNCH_CHECK();
+  });
+  return out;
+}
+
+at::Tensor CorrIndexBackwardCuda(const at::Tensor& grad_in, const at::Tensor& coords_in, int64_t radius,
+                                 int64_t h2, int64_t w2) {
+  detail::CheckCorrIndexBackwardArgs(grad_in, coords_in, radius, h2, w2);
+  TORCH_CHECK(grad_in.is_cuda(), "corr_index_backward (CUDA): grad must be a CUDA tensor");
+  c10::cuda::CUDAGuard guard(grad_in.device());
+  const int64_t n = grad_in.size(0), plane = grad_in.size(3) * grad_in.size(4);
+  auto gvol = at::zeros({n, grad_in.size(3), grad_in.size(4), h2, w2}, grad_in.options());
+  if (gvol.numel() == 0) return gvol;
+  auto grad = grad_in.contiguous(), coords = coords_in.contiguous();
+  auto stream = at::cuda::getCurrentCUDAStream();
+  AT_DISPATCH_FLOATING_TYPES(grad.scalar_type(), "corr_index_backward_cuda", [&] {
+    CorrIndexBackwardKernel<scalar_t><<<Blocks(n * plane), kThreads, 0, stream>>>(
+        grad.data_ptr<scalar_t>(), coords.data_ptr<scalar_t>(), gvol.data_ptr<scalar_t>(), n, plane,
+        static_cast<int>(h2), static_cast<int>(w2), radius);
+    C10_CUDA_KERNEL_LAUNCH_CHECK();
+  });
+  return gvol;
+}
+
+at::Tensor AltCorrCuda(const at::Tensor& fmap1_in, const at::Tensor& fmap2_in, const at::Tensor& coords_in,
+                       int64_t radius) {
+  detail::CheckAltCorrArgs(fmap1_in, fmap2_in, coords_in, radius);
+  TORCH_CHECK(fmap1_in.is_cuda(), "alt_corr (CUDA): fmap1 must be a CUDA tensor");
+  c10::cuda::CUDAGuard guard(fmap1_in.device());
+  const int64_t n = fmap1_in.size(0), plane = fmap1_in.size(1) * fmap1_in.size(2), c = fmap1_in.size(3);
+  const int h2 = fmap2_in.size(1), w2 = fmap2_in.size(2), rd = 2 * radius + 1;
+  auto out = at::zeros({n, rd, rd, fmap1_in.size(1), fmap1_in.size(2)}, fmap1_in.options());
+  if (out.numel() == 0 || fmap2_in.numel() == 0) return out;
+  auto f1 = fmap1_in.contiguous(), f2 = fmap2_in.contiguous(), coords = coords_in.contiguous();
+  auto stream = at::cuda::getCurrentCUDAStream();
+  AT_DISPATCH_FLOATING_TYPES(f1.scalar_type(), "alt_corr_cuda", [&] {
+    ForwardKernel<scalar_t, true><<<Blocks(n * plane), kThreads, 0, stream>>>(
+        f1.data_ptr<scalar_t>(), f2.data_ptr<scalar_t>(), coords.data_ptr<scalar_t>(), out.data_ptr<scalar_t>(), n,
+        plane, h2, w2, c, radius);
+    C10_CUDA_KERNEL_LAUNCH_CHECK();
+  });
+  return out;
+}
+
+std::tuple<at::Tensor, at::Tensor> AltCorrBackwardCuda(const at::Tensor& grad_in, const at::Tensor& fmap1_in,
+                                                       const at::Tensor& fmap2_in, const at::Tensor& coords_in,
+                                                       int64_t radius) {
+  detail::CheckAltCorrArgs(fmap1_in, fmap2_in, coords_in, radius);
+  TORCH_CHECK(fmap1_in.is_cuda(), "alt_corr_backward (CUDA): fmap1 must be a CUDA tensor");
+  c10::cuda::CUDAGuard guard(fmap1_in.device());
+  const int64_t n = fmap1_in.size(0), plane = fmap1_in.size(1) * fmap1_in.size(2), c = fmap1_in.size(3);
+  const int h2 = fmap2_in.size(1), w2 = fmap2_in.size(2), rd = 2 * radius + 1;
+  TORCH_CHECK(grad_in.dim() == 5 && grad_in.size(0) == n && grad_in.size(1) == rd && grad_in.size(2) == rd,
+              "grad must be [N, 2r+1, 2r+1, h1, w1], got ", grad_in.sizes());
+  auto g1 = at::zeros_like(fmap1_in, at::MemoryFormat::Contiguous);
+  auto g2 = at::zeros_like(fmap2_in, at::MemoryFormat::Contiguous);
+  if (grad_in.numel() == 0 || fmap2_in.numel() == 0) return {g1, g2};
+  auto grad = grad_in.contiguous(), f1 = fmap1_in.contiguous(), f2 = fmap2_in.contiguous();
+  auto coords = coords_in.contiguous();
+  auto stream = at::cuda::getCurrentCUDAStream();
+  AT_DISPATCH_FLOATING_TYPES(f1.scalar_type(), "alt_corr_backward_cuda", [&] {
+    AltCorrBackwardKernel<scalar_t><<<Blocks(n * plane), kThreads, 0, stream>>>(
+        grad.data_ptr<scalar_t>(), f1.data_ptr<scalar_t>(), f2.data_ptr<scalar_t>(), coords.data_ptr<scalar_t>(),
+        g1.data_ptr<scalar_t>(), g2.data_ptr<scalar_t>(), n, plane, h2, w2, c, radius);
+    C10_CUDA_KERNEL_LAUNCH_CHECK();
+  });
+  return {g1, g2};
+}
+
+}  // namespace
+
+TORCH_LIBRARY_IMPL(d3flow, CUDA, m) {
+  m.impl("corr_index", TORCH_FN(CorrIndexCuda));
+  m.impl("corr_index_backward", TORCH_FN(CorrIndexBackwardCuda));
+  m.impl("alt_corr", TORCH_FN(AltCorrCuda));
+  m.impl("alt_corr_backward", TORCH_FN(AltCorrBackwardCuda));
+}
+
+}  // namespace ops
+}  // namespace d3flow

@@ -1,0 +1,4 @@
+d3flow_add_test(NAME core/ops/correlation_test TORCH SOURCES correlation_test.cc DEPS d3flow_ops TIMEOUT 120)
+# CPU <-> CUDA parity (skipped without a GPU; run with `ctest -L cuda`).
+d3flow_add_test(NAME core/ops/correlation_cuda_test TORCH SOURCES correlation_cuda_test.cc DEPS d3flow_ops
+                LABELS cuda TIMEOUT 120)

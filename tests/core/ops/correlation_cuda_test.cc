@@ -1,0 +1,41 @@
+// CPU <-> CUDA parity of the correlation ops and pyramids (skipped when no GPU is visible).
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include "core/ops/corr_pyramid.h"
+#include "core/ops/correlation.h"
+
+namespace d3flow {
+namespace ops {
+namespace {
+
+TEST(CorrelationCuda, MatchesCpuForwardAndBackward) {
+  if (!torch::cuda::is_available()) GTEST_SKIP() << "no CUDA device";
+  torch::manual_seed(0);
+  for (auto dtype : {torch::kFloat32, torch::kFloat64}) {
+    const double tol = dtype == torch::kFloat32 ? 1e-4 : 1e-10;
+    const int64_t b = 1, n = 3, c = 32, h = 12, w = 16;
+    auto fmaps = torch::randn({b, n, c, h, w}, torch::TensorOptions().dtype(dtype));
+    auto ii = torch::tensor({0, 1, 2, 0}, torch::kLong), jj = torch::tensor({1, 2, 0, 2}, torch::kLong);
+    auto coords = (torch::rand({b, 4, h, w, 2}, torch::TensorOptions().dtype(dtype)) * 24 - 4);
+    auto g = torch::randn({b, 4, 196, h, w}, torch::TensorOptions().dtype(dtype));
+    auto run = [&](torch::Device dev, bool alt) {
+      auto f = fmaps.to(dev).detach().set_requires_grad(true);
+      torch::Tensor out = alt ? AltCorrPyramid(f).Lookup(coords.to(dev), ii, jj)
+                              : CorrPyramid(f.index_select(1, ii.to(dev)), f.index_select(1, jj.to(dev))).Lookup(coords.to(dev));
+      (out * g.to(dev)).sum().backward();
+      return std::make_pair(out.cpu(), f.grad().cpu());
+    };
+    for (bool alt : {false, true}) {
+      auto cpu = run(torch::kCPU, alt), gpu = run(torch::kCUDA, alt);
+      EXPECT_LT((cpu.first - gpu.first).abs().max().item<double>(), tol) << "alt=" << alt;
+      EXPECT_LT((cpu.second - gpu.second).abs().max().item<double>(), tol * 10) << "alt=" << alt;
+    }
+  }
+  auto empty = CorrIndex(torch::zeros({0, 3, 4, 5, 6}, torch::kCUDA), torch::zeros({0, 2, 3, 4}, torch::kCUDA), 3);
+  EXPECT_EQ(empty.size(1), 7);
+}
+
+}  // namespace
+}  // namespace ops
+}  // namespace d3flow

@@ -1,0 +1,196 @@
+// Tests of the correlation ops and pyramids against brute-force dot products with bilinear sampling.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include "core/ops/corr_pyramid.h"
+#include "core/ops/correlation.h"
+
+namespace d3flow {
+namespace ops {
+namespace {
+
+const auto kD = torch::TensorOptions().dtype(torch::kFloat64);
+
+// Bilinear sample with zero padding per corner of map(y, x) at (x, y).
+template <typename F>
+double Bilinear(F map, int h, int w, double x, double y) {
+  const double fx = std::floor(x), fy = std::floor(y);
+  const double dx = x - fx, dy = y - fy;
+  double s = 0;
+  for (int cy = 0; cy < 2; ++cy)
+    for (int cx = 0; cx < 2; ++cx) {
+      const int xi = static_cast<int>(fx) + cx, yi = static_cast<int>(fy) + cy;
+      if (xi < 0 || yi < 0 || xi >= w || yi >= h) continue;
+      s += (cx ? dx : 1 - dx) * (cy ? dy : 1 - dy) * map(yi, xi);
+    }
+  return s;
+}
+
+// Coordinates spread over and beyond the target image: [N, 2, h1, w1].
+torch::Tensor RandomCoords(int64_t n, int64_t h1, int64_t w1, int64_t h2, int64_t w2) {
+  auto x = torch::rand({n, 1, h1, w1}, kD) * (w2 + 12) - 6;
+  auto y = torch::rand({n, 1, h1, w1}, kD) * (h2 + 12) - 6;
+  return torch::cat({x, y}, 1);
+}
+
+TEST(CorrIndex, EqualsBruteForceBilinearIncludingOutside) {
+  torch::manual_seed(0);
+  const int64_t n = 2, h1 = 3, w1 = 4, h2 = 5, w2 = 6;
+  const int r = 2, rd = 2 * r + 1;
+  auto vol = torch::randn({n, h1, w1, h2, w2}, kD);
+  auto coords = RandomCoords(n, h1, w1, h2, w2);
+  coords[0][0][0][0] = -3.5;  // window partly outside
+  coords[0][0][0][1] = 100.0;  // fully outside
+  auto out = CorrIndex(vol, coords, r);
+  ASSERT_EQ(out.sizes(), torch::IntArrayRef({n, rd, rd, h1, w1}));
+  auto va = vol.accessor<double, 5>();
+  auto ca = coords.accessor<double, 4>();
+  auto oa = out.accessor<double, 5>();
+  double max_err = 0;
+  for (int k = 0; k < n; ++k)
+    for (int y = 0; y < h1; ++y)
+      for (int x = 0; x < w1; ++x)
+        for (int i = 0; i < rd; ++i)
+          for (int j = 0; j < rd; ++j) {
+            const double ref = Bilinear([&](int yy, int xx) { return va[k][y][x][yy][xx]; }, h2, w2,
+                                        ca[k][0][y][x] - r + i, ca[k][1][y][x] - r + j);
+            max_err = std::max(max_err, std::abs(ref - oa[k][i][j][y][x]));
+          }
+  EXPECT_LT(max_err, 1e-12);
+  EXPECT_EQ(out[0].select(2, 0).select(2, 1).abs().max().item<double>(), 0.0);  // the far-outside pixel
+}
+
+// Brute force of the whole DROID pyramid: dot products of /4-scaled features, 2^l average pooling of the
+// target map, lookup at coords / 2^l.
+torch::Tensor BrutePyramid(const torch::Tensor& f1, const torch::Tensor& f2, const torch::Tensor& coords, int levels,
+                           int r) {
+  const int64_t b = f1.size(0), e = f1.size(1), c = f1.size(2), h = f1.size(3), w = f1.size(4);
+  const int rd = 2 * r + 1;
+  auto out = torch::zeros({b, e, levels * rd * rd, h, w}, kD);
+  auto f1a = f1.accessor<double, 5>();
+  auto f2a = f2.accessor<double, 5>();
+  auto ca = coords.accessor<double, 5>();
+  auto oa = out.accessor<double, 5>();
+  for (int bb = 0; bb < b; ++bb)
+    for (int ee = 0; ee < e; ++ee)
+      for (int l = 0; l < levels; ++l) {
+        const int s = 1 << l, hl = h / s, wl = w / s;
+        for (int y = 0; y < h; ++y)
+          for (int x = 0; x < w; ++x) {
+            auto value = [&](int yy, int xx) {
+              double acc = 0;
+              for (int dy = 0; dy < s; ++dy)
+                for (int dx = 0; dx < s; ++dx)
+                  for (int ch = 0; ch < c; ++ch)
+                    acc += f1a[bb][ee][ch][y][x] * f2a[bb][ee][ch][yy * s + dy][xx * s + dx];
+              return acc / (16.0 * s * s);
+            };
+            for (int i = 0; i < rd; ++i)
+              for (int j = 0; j < rd; ++j)
+                oa[bb][ee][l * rd * rd + i * rd + j][y][x] =
+                    Bilinear(value, hl, wl, ca[bb][ee][y][x][0] / s - r + i, ca[bb][ee][y][x][1] / s - r + j);
+          }
+      }
+  return out;
+}
+
+TEST(CorrPyramid, EqualsBruteForceDotProducts) {
+  torch::manual_seed(1);
+  const int64_t b = 1, e = 2, c = 8, h = 8, w = 12;
+  auto f1 = torch::randn({b, e, c, h, w}, kD);
+  auto f2 = torch::randn({b, e, c, h, w}, kD);
+  auto coords = RandomCoords(b * e, h, w, h, w).reshape({b, e, 2, h, w}).permute({0, 1, 3, 4, 2}).contiguous();
+  CorrPyramid pyr(f1, f2, 3, 2);
+  auto out = pyr.Lookup(coords);
+  ASSERT_EQ(out.size(2), pyr.num_channels());
+  auto ref = BrutePyramid(f1, f2, coords, 3, 2);
+  EXPECT_LT((out - ref).abs().max().item<double>(), 1e-10);
+}
+
+TEST(CorrPyramid, DroidDefaultsGive196Channels) {
+  auto f = torch::randn({1, 1, 16, 16, 16});
+  CorrPyramid pyr(f, f);
+  auto coords = torch::rand({1, 1, 16, 16, 2}) * 16;
+  EXPECT_EQ(pyr.Lookup(coords).size(2), 196);
+}
+
+TEST(AltCorrPyramid, EqualsVolumePyramid) {
+  torch::manual_seed(2);
+  const int64_t b = 2, n = 3, c = 16, h = 8, w = 10;  // odd pooled sizes at level 2 and 3
+  auto fmaps = torch::randn({b, n, c, h, w}, kD);
+  auto ii = torch::tensor({0, 1, 2, 1}, torch::kLong), jj = torch::tensor({1, 0, 1, 2}, torch::kLong);
+  const int64_t e = ii.size(0);
+  auto coords = RandomCoords(b * e, h, w, h, w).reshape({b, e, 2, h, w}).permute({0, 1, 3, 4, 2}).contiguous();
+  CorrPyramid vol(fmaps.index_select(1, ii), fmaps.index_select(1, jj), 4, 3);
+  AltCorrPyramid alt(fmaps, 4, 3);
+  auto a = alt.Lookup(coords, ii, jj), v = vol.Lookup(coords);
+  EXPECT_LT((a - v).abs().max().item<double>(), 1e-10);
+}
+
+// Central differences of L = sum(out * g) w.r.t. a few entries of x against autograd.
+template <typename F>
+double MaxGradError(torch::Tensor x, F fn, int probes = 40) {
+  x = x.detach().clone().set_requires_grad(true);
+  auto out = fn(x);
+  auto g = torch::randn(out.sizes(), kD);
+  (out * g).sum().backward();
+  auto analytic = x.grad().reshape(-1);
+  auto flat = x.detach().reshape(-1);
+  const double h = 1e-6;
+  double max_err = 0;
+  for (int p = 0; p < probes; ++p) {
+    const int64_t idx = torch::randint(flat.numel(), {1}, torch::kLong).item<int64_t>();
+    auto xp = flat.clone(), xm = flat.clone();
+    xp[idx] += h;
+    xm[idx] -= h;
+    const double lp = (fn(xp.reshape(x.sizes())) * g).sum().template item<double>();
+    const double lm = (fn(xm.reshape(x.sizes())) * g).sum().template item<double>();
+    max_err = std::max(max_err, std::abs((lp - lm) / (2 * h) - analytic[idx].item<double>()));
+  }
+  return max_err;
+}
+
+TEST(CorrGradients, NumericalCheckDouble) {
+  torch::manual_seed(3);
+  const int64_t b = 1, n = 2, c = 4, h = 6, w = 8;
+  auto fmaps = torch::randn({b, n, c, h, w}, kD);
+  auto ii = torch::tensor({0, 1}, torch::kLong), jj = torch::tensor({1, 0}, torch::kLong);
+  auto coords = RandomCoords(b * 2, h, w, h, w).reshape({b, 2, 2, h, w}).permute({0, 1, 3, 4, 2}).contiguous();
+  // Volume pyramid: gradient through corr_index, avg_pool and the matmul.
+  const double err_vol = MaxGradError(fmaps, [&](const torch::Tensor& f) {
+    return CorrPyramid(f.index_select(1, ii), f.index_select(1, jj), 2, 2).Lookup(coords);
+  });
+  // Alt variant: gradients to both feature maps from the alt_corr backward kernel.
+  const double err_alt = MaxGradError(fmaps, [&](const torch::Tensor& f) {
+    return AltCorrPyramid(f, 2, 2).Lookup(coords, ii, jj);
+  });
+  std::cout << "max |numeric - analytic| gradient: volume " << err_vol << ", alt " << err_alt << "\n";
+  EXPECT_LT(err_vol, 1e-7);
+  EXPECT_LT(err_alt, 1e-7);
+  // The raw op on its own volume.
+  auto vol = torch::randn({2, 3, 4, 5, 6}, kD);
+  auto c2 = RandomCoords(2, 3, 4, 5, 6);
+  EXPECT_LT(MaxGradError(vol, [&](const torch::Tensor& v) { return CorrIndex(v, c2, 2); }), 1e-7);
+}
+
+TEST(CorrIndex, NonContiguousEmptyAndBadInput) {
+  auto vol = torch::randn({2, 3, 4, 5, 6}, kD);
+  auto coords = RandomCoords(2, 3, 4, 5, 6);
+  auto vt = vol.permute({0, 2, 1, 3, 4}).contiguous().permute({0, 2, 1, 3, 4});  // same values, strided
+  ASSERT_FALSE(vt.is_contiguous());
+  EXPECT_TRUE(torch::allclose(CorrIndex(vt, coords, 1), CorrIndex(vol, coords, 1)));
+  auto empty = CorrIndex(torch::zeros({0, 3, 4, 5, 6}, kD), torch::zeros({0, 2, 3, 4}, kD), 3);
+  EXPECT_EQ(empty.sizes(), torch::IntArrayRef({0, 7, 7, 3, 4}));
+  auto nan_coords = coords.clone();
+  nan_coords[0][0][0][0] = std::nan("");
+  EXPECT_EQ(CorrIndex(vol, nan_coords, 1)[0].select(2, 0).select(2, 0).abs().sum().item<double>(), 0.0);
+  EXPECT_THROW(CorrIndex(vol, coords.to(torch::kFloat32), 1), c10::Error);           // dtype mismatch
+  EXPECT_THROW(CorrIndex(vol, coords.slice(2, 0, 2), 1), c10::Error);                // shape mismatch
+  EXPECT_THROW(CorrIndex(vol.to(torch::kInt32), coords.to(torch::kInt32), 1), c10::Error);
+  EXPECT_THROW(AltCorr(torch::zeros({2, 3, 4, 8}), torch::zeros({2, 5, 6, 7}), torch::zeros({2, 2, 3, 4}), 1),
+               c10::Error);  // channel mismatch
+}
+
+}  // namespace
+}  // namespace ops
+}  // namespace d3flow
