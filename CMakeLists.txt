@@ -90,7 +90,8 @@ configure_file(common/version.h.in ${CMAKE_BINARY_DIR}/generated/d3flow/version.
 add_subdirectory(common)
 add_subdirectory(core)
 # Layers above core; each folder is added once it has code.
-foreach(_dir dataloader evaluator trainer server)
+set(D3FLOW_LAYERS "dataloader;evaluator;trainer;server" CACHE STRING "Layers above core to build")
+foreach(_dir ${D3FLOW_LAYERS})
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${_dir}/CMakeLists.txt)
     add_subdirectory(${_dir})
   endif()

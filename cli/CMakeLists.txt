@@ -4,7 +4,7 @@ add_executable(d3flow main.cc ${_cmd_sources})
 target_include_directories(d3flow PRIVATE ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/generated)
 target_compile_options(d3flow PRIVATE ${D3FLOW_WARNINGS})
 target_link_libraries(d3flow PRIVATE CLI11::CLI11 d3flow_common ${TORCH_LIBRARIES})
-target_precompile_headers(d3flow REUSE_FROM d3flow_torch_pch)
+d3flow_reuse_pch_in_executable(d3flow)
 # Optional parts link in when their libraries exist (each guarded by its own TARGET check).
 foreach(_lib d3flow_geometry d3flow_align d3flow_evaluator d3flow_dataloader d3flow_net d3flow_ba d3flow_trainer
         d3flow_slam d3flow_server)
