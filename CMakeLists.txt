@@ -24,7 +24,12 @@ include(D3flowHelpers)
 find_package(Torch REQUIRED)
 # Torch's flags (e.g. -D_GLIBCXX_USE_CXX11_ABI) must reach every C++ target that shares a header with it.
 string(APPEND CMAKE_CXX_FLAGS " ${TORCH_CXX_FLAGS}")
-find_package(Eigen3 REQUIRED NO_MODULE)
+find_package(Eigen3 NO_MODULE QUIET)
+if(NOT TARGET Eigen3::Eigen)
+  find_path(EIGEN3_INCLUDE_DIR Eigen/Core PATHS ${CMAKE_CURRENT_SOURCE_DIR}/.deps/eigen3 /usr/include/eigen3 REQUIRED)
+  add_library(Eigen3::Eigen INTERFACE IMPORTED)
+  target_include_directories(Eigen3::Eigen INTERFACE ${EIGEN3_INCLUDE_DIR})
+endif()
 find_package(Threads REQUIRED)
 
 if(TORCH_CUDA_LIBRARIES OR CUDA_FOUND OR TARGET torch_cuda)
