@@ -1,4 +1,5 @@
 // `d3flow eval`: evaluate trajectories against ground truth (APE/RPE like evo_ape/evo_rpe) and print a table.
+// d3flow-cli-requires: d3flow_evaluator
 //
 // Modes (one per invocation; the options struct below keeps one sub-struct per mode):
 //   files:   --traj est.txt --gt gt.txt   evaluates trajectory files alone (evaluator/evaluate.h).

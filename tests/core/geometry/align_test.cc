@@ -1,0 +1,162 @@
+// Tests of the Umeyama alignment: synthetic Sim(3) recovery, reflection case, errors, and evo's KITTI 00 numbers.
+#include "core/geometry/align.h"
+
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+
+#include <cmath>
+#include <cstdlib>
+#include <fstream>
+#include <random>
+#include <sstream>
+#include <string>
+
+#include "common/error.h"
+
+namespace d3flow {
+namespace geo {
+namespace {
+
+// ../shared/data beside the repository (CI clones it as a sibling), or $D3FLOW_SHARED_DATA.
+std::string SharedDataDir() {
+  if (const char* env = std::getenv("D3FLOW_SHARED_DATA")) return env;
+  return std::string(D3FLOW_SOURCE_DIR) + "/../shared/data";
+}
+
+// KITTI poses file -> 3xN translations (the last column of each row-major 3x4 matrix).
+Eigen::Matrix3Xd ReadKittiPositions(const std::string& path) {
+  std::ifstream in(path);
+  EXPECT_TRUE(in.good()) << "cannot open " << path << " (set D3FLOW_SHARED_DATA)";
+  std::vector<Eigen::Vector3d> pts;
+  std::string line;
+  while (std::getline(in, line)) {
+    std::istringstream s(line);
+    double v[12];
+    int n = 0;
+    while (n < 12 && s >> v[n]) ++n;
+    if (n == 12) pts.emplace_back(v[3], v[7], v[11]);
+  }
+  Eigen::Matrix3Xd m(3, static_cast<Eigen::Index>(pts.size()));
+  for (size_t i = 0; i < pts.size(); ++i) m.col(static_cast<Eigen::Index>(i)) = pts[i];
+  return m;
+}
+
+double Rmse(const Eigen::Matrix3Xd& a, const Eigen::Matrix3Xd& b) {
+  return std::sqrt((a - b).colwise().squaredNorm().mean());
+}
+
+Eigen::Matrix3d RandomRotation(std::mt19937* rng) {
+  std::normal_distribution<double> n(0.0, 1.0);
+  Eigen::Quaterniond q(n(*rng), n(*rng), n(*rng), n(*rng));
+  return q.normalized().toRotationMatrix();
+}
+
+double AngleBetween(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
+  return Eigen::AngleAxisd(a.transpose() * b).angle();
+}
+
+TEST(UmeyamaAlignment, RecoversExactSim3) {
+  std::mt19937 rng(1);
+  std::uniform_real_distribution<double> u(-5.0, 5.0);
+  Eigen::Matrix3Xd src(3, 50);
+  for (int i = 0; i < src.cols(); ++i) src.col(i) = Eigen::Vector3d(u(rng), u(rng), u(rng));
+  Sim3Alignment truth;
+  truth.R = RandomRotation(&rng);
+  truth.t = Eigen::Vector3d(1.5, -2.0, 0.25);
+  truth.s = 2.7;
+  const Eigen::Matrix3Xd dst = truth.Apply(src);
+  const Sim3Alignment a = UmeyamaAlignment(src, dst, true);
+  EXPECT_LT(AngleBetween(a.R, truth.R), 1e-12);
+  EXPECT_NEAR(a.s, truth.s, 1e-12);
+  EXPECT_LT((a.t - truth.t).norm(), 1e-11);
+  // Without scale the rotation is still exact (it does not depend on s) and s stays 1.
+  const Sim3Alignment b = UmeyamaAlignment(src, dst, false);
+  EXPECT_LT(AngleBetween(b.R, truth.R), 1e-12);
+  EXPECT_EQ(b.s, 1.0);
+}
+
+TEST(UmeyamaAlignment, RecoversSim3FromNoisyPoints) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(-10.0, 10.0);
+  std::normal_distribution<double> noise(0.0, 0.01);  // 1 cm on a 20 m cube
+  const int n = 2000;
+  Eigen::Matrix3Xd src(3, n);
+  for (int i = 0; i < n; ++i) src.col(i) = Eigen::Vector3d(u(rng), u(rng), u(rng));
+  Sim3Alignment truth;
+  truth.R = RandomRotation(&rng);
+  truth.t = Eigen::Vector3d(-3.0, 4.0, 12.0);
+  truth.s = 0.35;
+  Eigen::Matrix3Xd dst = truth.Apply(src);
+  for (int i = 0; i < n; ++i) dst.col(i) += Eigen::Vector3d(noise(rng), noise(rng), noise(rng));
+  const Sim3Alignment a = UmeyamaAlignment(src, dst, true);
+  // Expected errors: rotation ~ sigma / (s * spread * sqrt(N)) ~ 1e-5 rad; bounds are 10x that.
+  EXPECT_LT(AngleBetween(a.R, truth.R), 2e-4);
+  EXPECT_NEAR(a.s, truth.s, 1e-4);
+  EXPECT_LT((a.t - truth.t).norm(), 2e-3);
+  EXPECT_NEAR(Rmse(a.Apply(src), dst), 0.01 * std::sqrt(3.0), 1e-3);
+}
+
+TEST(UmeyamaAlignment, ReflectionCaseGivesAProperRotation) {
+  // dst is a mirror image of src: the unconstrained optimum is a reflection; Umeyama's sign matrix must
+  // return the best proper rotation instead (det +1).
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  Eigen::Matrix3Xd src(3, 30);
+  for (int i = 0; i < src.cols(); ++i) src.col(i) = Eigen::Vector3d(u(rng), u(rng), 0.1 * u(rng));
+  Eigen::Matrix3Xd dst = src;
+  dst.row(2) *= -1.0;
+  for (bool with_scale : {false, true}) {
+    const Sim3Alignment a = UmeyamaAlignment(src, dst, with_scale);
+    EXPECT_NEAR(a.R.determinant(), 1.0, 1e-12);
+    EXPECT_LT((a.R.transpose() * a.R - Eigen::Matrix3d::Identity()).norm(), 1e-12);
+    EXPECT_GT(a.s, 0.0);
+    // The flat axis (z) is the one given up: R stays near the identity and fits at least as well as it.
+    EXPECT_LT(AngleBetween(a.R, Eigen::Matrix3d::Identity()), 0.05);
+    Sim3Alignment identity;
+    identity.s = a.s;
+    identity.t = dst.rowwise().mean() - a.s * src.rowwise().mean();
+    EXPECT_LE(Rmse(a.Apply(src), dst), Rmse(identity.Apply(src), dst) + 1e-12);
+  }
+}
+
+TEST(UmeyamaAlignment, RejectsTooFewAndDegeneratePoints) {
+  Eigen::Matrix3Xd two(3, 2);
+  two << 0, 1, 0, 0, 0, 1;
+  EXPECT_THROW(UmeyamaAlignment(two, two, false), InvalidArgument);
+  Eigen::Matrix3Xd a(3, 4), b(3, 5);
+  a.setRandom();
+  b.setRandom();
+  EXPECT_THROW(UmeyamaAlignment(a, b, false), InvalidArgument);
+  Eigen::Matrix3Xd same = Eigen::Matrix3Xd::Ones(3, 10);
+  EXPECT_THROW(UmeyamaAlignment(same, same, true), InvalidArgument);
+  Eigen::Matrix3Xd line(3, 10);
+  for (int i = 0; i < 10; ++i) line.col(i) = Eigen::Vector3d(i, 2.0 * i, -i);
+  try {
+    UmeyamaAlignment(line, line, false);
+    FAIL() << "collinear points must be rejected";
+  } catch (const InvalidArgument& e) {
+    EXPECT_NE(std::string(e.what()).find("degenerate"), std::string::npos) << e.what();
+  }
+  Eigen::Matrix3Xd nan = a;
+  nan(1, 2) = std::nan("");
+  EXPECT_THROW(UmeyamaAlignment(nan, a, false), InvalidArgument);
+}
+
+// REFERENCE_VALUES.txt: evo_ape kitti KITTI_00_gt.txt KITTI_00_ORB.txt -a (-s). Associated by index.
+TEST(UmeyamaAlignment, ReproducesEvoOnKitti00Orb) {
+  const std::string dir = SharedDataDir() + "/trajectories_evo/";
+  const Eigen::Matrix3Xd gt = ReadKittiPositions(dir + "KITTI_00_gt.txt");
+  const Eigen::Matrix3Xd est = ReadKittiPositions(dir + "KITTI_00_ORB.txt");
+  ASSERT_EQ(gt.cols(), 4541);
+  ASSERT_EQ(est.cols(), gt.cols());
+  const Sim3Alignment se3 = UmeyamaAlignment(est, gt, false);
+  EXPECT_NEAR(Rmse(se3.Apply(est), gt), 1.303450, 1e-5);
+  const Sim3Alignment sim3 = UmeyamaAlignment(est, gt, true);
+  EXPECT_NEAR(Rmse(sim3.Apply(est), gt), 0.937709, 1e-5);
+  EXPECT_NEAR(Rmse(est, gt), 7.790289, 1e-5);  // not aligned, for completeness
+}
+
+}  // namespace
+}  // namespace geo
+}  // namespace d3flow
