@@ -1,0 +1,32 @@
+# dataloader: dataset readers, synthetic generator, HDF5 shards, pair selection, prior masks, prepare (torch-free).
+# The shard reader/writer, npy/npz and the generator core need only HDF5 + zlib + Eigen (GPU machine);
+# image decode, dataset layouts, pair selection, saliency and prepare need OpenCV.
+find_package(HDF5 REQUIRED COMPONENTS C)
+find_package(ZLIB REQUIRED)
+
+set(_dl_sources file_util.cc npy.cc sequence.cc synth.cc h5_util.cc shard_writer.cc shard_reader.cc priors.cc)
+set(_dl_deps d3flow_common Eigen3::Eigen Threads::Threads)
+set(_dl_private ZLIB::ZLIB ${HDF5_C_LIBRARIES})
+if(D3FLOW_WITH_OPENCV)
+  find_package(OpenCV QUIET COMPONENTS core imgproc imgcodecs features2d calib3d video saliency)
+  if(NOT OpenCV_FOUND)
+    find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs features2d calib3d video)
+    set(_dl_saliency OFF)
+  else()
+    set(_dl_saliency ON)
+  endif()
+  list(APPEND _dl_sources synth_io.cc readers.cc pairs.cc saliency_prior.cc prepare.cc bench_data.cc)
+  list(APPEND _dl_private ${OpenCV_LIBS})
+endif()
+
+d3flow_add_library(NAME d3flow_dataloader SOURCES ${_dl_sources} DEPS ${_dl_deps} PRIVATE_DEPS ${_dl_private})
+target_include_directories(d3flow_dataloader PRIVATE ${HDF5_C_INCLUDE_DIRS} ${HDF5_INCLUDE_DIRS})
+target_compile_definitions(d3flow_dataloader PRIVATE ${HDF5_C_DEFINITIONS} ${HDF5_DEFINITIONS})
+if(D3FLOW_WITH_OPENCV)
+  target_include_directories(d3flow_dataloader PRIVATE ${OpenCV_INCLUDE_DIRS})
+  # Users (cli, tests) see which parts exist.
+  target_compile_definitions(d3flow_dataloader PUBLIC D3FLOW_DATALOADER_HAS_OPENCV=1)
+  if(_dl_saliency)
+    target_compile_definitions(d3flow_dataloader PRIVATE D3FLOW_DATALOADER_HAS_SALIENCY=1)
+  endif()
+endif()

@@ -1,0 +1,39 @@
+// Dataset readers: TartanAir and PointOdyssey folders -> Sequence in our conventions (OpenCV axes, T_cw).
+// Open-time checks (layout, counts, pose files) throw at once; frames decode lazily and throw IoError naming the
+// file (missing, undecodable, wrong dtype or size).
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "dataloader/sequence.h"
+#include "dataloader/synth_io.h"
+
+namespace d3flow {
+namespace data {
+
+// TartanAir sequence folder (…/P000): image_left/%06d_left.png, optional image_right/, depth_left/*.npy (float32),
+// pose_left.txt (camera in world, NED; converted to T_cw in OpenCV axes by conjugation with P).
+// Intrinsics fx = 320 W/640, fy = 320 H/480, cx = W/2, cy = H/2 (TartanAir's 640x480 camera scaled to the image);
+// baseline 0.25 m; timestamps t / 10 s. Extra files of our generator are used when present (flow/, seg_left/,
+// dynamic_left/, d3flow_synth.txt).
+Sequence ReadTartanAir(const std::string& dir, const std::string& name = "");
+
+// PointOdyssey sequence folder: rgbs/rgb_%05d.jpg|png, depths/depth_%05d.png (uint16, m = v/65535*1000),
+// masks/mask_%05d.png, anno.npz (or annotations.npz) with intrinsics (T,3,3) and extrinsics (T,4,4 world->camera,
+// taken as OpenCV-axes T_cw -- verified on our generator's output). Timestamps t / 30 s. Extra files of our
+// generator: flows/, dynamics/, rgbs_right/ + d3flow_synth.txt (baseline).
+Sequence ReadPointOdyssey(const std::string& dir, const std::string& name = "");
+
+Sequence ReadSequence(DatasetKind kind, const std::string& dir, const std::string& name = "");
+
+// Sequence folders under `root` (root itself if it is one), sorted; names are the relative paths with '/' -> '_'.
+// Throws IoError when root does not exist or holds no sequence.
+struct SequenceDir {
+  std::string path;
+  std::string name;
+};
+std::vector<SequenceDir> FindSequences(DatasetKind kind, const std::string& root);
+
+}  // namespace data
+}  // namespace d3flow

@@ -1,0 +1,386 @@
+// Synthetic scene generator: scene layout from a seeded hash, ray casting against axis-aligned boxes in their
+// own frames, multi-scale value-noise + tile textures (octaves fade out below the pixel footprint).
+#include "dataloader/synth.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <memory>
+#include <thread>
+
+#include "common/error.h"
+
+namespace d3flow {
+namespace data {
+
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+uint64_t Mix(uint64_t x) {
+  x += 0x9e3779b97f4a7c15ull;
+  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ull;
+  x = (x ^ (x >> 27)) * 0x94d049bb133111ebull;
+  return x ^ (x >> 31);
+}
+uint64_t Hash3(uint64_t a, uint64_t b, uint64_t c) { return Mix(Mix(Mix(a) ^ b) ^ c); }
+double ToUnit(uint64_t h) { return double(h >> 11) * (1.0 / 9007199254740992.0); }
+
+// Counter-based generator: the k-th draw is a pure function of (seed, stream, k).
+class Rng {
+ public:
+  Rng(uint64_t seed, uint64_t stream) : seed_(Hash3(seed, stream, 0x5eed)) {}
+  double Uniform(double lo, double hi) { return lo + (hi - lo) * ToUnit(Mix(seed_ + 0x632be59bd9b4e019ull * ++k_)); }
+  Eigen::Vector3d UnitVector() {
+    double z = Uniform(-1, 1), a = Uniform(0, 2 * kPi), r = std::sqrt(std::max(0.0, 1 - z * z));
+    return {r * std::cos(a), r * std::sin(a), z};
+  }
+
+ private:
+  uint64_t seed_;
+  uint64_t k_ = 0;
+};
+
+double ValueNoise(uint64_t seed, double x, double y) {
+  const double fx = std::floor(x), fy = std::floor(y);
+  const int64_t ix = int64_t(fx), iy = int64_t(fy);
+  double tx = x - fx, ty = y - fy;
+  tx = tx * tx * (3 - 2 * tx);
+  ty = ty * ty * (3 - 2 * ty);
+  auto h = [&](int64_t a, int64_t b) { return ToUnit(Hash3(seed, uint64_t(a), uint64_t(b))); };
+  const double v00 = h(ix, iy), v10 = h(ix + 1, iy), v01 = h(ix, iy + 1), v11 = h(ix + 1, iy + 1);
+  return (v00 * (1 - tx) + v10 * tx) * (1 - ty) + (v01 * (1 - tx) + v11 * tx) * ty;
+}
+
+Eigen::Vector3d HsvToRgb(double h, double s, double v) {
+  h = (h - std::floor(h)) * 6;
+  const int i = int(h) % 6;
+  const double f = h - std::floor(h), p = v * (1 - s), q = v * (1 - s * f), t = v * (1 - s * (1 - f));
+  switch (i) {
+    case 0: return {v, t, p};
+    case 1: return {q, v, p};
+    case 2: return {p, v, t};
+    case 3: return {p, q, v};
+    case 4: return {t, p, v};
+    default: return {v, p, q};
+  }
+}
+
+Eigen::Matrix3d AxisAngle(const Eigen::Vector3d& axis, double angle) {
+  return Eigen::AngleAxisd(angle, axis.normalized()).toRotationMatrix();
+}
+
+}  // namespace
+
+void SynthOptions::Validate() const {
+  const std::string o = "SynthOptions";
+  D3FLOW_CHECK_OPTION(width >= 16 && width <= 8192, o, "width", std::to_string(width));
+  D3FLOW_CHECK_OPTION(height >= 16 && height <= 8192, o, "height", std::to_string(height));
+  D3FLOW_CHECK_OPTION(num_frames >= 2 && num_frames <= 100000, o, "num_frames", std::to_string(num_frames));
+  D3FLOW_CHECK_OPTION(num_static_objects >= 0 && num_static_objects <= 64, o, "num_static_objects",
+                      std::to_string(num_static_objects));
+  D3FLOW_CHECK_OPTION(num_dynamic_objects >= 0 && num_dynamic_objects <= 64, o, "num_dynamic_objects",
+                      std::to_string(num_dynamic_objects));
+  D3FLOW_CHECK_OPTION(num_static_objects + num_dynamic_objects <= 250, o, "num_static_objects+num_dynamic_objects",
+                      std::to_string(num_static_objects + num_dynamic_objects));
+  D3FLOW_CHECK_OPTION(!stereo || baseline > 0, o, "baseline", std::to_string(baseline));
+  D3FLOW_CHECK_OPTION(motion_scale > 0 && motion_scale <= 20, o, "motion_scale", std::to_string(motion_scale));
+  D3FLOW_CHECK_OPTION(fps > 0, o, "fps", std::to_string(fps));
+  D3FLOW_CHECK_OPTION(threads >= 1 && threads <= 256, o, "threads", std::to_string(threads));
+}
+
+SynthScene::SynthScene(const SynthOptions& options) : opt_(options) {
+  opt_.Validate();
+  K_.fx = 320.0 * opt_.width / 640.0;
+  K_.fy = 320.0 * opt_.height / 480.0;
+  K_.cx = opt_.width / 2.0;
+  K_.cy = opt_.height / 2.0;
+  Rng rng(opt_.seed, 1);
+  const bool street = opt_.scene == SynthOptions::Scene::kStreet;
+  const double ms = opt_.motion_scale;
+  const int N = opt_.num_frames;
+  auto period = [&](double lo, double hi) { return 2 * kPi / rng.Uniform(lo, hi) * ms; };
+  if (!street) {
+    const double hx = rng.Uniform(3.5, 5), hz = rng.Uniform(3.5, 5), hy = rng.Uniform(1.4, 1.8);
+    env_lo_ = {-hx, -hy, -hz};
+    env_hi_ = {hx, hy, hz};
+    c0_ = {rng.Uniform(-0.3, 0.3), rng.Uniform(-0.2, 0.2), rng.Uniform(-0.3, 0.3)};
+    c_amp_ = {rng.Uniform(1.2, 1.8), rng.Uniform(0.15, 0.3), rng.Uniform(1.2, 1.8)};
+    c_freq_ = {period(90, 140), period(60, 100), period(90, 140)};
+    c_vel_ = Eigen::Vector3d::Zero();
+    r_amp_ = {rng.Uniform(0.08, 0.15), rng.Uniform(0.4, 0.7), rng.Uniform(0.05, 0.1)};  // pitch, yaw, roll
+    r_freq_ = {period(50, 90), period(110, 170), period(40, 80)};
+    yaw0_ = rng.Uniform(-kPi, kPi);
+  } else {
+    const double speed = 0.15 * ms;
+    const double len = speed * N + 60;
+    env_lo_ = {-rng.Uniform(5, 7), -12, -10};
+    env_hi_ = {rng.Uniform(5, 7), 1.6, len};
+    c0_ = {0, 0, 0};
+    c_amp_ = {rng.Uniform(0.6, 1.2), rng.Uniform(0.05, 0.12), 0};
+    c_freq_ = {period(60, 100), period(20, 40), period(60, 100)};
+    c_vel_ = {0, 0, speed};
+    r_amp_ = {rng.Uniform(0.03, 0.06), rng.Uniform(0.15, 0.3), rng.Uniform(0.02, 0.05)};
+    r_freq_ = {period(40, 70), period(60, 120), period(30, 60)};
+    yaw0_ = 0;
+  }
+  c_phase_ = {rng.Uniform(0, 2 * kPi), rng.Uniform(0, 2 * kPi), rng.Uniform(0, 2 * kPi)};
+  r_phase_ = {rng.Uniform(0, 2 * kPi), rng.Uniform(0, 2 * kPi), rng.Uniform(0, 2 * kPi)};
+  env_seed_ = Hash3(opt_.seed, 2, 0);
+
+  // Minimum distance from a point to the camera centres along the trajectory.
+  std::vector<Eigen::Vector3d> centres;
+  for (int t = 0; t < N; ++t) centres.push_back(CameraPose(t).inverse().translation());
+  auto clearance = [&](const Eigen::Vector3d& p) {
+    double d = std::numeric_limits<double>::max();
+    for (const auto& c : centres) d = std::min(d, (c - p).norm());
+    return d;
+  };
+  for (int k = 0; k < opt_.num_static_objects; ++k) {
+    Box b;
+    for (int tries = 0; tries < 60; ++tries) {
+      b.half = {rng.Uniform(0.25, 0.7), rng.Uniform(0.25, 0.7), rng.Uniform(0.25, 0.7)};
+      if (!street) {
+        b.p0 = {rng.Uniform(env_lo_.x() + 0.8, env_hi_.x() - 0.8), env_hi_.y() - b.half.y(),
+                rng.Uniform(env_lo_.z() + 0.8, env_hi_.z() - 0.8)};
+      } else {
+        const double side = rng.Uniform(0, 1) < 0.5 ? -1 : 1;
+        b.p0 = {side * rng.Uniform(2.5, 4.5), env_hi_.y() - b.half.y(), rng.Uniform(0, env_hi_.z() - 40)};
+      }
+      if (clearance(b.p0) > b.half.norm() + 0.8) break;
+    }
+    b.R0 = AxisAngle({0, 1, 0}, rng.Uniform(-kPi, kPi));
+    b.v = b.a = Eigen::Vector3d::Zero();
+    b.axis = {0, 1, 0};
+    b.tex_seed = Hash3(opt_.seed, 3, uint64_t(k));
+    objects_.push_back(b);
+  }
+  for (int k = 0; k < opt_.num_dynamic_objects; ++k) {
+    Box b;
+    b.dynamic = true;
+    const int tm = N / 2;
+    const Eigen::Isometry3d T_wc = CameraPose(tm).inverse();
+    for (int tries = 0; tries < 60; ++tries) {
+      b.half = {rng.Uniform(0.2, 0.45), rng.Uniform(0.2, 0.45), rng.Uniform(0.2, 0.45)};
+      const Eigen::Vector3d p_c(rng.Uniform(-1.0, 1.0), rng.Uniform(-0.4, 0.4), rng.Uniform(2.0, 3.5));
+      const Eigen::Vector3d p = T_wc * p_c;
+      b.v = rng.UnitVector() * rng.Uniform(0.02, 0.05) * ms;
+      b.v.y() *= 0.3;
+      b.a = Eigen::Vector3d(rng.Uniform(-0.2, 0.2), rng.Uniform(-0.1, 0.1), rng.Uniform(-0.2, 0.2));
+      b.f = 2 * kPi / rng.Uniform(40, 80) * ms;
+      b.p0 = p - b.v * tm - b.a * std::sin(b.f * tm);
+      double worst = std::numeric_limits<double>::max();
+      for (int t = 0; t < N; ++t) {
+        const Eigen::Vector3d pt = b.p0 + b.v * t + b.a * std::sin(b.f * t);
+        worst = std::min(worst, (centres[size_t(t)] - pt).norm());
+      }
+      if (worst > b.half.norm() + 0.5) break;
+    }
+    b.R0 = AxisAngle(rng.UnitVector(), rng.Uniform(-kPi, kPi));
+    b.axis = rng.UnitVector();
+    b.w = rng.Uniform(1.0, 3.0) * kPi / 180 * ms;
+    b.tex_seed = Hash3(opt_.seed, 4, uint64_t(k));
+    objects_.push_back(b);
+  }
+}
+
+Eigen::Isometry3d SynthScene::CameraPose(int t) const {
+  const double tt = t;
+  Eigen::Vector3d c;
+  for (int i = 0; i < 3; ++i) c[i] = c0_[i] + c_amp_[i] * std::sin(c_freq_[i] * tt + c_phase_[i]) + c_vel_[i] * tt;
+  const double pitch = r_amp_.x() * std::sin(r_freq_.x() * tt + r_phase_.x());
+  const double yaw = yaw0_ + r_amp_.y() * std::sin(r_freq_.y() * tt + r_phase_.y());
+  const double roll = r_amp_.z() * std::sin(r_freq_.z() * tt + r_phase_.z());
+  const Eigen::Matrix3d R_wc =
+      AxisAngle({0, 1, 0}, yaw) * AxisAngle({1, 0, 0}, pitch) * AxisAngle({0, 0, 1}, roll);
+  Eigen::Isometry3d T_wc = Eigen::Isometry3d::Identity();
+  T_wc.linear() = R_wc;
+  T_wc.translation() = c;
+  return T_wc.inverse();
+}
+
+Eigen::Isometry3d SynthScene::RightCameraPose(int t) const {
+  Eigen::Isometry3d T_rl = Eigen::Isometry3d::Identity();
+  T_rl.translation() = Eigen::Vector3d(-opt_.baseline, 0, 0);
+  return T_rl * CameraPose(t);
+}
+
+Eigen::Isometry3d SynthScene::ObjectPose(int k, int t) const {
+  const Box& b = objects_[size_t(k)];
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  if (!b.dynamic) {
+    T.linear() = b.R0;
+    T.translation() = b.p0;
+    return T;
+  }
+  T.linear() = AxisAngle(b.axis, b.w * t) * b.R0;
+  T.translation() = b.p0 + b.v * t + b.a * std::sin(b.f * t);
+  return T;
+}
+
+SynthScene::Hit SynthScene::Cast(const Eigen::Vector3d& o, const Eigen::Vector3d& d,
+                                 const std::vector<Eigen::Isometry3d>& T_ow, const Eigen::Vector3d*) const {
+  Hit best{std::numeric_limits<double>::max(), -1, 0, Eigen::Vector3d::Zero()};
+  // Environment: the camera is inside; the exit face is the visible one.
+  for (int a = 0; a < 3; ++a) {
+    if (std::abs(d[a]) < 1e-15) continue;
+    const double s = ((d[a] > 0 ? env_hi_[a] : env_lo_[a]) - o[a]) / d[a];
+    if (s > 0 && s < best.s) best = {s, -1, a * 2 + (d[a] > 0 ? 1 : 0), Eigen::Vector3d::Zero()};
+  }
+  best.p_local = o + best.s * d;
+  constexpr double kNear = 0.05;
+  for (size_t k = 0; k < objects_.size(); ++k) {
+    const Eigen::Vector3d ol = T_ow[k] * o, dl = T_ow[k].linear() * d;
+    const Eigen::Vector3d& h = objects_[k].half;
+    double tn = -std::numeric_limits<double>::max(), tf = std::numeric_limits<double>::max();
+    int axis = -1;
+    bool miss = false;
+    for (int a = 0; a < 3 && !miss; ++a) {
+      if (std::abs(dl[a]) < 1e-15) {
+        if (std::abs(ol[a]) > h[a]) miss = true;
+        continue;
+      }
+      double t1 = (-h[a] - ol[a]) / dl[a], t2 = (h[a] - ol[a]) / dl[a];
+      if (t1 > t2) std::swap(t1, t2);
+      if (t1 > tn) {
+        tn = t1;
+        axis = a;
+      }
+      tf = std::min(tf, t2);
+    }
+    if (miss || axis < 0 || tn > tf || tn < kNear || tn >= best.s) continue;
+    const Eigen::Vector3d pl = ol + tn * dl;
+    best = {tn, int(k), axis * 2 + (pl[axis] > 0 ? 1 : 0), pl};
+  }
+  return best;
+}
+
+void SynthScene::Shade(const Hit& h, double footprint, uint8_t* rgb) const {
+  const uint64_t obj_seed = h.object < 0 ? env_seed_ : objects_[size_t(h.object)].tex_seed;
+  const uint64_t seed = Hash3(obj_seed, uint64_t(h.face), 7);
+  const int a = h.face / 2, b = (a + 1) % 3, c = (a + 2) % 3;
+  const double u = h.p_local[b], v = h.p_local[c];
+  const double hue = ToUnit(Mix(seed)), sat = 0.25 + 0.5 * ToUnit(Mix(seed + 1)), val = 0.45 + 0.4 * ToUnit(Mix(seed + 2));
+  const Eigen::Vector3d base = HsvToRgb(hue, sat, val), alt = HsvToRgb(hue + 0.45, sat, val);
+  // Multi-scale value noise: periods 1.6 m .. 5 cm; an octave fades out when it gets below ~3 pixels.
+  double n = 0;
+  double period = 1.6, amp = 1.0;
+  for (int o = 0; o < 6; ++o, period *= 0.5, amp *= 0.75) {
+    const double att = std::clamp(period / (footprint * 3.0) - 1.0, 0.0, 1.0);
+    if (att <= 0) break;
+    n += amp * att * (ValueNoise(seed + 11 + uint64_t(o), u / period, v / period) - 0.5);
+  }
+  const double mixc = 0.5 * ValueNoise(seed + 97, u / 0.9, v / 0.9);
+  // Tiles with dark joints: corners for the feature detectors.
+  const double tile = 0.3 + 0.6 * ToUnit(Mix(seed + 3));
+  const double fu = u / tile - std::floor(u / tile), fv = v / tile - std::floor(v / tile);
+  const double joint = 0.07;
+  const double line_att = std::clamp(tile * joint / footprint - 0.5, 0.0, 1.0);
+  const double line = (fu < joint || fv < joint) ? 1.0 - 0.5 * line_att : 1.0;
+  const double face_light = 0.8 + 0.05 * double((h.face * 37) % 5);
+  const double g = std::clamp(0.8 + 1.0 * n, 0.1, 1.8) * line * face_light;
+  for (int i = 0; i < 3; ++i) {
+    const double col = ((1 - mixc) * base[i] + mixc * alt[i]) * g;
+    rgb[i] = uint8_t(std::clamp(std::lround(col * 255.0), 0l, 255l));
+  }
+}
+
+void SynthScene::RenderRgb(const Eigen::Isometry3d& T_cw, const std::vector<Eigen::Isometry3d>& T_ow, ImageU8* out,
+                           SynthFrame* full, int t) const {
+  const int W = opt_.width, H = opt_.height;
+  const Eigen::Isometry3d T_wc = T_cw.inverse();
+  const Eigen::Vector3d o = T_wc.translation();
+  const Eigen::Matrix3d R_wc = T_wc.linear();
+  const bool want_flow = full && t + 1 < opt_.num_frames;
+  Eigen::Isometry3d T_cw1 = Eigen::Isometry3d::Identity();
+  std::vector<Eigen::Isometry3d> motion(objects_.size(), Eigen::Isometry3d::Identity());  // X(t) -> X(t+1), world
+  if (want_flow) {
+    T_cw1 = CameraPose(t + 1);
+    for (size_t k = 0; k < objects_.size(); ++k)
+      if (objects_[k].dynamic) motion[k] = ObjectPose(int(k), t + 1) * T_ow[k];
+  }
+  auto rows = [&](int y0, int y1) {
+    for (int y = y0; y < y1; ++y) {
+      for (int x = 0; x < W; ++x) {
+        const Eigen::Vector3d dc((x - K_.cx) / K_.fx, (y - K_.cy) / K_.fy, 1.0);
+        const Eigen::Vector3d dw = R_wc * dc;
+        const Hit h = Cast(o, dw, T_ow);
+        Shade(h, h.s / K_.fx, &out->at(y, x, 0));
+        if (!full) continue;
+        full->depth.at(y, x) = float(h.s);
+        full->instance.at(y, x) = uint8_t(h.object + 1);
+        const bool dyn = h.object >= 0 && objects_[size_t(h.object)].dynamic;
+        full->dynamic_mask.at(y, x) = dyn ? 0 : 1;
+        if (want_flow) {
+          Eigen::Vector3d X = o + h.s * dw;
+          if (dyn) X = motion[size_t(h.object)] * X;
+          const Eigen::Vector3d xc = T_cw1 * X;
+          float fu = std::numeric_limits<float>::quiet_NaN(), fv = fu;
+          if (xc.z() > 1e-6) {
+            fu = float(K_.fx * xc.x() / xc.z() + K_.cx - x);
+            fv = float(K_.fy * xc.y() / xc.z() + K_.cy - y);
+          }
+          full->flow.at(y, x, 0) = fu;
+          full->flow.at(y, x, 1) = fv;
+        }
+      }
+    }
+  };
+  const int nt = std::min(opt_.threads, H);
+  if (nt <= 1) {
+    rows(0, H);
+    return;
+  }
+  std::vector<std::thread> pool;
+  for (int i = 0; i < nt; ++i) pool.emplace_back(rows, H * i / nt, H * (i + 1) / nt);
+  for (auto& th : pool) th.join();
+}
+
+SynthFrame SynthScene::Render(int t) const {
+  if (t < 0 || t >= opt_.num_frames)
+    throw InvalidArgument("SynthScene::Render: frame " + std::to_string(t) + " out of range [0, " +
+                          std::to_string(opt_.num_frames) + ")");
+  const int W = opt_.width, H = opt_.height;
+  SynthFrame f;
+  f.left = ImageU8(W, H, 3);
+  f.depth = ImageF32(W, H, 1);
+  f.instance = ImageU8(W, H, 1);
+  f.dynamic_mask = ImageU8(W, H, 1);
+  if (t + 1 < opt_.num_frames) f.flow = ImageF32(W, H, 2);
+  std::vector<Eigen::Isometry3d> T_ow;
+  for (int k = 0; k < num_objects(); ++k) T_ow.push_back(ObjectPose(k, t).inverse());
+  RenderRgb(CameraPose(t), T_ow, &f.left, &f, t);
+  if (opt_.stereo) {
+    f.right = ImageU8(W, H, 3);
+    RenderRgb(RightCameraPose(t), T_ow, &f.right, nullptr, t);
+  }
+  return f;
+}
+
+Sequence SynthScene::AsSequence(const std::string& name) const {
+  auto scene = std::make_shared<SynthScene>(*this);
+  Sequence s;
+  s.name = name;
+  s.source_path = "synth:seed=" + std::to_string(opt_.seed);
+  s.num_frames = opt_.num_frames;
+  s.width = opt_.width;
+  s.height = opt_.height;
+  s.intrinsics.assign(size_t(s.num_frames), K_);
+  for (int t = 0; t < s.num_frames; ++t) {
+    s.timestamps.push_back(t / opt_.fps);
+    s.gt_poses.push_back(PoseToVec7(CameraPose(t)));
+  }
+  s.load_left = [scene](int i) { return scene->Render(i).left; };
+  if (opt_.stereo) {
+    s.baseline = opt_.baseline;
+    s.load_right = [scene](int i) { return scene->Render(i).right; };
+  }
+  s.load_depth = [scene](int i) { return scene->Render(i).depth; };
+  s.load_flow = [scene](int i) { return scene->Render(i).flow; };
+  s.load_dynamic_mask = [scene](int i) { return scene->Render(i).dynamic_mask; };
+  s.load_object_mask = [scene](int i) { return scene->Render(i).instance; };
+  return s;
+}
+
+}  // namespace data
+}  // namespace d3flow

@@ -1,0 +1,20 @@
+# dataloader tests: npy/npz, generator ground truth, readers (warp), shards, prepare end-to-end, bad input (CLI).
+find_program(D3FLOW_TEST_PYTHON3 NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(NOT D3FLOW_TEST_PYTHON3)
+  find_program(D3FLOW_TEST_PYTHON3 NAMES python3)
+endif()
+d3flow_add_test(NAME dataloader/npy_test SOURCES npy_test.cc DEPS d3flow_dataloader TIMEOUT 60
+                DEFINES D3FLOW_TEST_PYTHON="${D3FLOW_TEST_PYTHON3}")
+d3flow_add_test(NAME dataloader/shard_test SOURCES shard_test.cc DEPS d3flow_dataloader TIMEOUT 60)
+if(D3FLOW_WITH_OPENCV)
+  d3flow_add_test(NAME dataloader/synth_test SOURCES synth_test.cc DEPS d3flow_dataloader TIMEOUT 120)
+  d3flow_add_test(NAME dataloader/readers_test SOURCES readers_test.cc DEPS d3flow_dataloader TIMEOUT 120)
+  d3flow_add_test(NAME dataloader/prepare_test SOURCES prepare_test.cc DEPS d3flow_dataloader TIMEOUT 120
+                  DEFINES D3FLOW_TEST_PYTHON="${D3FLOW_TEST_PYTHON3}"
+                          D3FLOW_H5_CHECK_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/check_shard.py")
+  if(TARGET d3flow)
+    d3flow_add_test(NAME dataloader/bad_input_test SOURCES bad_input_test.cc DEPS d3flow_dataloader TIMEOUT 120
+                    DEFINES D3FLOW_BIN="$<TARGET_FILE:d3flow>")
+    add_dependencies(dataloader_bad_input_test d3flow)
+  endif()
+endif()
