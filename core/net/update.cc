@@ -1,0 +1,128 @@
+// Update module pieces: GradientClip, ConvGRU, GraphAgg, UpdateModule (DROID droid_net.py / modules/gru.py
+// semantics plus the D3Flow heads).
+#include "core/net/update.h"
+
+#include <torch/torch.h>
+
+namespace d3flow {
+namespace net {
+namespace {
+
+constexpr double kGradClip = 0.01;
+
+class GradClipFunction : public torch::autograd::Function<GradClipFunction> {
+ public:
+  static at::Tensor forward(torch::autograd::AutogradContext* /*ctx*/, const at::Tensor& x) { return x.view_as(x); }
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* /*ctx*/,
+                                                 const torch::autograd::variable_list& g) {
+    auto gx = at::where(at::isnan(g[0]), at::zeros_like(g[0]), g[0]);
+    return {gx.clamp(-kGradClip, kGradClip)};
+  }
+};
+
+torch::nn::Conv2d Conv(int64_t in, int64_t out, int64_t k) {
+  return torch::nn::Conv2d(torch::nn::Conv2dOptions(in, out, k).padding(k / 2));
+}
+torch::nn::ReLU Relu() { return torch::nn::ReLU(torch::nn::ReLUOptions().inplace(true)); }
+
+// Conv 3x3 128->128, ReLU, Conv 3x3 128->2, GradientClip: DROID's delta/weight head (weight without Sigmoid).
+torch::nn::Sequential Head() { return torch::nn::Sequential(Conv(128, 128, 3), Relu(), Conv(128, 2, 3), GradientClip()); }
+
+void ZeroLastConv(torch::nn::Sequential& seq, size_t index) {
+  torch::NoGradGuard ng;
+  auto conv = seq[index]->as<torch::nn::Conv2d>();
+  conv->weight.zero_();
+  conv->bias.zero_();
+}
+
+// [B*E, 2, h, w] head output -> [B, E, h, w, 2].
+at::Tensor ToEdgeVectors(const at::Tensor& x, int64_t b, int64_t e) {
+  return x.reshape({b, e, x.size(1), x.size(2), x.size(3)}).permute({0, 1, 3, 4, 2}).contiguous();
+}
+
+}  // namespace
+
+at::Tensor GradientClipImpl::forward(const at::Tensor& x) { return GradClipFunction::apply(x); }
+
+ConvGRUImpl::ConvGRUImpl(int64_t h, int64_t i) {
+  convz_ = register_module("convz", Conv(h + i, h, 3));
+  convr_ = register_module("convr", Conv(h + i, h, 3));
+  convq_ = register_module("convq", Conv(h + i, h, 3));
+  w_ = register_module("w", Conv(h, h, 1));
+  convz_glo_ = register_module("convz_glo", Conv(h, h, 1));
+  convr_glo_ = register_module("convr_glo", Conv(h, h, 1));
+  convq_glo_ = register_module("convq_glo", Conv(h, h, 1));
+}
+
+at::Tensor ConvGRUImpl::forward(const at::Tensor& net, const std::vector<at::Tensor>& inputs) {
+  auto inp = at::cat(inputs, 1);
+  auto net_inp = at::cat({net, inp}, 1);
+  auto glo = (at::sigmoid(w_->forward(net)) * net).mean({2, 3}, /*keepdim=*/true);
+  auto z = at::sigmoid(convz_->forward(net_inp) + convz_glo_->forward(glo));
+  auto r = at::sigmoid(convr_->forward(net_inp) + convr_glo_->forward(glo));
+  auto q = at::tanh(convq_->forward(at::cat({r * net, inp}, 1)) + convq_glo_->forward(glo));
+  return (1 - z) * net + z * q;
+}
+
+GraphAggImpl::GraphAggImpl() {
+  conv1_ = register_module("conv1", Conv(128, 128, 3));
+  conv2_ = register_module("conv2", Conv(128, 128, 3));
+  eta_ = register_module("eta", torch::nn::Sequential(Conv(128, 1, 3), GradientClip(), torch::nn::Softplus()));
+  upmask_ = register_module("upmask", torch::nn::Sequential(Conv(128, kUpmaskChannels, 1)));
+}
+
+GraphAggOutput GraphAggImpl::forward(const at::Tensor& net, const at::Tensor& ii) {
+  const int64_t b = net.size(0), e = net.size(1), ch = net.size(2), h = net.size(3), w = net.size(4);
+  GraphAggOutput out;
+  auto uniq = at::_unique2(ii.to(at::kLong), /*sorted=*/true, /*return_inverse=*/true, /*return_counts=*/true);
+  out.frames = std::get<0>(uniq);
+  out.inverse = std::get<1>(uniq).to(net.device());
+  auto counts = std::get<2>(uniq).to(net.device(), net.scalar_type());
+  const int64_t m = out.frames.size(0);
+  auto x = at::relu(conv1_->forward(net.reshape({b * e, ch, h, w}))).reshape({b, e, 128, h, w});
+  // scatter_mean over the edges leaving each frame.
+  x = at::zeros({b, m, 128, h, w}, x.options()).index_add(1, out.inverse, x) / counts.view({1, m, 1, 1, 1});
+  x = at::relu(conv2_->forward(x.reshape({b * m, 128, h, w})));
+  out.eta = 0.01 * eta_->forward(x).reshape({b, m, h, w});
+  out.upmask = upmask_->forward(x).reshape({b, m, kUpmaskChannels, h, w});
+  return out;
+}
+
+UpdateModuleImpl::UpdateModuleImpl(int64_t corr_channels) {
+  corr_encoder_ = register_module(
+      "corr_encoder", torch::nn::Sequential(Conv(corr_channels, 128, 1), Relu(), Conv(128, 128, 3), Relu()));
+  flow_encoder_ =
+      register_module("flow_encoder", torch::nn::Sequential(Conv(4, 128, 7), Relu(), Conv(128, 64, 3), Relu()));
+  dyn_encoder_ = register_module("dyn_encoder", torch::nn::Sequential(Conv(4, 128, 7), Relu(), Conv(128, 64, 3)));
+  weight_ = register_module("weight", Head());
+  delta_ = register_module("delta", Head());
+  dyn_flow_ = register_module("dyn_flow", Head());
+  mask_ = register_module("mask", Head());
+  gru_ = register_module("gru", ConvGRU(kHiddenDim, 128 + 128 + 64));
+  agg_ = register_module("agg", GraphAgg());
+}
+
+void UpdateModuleImpl::ZeroDynamicEncoderOutput() { ZeroLastConv(dyn_encoder_, 2); }
+
+UpdateOutput UpdateModuleImpl::forward(const at::Tensor& net, const at::Tensor& inp, const at::Tensor& corr,
+                                       const at::Tensor& motion, const at::Tensor& dyn, const at::Tensor& ii) {
+  TORCH_CHECK(net.dim() == 5 && net.size(2) == kHiddenDim, "UpdateModule: net must be [B, E, 128, h, w], got ",
+              net.sizes());
+  const int64_t b = net.size(0), e = net.size(1), h = net.size(3), w = net.size(4);
+  TORCH_CHECK(ii.numel() == e, "UpdateModule: ii must have E = ", e, " entries, got ", ii.numel());
+  auto flat = [&](const at::Tensor& t) { return t.reshape({b * e, t.size(2), h, w}); };
+  auto c = corr_encoder_->forward(flat(corr));
+  auto f = flow_encoder_->forward(flat(motion)) + dyn_encoder_->forward(flat(dyn));
+  auto n = gru_->forward(flat(net), {flat(inp), c, f});
+  UpdateOutput out;
+  out.delta = ToEdgeVectors(delta_->forward(n), b, e);
+  out.weight = ToEdgeVectors(weight_->forward(n), b, e);
+  out.dyn_flow = ToEdgeVectors(dyn_flow_->forward(n), b, e);
+  out.mask_delta = ToEdgeVectors(mask_->forward(n), b, e);
+  out.net = n.reshape({b, e, kHiddenDim, h, w});
+  out.agg = agg_->forward(out.net, ii);
+  return out;
+}
+
+}  // namespace net
+}  // namespace d3flow

@@ -1,0 +1,137 @@
+// D3FlowNet checkpoint IO and DROID state-dict import.
+#include "core/net/weights.h"
+
+#include <fstream>
+#include <iterator>
+#include <map>
+
+#include <torch/csrc/jit/serialization/pickle.h>
+#include <torch/torch.h>
+
+#include "common/error.h"
+
+namespace d3flow {
+namespace net {
+namespace {
+
+constexpr const char* kVersionKey = "__d3flow_checkpoint_version";
+
+std::map<std::string, at::Tensor> NamedState(D3FlowNet& model) {
+  std::map<std::string, at::Tensor> out;
+  for (const auto& p : model->named_parameters()) out[p.key()] = p.value();
+  for (const auto& p : model->named_buffers()) out[p.key()] = p.value();
+  return out;
+}
+
+std::string Shape(const at::Tensor& t) {
+  std::ostringstream s;
+  s << t.sizes();
+  return s.str();
+}
+
+// Reads a {name: tensor} file: torch.save'd dict (pickle zip) or a torch::serialize archive.
+std::map<std::string, at::Tensor> ReadNamedTensors(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw IoError(path, "cannot open");
+  std::vector<char> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  std::map<std::string, at::Tensor> out;
+  try {
+    auto iv = torch::pickle_load(bytes);
+    if (iv.isGenericDict()) {
+      for (const auto& kv : iv.toGenericDict()) {
+        if (kv.key().isString() && kv.value().isTensor()) out[kv.key().toStringRef()] = kv.value().toTensor();
+      }
+      return out;
+    }
+  } catch (const c10::Error&) {
+    // not a pickle; try the archive format below
+  }
+  try {
+    torch::serialize::InputArchive ar;
+    ar.load_from(path, torch::kCPU);
+    for (const auto& k : ar.keys()) {
+      at::Tensor t;
+      if (ar.try_read(k, t)) out[k] = t;
+    }
+  } catch (const c10::Error& e) {
+    throw IoError(path, std::string("neither a torch.save'd dict nor a torch::serialize archive: ") + e.what_without_backtrace());
+  }
+  return out;
+}
+
+}  // namespace
+
+void SaveCheckpoint(D3FlowNet& model, const std::string& path) {
+  torch::serialize::OutputArchive ar;
+  for (const auto& kv : NamedState(model)) ar.write(kv.first, kv.second.detach().cpu(), kv.second.is_floating_point() ? false : true);
+  ar.write(kVersionKey, torch::tensor({int64_t{1}}), /*is_buffer=*/true);
+  try {
+    ar.save_to(path);
+  } catch (const c10::Error& e) {
+    throw IoError(path, e.what_without_backtrace());
+  }
+}
+
+void LoadCheckpoint(D3FlowNet& model, const std::string& path) {
+  torch::serialize::InputArchive ar;
+  try {
+    ar.load_from(path, torch::kCPU);
+  } catch (const c10::Error& e) {
+    throw IoError(path, e.what_without_backtrace());
+  }
+  at::Tensor version;
+  if (!ar.try_read(kVersionKey, version)) throw IoError(path, "not a d3flow checkpoint (no version entry)");
+  torch::NoGradGuard ng;
+  for (auto& kv : NamedState(model)) {
+    at::Tensor t;
+    if (!ar.try_read(kv.first, t)) throw InvalidArgument(path + ": parameter '" + kv.first + "' is missing");
+    if (!t.sizes().equals(kv.second.sizes())) {
+      throw InvalidArgument(path + ": parameter '" + kv.first + "' has shape " + Shape(t) + ", the model expects " +
+                            Shape(kv.second));
+    }
+    kv.second.copy_(t);
+  }
+}
+
+DroidLoadReport LoadDroidStateDict(D3FlowNet& model, const std::string& path) {
+  auto file = ReadNamedTensors(path);
+  auto ours = NamedState(model);
+  DroidLoadReport report;
+  torch::NoGradGuard ng;
+  std::map<std::string, bool> seen;
+  for (auto& kv : file) {
+    std::string name = kv.first;
+    if (name.rfind("module.", 0) == 0) name = name.substr(7);
+    auto it = ours.find(name);
+    if (it == ours.end()) {
+      report.unused.push_back(kv.first);
+      continue;
+    }
+    at::Tensor t = kv.second;
+    const bool two_channel_head = name.rfind("update.weight.2.", 0) == 0 || name.rfind("update.delta.2.", 0) == 0;
+    if (two_channel_head && t.dim() >= 1 && t.size(0) > 2) t = t.slice(0, 0, 2);  // DROID's demo does [:2]
+    if (!t.sizes().equals(it->second.sizes())) {
+      throw InvalidArgument(path + ": DROID tensor '" + kv.first + "' has shape " + Shape(t) + ", our '" + name +
+                            "' has " + Shape(it->second));
+    }
+    it->second.copy_(t);
+    report.loaded.push_back(name);
+    seen[name] = true;
+  }
+  for (const auto& p : model->named_parameters()) {
+    if (!seen.count(p.key())) report.not_in_file.push_back(p.key());
+  }
+  if (!report.loaded.empty()) model->update()->ZeroDynamicEncoderOutput();
+  return report;
+}
+
+int64_t CountParameters(D3FlowNet& model, const std::string& prefix) {
+  int64_t n = 0;
+  for (const auto& p : model->named_parameters()) {
+    if (p.key().rfind(prefix, 0) == 0) n += p.value().numel();
+  }
+  return n;
+}
+
+}  // namespace net
+}  // namespace d3flow
