@@ -62,6 +62,11 @@ if(D3FLOW_WITH_GRPC)
   endif()
 endif()
 
+find_program(D3FLOW_PROMTOOL promtool)
+if(NOT D3FLOW_PROMTOOL)
+  set(D3FLOW_PROMTOOL "")
+endif()
+
 find_package(CLI11 CONFIG QUIET)
 if(NOT CLI11_FOUND)
   find_path(CLI11_INCLUDE_DIR CLI/CLI.hpp PATHS ${CMAKE_CURRENT_SOURCE_DIR}/.deps/cli11/include REQUIRED)
