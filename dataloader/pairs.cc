@@ -75,7 +75,7 @@ struct PairSelector::Impl {
     }
     const double f = 0.5 * (a.K.fx + a.K.fy);
     cv::Mat mask;
-    cv::Mat E = cv::findEssentialMat(na, nb, 1.0, cv::Point2d(0, 0), cv::RANSAC, 0.999, opt.ransac_threshold_px / f, mask);
+    cv::Mat E = cv::findEssentialMat(na, nb, 1.0, cv::Point2d(0, 0), cv::USAC_MAGSAC, 0.999, opt.ransac_threshold_px / f, mask);
     if (E.empty() || E.rows != 3 || E.cols != 3) return false;  // several solutions stacked: ambiguous
     cv::Mat R, t;
     const int good = cv::recoverPose(E, na, nb, R, t, 1.0, cv::Point2d(0, 0), mask);
