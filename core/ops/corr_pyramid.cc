@@ -18,6 +18,16 @@ at::Tensor LevelCoords(const at::Tensor& coords, int64_t level) {
   return (coords.permute({0, 1, 4, 2, 3}).reshape({b * e, 2, h, w}) / static_cast<double>(1 << level))
       .contiguous();
 }
+// 2x2 average pooling of [*, C, H, W]; a map smaller than 2 in H or W pools to an empty one (its lookups are 0).
+at::Tensor Pool2(const at::Tensor& x) {
+  if (x.size(-1) < 2 || x.size(-2) < 2) {
+    auto sizes = x.sizes().vec();
+    sizes[sizes.size() - 1] /= 2;
+    sizes[sizes.size() - 2] /= 2;
+    return at::zeros(sizes, x.options());
+  }
+  return at::avg_pool2d(x, {2, 2}, {2, 2});
+}
 }  // namespace
 
 CorrPyramid::CorrPyramid(const at::Tensor& fmap1, const at::Tensor& fmap2, int64_t num_levels, int64_t radius)
@@ -38,7 +48,7 @@ CorrPyramid::CorrPyramid(const at::Tensor& fmap1, const at::Tensor& fmap2, int64
   corr = corr.reshape({be * hw, 1, ht_, wd_});
   for (int64_t l = 0; l < num_levels_; ++l) {
     levels_.push_back(corr.reshape({be, ht_, wd_, corr.size(2), corr.size(3)}));
-    if (l + 1 < num_levels_) corr = at::avg_pool2d(corr, {2, 2}, {2, 2});
+    if (l + 1 < num_levels_) corr = Pool2(corr);
   }
 }
 
@@ -65,7 +75,7 @@ AltCorrPyramid::AltCorrPyramid(const at::Tensor& fmaps, int64_t num_levels, int6
   for (int64_t l = 0; l < num_levels_; ++l) {
     levels_.push_back(f.permute({0, 2, 3, 1}).reshape({b, n, f.size(2), f.size(3), c}));
     // Pooling the target features equals pooling the volume over its target dims (the dot product is linear).
-    if (l + 1 < num_levels_) f = at::avg_pool2d(f, {2, 2}, {2, 2});
+    if (l + 1 < num_levels_) f = Pool2(f);
   }
 }
 

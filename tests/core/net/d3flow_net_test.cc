@@ -1,0 +1,156 @@
+// D3FlowNet: output shapes, gradients to every parameter, the parameter count (DROID + new heads), convex
+// upsampling of constants, checkpoint round trip and DROID state-dict import.
+#include <gtest/gtest.h>
+#include <torch/csrc/jit/serialization/pickle.h>
+#include <torch/torch.h>
+
+#include <cstdio>
+#include <fstream>
+
+#include "core/geometry/lie.h"
+#include "core/net/d3flow_net.h"
+#include "core/net/upsample.h"
+#include "core/net/weights.h"
+
+namespace d3flow {
+namespace net {
+namespace {
+
+struct Clip {
+  torch::Tensor images, poses, disps, intrinsics, ii, jj;
+};
+
+Clip TinyClip(int64_t n, int64_t ht, int64_t wd) {
+  Clip c;
+  c.images = torch::rand({1, n, 3, ht, wd}) * 255;
+  auto xi = torch::zeros({1, n, 6});
+  for (int64_t k = 0; k < n; ++k) xi[0][k][0] = 0.1 * k;
+  c.poses = geo::Exp(geo::Group::kSE3, xi);
+  c.disps = torch::ones({1, n, ht / 8, wd / 8});
+  c.intrinsics = torch::tensor({wd / 8.0, wd / 8.0, wd / 16.0, ht / 16.0}).view({1, 1, 4}).repeat({1, n, 1});
+  std::vector<int64_t> ii, jj;
+  for (int64_t a = 0; a < n; ++a)
+    for (int64_t b = 0; b < n; ++b)
+      if (a != b) {
+        ii.push_back(a);
+        jj.push_back(b);
+      }
+  c.ii = torch::tensor(ii, torch::kLong);
+  c.jj = torch::tensor(jj, torch::kLong);
+  return c;
+}
+
+TEST(D3FlowNet, ShapesAndGradientsReachEveryParameter) {
+  torch::manual_seed(0);
+  D3FlowNetOptions opt;
+  opt.ba.fixedp = 1;
+  D3FlowNet model(opt);
+  Clip c = TinyClip(2, 32, 48);
+  auto outs = model->forward(c.images, c.poses, c.disps, c.intrinsics, c.ii, c.jj, 2);
+  ASSERT_EQ(outs.size(), 2u);
+  const auto& o = outs.back();
+  EXPECT_EQ(o.poses.sizes(), torch::IntArrayRef({1, 2, 7}));
+  EXPECT_EQ(o.disps.sizes(), torch::IntArrayRef({1, 2, 4, 6}));
+  EXPECT_EQ(o.optical_flow.sizes(), torch::IntArrayRef({1, 2, 4, 6, 2}));
+  EXPECT_EQ(o.disps_up.sizes(), torch::IntArrayRef({1, 2, 32, 48}));
+  EXPECT_EQ(o.optical_flow_up.sizes(), torch::IntArrayRef({1, 2, 32, 48, 2}));
+  EXPECT_EQ(o.mask_logits_up.sizes(), torch::IntArrayRef({1, 2, 32, 48, 2}));
+  EXPECT_TRUE(torch::allclose(o.optical_flow, o.static_flow + o.dynamic_flow));
+  torch::Tensor loss = torch::zeros({});
+  for (const auto& it : outs) {
+    loss = loss + it.disps_up.mean() + it.optical_flow_up.abs().mean() + it.static_flow_up.abs().mean() +
+           torch::sigmoid(it.mask_logits_up).mean() + it.weight.mean() +
+           geo::Log(geo::Group::kSE3, it.poses).abs().sum();
+  }
+  loss.backward();
+  int64_t without = 0;
+  for (const auto& p : model->named_parameters()) {
+    const bool ok = p.value().grad().defined() && p.value().grad().abs().sum().item<double>() > 0;
+    if (!ok) {
+      ++without;
+      ADD_FAILURE() << "no gradient reaches " << p.key();
+    }
+  }
+  std::cout << model->named_parameters().size() << " parameter tensors, " << without << " without gradient\n";
+}
+
+TEST(D3FlowNet, ParameterCountIsDroidPlusNewHeads) {
+  D3FlowNet model;
+  const int64_t total = CountParameters(model), fnet = CountParameters(model, "fnet."),
+                cnet = CountParameters(model, "cnet.");
+  const int64_t dyn = CountParameters(model, "update.dyn_encoder.") + CountParameters(model, "update.dyn_flow.") +
+                      CountParameters(model, "update.mask.");
+  const int64_t update_droid = CountParameters(model, "update.") - dyn;
+  std::cout << "fnet " << fnet << ", cnet " << cnet << ", update (DROID part) " << update_droid
+            << " -> DROID total " << fnet + cnet + update_droid << "; new D3Flow parts " << dyn << " (dyn_encoder "
+            << CountParameters(model, "update.dyn_encoder.") << ", dyn_flow " << CountParameters(model, "update.dyn_flow.")
+            << ", mask " << CountParameters(model, "update.mask.") << "); total " << total << "\n";
+  EXPECT_NEAR(static_cast<double>(fnet + cnet + update_droid), 4.0e6, 0.1e6);  // DROID-SLAM's ~4.0 M
+  EXPECT_EQ(total, fnet + cnet + update_droid + dyn);
+}
+
+TEST(ConvexUpsample, ConstantFieldStaysConstant) {
+  auto data = torch::full({1, 2, 3, 4, 2}, 1.5);
+  auto mask = torch::randn({1, 2, 576, 3, 4});
+  auto up = ConvexUpsample(data, mask, 8.0);
+  EXPECT_EQ(up.sizes(), torch::IntArrayRef({1, 2, 24, 32, 2}));
+  // Interior pixels average 9 equal neighbours; the border ones see zero padding.
+  EXPECT_NEAR(up.slice(2, 8, 16).slice(3, 8, 24).min().item<double>(), 12.0, 1e-5);
+  EXPECT_NEAR(up.slice(2, 8, 16).slice(3, 8, 24).max().item<double>(), 12.0, 1e-5);
+}
+
+TEST(Weights, CheckpointRoundTrip) {
+  torch::manual_seed(1);
+  D3FlowNet a, b;
+  const std::string path = ::testing::TempDir() + "d3flow_ckpt_test.pt";
+  SaveCheckpoint(a, path);
+  LoadCheckpoint(b, path);
+  auto pa = a->named_parameters(), pb = b->named_parameters();
+  for (const auto& p : pa) EXPECT_TRUE(p.value().equal(pb[p.key()])) << p.key();
+  EXPECT_THROW(LoadCheckpoint(b, path + ".missing"), std::exception);
+  std::remove(path.c_str());
+}
+
+TEST(Weights, LoadsDroidStateDictIntoSharedNames) {
+  torch::manual_seed(2);
+  D3FlowNet ref;
+  // A state dict in DROID's naming (DataParallel "module." prefix, 3-channel weight/delta heads as in droid.pth,
+  // an entry we do not have), written with torch.save's format.
+  c10::impl::GenericDict dict(c10::StringType::get(), c10::TensorType::get());
+  std::map<std::string, torch::Tensor> expect;
+  for (const auto& p : ref->named_parameters()) {
+    const std::string& k = p.key();
+    if (k.rfind("update.dyn_encoder.", 0) == 0 || k.rfind("update.dyn_flow.", 0) == 0 || k.rfind("update.mask.", 0) == 0)
+      continue;
+    auto t = torch::randn(p.value().sizes());
+    expect[k] = t;
+    if (k.rfind("update.weight.2.", 0) == 0 || k.rfind("update.delta.2.", 0) == 0) {
+      auto extra = torch::randn(p.value().sizes()).slice(0, 0, 1);
+      t = torch::cat({t, extra}, 0);
+    }
+    dict.insert("module." + k, t);
+  }
+  dict.insert("module.droid_only.weight", torch::zeros({3}));
+  const std::string path = ::testing::TempDir() + "droid_state_dict_test.pth";
+  {
+    auto bytes = torch::pickle_save(c10::IValue(dict));
+    std::ofstream(path, std::ios::binary).write(bytes.data(), bytes.size());
+  }
+  D3FlowNet model;
+  auto report = LoadDroidStateDict(model, path);
+  auto params = model->named_parameters();
+  for (const auto& kv : expect) EXPECT_TRUE(params[kv.first].equal(kv.second)) << kv.first;
+  EXPECT_EQ(report.loaded.size(), expect.size());
+  ASSERT_EQ(report.unused.size(), 1u);
+  EXPECT_EQ(report.unused[0], "module.droid_only.weight");
+  for (const auto& name : report.not_in_file) {
+    EXPECT_TRUE(name.rfind("update.dyn_", 0) == 0 || name.rfind("update.mask.", 0) == 0) << name;
+  }
+  EXPECT_EQ(report.not_in_file.size(), 12u);  // 3 new modules x 2 convs x (weight, bias)
+  EXPECT_EQ(params["update.dyn_encoder.2.weight"].abs().sum().item<double>(), 0.0);  // starts as DROID
+  std::remove(path.c_str());
+}
+
+}  // namespace
+}  // namespace net
+}  // namespace d3flow
