@@ -4,6 +4,7 @@
 #include <unistd.h>
 #include <zlib.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cerrno>
 #include <cstdio>
@@ -59,8 +60,9 @@ struct ShardWriter::Impl {
   std::vector<std::unique_ptr<Seq>> seqs;
   bool committed = false, aborted = false;
 
-  void WriteChunk(hid_t dset, int frame, int ndims, const void* data, size_t bytes, const std::string& what) {
-    const auto z = Deflate(data, bytes, level, temp);
+  void WriteChunk(hid_t dset, int frame, int ndims, const void* data, size_t bytes, const std::string& what,
+                  int lvl = -1) {
+    const auto z = Deflate(data, bytes, lvl < 0 ? level : lvl, temp);
     std::lock_guard<std::mutex> lock(h5::Mutex());
     hsize_t off[4] = {hsize_t(frame), 0, 0, 0};
     (void)ndims;
@@ -150,13 +152,15 @@ int ShardWriter::BeginSequence(const ShardSequenceMeta& m) {
   h5::WriteAttr(s->prior, "convention", std::string("1 = static background, 0 = foreground / potentially dynamic"));
   if (m.gt_poses || m.gt_depth || m.gt_flow || m.gt_dynamic_mask || m.gt_object_mask) {
     s->gt = h5::Id(H5Gcreate2(s->group, "gt", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT));
-    if (m.gt_depth) s->depth = h5::CreateDataset(s->gt, "depth", H5T_IEEE_F32LE, {N, H, W}, {1, H, W}, impl_->level, f);
+    // Float ground truth compresses poorly and is read only by evaluation: cheapest deflate level.
+    const int flevel = std::min(impl_->level, 1);
+    if (m.gt_depth) s->depth = h5::CreateDataset(s->gt, "depth", H5T_IEEE_F32LE, {N, H, W}, {1, H, W}, flevel, f);
     if (m.gt_dynamic_mask)
       s->dyn = h5::CreateDataset(s->gt, "dynamic_mask", H5T_STD_U8LE, {N, H, W}, {1, H, W}, impl_->level, f);
     if (m.gt_object_mask)
       s->obj = h5::CreateDataset(s->gt, "object_mask", H5T_STD_U8LE, {N, H, W}, {1, H, W}, impl_->level, f);
     if (m.gt_flow && N > 1)
-      s->flow = h5::CreateDataset(s->gt, "flow", H5T_IEEE_F32LE, {N - 1, H, W, 2}, {1, H, W, 2}, impl_->level, f);
+      s->flow = h5::CreateDataset(s->gt, "flow", H5T_IEEE_F32LE, {N - 1, H, W, 2}, {1, H, W, 2}, flevel, f);
   }
   impl_->names[m.name] = int(impl_->seqs.size());
   impl_->seqs.push_back(std::move(s));
@@ -192,7 +196,8 @@ void ShardWriter::WriteFrame(int seq, int frame, const ImageU8& left, const Imag
   impl_->WriteChunk(s->prior, frame, 3, prior.data.data(), prior.size(), "prior_mask");
   if (m.gt_depth && gt.depth) {
     check(gt.depth->width, gt.depth->height, gt.depth->channels, W, H, 1, "gt depth");
-    impl_->WriteChunk(s->depth, frame, 3, gt.depth->data.data(), gt.depth->size() * 4, "gt/depth");
+    impl_->WriteChunk(s->depth, frame, 3, gt.depth->data.data(), gt.depth->size() * 4, "gt/depth",
+                       std::min(impl_->level, 1));
   }
   if (m.gt_dynamic_mask && gt.dynamic_mask) {
     check(gt.dynamic_mask->width, gt.dynamic_mask->height, gt.dynamic_mask->channels, W, H, 1, "gt dynamic mask");
@@ -204,7 +209,8 @@ void ShardWriter::WriteFrame(int seq, int frame, const ImageU8& left, const Imag
   }
   if (s->flow.valid() && gt.flow && frame < m.num_frames - 1) {
     check(gt.flow->width, gt.flow->height, gt.flow->channels, W, H, 2, "gt flow");
-    impl_->WriteChunk(s->flow, frame, 4, gt.flow->data.data(), gt.flow->size() * 4, "gt/flow");
+    impl_->WriteChunk(s->flow, frame, 4, gt.flow->data.data(), gt.flow->size() * 4, "gt/flow",
+                       std::min(impl_->level, 1));
   }
   std::lock_guard<std::mutex> lock(h5::Mutex());
   s->written[size_t(frame)] = 1;
