@@ -1,0 +1,157 @@
+// SlamJobRunner: JobSpec -> eval::SlamRunOptions -> eval::RunSequence -> JobOutcome.
+#include "server/slam_job_runner.h"
+
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+#include <sys/stat.h>
+
+#include "common/error.h"
+#include "evaluator/ply.h"
+#include "evaluator/slam_runner.h"
+
+namespace d3flow {
+namespace server {
+namespace {
+
+bool ParseBool(const std::string& key, const std::string& v) {
+  if (v == "1" || v == "true") return true;
+  if (v == "0" || v == "false") return false;
+  throw InvalidArgument(key + " = " + v + ": expected 0 | 1");
+}
+
+int64_t ParseInt(const std::string& key, const std::string& v) {
+  try {
+    size_t used = 0;
+    const long long x = std::stoll(v, &used);
+    if (used == v.size()) return int64_t(x);
+  } catch (const std::exception&) {
+  }
+  throw InvalidArgument(key + " = " + v + ": expected an integer");
+}
+
+}  // namespace
+
+SlamJobRunner::SlamJobRunner(const std::map<std::string, std::string>& settings) : settings_(settings) {
+  for (const auto& kv : settings) {
+    if (kv.first == "weights")
+      weights_ = kv.second;
+    else if (kv.first == "droid_weights")
+      droid_weights_ = ParseBool("serve setting droid_weights", kv.second);
+    else if (kv.first == "device")
+      device_ = kv.second;
+    else if (kv.first == "preset")
+      preset_ = kv.second;
+    else if (kv.first == "oracle")
+      oracle_ = ParseBool("serve setting oracle", kv.second);
+    else
+      throw InvalidArgument("serve setting '" + kv.first + "': unknown (weights | droid_weights | device | preset | oracle)");
+  }
+  if (!preset_.empty()) slam::ParsePreset(preset_);  // InvalidArgument listing the presets
+}
+
+std::string SlamJobRunner::Name() const {
+  return oracle_ ? "d3flow-slam (oracle correspondences)"
+                 : "d3flow-slam (" + (weights_.empty() ? std::string("runner default weights") : weights_) + ")";
+}
+
+bool SlamJobRunner::Ready(std::string* why) const {
+  struct stat st;
+  if (!weights_.empty() && ::stat(weights_.c_str(), &st) != 0) {
+    *why = "weights file " + weights_ + " not found";
+    return false;
+  }
+  return true;
+}
+
+JobOutcome SlamJobRunner::Run(const JobSpec& job, const ProgressFn& progress, const std::atomic<bool>& cancel) {
+  eval::SlamRunOptions o;
+  std::string preset = preset_;
+  for (const auto& kv : job.options) {
+    const std::string key = "options." + kv.first;
+    if (kv.first == "preset")
+      preset = kv.second;
+    else if (kv.first == "stride")
+      o.stride = ParseInt(key, kv.second);
+    else if (kv.first == "max_frames")
+      o.max_frames = ParseInt(key, kv.second);
+    else if (kv.first == "height")
+      o.height = ParseInt(key, kv.second);
+    else if (kv.first == "width")
+      o.width = ParseInt(key, kv.second);
+    else
+      throw InvalidArgument(key + ": unknown option (preset | stride | max_frames | height | width)");
+  }
+  if (!preset.empty()) slam::ApplyPreset(slam::ParsePreset(preset), &o.slam);
+  o.slam.mode = job.mode == SensorMode::kStereo ? slam::Mode::kStereo
+                                                : job.mode == SensorMode::kRgbd ? slam::Mode::kRgbd : slam::Mode::kMono;
+  o.slam.baseline = job.sequence.baseline;
+  o.slam.device = device_;
+  o.weights = weights_;
+  o.droid_weights = droid_weights_;
+  o.oracle = oracle_;
+  o.rpe_delta = job.eval.rpe.delta;
+  o.Validate();
+
+  const auto t0 = std::chrono::steady_clock::now();
+  auto on_progress = [&](const slam::SlamProgress& p) {
+    if (!progress) return;
+    JobProgress jp;
+    jp.frames_total = job.sequence.num_frames;
+    jp.frames_processed = p.stage == "track" ? int(p.done) : job.sequence.num_frames;
+    jp.keyframes = int(p.keyframes);
+    jp.stage = p.stage;
+    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    jp.fps = s > 0 ? jp.frames_processed / s : 0;
+    progress(jp);  // the SLAM runner reports no poses while tracking: WatchJob gets them with the result
+  };
+  eval::SequenceRun run;
+  try {
+    run = eval::RunSequence(job.sequence, o, on_progress, &cancel);
+  } catch (const slam::Cancelled&) {
+    throw JobCancelled();
+  }
+  JobOutcome out;
+  out.trajectory = run.estimate;
+  out.run_seconds = run.seconds;
+  // The runner's own evaluation (what `d3flow eval` prints) unless the header asked for other settings.
+  const eval::AlignmentMethod runner_alignment =
+      o.slam.mode == slam::Mode::kMono ? eval::AlignmentMethod::kSim3 : eval::AlignmentMethod::kSE3;
+  if (run.evaluated && job.eval.alignment == runner_alignment && job.eval.rpe.unit == eval::DeltaUnit::kFrames) {
+    out.evaluated = true;
+    out.report = run.report;
+  } else if (!run.ground_truth.empty() && run.estimate.size() >= 3) {
+    eval::TrajectoryEvalOptions e = job.eval;
+    e.association.method = eval::AssociationMethod::kEvo;
+    out.report = eval::EvaluateTrajectories(run.ground_truth, run.estimate, e);
+    out.evaluated = true;
+  }
+  // Point cloud through a private temp file (the PLY writer writes files).
+  char tmpl[] = "/tmp/d3flow_job_ply_XXXXXX";
+  const int fd = ::mkstemp(tmpl);
+  if (fd >= 0) {
+    ::close(fd);
+    try {
+      if (eval::WritePointCloudPly(tmpl, run.result) > 0) {
+        std::ifstream f(tmpl, std::ios::binary);
+        std::ostringstream s;
+        s << f.rdbuf();
+        out.point_cloud_ply = s.str();
+      }
+    } catch (const std::exception&) {
+      // A run without a map (too few keyframes) has no points; the trajectory is still the result.
+    }
+    std::remove(tmpl);
+  }
+  return out;
+}
+
+std::shared_ptr<JobRunner> MakeSlamJobRunner(const std::map<std::string, std::string>& settings, std::string*) {
+  return std::make_shared<SlamJobRunner>(settings);
+}
+
+}  // namespace server
+}  // namespace d3flow

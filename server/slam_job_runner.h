@@ -1,0 +1,34 @@
+// SlamJobRunner: the product JobRunner -- runs the SLAM runner of evaluator/slam_runner.h (eval::RunSequence, the
+// same call `d3flow eval` makes on a dataset) on an uploaded sequence and returns its trajectory, ATE/RPE and
+// point cloud.
+#pragma once
+
+#include <map>
+#include <string>
+
+#include "server/job_runner.h"
+
+namespace d3flow {
+namespace server {
+
+// Server-wide settings (`d3flow serve --weights/--device/--preset/--runner-option k=v`):
+//   weights (checkpoint path; "" = the SLAM runner's default, an untrained network), droid_weights (0|1),
+//   device (cpu | cuda | cuda:N), preset (demo | tum | euroc | tartanair | eth3d), oracle (0|1: ground-truth
+//   correspondences instead of the network -- for tests and upper bounds only, reported as such).
+// Job options (header.options): preset, stride, max_frames, height, width (working resolution).
+// Unknown keys -> InvalidArgument naming them.
+class SlamJobRunner : public JobRunner {
+ public:
+  explicit SlamJobRunner(const std::map<std::string, std::string>& settings);
+  std::string Name() const override;
+  bool Ready(std::string* why) const override;
+  JobOutcome Run(const JobSpec& job, const ProgressFn& progress, const std::atomic<bool>& cancel) override;
+
+ private:
+  std::map<std::string, std::string> settings_;
+  std::string weights_, device_ = "cpu", preset_;
+  bool droid_weights_ = false, oracle_ = false;
+};
+
+}  // namespace server
+}  // namespace d3flow

@@ -1,0 +1,37 @@
+// Service status codes (the gRPC codes the service uses) and the exception that carries one; gRPC-free so the
+// job manager and runners need not include grpc++. The gRPC layer maps them 1:1 (service.cc).
+#pragma once
+
+#include <stdexcept>
+#include <string>
+
+namespace d3flow {
+namespace server {
+
+enum class Code {
+  kOk,
+  kCancelled,
+  kInvalidArgument,
+  kDeadlineExceeded,
+  kNotFound,
+  kFailedPrecondition,
+  kOutOfRange,
+  kResourceExhausted,
+  kUnavailable,
+  kUnauthenticated,
+  kInternal,
+};
+// The gRPC name: "OK", "INVALID_ARGUMENT", ...
+const char* CodeName(Code code);
+
+class ServiceError : public std::runtime_error {
+ public:
+  ServiceError(Code code, const std::string& message) : std::runtime_error(message), code_(code) {}
+  Code code() const { return code_; }
+
+ private:
+  Code code_;
+};
+
+}  // namespace server
+}  // namespace d3flow
