@@ -1,0 +1,168 @@
+// Self-supervised losses of D3FlowSLAM: geometry/flow photometric, prior-mask and artificial-mask BCE.
+#include "core/losses/losses.h"
+
+#include <cmath>
+
+#include <torch/torch.h>
+
+#include "common/error.h"
+#include "core/geometry/projective.h"
+#include "core/losses/photometric.h"
+
+namespace d3flow {
+namespace losses {
+
+namespace F = torch::nn::functional;
+
+Variant ParseVariant(const std::string& s) {
+  if (s == "sf") return Variant::kStaticFlow;
+  if (s == "df") return Variant::kDualFlow;
+  if (s == "full" || s == "df+prior") return Variant::kDualFlowPrior;
+  throw InvalidArgument("loss variant '" + s + "': expected sf | df | full");
+}
+
+std::string VariantName(Variant v) {
+  switch (v) {
+    case Variant::kStaticFlow: return "sf";
+    case Variant::kDualFlow: return "df";
+    case Variant::kDualFlowPrior: return "full";
+  }
+  return "?";
+}
+
+void LossOptions::Validate() const {
+  const char* o = "LossOptions";
+  D3FLOW_CHECK_OPTION(w_geo >= 0, o, "w_geo", std::to_string(w_geo));
+  D3FLOW_CHECK_OPTION(w_flow >= 0, o, "w_flow", std::to_string(w_flow));
+  D3FLOW_CHECK_OPTION(w_prior >= 0, o, "w_prior", std::to_string(w_prior));
+  D3FLOW_CHECK_OPTION(w_art >= 0, o, "w_art", std::to_string(w_art));
+  D3FLOW_CHECK_OPTION(gamma > 0 && gamma <= 1, o, "gamma", std::to_string(gamma));
+  D3FLOW_CHECK_OPTION(ssim_alpha >= 0 && ssim_alpha <= 1, o, "ssim_alpha", std::to_string(ssim_alpha));
+  D3FLOW_CHECK_OPTION(art_threshold_px > 0, o, "art_threshold_px", std::to_string(art_threshold_px));
+}
+
+namespace {
+
+void CheckClip(const ClipInputs& c) {
+  TORCH_CHECK(c.images.dim() == 5 && c.images.size(2) == 3, "ClipInputs.images must be [B, N, 3, H, W], got ",
+              c.images.sizes());
+  TORCH_CHECK(c.prior_mask.dim() == 4 && c.prior_mask.size(0) == c.images.size(0) &&
+                  c.prior_mask.size(1) == c.images.size(1) && c.prior_mask.size(2) == c.images.size(3) &&
+                  c.prior_mask.size(3) == c.images.size(4),
+              "ClipInputs.prior_mask must be [B, N, H, W] matching images, got ", c.prior_mask.sizes());
+  TORCH_CHECK(c.ii.dim() == 1 && c.ii.sizes() == c.jj.sizes(), "ClipInputs.ii/jj must be [E]");
+}
+
+// Frames of edge sources (or targets) as [B*E, C, H, W].
+at::Tensor EdgeFrames(const at::Tensor& per_frame, const at::Tensor& idx) {
+  at::Tensor x = per_frame.index_select(1, idx.to(per_frame.device()));
+  auto s = x.sizes().vec();
+  std::vector<int64_t> out{s[0] * s[1]};
+  out.insert(out.end(), s.begin() + 2, s.end());
+  return x.reshape(out);
+}
+
+at::Tensor PerClipMean(const at::Tensor& value, const at::Tensor& mask, int64_t B) {
+  return (value * mask).reshape({B, -1}).sum(1) / mask.reshape({B, -1}).sum(1).clamp_min(1.0);
+}
+
+}  // namespace
+
+at::Tensor GeometricPhotometricLoss(const ClipInputs& clip, const at::Tensor& poses, const at::Tensor& disps,
+                                    double alpha, bool use_prior) {
+  CheckClip(clip);
+  const int64_t B = clip.images.size(0), H = clip.images.size(3), W = clip.images.size(4), E = clip.ii.numel();
+  TORCH_CHECK(disps.dim() == 4 && disps.size(2) == H && disps.size(3) == W,
+              "GeometricPhotometricLoss: disps must be [B, N, H, W] at the images' resolution, got ", disps.sizes());
+  geo::ProjectiveResult r = geo::ProjectiveTransform(poses, disps, clip.intrinsics, clip.ii, clip.jj);
+  const at::Tensor imgs = clip.images / 255.0;
+  const at::Tensor Ii = EdgeFrames(imgs, clip.ii), Ij = EdgeFrames(imgs, clip.jj);
+  at::Tensor inside;
+  const at::Tensor warped = SampleBilinear(Ij, r.coords.reshape({B * E, H, W, 2}), &inside);
+  const at::Tensor pe = PhotometricError(Ii, warped, alpha);  // [B*E, 1, H, W]
+  at::Tensor mask = inside * r.valid.reshape({B * E, 1, H, W}).detach();
+  if (use_prior) mask = mask * EdgeFrames(clip.prior_mask, clip.ii).unsqueeze(1);
+  return PerClipMean(pe, mask.detach(), B);
+}
+
+at::Tensor FlowPhotometricLoss(const ClipInputs& clip, const at::Tensor& flow) {
+  CheckClip(clip);
+  const int64_t B = clip.images.size(0), H = clip.images.size(3), W = clip.images.size(4), E = clip.ii.numel();
+  TORCH_CHECK(flow.dim() == 5 && flow.size(1) == E && flow.size(2) == H && flow.size(3) == W && flow.size(4) == 2,
+              "FlowPhotometricLoss: flow must be [B, E, H, W, 2] at the images' resolution, got ", flow.sizes());
+  const at::Tensor grid = geo::CoordsGrid(H, W, flow.options());
+  const at::Tensor imgs = clip.images / 255.0;
+  const at::Tensor Ii = EdgeFrames(imgs, clip.ii), Ij = EdgeFrames(imgs, clip.jj);
+  at::Tensor inside;
+  const at::Tensor warped = SampleBilinear(Ij, (grid + flow).reshape({B * E, H, W, 2}), &inside);
+  return PerClipMean(PhotometricError(Ii, warped, 0.0), inside.detach(), B);
+}
+
+at::Tensor MaskBce(const at::Tensor& mask_logits, const at::Tensor& target) {
+  TORCH_CHECK(mask_logits.dim() == target.dim() + 1 &&
+                  mask_logits.sizes().slice(0, target.dim()) == target.sizes(),
+              "MaskBce: mask_logits [..., C] must extend target [...], got ", mask_logits.sizes(), " and ",
+              target.sizes());
+  const at::Tensor t = target.detach().to(mask_logits.dtype()).unsqueeze(-1).expand_as(mask_logits);
+  const at::Tensor bce = F::binary_cross_entropy_with_logits(
+      mask_logits, t, F::BinaryCrossEntropyWithLogitsFuncOptions().reduction(torch::kNone));
+  return bce.reshape({mask_logits.size(0), -1}).mean(1);
+}
+
+at::Tensor ArtificialMask(const at::Tensor& p_cam, const at::Tensor& p_flow, double threshold_px) {
+  torch::NoGradGuard no_grad;
+  TORCH_CHECK(p_cam.sizes() == p_flow.sizes() && p_cam.size(-1) == 2,
+              "ArtificialMask: p_cam and p_flow must be [..., 2] of one shape");
+  return ((p_cam - p_flow).norm(2, -1) <= threshold_px).to(p_cam.dtype());
+}
+
+LossResult SelfSupervisedLoss(const ClipInputs& clip, const std::vector<Estimate>& estimates,
+                              const LossOptions& options) {
+  options.Validate();
+  if (estimates.empty()) throw InvalidArgument("SelfSupervisedLoss: no iterations (estimates is empty)");
+  CheckClip(clip);
+  const int64_t K = int64_t(estimates.size());
+  const int64_t H = clip.images.size(3), W = clip.images.size(4);
+  const bool dual = options.variant != Variant::kStaticFlow;
+  const bool prior = options.variant == Variant::kDualFlowPrior;
+  const at::Tensor grid = geo::CoordsGrid(H, W, clip.images.options());
+  const at::Tensor prior_ii = clip.prior_mask.index_select(1, clip.ii.to(clip.prior_mask.device()));  // [B,E,H,W]
+
+  at::Tensor geo_sum = torch::zeros({}, clip.images.options()), flow_sum = geo_sum.clone();
+  at::Tensor prior_sum = geo_sum.clone(), art_sum = geo_sum.clone();
+  for (int64_t k = 0; k < K; ++k) {
+    const Estimate& e = estimates[size_t(k)];
+    const double w = std::pow(options.gamma, double(K - 1 - k));
+    geo_sum = geo_sum + w * GeometricPhotometricLoss(clip, e.poses, e.disps, options.ssim_alpha, prior).mean();
+    if (!dual) {
+      // SF: the only flow is the static flow induced by (poses, disps).
+      at::Tensor fs = std::get<0>(geo::InducedFlow(e.poses, e.disps, clip.intrinsics, clip.ii, clip.jj));
+      flow_sum = flow_sum + w * FlowPhotometricLoss(clip, fs).mean();
+      continue;
+    }
+    TORCH_CHECK(e.optical_flow.defined() && e.mask_logits.defined(),
+                "SelfSupervisedLoss: dual-flow variants need optical_flow and mask_logits at iteration ", k);
+    flow_sum = flow_sum + w * FlowPhotometricLoss(clip, e.optical_flow).mean();
+    if (prior) prior_sum = prior_sum + w * MaskBce(e.mask_logits, prior_ii).mean();
+    at::Tensor m_art;
+    {
+      torch::NoGradGuard no_grad;
+      at::Tensor fs = std::get<0>(geo::InducedFlow(e.poses.detach(), e.disps.detach(), clip.intrinsics, clip.ii,
+                                                   clip.jj));
+      m_art = ArtificialMask(grid + fs, grid + e.optical_flow.detach(), options.art_threshold_px);
+    }
+    art_sum = art_sum + w * MaskBce(e.mask_logits, m_art).mean();
+  }
+  LossResult r;
+  r.terms["geo"] = geo_sum;
+  r.terms["flow"] = flow_sum;
+  r.terms["prior_mask"] = prior_sum;
+  r.terms["art_mask"] = art_sum;
+  r.total = options.w_geo * geo_sum + options.w_flow * flow_sum;
+  if (prior) r.total = r.total + options.w_prior * prior_sum;
+  if (dual) r.total = r.total + options.w_art * art_sum;
+  return r;
+}
+
+}  // namespace losses
+}  // namespace d3flow

@@ -1,0 +1,88 @@
+// Self-supervised losses of D3FlowSLAM (paper §3.4; ARCHITECTURE §5): geometry photometric, flow photometric,
+// prior-mask BCE and artificial-mask BCE, summed over update iterations with weights gamma^(K-1-k).
+// Nothing here reads ground truth: the inputs are images, prior masks, intrinsics, the frame graph and the
+// network's estimates. (DROID's supervised losses live in core/losses/supervised.h, a baseline only.)
+//
+//   L = w_geo L_geo_ph + w_flow L_flow_ph + w_prior L_dino_mask + w_art L_art_mask        (100, 5, 0.05, 0.05)
+//   L_geo_ph   = sum_p pe(I_i, I_j<Pi(G_ij Pi^-1(p, d_i))>) M_i / sum_p M_i,   pe = a/2 (1-SSIM) + (1-a) L1
+//   L_flow_ph  = mean_p |I_i - I_j<p + F_o>|_1
+//   L_dino     = BCE(M_d, M_prior_i),   L_art = BCE(M_d, M_art),   M_art = [|p_cam - p_flow|_2 <= mu]
+// Every mean is taken per clip and then averaged over the batch, so the gradient of a batch of B clips is the
+// mean of the per-clip gradients -- what the data-parallel trainer's averaged all-reduce needs to match one
+// process with the combined batch. M_i (prior 1 = static background) is multiplied by the validity of the
+// projection (both depths > kMinDepth) and by "lands inside I_j"; the flow loss counts in-bounds pixels only.
+#pragma once
+
+#include <map>
+#include <string>
+#include <vector>
+
+#include <ATen/core/Tensor.h>
+
+namespace d3flow {
+namespace losses {
+
+// The paper's ablation (Tab. "vkitti ablation"):
+//   kStaticFlow     SF: static flow only. F_o := F_s (the model's dynamic branch is off), no mask losses, geo loss
+//                   over every pixel.
+//   kDualFlow       DF: dual flow F_o = F_s + F_d, artificial-mask loss, no prior (geo loss over every pixel, no
+//                   prior-mask BCE).
+//   kDualFlowPrior  DF + prior (the full method): all four terms, geo loss weighted by the prior mask.
+enum class Variant { kStaticFlow, kDualFlow, kDualFlowPrior };
+Variant ParseVariant(const std::string& s);  // "sf" | "df" | "full"; InvalidArgument otherwise
+std::string VariantName(Variant v);
+
+struct LossOptions {
+  Variant variant = Variant::kDualFlowPrior;
+  double w_geo = 100.0;          // lambda_1, >= 0
+  double w_flow = 5.0;           // lambda_2, >= 0
+  double w_prior = 0.05;         // lambda_3, >= 0
+  double w_art = 0.05;           // lambda_4, >= 0
+  double gamma = 0.9;            // iteration weight gamma^(K-1-k), in (0, 1]
+  double ssim_alpha = 0.85;      // alpha of pe(), in [0, 1]
+  double art_threshold_px = 0.5; // mu of M_art, pixels at the estimates' resolution, > 0
+  // Throws d3flow::InvalidArgument naming the field and the violated constraint.
+  void Validate() const;
+};
+
+// What the losses see of one batch of clips. All float tensors share dtype and device.
+struct ClipInputs {
+  at::Tensor images;      // [B, N, 3, H, W] RGB in [0, 255]
+  at::Tensor prior_mask;  // [B, N, H, W] 1 = static background (prior), 0 = foreground / potentially dynamic
+  at::Tensor intrinsics;  // [B, N, 4] fx fy cx cy in pixels of H x W
+  at::Tensor ii, jj;      // [E] int64 edges (source i, target j)
+};
+
+// One update iteration's estimates at the images' resolution H x W.
+struct Estimate {
+  at::Tensor poses;         // [B, N, 7] SE3 T_cw
+  at::Tensor disps;         // [B, N, H, W] inverse depth
+  at::Tensor optical_flow;  // [B, E, H, W, 2] F_o in pixels (ignored / may be undefined for kStaticFlow)
+  at::Tensor mask_logits;   // [B, E, H, W, C] (C = 1 or 2), M_d = sigmoid (ignored / may be undefined for SF)
+};
+
+struct LossResult {
+  at::Tensor total;                           // scalar: weighted sum of the terms
+  std::map<std::string, at::Tensor> terms;    // "geo", "flow", "prior_mask", "art_mask": gamma-weighted sums of
+                                              // the unweighted terms (scalars, attached to the graph)
+};
+
+// ---- individual terms (each returns [B], the per-clip mean) ----
+
+// L_geo_ph. poses [B,N,7], disps [B,N,H,W]; prior weighting when use_prior.
+at::Tensor GeometricPhotometricLoss(const ClipInputs& clip, const at::Tensor& poses, const at::Tensor& disps,
+                                    double alpha, bool use_prior);
+// L_flow_ph with L1 (alpha = 0) of I_i vs I_j warped by the flow [B, E, H, W, 2].
+at::Tensor FlowPhotometricLoss(const ClipInputs& clip, const at::Tensor& flow);
+// Mean binary cross-entropy of sigmoid(mask_logits) [B,E,H,W,C] against a target [B,E,H,W] in {0,1}.
+at::Tensor MaskBce(const at::Tensor& mask_logits, const at::Tensor& target);
+// M_art = [|p_cam - p_flow|_2 <= threshold]: p_cam, p_flow [..., 2] -> [...] float (no gradient).
+at::Tensor ArtificialMask(const at::Tensor& p_cam, const at::Tensor& p_flow, double threshold_px);
+
+// The full loss over K = estimates.size() iterations. Throws InvalidArgument for an empty list or bad options,
+// c10::Error for mismatched shapes.
+LossResult SelfSupervisedLoss(const ClipInputs& clip, const std::vector<Estimate>& estimates,
+                              const LossOptions& options);
+
+}  // namespace losses
+}  // namespace d3flow
