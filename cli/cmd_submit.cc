@@ -100,7 +100,7 @@ int RunSubmit(SubmitArgs a) {
     const server::ClientMetric* ape = r.Find("ape_trans");
     if (ape) std::printf("ATE (RMSE) = %.6f m\n", ape->rmse);
   } else {
-    std::printf("no ground truth submitted: trajectory only\n");
+    std::printf("trajectory only: %s\n", r.evaluation_note.c_str());
   }
   std::printf("trajectory (TUM, camera->world): %s\n", a.out.c_str());
   if (!a.plot.empty()) {

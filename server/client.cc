@@ -266,6 +266,7 @@ ClientResult EvaluationClient::Result(const std::string& id) {
   out.report_markdown = r.report_markdown();
   out.run_seconds = r.run_seconds();
   out.point_cloud_ply = r.point_cloud_ply();
+  out.evaluation_note = r.evaluation_note();
   return out;
 }
 

@@ -55,6 +55,7 @@ struct ClientResult {
   std::string report_markdown;
   double run_seconds = 0;
   std::string point_cloud_ply;  // PLY bytes, empty when the runner made none
+  std::string evaluation_note;  // why !evaluated
   const ClientMetric* Find(const std::string& name) const;  // null when absent
 };
 

@@ -117,6 +117,7 @@ void ToProto(const JobOutcome& o, v1::Result* out) {
   out->set_evaluated(o.evaluated);
   out->set_run_seconds(o.run_seconds);
   out->set_point_cloud_ply(o.point_cloud_ply);
+  out->set_evaluation_note(o.evaluation_note);
   if (!o.evaluated) return;
   const eval::EvalReport& r = o.report;
   for (const eval::MetricResult& m : r.metrics) {

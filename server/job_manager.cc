@@ -73,6 +73,20 @@ eval::EvalReport EvaluateAgainstGroundTruth(const JobSpec& job, const eval::Traj
   return eval::EvaluateTrajectories(gt, trajectory, job.eval);
 }
 
+void EvaluateOutcome(const JobSpec& job, JobOutcome* out) {
+  out->evaluated = false;
+  if (!job.sequence.has_gt_poses()) {
+    out->evaluation_note = "no ground truth submitted";
+    return;
+  }
+  try {
+    out->report = EvaluateAgainstGroundTruth(job, out->trajectory);
+    out->evaluated = true;
+  } catch (const InvalidArgument& e) {
+    out->evaluation_note = std::string("not evaluated: ") + e.what();
+  }
+}
+
 JobManager::JobManager(const ServerOptions& options, std::shared_ptr<JobRunner> runner,
                        metrics::Registry* registry)
     : options_(options), runner_(std::move(runner)) {

@@ -49,6 +49,7 @@ struct JobOutcome {
   eval::EvalReport report;      // valid when evaluated
   double run_seconds = 0;
   std::string point_cloud_ply;  // optional: a PLY file's bytes (keyframe points), returned by GetResult
+  std::string evaluation_note;  // why !evaluated (e.g. a degenerate trajectory cannot be aligned)
 };
 
 // Thrown by a runner that stopped because `cancel` was set.
@@ -73,8 +74,11 @@ class JobRunner {
 };
 
 // Evaluates `trajectory` against the sequence's ground truth with job.eval (the same call `d3flow eval` makes).
-// Runners use it so every runner reports the same metrics.
+// Runners use it so every runner reports the same metrics. Throws InvalidArgument for a degenerate trajectory.
 eval::EvalReport EvaluateAgainstGroundTruth(const JobSpec& job, const eval::Trajectory& trajectory);
+// Sets out->report / evaluated, or evaluation_note when there is no GT or the evaluation fails (the job still
+// succeeds: the trajectory is the result).
+void EvaluateOutcome(const JobSpec& job, JobOutcome* out);
 
 // The product runner (server/slam_job_runner.h) built from `d3flow serve` settings (e.g. "weights", "device").
 // Returns null with *why set when this build has no SLAM runner (the server then answers UNAVAILABLE).

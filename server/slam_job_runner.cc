@@ -126,8 +126,14 @@ JobOutcome SlamJobRunner::Run(const JobSpec& job, const ProgressFn& progress, co
   } else if (!run.ground_truth.empty() && run.estimate.size() >= 3) {
     eval::TrajectoryEvalOptions e = job.eval;
     e.association.method = eval::AssociationMethod::kEvo;
-    out.report = eval::EvaluateTrajectories(run.ground_truth, run.estimate, e);
-    out.evaluated = true;
+    try {
+      out.report = eval::EvaluateTrajectories(run.ground_truth, run.estimate, e);
+      out.evaluated = true;
+    } catch (const InvalidArgument& ex) {
+      out.evaluation_note = std::string("not evaluated: ") + ex.what();
+    }
+  } else {
+    out.evaluation_note = run.note.empty() ? "not evaluated" : run.note;
   }
   // Point cloud through a private temp file (the PLY writer writes files).
   char tmpl[] = "/tmp/d3flow_job_ply_XXXXXX";

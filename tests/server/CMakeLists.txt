@@ -20,6 +20,12 @@ if(TARGET d3flow_server)
                   DEFINES D3FLOW_TEST_SERVE_BIN="$<TARGET_FILE:server_test_serve>")
   add_dependencies(server_drain_test server_test_serve)
 
+  # Once the SLAM adapter is in d3flow_server (target d3flow_evaluator_slam exists): service == direct run.
+  if(TARGET d3flow_evaluator_slam)
+    d3flow_add_test(NAME server/slam_equivalence_test TORCH SOURCES slam_equivalence_test.cc
+                    DEPS d3flow_test_vo_runner d3flow_proto d3flow_evaluator_slam TIMEOUT 120)
+  endif()
+
   if(TARGET d3flow)
     d3flow_add_test(NAME server/submit_cli_test SOURCES submit_cli_test.cc DEPS d3flow_test_vo_runner d3flow_proto
                     TIMEOUT 120 DEFINES D3FLOW_BIN="$<TARGET_FILE:d3flow>")

@@ -63,12 +63,20 @@ TEST(DrainTest, RunningJobFinishesNewJobsUnavailable) {
   EvaluationClient client(Options(c.target));
   SubmitSpec slow;
   slow.options["throttle_ms"] = "100";
-  const data::Sequence seq = SynthSequence(15, 64, 48);
+  const data::Sequence seq = SynthSequence(30, 64, 48);
   const JobSnapshot job = client.Submit(seq, slow);
   ASSERT_TRUE(WaitFor([&] { return client.Get(job.id).state == JobState::kRunning; }, 20));
+  JobSnapshot final_job;
+  std::thread watcher([&] {
+    try {
+      final_job = client.Watch(job.id, false);
+    } catch (const std::exception& e) {
+      ADD_FAILURE() << e.what();
+    }
+  });
   ASSERT_EQ(::kill(c.pid, SIGTERM), 0);
-  // While the job drains: new uploads are refused, health says NOT_SERVING.
-  bool refused = WaitFor([&] {
+  // While the job drains (~3 s left): new uploads are refused, health says NOT_SERVING.
+  const bool refused = WaitFor([&] {
     try {
       client.Submit(seq, slow);
       return false;
@@ -77,9 +85,14 @@ TEST(DrainTest, RunningJobFinishesNewJobsUnavailable) {
     }
   }, 10);
   EXPECT_TRUE(refused);
-  EXPECT_EQ(client.Health(), "NOT_SERVING");
-  const JobSnapshot final_job = client.Watch(job.id, false);
+  try {
+    EXPECT_EQ(client.Health(), "NOT_SERVING");
+  } catch (const ServiceError& e) {
+    ADD_FAILURE() << "health during drain: " << e.what();
+  }
+  watcher.join();
   EXPECT_EQ(final_job.state, JobState::kSucceeded) << final_job.error_message;
+  EXPECT_EQ(final_job.frames_processed, 30);
   EXPECT_EQ(WaitExit(c.pid, 60), 0);
 }
 

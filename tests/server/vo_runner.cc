@@ -27,7 +27,8 @@ cv::Mat Gray(const data::ImageU8& rgb) {
 // Relative motion T_cur_prev (previous camera -> current camera); false when it cannot be estimated.
 bool EstimateMotion(const cv::Mat& g0, const cv::Mat& g1, const data::Intrinsics& K, const data::ImageF32* depth0,
                     Eigen::Matrix4d* T_10) {
-  auto orb = cv::ORB::create(800);
+  // Small pyramid and borders so that test-sized images (>= 64 px) still give features.
+  auto orb = cv::ORB::create(800, 1.2f, 3, 15, 0, 2, cv::ORB::HARRIS_SCORE, 15, 10);
   std::vector<cv::KeyPoint> k0, k1;
   cv::Mat d0, d1;
   orb->detectAndCompute(g0, cv::noArray(), k0, d0);
@@ -125,10 +126,7 @@ JobOutcome VoJobRunner::Run(const JobSpec& job, const ProgressFn& progress, cons
   }
   JobOutcome out;
   out.trajectory = p.poses;
-  if (seq.has_gt_poses()) {
-    out.report = EvaluateAgainstGroundTruth(job, out.trajectory);
-    out.evaluated = true;
-  }
+  EvaluateOutcome(job, &out);
   out.run_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return out;
 }
