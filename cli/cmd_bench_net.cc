@@ -63,11 +63,11 @@ void Sync(const torch::Device& dev) {
 struct Graph {
   torch::Tensor ii, jj;
 };
-// Edges with 1 <= |i - j| <= radius, then |i - j| = radius + 1 pairs until max_edges.
-Graph MakeGraph(int64_t n, int64_t radius, int64_t max_edges) {
+// Edges (both directions) with 1 <= |i - j| <= max_dist, nearest first, at most max_edges.
+Graph MakeGraph(int64_t n, int64_t max_dist, int64_t max_edges) {
   std::vector<int64_t> ii, jj;
   for (int64_t d = 1; d < n && static_cast<int64_t>(ii.size()) < max_edges; ++d) {
-    if (d > radius + 1) break;
+    if (d > max_dist) break;
     for (int64_t i = 0; i + d < n && static_cast<int64_t>(ii.size()) < max_edges; ++i) {
       ii.push_back(i), jj.push_back(i + d);
       if (static_cast<int64_t>(ii.size()) < max_edges) ii.push_back(i + d), jj.push_back(i);
@@ -142,7 +142,7 @@ int RunBenchNet(const BenchNetArgs& a) {
     if (std::sscanf(a.graph_size.c_str(), "%dx%d", &ght, &gwd) != 2 || ght % 8 || gwd % 8 || ght <= 0 || gwd <= 0)
       throw InvalidArgument(OptionError("bench-net", "--graph-size", a.graph_size, "HxW, positive multiples of 8"));
     auto in = MakeInputs(12, ght, gwd, dev);
-    auto g = MakeGraph(12, 2, 48);  // 42 edges with |i - j| <= 2, 6 with |i - j| = 3
+    auto g = MakeGraph(12, 3, 48);  // 42 edges with |i - j| <= 2, 6 with |i - j| = 3
     auto feats = model->ExtractFeatures(in.images);
     auto r = Time(dev, a.repeats, [&] { model->Update(feats, in.poses, in.disps, in.intrinsics, g.ii, g.jj, 1); });
     std::printf("  12 frames %dx%d, %lld edges, 1 update iteration (corr + GRU + 2 DBA steps, no grad): %9.1f ms, "
