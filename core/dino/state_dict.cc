@@ -5,8 +5,10 @@
 
 #include <array>
 #include <cstdint>
+#include <cstdio>
 #include <cstring>
 #include <fstream>
+#include <functional>
 #include <map>
 #include <memory>
 
@@ -119,8 +121,10 @@ class ZipReader {
 
 class ZipWriter {
  public:
-  void Add(const std::string& name, const std::vector<uint8_t>& data) {
-    Member m{name, uint64_t(out_.size()), Crc32(data.data(), data.size()), uint32_t(data.size())};
+  void Add(const std::string& name, const uint8_t* data, size_t size) {
+    if (size >= 0xFFFFFFFFu || out_.size() + size >= 0xFFFFFFFFu)
+      throw InvalidArgument("WriteTorchStateDict: more than 4 GiB (zip64 writing not supported)");
+    Member m{name, uint64_t(out_.size()), Crc32(data, size), uint32_t(size)};
     Put(0x04034b50u, 4), Put(20, 2), Put(0, 2), Put(0, 2), Put(0, 2), Put(0, 2);  // sig, version, flags, method, time, date
     Put(m.crc, 4), Put(m.size, 4), Put(m.size, 4), Put(name.size(), 2);
     // Pad the data start to 64 bytes through the extra field, as torch.save does (lets readers mmap tensors).
@@ -130,7 +134,7 @@ class ZipWriter {
     out_.insert(out_.end(), name.begin(), name.end());
     Put(0x4246, 2), Put(pad, 2);  // "FB" padding record
     out_.insert(out_.end(), pad, 'Z');
-    out_.insert(out_.end(), data.begin(), data.end());
+    out_.insert(out_.end(), data, data + size);
     members_.push_back(m);
   }
   std::vector<uint8_t> Finish() {
@@ -386,6 +390,13 @@ class Unpickler {
       v->tensor = st.as_strided(size, stride, offset).contiguous();
       return v;
     }
+    // LibTorch's own pickler (torch::pickle_save) wraps typed containers: the first argument is the value.
+    if (g == "torch.jit._pickle.restore_type_tag" || g == "torch.jit._pickle.build_intlist" ||
+        g == "torch.jit._pickle.build_doublelist" || g == "torch.jit._pickle.build_boollist" ||
+        g == "torch.jit._pickle.build_tensorlist") {
+      if (args->items.empty()) Fail(g + ": no arguments");
+      return args->items[0];
+    }
     if (g == "torch._utils._rebuild_parameter" || g == "torch._utils._rebuild_parameter_with_state") {
       if (args->items.empty() || args->items[0]->kind != Value::kTensor) Fail(g + ": unexpected arguments");
       return args->items[0];
@@ -407,7 +418,12 @@ class Unpickler {
 std::vector<uint8_t> ReadAll(const std::string& path) {
   std::ifstream f(path, std::ios::binary);
   if (!f) throw IoError(path, "cannot open checkpoint (missing or unreadable)");
-  std::vector<uint8_t> b((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  f.seekg(0, std::ios::end);
+  const std::streamoff n = f.tellg();
+  if (n < 0) throw IoError(path, "cannot determine the file size");
+  f.seekg(0, std::ios::beg);
+  std::vector<uint8_t> b(static_cast<size_t>(n));
+  if (n > 0 && !f.read(reinterpret_cast<char*>(b.data()), n)) throw IoError(path, "read failed");
   return b;
 }
 
@@ -555,8 +571,7 @@ void WriteTorchStateDict(const std::string& path, const StateDict& entries, bool
     w.Op('}');
   }
   w.Put();
-  ZipWriter zip;
-  std::vector<std::pair<std::string, std::vector<uint8_t>>> blobs;
+  std::vector<at::Tensor> blobs;
   w.Op('(');
   for (size_t k = 0; k < entries.size(); ++k) {
     const at::Tensor t = entries[k].second.detach().to(torch::kCPU).contiguous();
@@ -594,8 +609,7 @@ void WriteTorchStateDict(const std::string& path, const StateDict& entries, bool
     w.Put();
     w.Op('R');
     w.Put();
-    const auto* p = static_cast<const uint8_t*>(t.data_ptr());
-    blobs.emplace_back("archive/data/" + key, std::vector<uint8_t>(p, p + t.numel() * int64_t(t.element_size())));
+    blobs.push_back(t);
   }
   w.Op('u');
   if (ordered_dict) {  // model.state_dict() carries _metadata as instance state (BUILD)
@@ -612,10 +626,14 @@ void WriteTorchStateDict(const std::string& path, const StateDict& entries, bool
     w.Op('b');
   }
   w.Op('.');
-  zip.Add("archive/data.pkl", w.bytes());
-  zip.Add("archive/byteorder", {'l', 'i', 't', 't', 'l', 'e'});
-  for (const auto& b : blobs) zip.Add(b.first, b.second);
-  zip.Add("archive/version", {'3', '\n'});
+  ZipWriter zip;
+  zip.Add("archive/data.pkl", w.bytes().data(), w.bytes().size());
+  const std::string order = "little";
+  zip.Add("archive/byteorder", reinterpret_cast<const uint8_t*>(order.data()), order.size());
+  for (size_t k = 0; k < blobs.size(); ++k)
+    zip.Add("archive/data/" + std::to_string(k), static_cast<const uint8_t*>(blobs[k].data_ptr()),
+            size_t(blobs[k].numel()) * blobs[k].element_size());
+  zip.Add("archive/version", reinterpret_cast<const uint8_t*>("3\n"), 2);
   const std::vector<uint8_t> out = zip.Finish();
   const std::string tmp = path + ".tmp";
   {
