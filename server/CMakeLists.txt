@@ -8,22 +8,17 @@ add_subdirectory(${PROJECT_SOURCE_DIR}/proto ${CMAKE_BINARY_DIR}/proto)
 find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
 
 set(_srv_sources options.cc image_codec.cc job_manager.cc service.cc server.cc serve.cc client.cc convert.cc trajectory_plot.cc)
-set(_srv_deps d3flow_proto d3flow_evaluator d3flow_dataloader d3flow_common)
-# The real SLAM runner, once evaluator/slam_runner.h builds (helper "slam").
+# d3flow_proto (and with it gRPC's -pthread) stays PRIVATE: no public server header includes gRPC, and the CLI,
+# which reuses the torch PCH, must not inherit _REENTRANT (the PCH would be rejected).
+set(_srv_deps d3flow_evaluator d3flow_dataloader d3flow_common)
+# The real SLAM runner, once evaluator/slam_runner.h builds (helper "slam"): its adapter is the only torch user, so
+# it is a library of its own (reusing the torch PCH) and d3flow_server stays torch-free.
 if(TARGET d3flow_evaluator_slam)
-  list(APPEND _srv_sources slam_job_runner.cc)
-  list(APPEND _srv_deps d3flow_evaluator_slam)
-  set(_srv_has_slam ON)
+  d3flow_add_library(NAME d3flow_server_slam TORCH SOURCES slam_job_runner.cc DEPS d3flow_evaluator_slam)
+  list(APPEND _srv_deps d3flow_server_slam)
 else()
   list(APPEND _srv_sources no_slam_runner.cc)
-  set(_srv_has_slam OFF)
 endif()
-if(_srv_has_slam)
-  d3flow_add_library(NAME d3flow_server TORCH SOURCES ${_srv_sources} DEPS ${_srv_deps}
-                     PRIVATE_DEPS gRPC::grpc++_reflection ${OpenCV_LIBS})
-  target_compile_definitions(d3flow_server PUBLIC D3FLOW_SERVER_HAS_SLAM=1)
-else()
-  d3flow_add_library(NAME d3flow_server SOURCES ${_srv_sources} DEPS ${_srv_deps}
-                     PRIVATE_DEPS gRPC::grpc++_reflection ${OpenCV_LIBS})
-endif()
+d3flow_add_library(NAME d3flow_server SOURCES ${_srv_sources} DEPS ${_srv_deps}
+                   PRIVATE_DEPS d3flow_proto gRPC::grpc++_reflection ${OpenCV_LIBS})
 target_include_directories(d3flow_server PRIVATE ${OpenCV_INCLUDE_DIRS})

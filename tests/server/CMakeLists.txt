@@ -22,7 +22,8 @@ if(TARGET d3flow_server)
 
   # Once the SLAM adapter is in d3flow_server (target d3flow_evaluator_slam exists): service == direct run.
   if(TARGET d3flow_evaluator_slam)
-    d3flow_add_test(NAME server/slam_equivalence_test TORCH SOURCES slam_equivalence_test.cc
+    # Not TORCH (PCH): gRPC's -pthread would make the torch PCH invalid; torch comes through d3flow_evaluator_slam.
+    d3flow_add_test(NAME server/slam_equivalence_test SOURCES slam_equivalence_test.cc
                     DEPS d3flow_test_vo_runner d3flow_proto d3flow_evaluator_slam TIMEOUT 120)
   endif()
 
