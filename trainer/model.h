@@ -1,0 +1,42 @@
+// The trainable model behind the trainer: an interface the real D3FlowNet plugs into, plus a tiny model that
+// exercises the distributed / checkpoint machinery and the losses in seconds on a CPU.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <torch/nn/module.h>
+
+#include "core/losses/losses.h"
+#include "trainer/data.h"
+
+namespace d3flow {
+namespace train {
+
+struct ModelOptions {
+  std::string kind = "d3flow";  // d3flow (D3FlowNet; needs d3flow_net) | tiny
+  int64_t iters = 15;           // update iterations per forward, >= 1 (DROID trains with 15)
+  bool static_flow_only = false;  // SF ablation: the model's dynamic flow is not used (F_o = F_s)
+  void Validate() const;
+};
+
+class Model {
+ public:
+  virtual ~Model() = default;
+  virtual torch::nn::Module& module() = 0;
+  virtual std::string name() const = 0;
+  // One estimate per update iteration at the batch's image resolution (losses::Estimate). batch tensors must be
+  // on the module's device.
+  virtual std::vector<losses::Estimate> Forward(const Batch& batch) = 0;
+  // The network's own upsampled disparity resolution must equal the images'; models check it.
+};
+
+// Throws InvalidArgument naming ModelOptions::kind when that model is not built in.
+std::unique_ptr<Model> MakeModel(const ModelOptions& options);
+
+// Whether D3FlowNet is compiled into this build.
+bool HaveD3FlowNet();
+
+}  // namespace train
+}  // namespace d3flow

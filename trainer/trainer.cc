@@ -1,0 +1,333 @@
+// The training loop: data-parallel steps (broadcast, bucketed all-reduce), OneCycle, clipping, the non-finite
+// guard, checkpoints/resume, SIGTERM handling, progress and Prometheus metrics.
+#include "trainer/trainer.h"
+
+#include <csignal>
+#include <torch/torch.h>
+
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <limits>
+#include <memory>
+
+#ifdef D3FLOW_TRAINER_CUDA
+#include <c10/cuda/CUDACachingAllocator.h>
+#endif
+
+#include "common/error.h"
+#include "common/log.h"
+#include "common/metrics.h"
+#include "common/progress.h"
+#include "trainer/checkpoint.h"
+
+namespace d3flow {
+namespace train {
+
+void TrainOptions::Validate() const {
+  const char* o = "TrainOptions";
+  D3FLOW_CHECK_OPTION(!shards.empty(), o, "shards", "(none)");
+  D3FLOW_CHECK_OPTION(!output_dir.empty(), o, "output_dir", "(empty)");
+  D3FLOW_CHECK_OPTION(loss == "self" || loss == "supervised", o, "loss", loss);
+  D3FLOW_CHECK_OPTION(steps >= 1, o, "steps", std::to_string(steps));
+  D3FLOW_CHECK_OPTION(stop_after >= 0, o, "stop_after", std::to_string(stop_after));
+  D3FLOW_CHECK_OPTION(batch_size >= 1, o, "batch_size", std::to_string(batch_size));
+  D3FLOW_CHECK_OPTION(lr > 0, o, "lr", std::to_string(lr));
+  D3FLOW_CHECK_OPTION(weight_decay >= 0, o, "weight_decay", std::to_string(weight_decay));
+  D3FLOW_CHECK_OPTION(pct_start > 0 && pct_start < 1, o, "pct_start", std::to_string(pct_start));
+  D3FLOW_CHECK_OPTION(anneal == "linear" || anneal == "cos", o, "anneal", anneal);
+  D3FLOW_CHECK_OPTION(clip_grad > 0, o, "clip_grad", std::to_string(clip_grad));
+  D3FLOW_CHECK_OPTION(checkpoint_every >= 1, o, "checkpoint_every", std::to_string(checkpoint_every));
+  D3FLOW_CHECK_OPTION(prefetch >= 1, o, "prefetch", std::to_string(prefetch));
+  D3FLOW_CHECK_OPTION(device == "auto" || device == "cpu" || device == "cuda", o, "device", device);
+  D3FLOW_CHECK_OPTION(bucket_mb > 0, o, "bucket_mb", std::to_string(bucket_mb));
+  D3FLOW_CHECK_OPTION(metrics_port < 65536, o, "metrics_port", std::to_string(metrics_port));
+  D3FLOW_CHECK_OPTION(threads >= 0, o, "threads", std::to_string(threads));
+  D3FLOW_CHECK_OPTION(!(resume.size() && init.size()), o, "init", init + " (give --init or --resume, not both)");
+  loss_options.Validate();
+  supervised_options.Validate();
+  model.Validate();
+  clip.Validate();
+  dist.Validate();
+}
+
+double OneCycleLr(int64_t step, int64_t total, double max_lr, double pct_start, bool cosine) {
+  const double initial = max_lr / 25.0, final_lr = initial / 1e4;
+  const double end1 = std::max(0.0, pct_start * double(total) - 1.0), end2 = double(total - 1);
+  auto interp = [&](double a, double b, double pct) {
+    return cosine ? b + (a - b) / 2.0 * (std::cos(M_PI * pct) + 1.0) : a + pct * (b - a);
+  };
+  const double t = double(step);
+  if (t <= end1) return end1 <= 0 ? max_lr : interp(initial, max_lr, t / end1);
+  if (end2 <= end1) return max_lr;
+  return interp(max_lr, final_lr, std::min(1.0, (t - end1) / (end2 - end1)));
+}
+
+std::atomic<bool>& StopFlag() {
+  static std::atomic<bool> flag{false};
+  return flag;
+}
+
+namespace {
+extern "C" void OnStopSignal(int) { StopFlag().store(true); }
+}  // namespace
+
+void InstallStopSignalHandlers() {
+  std::signal(SIGTERM, OnStopSignal);
+  std::signal(SIGINT, OnStopSignal);
+  // A write to a dead peer's socket must fail the collective with an error, not kill this rank (Python, and so
+  // torchrun's usual workers, ignore SIGPIPE too).
+  std::signal(SIGPIPE, SIG_IGN);
+}
+
+namespace {
+
+struct Metrics {
+  explicit Metrics(metrics::Registry& r) : reg(r) {
+    step_seconds = r.GetHistogram("d3flow_train_step_seconds", "Wall time of one training step");
+    wait_seconds = r.GetHistogram("d3flow_dataloader_wait_seconds", "Time a step waited for its batch");
+    allreduce_seconds = r.GetHistogram("d3flow_allreduce_seconds", "Time of the gradient all-reduce of a step");
+    samples = r.GetCounter("d3flow_train_samples_total", "Clips trained on by this rank");
+    steps = r.GetCounter("d3flow_train_steps_total", "Optimiser steps run by this rank (skipped ones included)");
+    nonfinite = r.GetCounter("d3flow_train_nonfinite_steps_total", "Steps skipped for a non-finite loss/gradient");
+    gpu_memory = r.GetGauge("d3flow_gpu_memory_bytes", "GPU memory allocated by this rank's tensors");
+    lr = r.GetGauge("d3flow_train_learning_rate", "Learning rate of the last step");
+  }
+  metrics::Gauge* Loss(const std::string& term) {
+    return reg.GetGauge("d3flow_train_loss", "Loss terms of the last step (rank average)", {{"term", term}});
+  }
+  metrics::Registry& reg;
+  metrics::Histogram *step_seconds, *wait_seconds, *allreduce_seconds;
+  metrics::Counter *samples, *steps, *nonfinite;
+  metrics::Gauge *gpu_memory, *lr;
+};
+
+double GpuMemoryBytes(const c10::Device& d) {
+#ifdef D3FLOW_TRAINER_CUDA
+  if (d.is_cuda()) {
+    auto stats = c10::cuda::CUDACachingAllocator::getDeviceStats(d.index() < 0 ? 0 : d.index());
+    return double(stats.allocated_bytes[0].current);
+  }
+#endif
+  (void)d;
+  return 0.0;
+}
+
+Batch ToDevice(Batch b, const c10::Device& d) {
+  auto mv = [&](at::Tensor& t) {
+    if (t.defined()) t = t.to(d);
+  };
+  mv(b.clip.images), mv(b.clip.prior_mask), mv(b.clip.intrinsics), mv(b.clip.ii), mv(b.clip.jj);
+  mv(b.init_poses), mv(b.gt_poses), mv(b.gt_disps);
+  return b;
+}
+
+void OptimizerStateTo(torch::optim::Adam& opt, const c10::Device& d) {
+  for (auto& kv : opt.state()) {
+    auto* s = dynamic_cast<torch::optim::AdamParamState*>(kv.second.get());
+    if (!s) continue;
+    s->exp_avg(s->exp_avg().to(d));
+    s->exp_avg_sq(s->exp_avg_sq().to(d));
+    if (s->max_exp_avg_sq().defined()) s->max_exp_avg_sq(s->max_exp_avg_sq().to(d));
+  }
+}
+
+}  // namespace
+
+TrainResult RunTraining(const TrainOptions& o, Distributed* dist_in) {
+  o.Validate();
+  if (o.threads > 0) torch::set_num_threads(o.threads);
+  const bool cuda = o.device == "cuda" || (o.device == "auto" && torch::cuda::is_available());
+  if (o.device == "cuda" && !torch::cuda::is_available()) throw InvalidArgument("--device cuda: no CUDA device");
+  std::unique_ptr<Distributed> owned;
+  Distributed* dist = dist_in;
+  const WorldInfo env = WorldInfo::FromEnv();
+  const c10::Device device = cuda ? c10::Device(c10::kCUDA, c10::DeviceIndex(env.local_rank)) : c10::Device(c10::kCPU);
+  if (!dist) {
+    owned = Distributed::FromEnv(o.dist, device);
+    dist = owned.get();
+  }
+  const int rank = dist->rank(), world = dist->world_size();
+  TrainResult result;
+  result.rank = rank, result.world_size = world;
+
+  Metrics m(metrics::DefaultRegistry());
+  std::unique_ptr<metrics::MetricsServer> server;
+  if (o.metrics_port >= 0) {
+    const int port = o.metrics_port == 0 ? 0 : o.metrics_port + dist->local_rank();
+    server = std::make_unique<metrics::MetricsServer>(&metrics::DefaultRegistry(), o.metrics_host, port);
+    D3FLOW_LOG(kInfo) << "rank " << rank << ": metrics on http://" << o.metrics_host << ":" << server->port()
+                      << "/metrics";
+  }
+
+  // Model and optimiser. Every rank builds from the same seed; rank 0's values are broadcast anyway.
+  torch::manual_seed(o.seed);
+  ModelOptions mo = o.model;
+  mo.static_flow_only = o.loss == "self" && o.loss_options.variant == losses::Variant::kStaticFlow;
+  std::unique_ptr<Model> model = MakeModel(mo);
+  torch::nn::Module& module = model->module();
+  module.to(device);
+  module.train();
+  std::vector<at::Tensor> params = module.parameters();
+  torch::optim::Adam optimizer(params, torch::optim::AdamOptions(o.lr).weight_decay(o.weight_decay));
+
+  TrainState st;
+  st.seed = int64_t(o.seed);
+  const std::string resume = o.resume == "auto" ? LatestCheckpoint(o.output_dir) : o.resume;
+  if (!resume.empty()) {
+    st = LoadCheckpoint(resume, module, &optimizer);
+    OptimizerStateTo(optimizer, device);
+    if (uint64_t(st.seed) != o.seed) {
+      D3FLOW_LOG(kWarning) << "resume: checkpoint seed " << st.seed << " differs from --seed " << o.seed
+                           << "; keeping the checkpoint's";
+    }
+  } else if (!o.init.empty()) {
+    LoadCheckpoint(o.init, module, nullptr, /*restore_rng=*/false);
+    D3FLOW_LOG(kInfo) << "initialised the model from " << o.init << " (finetuning: fresh optimizer and schedule)";
+  }
+  st.world_size = world;
+  st.total_steps = o.steps;
+  const uint64_t seed = uint64_t(st.seed);
+  const int64_t bucket_bytes = int64_t(o.bucket_mb * 1024 * 1024);
+  {
+    std::vector<at::Tensor> all = module.parameters();
+    for (auto& b : module.buffers()) all.push_back(b);
+    BroadcastTensors(*dist, all, 0, bucket_bytes);
+  }
+
+  ClipLoader loader(o.shards, o.clip, seed, o.loss == "supervised");
+  const int64_t t0 = st.step, S0 = st.samples_seen, B = o.batch_size;
+  auto indices = [=](int64_t t) {
+    std::vector<int64_t> ix;
+    for (int64_t i = 0; i < B; ++i) ix.push_back(S0 + (t - t0) * world * B + rank * B + i);
+    return ix;
+  };
+  const int64_t end = o.stop_after > 0 ? std::min(o.steps, o.stop_after) : o.steps;
+  result.start_step = t0;
+  result.end_step = t0;
+  result.nonfinite_steps = st.nonfinite_steps;
+  result.samples_seen = S0;
+  if (t0 >= end) {
+    for (const auto& p : module.parameters()) result.final_parameters.push_back(p.detach().cpu().clone());
+    return result;
+  }
+  Prefetcher prefetch(&loader, indices, t0, o.prefetch);
+
+  std::ofstream csv;
+  if (rank == 0 && !o.loss_log.empty()) {
+    csv.open(o.loss_log, resume.empty() ? std::ios::trunc : std::ios::app);
+    csv.precision(17);
+    if (!csv) throw IoError(o.loss_log, "cannot write the loss log");
+  }
+  ProgressBar bar("train", end - t0, o.progress && rank == 0);
+  std::vector<std::string> term_names;
+
+  for (int64_t t = t0; t < end; ++t) {
+    const auto step_start = std::chrono::steady_clock::now();
+    const double lr = OneCycleLr(t, o.steps, o.lr, o.pct_start, o.anneal == "cos");
+    for (auto& g : optimizer.param_groups()) static_cast<torch::optim::AdamOptions&>(g.options()).lr(lr);
+    double wait = 0;
+    bool stop_all = false, skipped = false;
+    double loss_avg = 0;
+    try {
+      Batch batch = ToDevice(prefetch.Next(&wait), device);
+      optimizer.zero_grad();
+      std::vector<losses::Estimate> est = model->Forward(batch);
+      losses::LossResult r;
+      if (o.loss == "self") {
+        r = losses::SelfSupervisedLoss(batch.clip, est, o.loss_options);
+      } else {
+        losses::GroundTruth gt{batch.gt_poses, batch.gt_disps, batch.clip.intrinsics};
+        std::vector<losses::SupervisedEstimate> se;
+        for (auto& e : est) se.push_back({e.poses, e.disps, at::Tensor()});
+        r = losses::SupervisedLoss(gt, se, batch.clip.ii, batch.clip.jj, o.supervised_options);
+      }
+      at::Tensor total = r.total;
+      if (t == o.inject_nan_at_step && rank == 0) total = total * std::numeric_limits<double>::quiet_NaN();
+      const double local_loss = total.item<double>();
+      const bool local_finite = std::isfinite(local_loss);
+      if (local_finite) total.backward();
+      if (term_names.empty())
+        for (auto& kv : r.terms) term_names.push_back(kv.first);
+      // Control values summed over ranks together with the gradients: loss, non-finite and stop votes, terms.
+      std::vector<double> ctl{local_finite ? local_loss : 0.0, local_finite ? 0.0 : 1.0, StopFlag() ? 1.0 : 0.0};
+      for (auto& kv : r.terms) ctl.push_back(local_finite ? kv.second.item<double>() : 0.0);
+      std::vector<at::Tensor> control{torch::tensor(ctl, torch::kFloat64).to(device)};
+      const auto ar_start = std::chrono::steady_clock::now();
+      AllReduceGradients(*dist, params, bucket_bytes);
+      dist->AllReduceSum(control);
+      m.allreduce_seconds->Observe(
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - ar_start).count());
+      const at::Tensor c = control[0].cpu();
+      auto ca = c.accessor<double, 1>();
+      const bool nonfinite_any = ca[1] > 0;
+      stop_all = ca[2] > 0;
+      const double gnorm = torch::nn::utils::clip_grad_norm_(params, o.clip_grad);
+      skipped = nonfinite_any || !std::isfinite(gnorm);
+      if (skipped) {
+        if (!o.skip_nonfinite) throw std::runtime_error("non-finite loss or gradient (guard disabled)");
+        optimizer.zero_grad();
+        ++st.nonfinite_steps;
+        m.nonfinite->Inc();
+        D3FLOW_LOG(kWarning) << "step " << t << ": non-finite loss/gradient, step skipped (" << st.nonfinite_steps
+                             << " so far)";
+      } else {
+        optimizer.step();
+      }
+      loss_avg = skipped ? std::numeric_limits<double>::quiet_NaN() : ca[0] / world;
+      m.Loss("total")->Set(loss_avg);
+      for (size_t k = 0; k < term_names.size(); ++k) m.Loss(term_names[k])->Set(ca[3 + int64_t(k)] / world);
+      if (csv.is_open()) {
+        csv << t << "," << loss_avg;
+        for (size_t k = 0; k < term_names.size(); ++k) csv << "," << ca[3 + int64_t(k)] / world;
+        csv << "," << lr << "," << (skipped ? 1 : 0) << "\n";
+        csv.flush();
+      }
+    } catch (const InvalidArgument&) {
+      throw;
+    } catch (const IoError&) {
+      throw;
+    } catch (const c10::Error& e) {
+      throw std::runtime_error("training step " + std::to_string(t) + " failed on rank " + std::to_string(rank) +
+                               " of " + std::to_string(world) + ": " + e.what_without_backtrace());
+    } catch (const std::exception& e) {
+      throw std::runtime_error("training step " + std::to_string(t) + " failed on rank " + std::to_string(rank) +
+                               " of " + std::to_string(world) + ": " + e.what());
+    }
+    st.step = t + 1;
+    st.samples_seen = S0 + (t + 1 - t0) * world * B;
+    result.end_step = st.step;
+    result.samples_seen = st.samples_seen;
+    result.nonfinite_steps = st.nonfinite_steps;
+    result.losses.push_back(loss_avg);
+    m.steps->Inc();
+    m.samples->Inc(double(B));
+    m.wait_seconds->Observe(wait);
+    m.lr->Set(lr);
+    m.gpu_memory->Set(GpuMemoryBytes(device));
+    const double step_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - step_start).count();
+    m.step_seconds->Observe(step_s);
+    char suffix[128];
+    std::snprintf(suffix, sizeof(suffix), "loss %.4f lr %.2e %.2f s/step wait %.3f s", loss_avg, lr, step_s, wait);
+    bar.Update(st.step - t0, suffix);
+    const bool last = st.step == end;
+    if (st.step % o.checkpoint_every == 0 || stop_all || last) {
+      if (rank == 0) {
+        SaveCheckpoint(o.output_dir, module, &optimizer, st, o.keep_checkpoints);
+        result.last_checkpoint = CheckpointPath(o.output_dir, st.step);
+      }
+    }
+    if (stop_all) {
+      result.stopped = true;
+      D3FLOW_LOG(kInfo) << "rank " << rank << ": stop requested; checkpointed at step " << st.step;
+      break;
+    }
+  }
+  bar.Finish();
+  dist->Barrier();  // nobody leaves before rank 0's last checkpoint is on disk
+  for (const auto& p : module.parameters()) result.final_parameters.push_back(p.detach().cpu().clone());
+  return result;
+}
+
+}  // namespace train
+}  // namespace d3flow

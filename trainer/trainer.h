@@ -1,0 +1,81 @@
+// The training controller: `d3flow train` (self-supervised D3FlowSLAM, or DROID's supervised baseline),
+// data-parallel over torchrun-style ranks, with atomic checkpoints, resume, a non-finite guard, a progress
+// line and Prometheus metrics. Options validated up front; Run() returns when done or stopped.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "core/losses/losses.h"
+#include "core/losses/supervised.h"
+#include "trainer/data.h"
+#include "trainer/distributed.h"
+#include "trainer/model.h"
+
+namespace d3flow {
+namespace train {
+
+struct TrainOptions {
+  std::vector<ShardSpec> shards;      // weighted mix (ShardSpec::Parse "path[:weight]")
+  std::string output_dir;             // checkpoints (rank 0 writes); required
+  std::string resume;                 // "" (fresh) | "auto" (newest in output_dir, fresh when none) | a file
+  std::string init;                   // finetuning: model weights from this checkpoint (optimizer not restored)
+  std::string loss = "self";          // self | supervised (DROID's losses: reads gt/, baseline only)
+  losses::LossOptions loss_options;
+  losses::SupervisedOptions supervised_options;
+  ModelOptions model;
+  ClipOptions clip;
+  int64_t steps = 1000;               // schedule length (total optimiser steps), >= 1
+  int64_t stop_after = 0;             // stop early after this step (0 = run to `steps`); for tests/preemption
+  int batch_size = 1;                 // clips per rank per step, >= 1
+  double lr = 2.5e-4;                 // OneCycle max lr (finetuning: 1e-4)
+  double weight_decay = 1e-5;
+  double pct_start = 0.01;            // OneCycle warm-up fraction, in (0, 1)
+  std::string anneal = "linear";      // linear (DROID) | cos
+  double clip_grad = 2.5;             // max global grad norm, > 0
+  int64_t checkpoint_every = 1000;    // steps, >= 1
+  int keep_checkpoints = 3;
+  uint64_t seed = 0;                  // model init, sampler and augmentation
+  int prefetch = 2;                   // batches loaded ahead by the loader thread, >= 1
+  std::string device = "auto";        // auto | cpu | cuda
+  DistributedOptions dist;
+  double bucket_mb = 25;              // gradient all-reduce bucket size, > 0
+  int metrics_port = -1;              // < 0: off; else serve /metrics on metrics_port + LOCAL_RANK (0 = any)
+  std::string metrics_host = "0.0.0.0";
+  bool progress = true;
+  std::string loss_log;               // optional CSV written by rank 0: step,total,<terms>,lr,nonfinite
+  int threads = 0;                    // torch intra-op threads (0 = LibTorch's default)
+  bool skip_nonfinite = true;         // the guard; false = throw on a non-finite loss or gradient
+  int64_t inject_nan_at_step = -1;    // testing hook: rank 0 multiplies the loss by NaN at this step
+  void Validate() const;              // InvalidArgument naming the field and the violated constraint
+};
+
+struct TrainResult {
+  int64_t start_step = 0, end_step = 0;   // steps [start, end) ran in this call
+  int64_t nonfinite_steps = 0;            // total (checkpointed runs included)
+  int64_t samples_seen = 0;
+  std::vector<double> losses;             // rank-averaged total loss per step run
+  bool stopped = false;                   // by SIGTERM / the stop flag (a checkpoint was written)
+  std::string last_checkpoint;
+  int world_size = 1, rank = 0;
+  std::vector<at::Tensor> final_parameters;  // this rank's parameters at the end (CPU copies, module order)
+};
+
+// OneCycle learning rate (PyTorch's OneCycleLR, cycle_momentum off): from max_lr/25 up to max_lr over
+// pct_start * total steps, then down to max_lr/25/1e4, linearly (DROID) or by cosine.
+double OneCycleLr(int64_t step, int64_t total, double max_lr, double pct_start, bool cosine);
+
+// Sets the process-wide stop flag on SIGTERM / SIGINT (checked between steps: checkpoint, then exit) and ignores
+// SIGPIPE (a dead peer then fails the collective instead of killing the rank).
+void InstallStopSignalHandlers();
+std::atomic<bool>& StopFlag();
+
+// Runs training. `dist` may be null: it is then created from the environment (torchrun variables).
+// Throws InvalidArgument / IoError for bad options or data, std::runtime_error when a collective fails (a
+// rank died or timed out: the message names the step and the rank).
+TrainResult RunTraining(const TrainOptions& options, Distributed* dist = nullptr);
+
+}  // namespace train
+}  // namespace d3flow
