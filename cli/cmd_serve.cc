@@ -37,7 +37,9 @@ int RunServe(ServeArgs a) {
   a.serve.server.Validate();
   std::string why;
   std::shared_ptr<server::JobRunner> runner = server::MakeSlamJobRunner(settings, &why);
-  if (!runner) D3FLOW_LOG(kWarning) << "d3flow serve: no job runner: " << why << " -- Submit answers UNAVAILABLE";
+  if (!runner) {
+    D3FLOW_LOG(kWarning) << "d3flow serve: no job runner: " << why << " -- Submit answers UNAVAILABLE";
+  }
   return server::RunServeUntilSignal(a.serve, runner);
 }
 
