@@ -1,10 +1,13 @@
 // `d3flow eval`: evaluate trajectories against ground truth (APE/RPE like evo_ape/evo_rpe) and print a table.
 // d3flow-cli-requires: d3flow_evaluator
+// (the dataset mode also needs d3flow_evaluator_slam, checked with D3FLOW_EVALUATOR_SLAM_AVAILABLE)
 //
 // Modes (one per invocation; the options struct below keeps one sub-struct per mode):
 //   files:   --traj est.txt --gt gt.txt   evaluates trajectory files alone (evaluator/evaluate.h).
-//   (later)  a dataset/checkpoint mode that runs the SLAM first and then evaluates its trajectory with the
-//            same TrajectoryEvalOptions; add its fields to EvalCommandOptions and a branch in RunEval().
+//   dataset: d3flow eval <folder | shard.h5 | synth:...> [--weights ckpt | --oracle] [--mode] [--preset] runs the
+//            SLAM on every sequence (evaluator/slam_runner.h), evaluates it (Sim(3) mono, SE(3) stereo/RGB-D),
+//            adds the classical ORB VO baseline row, prints one table and writes trajectories, plots, PLY with
+//            --out. Compiled when d3flow_evaluator_slam exists (D3FLOW_EVALUATOR_SLAM_AVAILABLE).
 #include <CLI/CLI.hpp>
 
 #include <cstdio>
@@ -15,6 +18,22 @@
 #include "cli/commands.h"
 #include "common/error.h"
 #include "evaluator/evaluate.h"
+#ifdef D3FLOW_EVALUATOR_SLAM_AVAILABLE
+#include <atomic>
+#include <csignal>
+#include <filesystem>
+#include <fstream>
+
+#include "common/progress.h"
+#include "evaluator/dataset_source.h"
+#include "evaluator/ply.h"
+#include "evaluator/report.h"
+#include "evaluator/slam_runner.h"
+#ifdef D3FLOW_EVALUATOR_HAS_OPENCV
+#include "evaluator/baseline_vo.h"
+#include "evaluator/plot.h"
+#endif
+#endif
 
 namespace d3flow {
 namespace cli {
@@ -35,9 +54,136 @@ struct EvalCommandOptions {
   // Output.
   std::string output_format = "markdown";
   std::string save_aligned;  // optional: write the associated + aligned estimate (TUM)
+  // Dataset mode (run the SLAM first).
+  std::string dataset;       // folder | shard.h5 | synth:...
+  std::string kind = "auto";
+  std::string weights;
+  bool droid_weights = false;
+  bool oracle = false, oracle_no_mask = false;
+  std::string mode = "mono", preset, device = "cpu", out_dir;
+  int64_t height = 0, width = 0, max_frames = 0, stride = 1, max_keyframes = 0;
+  double filter_thresh = 0;
+  bool no_baseline = false, quiet = false;
 };
 
+#ifdef D3FLOW_EVALUATOR_SLAM_AVAILABLE
+std::atomic<bool> g_stop{false};
+
+int RunDatasetEval(const EvalCommandOptions& o) {
+  eval::SlamRunOptions r;
+  r.slam.mode = slam::ParseMode(o.mode);
+  if (!o.preset.empty()) slam::ApplyPreset(slam::ParsePreset(o.preset), &r.slam);
+  if (o.filter_thresh > 0) r.slam.filter_thresh = o.filter_thresh;
+  if (o.max_keyframes > 0) r.slam.max_keyframes = o.max_keyframes;
+  r.slam.device = o.device;
+  r.oracle = o.oracle;
+  r.oracle_mask = !o.oracle_no_mask;
+  r.weights = o.weights;
+  r.droid_weights = o.droid_weights;
+  r.height = o.height;
+  r.width = o.width;
+  r.max_frames = o.max_frames;
+  r.stride = o.stride;
+  const eval::ReportFormat fmt = eval::ParseReportFormat(o.output_format);
+  if (!o.oracle && o.weights.empty())
+    std::fprintf(stderr, "d3flow eval: no --weights given: the network runs with random weights\n");
+  auto seqs = eval::OpenDataset(o.dataset, o.kind);
+  std::signal(SIGINT, [](int) { g_stop = true; });
+  std::vector<eval::ReportRow> rows;
+  for (const auto& seq : seqs) {
+    eval::SlamRunOptions rr = r;
+    if (!o.preset.empty() && !o.height && !o.width)
+      slam::PresetResolution(slam::ParsePreset(o.preset), seq.height, seq.width, &rr.height, &rr.width);
+    ProgressBar bar(seq.name, o.max_frames > 0 ? std::min<int64_t>(seq.num_frames, o.max_frames) : seq.num_frames,
+                    !o.quiet);
+    auto progress = [&](const slam::SlamProgress& p) {
+      if (p.stage == "track") bar.Update(p.done, std::to_string(p.keyframes) + " kf");
+    };
+    eval::SequenceRun run = eval::RunSequence(seq, rr, progress, &g_stop);
+    bar.Finish(std::to_string(run.result.stats.keyframes) + " kf");
+    eval::ReportRow row;
+    row.sequence = seq.name;
+    row.method = run.method;
+    row.mode = o.mode;
+    row.alignment = r.slam.mode == slam::Mode::kMono ? "sim3" : "se3";
+    row.frames = int64_t(run.estimate.size());
+    row.keyframes = run.result.stats.keyframes;
+    row.evaluated = run.evaluated;
+    row.ate_rmse = run.ate_rmse;
+    row.rpe_trans = run.rpe_trans;
+    row.rpe_rot_deg = run.rpe_rot_deg;
+    row.path_length = run.path_length;
+    row.fps = run.fps;
+    row.peak_memory_bytes = run.result.stats.peak_device_bytes;
+    row.note = run.note;
+    rows.push_back(row);
+    std::string dir;
+    if (!o.out_dir.empty()) {
+      dir = o.out_dir + "/" + seq.name;
+      std::filesystem::create_directories(dir);
+      eval::WriteTumTrajectory(dir + "/traj_est.tum", run.estimate);
+      if (!run.ground_truth.empty()) eval::WriteTumTrajectory(dir + "/traj_gt.tum", run.ground_truth);
+      if (run.evaluated) eval::WriteTumTrajectory(dir + "/traj_est_aligned.tum", run.report.est_aligned);
+      eval::WritePointCloudPly(dir + "/cloud.ply", run.result);
+#ifdef D3FLOW_EVALUATOR_HAS_OPENCV
+      eval::PlotTrajectories(dir + "/trajectory.png", run.evaluated ? run.report.gt_associated : run.ground_truth,
+                             run.evaluated ? run.report.est_aligned : run.estimate, seq.name + " (" + run.method + ")");
+      eval::WriteKeyframeVisuals(dir + "/keyframes", run.result);
+#endif
+    }
+#ifdef D3FLOW_EVALUATOR_HAS_OPENCV
+    if (!o.no_baseline) {
+      eval::BaselineVoOptions bo;
+      bo.mode = r.slam.mode;
+      std::vector<int64_t> ids;
+      const int64_t n = o.max_frames > 0 ? std::min<int64_t>(seq.num_frames, o.max_frames * o.stride) : seq.num_frames;
+      for (int64_t i = 0; i < n; i += o.stride) ids.push_back(i);
+      auto vo = eval::RunBaselineVo(seq, bo, ids);
+      eval::SequenceRun b;
+      for (size_t k = 0; k < vo.poses_cw.size(); ++k) {
+        const auto& p = vo.poses_cw[k];
+        b.estimate.timestamps.push_back(vo.timestamps[k]);
+        b.estimate.poses.push_back(
+            data::PoseFromVec7({p[0], p[1], p[2], p[3], p[4], p[5], p[6]}).inverse().matrix());
+      }
+      b.ground_truth = eval::GroundTruthTrajectory(seq, vo.frame_index);
+      eval::EvaluateRun(&b, r.slam.mode, 1.0);
+      eval::ReportRow vr = row;
+      vr.method = "orb-vo (baseline)";
+      vr.keyframes = vo.keyframes;
+      vr.evaluated = b.evaluated;
+      vr.ate_rmse = b.ate_rmse;
+      vr.rpe_trans = b.rpe_trans;
+      vr.rpe_rot_deg = b.rpe_rot_deg;
+      vr.path_length = b.path_length;
+      vr.fps = vo.seconds > 0 ? vo.poses_cw.size() / vo.seconds : 0;
+      vr.peak_memory_bytes = 0;
+      vr.note = b.note.empty() ? std::to_string(vo.lost_frames) + " lost frames" : b.note;
+      rows.push_back(vr);
+      if (!dir.empty()) eval::WriteTumTrajectory(dir + "/traj_orb_vo.tum", b.estimate);
+    }
+#endif
+  }
+  const std::string table = eval::FormatRows(rows, fmt);
+  std::cout << table;
+  if (!o.out_dir.empty()) {
+    const char* ext = fmt == eval::ReportFormat::kMarkdown ? "md" : fmt == eval::ReportFormat::kCsv ? "csv" : "json";
+    std::ofstream(o.out_dir + "/report." + ext) << table;
+  }
+  return 0;
+}
+#endif
+
 int RunEval(EvalCommandOptions o) {
+  if (!o.dataset.empty()) {
+    if (!o.traj.est_path.empty() || !o.traj.gt_path.empty())
+      throw InvalidArgument("d3flow eval: give either a dataset or --traj/--gt, not both");
+#ifdef D3FLOW_EVALUATOR_SLAM_AVAILABLE
+    return RunDatasetEval(o);
+#else
+    throw InvalidArgument("d3flow eval <dataset>: this build has no SLAM (d3flow_evaluator_slam)");
+#endif
+  }
   eval::TrajectoryEvalOptions& t = o.traj;
   if (t.est_path.empty() || t.gt_path.empty()) {
     throw InvalidArgument("d3flow eval: give both --traj (estimate) and --gt (ground truth) files");
@@ -74,10 +220,34 @@ int RunEval(EvalCommandOptions o) {
 Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                 auto opts = std::make_shared<EvalCommandOptions>();
                 auto* sub = app.add_subcommand(
-                    "eval", "Evaluate a trajectory against ground truth: APE and RPE as evo_ape/evo_rpe compute them");
+                    "eval",
+                    "Evaluate a trajectory against ground truth (APE/RPE as evo computes them), or run the SLAM on a "
+                    "dataset and evaluate it: d3flow eval <folder | shard.h5 | synth:...> [--weights ckpt | --oracle]");
                 auto& t = opts->traj;
-                sub->add_option("--traj", t.est_path, "Estimated trajectory file")->required();
-                sub->add_option("--gt", t.gt_path, "Ground-truth trajectory file")->required();
+                sub->add_option("dataset", opts->dataset,
+                                "Dataset folder (TartanAir / PointOdyssey layout), HDF5 shard, or synth:k=v,...");
+                sub->add_option("--traj", t.est_path, "Estimated trajectory file (files mode)");
+                sub->add_option("--gt", t.gt_path, "Ground-truth trajectory file (files mode)");
+                sub->add_option("--kind", opts->kind, "Dataset kind: auto | tartanair | pointodyssey | shard | synth")
+                    ->capture_default_str();
+                sub->add_option("--weights", opts->weights, "D3FlowNet checkpoint");
+                sub->add_flag("--droid-weights", opts->droid_weights, "--weights is a DROID-SLAM state dict");
+                sub->add_flag("--oracle", opts->oracle,
+                              "Ground-truth correspondences (and GT dynamic masks) instead of the network");
+                sub->add_flag("--oracle-no-mask", opts->oracle_no_mask, "Oracle without the GT dynamic masks");
+                sub->add_option("--mode", opts->mode, "mono | stereo | rgbd")->capture_default_str();
+                sub->add_option("--preset", opts->preset, "DROID defaults: demo | tum | euroc | tartanair | eth3d");
+                sub->add_option("--device", opts->device, "cpu | cuda | cuda:N")->capture_default_str();
+                sub->add_option("--height", opts->height, "Working height (multiple of 8; default: preset or image)");
+                sub->add_option("--width", opts->width, "Working width (multiple of 8)");
+                sub->add_option("--max-frames", opts->max_frames, "Use at most this many frames per sequence");
+                sub->add_option("--stride", opts->stride, "Use every N-th frame")->capture_default_str();
+                sub->add_option("--filter-thresh", opts->filter_thresh, "Override the motion-filter threshold");
+                sub->add_option("--max-keyframes", opts->max_keyframes, "Override the frame-buffer size");
+                sub->add_option("--out", opts->out_dir,
+                                "Write trajectories (TUM), plots, keyframe visualisations, cloud.ply, report here");
+                sub->add_flag("--no-baseline", opts->no_baseline, "Skip the ORB VO baseline row");
+                sub->add_flag("--quiet", opts->quiet, "No progress bar");
                 sub->add_option("--format", opts->format,
                                 "File format: tum (default) | kitti | euroc (gt EuRoC csv, estimate TUM) | tartanair");
                 sub->add_option("--gt-format", opts->gt_format, "Override the ground truth's format");

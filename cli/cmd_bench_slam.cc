@@ -1,0 +1,152 @@
+// `d3flow bench-slam`: SLAM throughput (frames/s) and peak memory at given resolutions on procedurally generated
+// synthetic frames (rendered on the fly, not timed), with the memory sampled along the run to show it stays
+// bounded (frame buffer of --max-keyframes slots; the oldest keyframes are evicted).
+// d3flow-cli-requires: d3flow_evaluator_slam
+#include <CLI/CLI.hpp>
+
+#include <chrono>
+#include <cstdio>
+#include <sstream>
+#include <thread>
+
+#include <torch/torch.h>
+
+#include "cli/commands.h"
+#include "common/error.h"
+#include "core/net/weights.h"
+#include "core/slam/net_operator.h"
+#include "core/slam/slam.h"
+#include "dataloader/synth.h"
+#include "evaluator/dataset_source.h"
+#include "evaluator/oracle_source.h"
+#include "evaluator/slam_runner.h"
+
+namespace d3flow {
+namespace cli {
+namespace {
+
+struct BenchArgs {
+  std::string sizes = "240x320,240x808";
+  int64_t frames = 2000;
+  std::string device = "cpu";
+  bool oracle = false;
+  std::string weights;
+  int64_t max_keyframes = 64;
+  int64_t keyframe_every = 4;
+  int64_t samples = 4;
+};
+
+// Makes every k-th frame a keyframe candidate (a random-weight or untrained network has no meaningful motion
+// filter; benchmarks should not depend on it). Everything else is forwarded.
+class EveryK : public slam::UpdateOperator {
+ public:
+  EveryK(std::shared_ptr<slam::UpdateOperator> op, int64_t k) : op_(std::move(op)), k_(k) {}
+  std::string name() const override { return op_->name(); }
+  slam::EncodedFrame Encode(const slam::FrameInput& f) override { return op_->Encode(f); }
+  void Store(const slam::EncodedFrame& e, slam::FrameBuffer& b, int64_t s) override { op_->Store(e, b, s); }
+  double MotionMagnitude(const slam::FrameBuffer& b, int64_t ref, const slam::EncodedFrame& e) override {
+    (void)op_->MotionMagnitude(b, ref, e);  // keep its cost in the measurement
+    return (e.index % k_ == 0) ? 1e9 : 0.0;
+  }
+  slam::EdgeState InitEdges(const slam::FrameBuffer& b, const at::Tensor& ii, const at::Tensor& jj) override {
+    return op_->InitEdges(b, ii, jj);
+  }
+  slam::UpdateResult Update(const slam::FrameBuffer& b, const at::Tensor& ii, const at::Tensor& jj,
+                            const at::Tensor& c, const at::Tensor& t, slam::EdgeState& s) override {
+    return op_->Update(b, ii, jj, c, t, s);
+  }
+
+ private:
+  std::shared_ptr<slam::UpdateOperator> op_;
+  int64_t k_;
+};
+
+void Sync(const std::string& device) {
+  if (device.rfind("cuda", 0) == 0) {
+    // A tiny host copy forces the stream to finish before timing.
+    (void)at::zeros({1}, torch::Device(device)).cpu();
+  }
+}
+
+int RunBench(const BenchArgs& a) {
+  if (a.frames < 2) throw InvalidArgument(OptionError("bench-slam", "--frames", std::to_string(a.frames), ">= 2"));
+  if (a.keyframe_every < 0)
+    throw InvalidArgument(OptionError("bench-slam", "--keyframe-every", std::to_string(a.keyframe_every), ">= 0"));
+  const bool cuda = a.device.rfind("cuda", 0) == 0;
+  const int dev_index = cuda && a.device.size() > 5 ? std::stoi(a.device.substr(5)) : 0;
+  std::printf("bench-slam: %lld frames, device %s, %s, max_keyframes %lld, keyframe every %lld frames, torch %s\n",
+              (long long)a.frames, a.device.c_str(), a.oracle ? "oracle" : "d3flow-net", (long long)a.max_keyframes,
+              (long long)a.keyframe_every, TORCH_VERSION);
+  std::stringstream ss(a.sizes);
+  std::string sz;
+  std::printf("| size (HxW) | frames | keyframes | evicted | fps | track fps | buffer MB | peak %s MB | rss MB along the run |\n",
+              cuda ? "CUDA" : "RSS");
+  std::printf("|---|---|---|---|---|---|---|---|---|\n");
+  while (std::getline(ss, sz, ',')) {
+    int h = 0, w = 0;
+    if (std::sscanf(sz.c_str(), "%dx%d", &h, &w) != 2 || h % 8 || w % 8 || h < 16 || w < 16)
+      throw InvalidArgument(OptionError("bench-slam", "--sizes", sz, "HxW, multiples of 8, >= 16"));
+    data::SynthOptions so;
+    so.width = w;
+    so.height = h;
+    so.num_frames = int(a.frames);
+    so.num_dynamic_objects = 2;
+    so.stereo = false;
+    so.threads = int(std::max(1u, std::thread::hardware_concurrency()));
+    data::Sequence seq = eval::SynthSequence(so, "bench", 32);
+    eval::SlamRunOptions ro;
+    ro.oracle = a.oracle;
+    ro.weights = a.weights;
+    ro.slam.device = a.device;
+    ro.slam.max_keyframes = a.max_keyframes;
+    ro.slam.filter_thresh = 2.4;
+    auto op = eval::MakeOperator(seq, ro, h, w);
+    if (a.keyframe_every > 0) op = std::make_shared<EveryK>(op, a.keyframe_every);
+    if (cuda) slam::ResetCudaPeak(dev_index);
+    slam::Slam s(ro.slam, op);
+    double slam_s = 0;
+    std::string rss;
+    for (int64_t i = 0; i < a.frames; ++i) {
+      auto f = eval::LoadFrame(seq, i, h, w, slam::Mode::kMono);
+      const auto t0 = std::chrono::steady_clock::now();
+      s.Track(f);
+      Sync(a.device);
+      slam_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      if ((i + 1) % std::max<int64_t>(1, a.frames / a.samples) == 0) {
+        char b[64];
+        std::snprintf(b, sizeof(b), "%s%.0f", rss.empty() ? "" : " / ", slam::CurrentRssBytes() / 1048576.0);
+        rss += b;
+      }
+    }
+    const double track_s = slam_s;
+    const auto t0 = std::chrono::steady_clock::now();
+    auto r = s.Finish([&](int64_t i) { return eval::LoadFrame(seq, i, h, w, slam::Mode::kMono); });
+    Sync(a.device);
+    slam_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const double peak = cuda ? double(slam::CudaPeakAllocatedBytes(dev_index)) : double(slam::PeakRssBytes());
+    std::printf("| %dx%d | %lld | %lld | %lld | %.2f | %.2f | %.1f | %.1f | %s |\n", h, w, (long long)a.frames,
+                (long long)r.stats.keyframes, (long long)r.stats.evicted, a.frames / slam_s, a.frames / track_s,
+                r.stats.buffer_bytes / 1048576.0, peak / 1048576.0, rss.c_str());
+    std::fflush(stdout);
+  }
+  return 0;
+}
+
+Registrar reg{"bench-slam", [](CLI::App& app, CommandFn* fn) {
+                auto a = std::make_shared<BenchArgs>();
+                auto* sub = app.add_subcommand("bench-slam", "Benchmark the SLAM: fps and peak memory per resolution");
+                sub->add_option("--sizes", a->sizes, "Comma-separated HxW list")->capture_default_str();
+                sub->add_option("--frames", a->frames, "Frames per size (generated on the fly)")->capture_default_str();
+                sub->add_option("--device", a->device, "cpu | cuda | cuda:N")->capture_default_str();
+                sub->add_flag("--oracle", a->oracle, "Ground-truth operator instead of the network");
+                sub->add_option("--weights", a->weights, "D3FlowNet checkpoint (default: random weights)");
+                sub->add_option("--max-keyframes", a->max_keyframes, "Frame-buffer slots")->capture_default_str();
+                sub->add_option("--keyframe-every", a->keyframe_every,
+                                "Force a keyframe every N frames (0 = the operator's motion filter)")
+                    ->capture_default_str();
+                sub->callback([fn, a] { *fn = [a] { return RunBench(*a); }; });
+              }};
+
+}  // namespace
+}  // namespace cli
+}  // namespace d3flow

@@ -1,0 +1,534 @@
+// FactorGraph: edges, proximity selection with NMS, inactive factors, keyframe removal, and the windowed DBA.
+#include "core/slam/factor_graph.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <numeric>
+#include <set>
+
+#include <torch/torch.h>
+
+#include "core/ba/dba.h"
+#include "core/geometry/lie.h"
+#include "core/geometry/projective.h"
+
+namespace d3flow {
+namespace slam {
+
+namespace {
+
+at::Tensor ToTensor(const std::vector<int64_t>& v) {
+  return torch::tensor(v.empty() ? std::vector<int64_t>{} : v, torch::kLong).view({int64_t(v.size())});
+}
+
+// SE3 [7] of a pure translation (x, 0, 0) on the given options.
+at::Tensor TranslationX(double x, const c10::TensorOptions& o) {
+  return torch::tensor({x, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0}, o.dtype(at::kFloat));
+}
+
+// Rows of a [E, ...] tensor (undefined or empty-safe).
+at::Tensor Rows(const at::Tensor& t, const std::vector<int64_t>& idx) {
+  return t.index_select(0, ToTensor(idx).to(t.device()));
+}
+
+at::Tensor CatRows(const at::Tensor& a, const at::Tensor& b) {
+  if (!a.defined() || a.size(0) == 0) return b;
+  if (!b.defined() || b.size(0) == 0) return a;
+  return at::cat({a, b}, 0);
+}
+
+}  // namespace
+
+EdgeState SelectEdges(const EdgeState& s, const at::Tensor& idx) {
+  EdgeState out;
+  for (const auto& t : s) out.push_back(t.defined() ? t.index_select(0, idx.to(t.device())) : t);
+  return out;
+}
+
+EdgeState ConcatEdges(const EdgeState& a, const EdgeState& b) {
+  if (a.empty()) return b;
+  if (b.empty()) return a;
+  TORCH_CHECK(a.size() == b.size(), "ConcatEdges: states of different operators");
+  EdgeState out;
+  for (size_t k = 0; k < a.size(); ++k) out.push_back(CatRows(a[k], b[k]));
+  return out;
+}
+
+FactorGraph::FactorGraph(FrameBuffer* buffer, UpdateOperator* op, const GraphConfig& cfg)
+    : buf_(buffer), op_(op), cfg_(cfg) {
+  eta_ = at::zeros({buf_->capacity(), buf_->ht(), buf_->wd()}, buf_->options());
+}
+
+void FactorGraph::Clear() {
+  ii_.clear();
+  jj_.clear();
+  age_.clear();
+  state_.clear();
+  target_ = at::Tensor();
+  weight_ = at::Tensor();
+  ii_inac_.clear();
+  jj_inac_.clear();
+  target_inac_ = at::Tensor();
+  weight_inac_ = at::Tensor();
+}
+
+at::Tensor FactorGraph::InducedCoords(const std::vector<int64_t>& ii, const std::vector<int64_t>& jj,
+                                      at::Tensor* valid) const {
+  const int64_t e = int64_t(ii.size()), h = buf_->ht(), w = buf_->wd();
+  if (e == 0) {
+    if (valid) *valid = at::zeros({0, h, w}, buf_->options());
+    return at::zeros({0, h, w, 2}, buf_->options());
+  }
+  // Two frames per edge: (source pose, target pose) with the target replaced by the right camera for stereo.
+  const auto dev = buf_->options().device();
+  auto ti = ToTensor(ii).to(dev), tj = ToTensor(jj).to(dev);
+  auto Pi = buf_->poses.index_select(0, ti);
+  auto Pj = buf_->poses.index_select(0, tj);
+  std::vector<int64_t> stereo;
+  for (int64_t k = 0; k < e; ++k)
+    if (ii[size_t(k)] == jj[size_t(k)]) stereo.push_back(k);
+  if (!stereo.empty()) {
+    auto s = ToTensor(stereo).to(dev);
+    auto Tr = TranslationX(-cfg_.baseline, buf_->options()).to(dev);
+    Pj.index_copy_(0, s, geo::Mul(geo::Group::kSE3, Tr.expand({int64_t(stereo.size()), 7}), Pi.index_select(0, s)));
+  }
+  auto poses = at::stack({Pi, Pj}, 1).view({1, 2 * e, 7});
+  auto disps = buf_->disps.index_select(0, ti).unsqueeze(1).expand({e, 2, h, w}).reshape({1, 2 * e, h, w});
+  auto intr = buf_->intrinsics.index_select(0, ti).unsqueeze(1).expand({e, 2, 4}).reshape({1, 2 * e, 4});
+  auto li = at::arange(0, 2 * e, 2, at::TensorOptions().dtype(at::kLong).device(dev));
+  auto r = geo::ProjectiveTransform(poses, disps, intr, li, li + 1, false);
+  if (valid) *valid = r.valid[0].squeeze(-1);
+  return r.coords[0];
+}
+
+std::vector<double> FactorGraph::Distance(const std::vector<int64_t>& ii, const std::vector<int64_t>& jj,
+                                          double beta, bool bidirectional) const {
+  const int64_t e = int64_t(ii.size()), h = buf_->ht(), w = buf_->wd();
+  std::vector<double> out(size_t(e), 0.0);
+  const auto dev = buf_->options().device();
+  const int64_t chunk = 512;
+  for (int64_t a = 0; a < e; a += chunk) {
+    const int64_t b = std::min(e, a + chunk), m = b - a;
+    std::vector<int64_t> si(ii.begin() + a, ii.begin() + b), sj(jj.begin() + a, jj.begin() + b);
+    auto ti = ToTensor(si).to(dev), tj = ToTensor(sj).to(dev);
+    auto G = geo::RelativePoses(buf_->poses.unsqueeze(0), ti, tj)[0];  // [m, 7] T_j T_i^-1
+    auto Gt = G.clone();
+    Gt.slice(1, 3, 7).zero_();
+    Gt.select(1, 6).fill_(1.0);
+    auto id = at::zeros_like(G);
+    id.select(1, 6).fill_(1.0);
+    // Frames per edge: identity (source), full relative pose, translation-only relative pose.
+    auto poses = at::stack({id, G, Gt}, 1).view({1, 3 * m, 7});
+    auto disps = buf_->disps.index_select(0, ti).unsqueeze(1).expand({m, 3, h, w}).reshape({1, 3 * m, h, w});
+    auto intr = buf_->intrinsics.index_select(0, ti).unsqueeze(1).expand({m, 3, 4}).reshape({1, 3 * m, 4});
+    auto src = at::arange(0, 3 * m, 3, at::TensorOptions().dtype(at::kLong).device(dev));
+    auto rf = geo::ProjectiveTransform(poses, disps, intr, src, src + 1, false);
+    auto rt = geo::ProjectiveTransform(poses, disps, intr, src, src + 2, false);
+    auto grid = geo::CoordsGrid(h, w, buf_->options());
+    auto ff = (rf.coords[0] - grid).norm(2, -1);  // [m, h, w]
+    auto ft = (rt.coords[0] - grid).norm(2, -1);
+    auto valid = (rf.valid[0].squeeze(-1) * rt.valid[0].squeeze(-1));
+    auto vs = valid.sum({1, 2});
+    auto acc = ((beta * ff + (1 - beta) * ft) * valid).sum({1, 2});
+    auto d = at::where(vs > 0.75 * double(h * w), acc / vs.clamp_min(1.0), at::full_like(acc, 1000.0));
+    d = at::nan_to_num(d, 1000.0, 1000.0, 1000.0).to(at::kCPU, at::kDouble).contiguous();
+    for (int64_t k = 0; k < m; ++k) out[size_t(a + k)] = d.data_ptr<double>()[k];
+  }
+  if (bidirectional) {
+    auto back = Distance(jj, ii, beta, false);
+    for (size_t k = 0; k < out.size(); ++k) out[k] = 0.5 * (out[k] + back[k]);
+  }
+  return out;
+}
+
+void FactorGraph::AddFactors(std::vector<int64_t> ii, std::vector<int64_t> jj, bool remove) {
+  std::set<std::pair<int64_t, int64_t>> have;
+  for (size_t k = 0; k < ii_.size(); ++k) have.insert({ii_[k], jj_[k]});
+  for (size_t k = 0; k < ii_inac_.size(); ++k) have.insert({ii_inac_[k], jj_inac_[k]});
+  std::vector<int64_t> ni, nj;
+  for (size_t k = 0; k < ii.size(); ++k) {
+    if (ii[k] < 0 || jj[k] < 0 || ii[k] >= buf_->size() || jj[k] >= buf_->size()) continue;
+    if (ii[k] == jj[k] && cfg_.mode != Mode::kStereo) continue;
+    if (have.insert({ii[k], jj[k]}).second) {
+      ni.push_back(ii[k]);
+      nj.push_back(jj[k]);
+    }
+  }
+  if (ni.empty()) return;
+  if (cfg_.max_factors > 0 && remove && int64_t(ii_.size() + ni.size()) > cfg_.max_factors) {
+    // Drop the oldest active edges to make room (store them as inactive, as DROID does).
+    const int64_t excess = int64_t(ii_.size() + ni.size()) - cfg_.max_factors;
+    std::vector<int64_t> order(ii_.size());
+    std::iota(order.begin(), order.end(), 0);
+    std::stable_sort(order.begin(), order.end(), [&](int64_t a, int64_t b) { return age_[size_t(a)] > age_[size_t(b)]; });
+    std::vector<bool> mask(ii_.size(), false);
+    for (int64_t k = 0; k < std::min<int64_t>(excess, int64_t(order.size())); ++k) mask[size_t(order[size_t(k)])] = true;
+    RemoveFactors(mask, true);
+  }
+  auto ti = ToTensor(ni), tj = ToTensor(nj);
+  auto coords = InducedCoords(ni, nj);
+  state_ = ConcatEdges(state_, op_->InitEdges(*buf_, ti, tj));
+  target_ = CatRows(target_, coords);
+  weight_ = CatRows(weight_, at::zeros_like(coords));
+  ii_.insert(ii_.end(), ni.begin(), ni.end());
+  jj_.insert(jj_.end(), nj.begin(), nj.end());
+  age_.insert(age_.end(), ni.size(), 0);
+}
+
+void FactorGraph::RemoveFactors(const std::vector<bool>& mask, bool store) {
+  std::vector<int64_t> keep, drop;
+  for (size_t k = 0; k < ii_.size(); ++k) (mask[k] ? drop : keep).push_back(int64_t(k));
+  if (drop.empty()) return;
+  if (store) {
+    for (int64_t k : drop) {
+      ii_inac_.push_back(ii_[size_t(k)]);
+      jj_inac_.push_back(jj_[size_t(k)]);
+    }
+    target_inac_ = CatRows(target_inac_, Rows(target_, drop));
+    weight_inac_ = CatRows(weight_inac_, Rows(weight_, drop));
+  }
+  auto tk = ToTensor(keep);
+  state_ = SelectEdges(state_, tk);
+  target_ = Rows(target_, keep);
+  weight_ = Rows(weight_, keep);
+  std::vector<int64_t> ni, nj, na;
+  for (int64_t k : keep) {
+    ni.push_back(ii_[size_t(k)]);
+    nj.push_back(jj_[size_t(k)]);
+    na.push_back(age_[size_t(k)]);
+  }
+  ii_ = ni;
+  jj_ = nj;
+  age_ = na;
+}
+
+void FactorGraph::RemoveOlderThan(int64_t max_age) {
+  std::vector<bool> m(ii_.size());
+  for (size_t k = 0; k < ii_.size(); ++k) m[k] = age_[k] > max_age;
+  RemoveFactors(m, true);
+}
+
+void FactorGraph::RemoveSourcesBelow(int64_t slot, bool store) {
+  std::vector<bool> m(ii_.size());
+  for (size_t k = 0; k < ii_.size(); ++k) m[k] = ii_[k] < slot;
+  RemoveFactors(m, store);
+}
+
+void FactorGraph::AddNeighborhood(int64_t t0, int64_t t1, int64_t r) {
+  std::vector<int64_t> ii, jj;
+  for (int64_t i = t0; i < t1; ++i)
+    for (int64_t j = t0; j < t1; ++j)
+      if (i != j && std::abs(i - j) <= r) {
+        ii.push_back(i);
+        jj.push_back(j);
+      }
+  if (cfg_.mode == Mode::kStereo)
+    for (int64_t i = t0; i < t1; ++i) {
+      ii.push_back(i);
+      jj.push_back(i);
+    }
+  AddFactors(ii, jj, false);
+}
+
+void FactorGraph::AddProximity(int64_t t0, int64_t t1, int64_t rad, int64_t nms, double thresh, double beta,
+                               bool remove) {
+  const int64_t t = buf_->size();
+  t0 = std::max<int64_t>(0, t0);
+  t1 = std::max<int64_t>(0, t1);
+  if (t0 >= t || t1 >= t) return;
+  const int64_t ni = t - t0, nj = t - t1;
+  std::vector<int64_t> pi, pj;
+  for (int64_t i = t0; i < t; ++i)
+    for (int64_t j = t1; j < t; ++j) {
+      pi.push_back(i);
+      pj.push_back(j);
+    }
+  const double inf = std::numeric_limits<double>::infinity();
+  // Only pairs with j <= i - rad are scored (the nearer ones are added as temporal edges below).
+  std::vector<int64_t> qi, qj, qk;
+  for (size_t k = 0; k < pi.size(); ++k)
+    if (!(pi[k] - rad < pj[k])) {
+      qi.push_back(pi[k]);
+      qj.push_back(pj[k]);
+      qk.push_back(int64_t(k));
+    }
+  std::vector<double> d(pi.size(), inf);
+  if (!qi.empty()) {
+    auto dq = Distance(qi, qj, beta, false);
+    for (size_t k = 0; k < qk.size(); ++k) d[size_t(qk[k])] = dq[k] > 100 ? inf : dq[k];
+  }
+  auto at_ = [&](int64_t i, int64_t j) -> double* {
+    if (i < t0 || i >= t || j < t1 || j >= t) return nullptr;
+    return &d[size_t((i - t0) * nj + (j - t1))];
+  };
+  auto suppress = [&](int64_t i, int64_t j) {
+    for (int64_t di = -nms; di <= nms; ++di)
+      for (int64_t dj = -nms; dj <= nms; ++dj)
+        if (std::abs(di) + std::abs(dj) <= std::max<int64_t>(std::min<int64_t>(std::abs(i - j) - 2, nms), 0)) {
+          if (double* p = at_(i + di, j + dj)) *p = inf;
+        }
+  };
+  for (size_t k = 0; k < ii_.size(); ++k) suppress(ii_[k], jj_[k]);
+  for (size_t k = 0; k < ii_inac_.size(); ++k) suppress(ii_inac_[k], jj_inac_[k]);
+  std::vector<int64_t> ei, ej;
+  for (int64_t i = t0; i < t; ++i) {
+    if (cfg_.mode == Mode::kStereo) {
+      ei.push_back(i);
+      ej.push_back(i);
+      if (double* p = at_(i, i)) *p = inf;
+    }
+    for (int64_t j = std::max<int64_t>(i - rad - 1, 0); j < i; ++j) {
+      ei.push_back(i);
+      ej.push_back(j);
+      ei.push_back(j);
+      ej.push_back(i);
+      if (double* p = at_(i, j)) *p = inf;
+    }
+  }
+  std::vector<size_t> ix(d.size());
+  std::iota(ix.begin(), ix.end(), 0);
+  std::stable_sort(ix.begin(), ix.end(), [&](size_t a, size_t b) { return d[a] < d[b]; });
+  for (size_t k : ix) {
+    if (!(d[k] <= thresh)) continue;  // also skips suppressed (inf) pairs
+    if (cfg_.max_factors > 0 && int64_t(ei.size()) > cfg_.max_factors) break;
+    const int64_t i = pi[k], j = pj[k];
+    ei.push_back(i);
+    ej.push_back(j);
+    ei.push_back(j);
+    ej.push_back(i);
+    for (int64_t di = -nms; di <= nms; ++di)
+      for (int64_t dj = -nms; dj <= nms; ++dj)
+        if (std::abs(di) + std::abs(dj) <= std::max<int64_t>(std::min<int64_t>(std::abs(i - j) - 2, nms), 0)) {
+          if (double* p = at_(i + di, j + dj)) *p = inf;
+          if (double* p = at_(j + di, i + dj)) *p = inf;
+        }
+  }
+  (void)ni;
+  AddFactors(ei, ej, remove);
+}
+
+void FactorGraph::RemoveKeyframe(int64_t ix) {
+  // Inactive factors touching ix go; later slots are renumbered.
+  {
+    std::vector<int64_t> keep;
+    for (size_t k = 0; k < ii_inac_.size(); ++k)
+      if (ii_inac_[k] != ix && jj_inac_[k] != ix) keep.push_back(int64_t(k));
+    if (keep.size() != ii_inac_.size()) {
+      std::vector<int64_t> a, b;
+      for (int64_t k : keep) {
+        a.push_back(ii_inac_[size_t(k)]);
+        b.push_back(jj_inac_[size_t(k)]);
+      }
+      ii_inac_ = a;
+      jj_inac_ = b;
+      target_inac_ = Rows(target_inac_, keep);
+      weight_inac_ = Rows(weight_inac_, keep);
+    }
+    for (auto& v : ii_inac_) v -= v > ix ? 1 : 0;
+    for (auto& v : jj_inac_) v -= v > ix ? 1 : 0;
+  }
+  std::vector<bool> m(ii_.size());
+  for (size_t k = 0; k < ii_.size(); ++k) m[k] = ii_[k] == ix || jj_[k] == ix;
+  RemoveFactors(m, false);
+  for (auto& v : ii_) v -= v > ix ? 1 : 0;
+  for (auto& v : jj_) v -= v > ix ? 1 : 0;
+  if (ix + 1 < buf_->capacity()) eta_.slice(0, ix, buf_->capacity() - 1).copy_(eta_.slice(0, ix + 1).clone());
+  buf_->Remove(ix);
+}
+
+void FactorGraph::OperatorPass(const std::vector<int64_t>& sel) {
+  std::vector<int64_t> si, sj;
+  for (int64_t k : sel) {
+    si.push_back(ii_[size_t(k)]);
+    sj.push_back(jj_[size_t(k)]);
+  }
+  auto tsel = ToTensor(sel);
+  auto coords1 = InducedCoords(si, sj);
+  EdgeState st = SelectEdges(state_, tsel);
+  auto prev = Rows(target_, sel);
+  UpdateResult r = op_->Update(*buf_, ToTensor(si), ToTensor(sj), coords1, prev, st);
+  const auto dev = target_.device();
+  auto tdev = tsel.to(dev);
+  target_.index_copy_(0, tdev, r.target.to(target_.dtype()));
+  weight_.index_copy_(0, tdev, r.weight.to(weight_.dtype()));
+  for (size_t k = 0; k < state_.size(); ++k)
+    if (state_[k].defined()) state_[k].index_copy_(0, tsel.to(state_[k].device()), st[k]);
+  // Damping of the sources and the mean mask over each source's outgoing edges.
+  std::set<int64_t> srcs(si.begin(), si.end());
+  auto src = ToTensor(std::vector<int64_t>(srcs.begin(), srcs.end())).to(dev);
+  eta_.index_copy_(0, src, r.eta.index_select(0, src));
+  if (r.mask.defined()) {
+    auto ti = ToTensor(si).to(dev);
+    auto acc = at::zeros({buf_->capacity(), buf_->ht(), buf_->wd()}, buf_->options()).index_add_(0, ti, r.mask.to(at::kFloat));
+    auto cnt = at::zeros({buf_->capacity()}, buf_->options()).index_add_(0, ti, at::ones({ti.size(0)}, buf_->options()));
+    buf_->masks.index_copy_(0, src, (acc.index_select(0, src) / cnt.index_select(0, src).view({-1, 1, 1})));
+  }
+}
+
+void FactorGraph::Update(int64_t t0, int64_t t1, bool use_inactive, bool motion_only, double lm, double ep,
+                         int64_t ba_steps) {
+  if (ii_.empty()) return;
+  std::vector<int64_t> all(ii_.size());
+  std::iota(all.begin(), all.end(), 0);
+  OperatorPass(all);
+  if (t0 < 0) t0 = std::max<int64_t>(1, *std::min_element(ii_.begin(), ii_.end()) + 1);
+  if (t1 < 0) t1 = buf_->size();
+  std::vector<int64_t> bi = ii_, bj = jj_;
+  at::Tensor target = target_, weight = weight_;
+  if (use_inactive && !ii_inac_.empty()) {
+    std::vector<int64_t> sel;
+    for (size_t k = 0; k < ii_inac_.size(); ++k)
+      if (ii_inac_[k] >= t0 - 3 && jj_inac_[k] >= t0 - 3) sel.push_back(int64_t(k));
+    if (!sel.empty()) {
+      std::vector<int64_t> a, b;
+      for (int64_t k : sel) {
+        a.push_back(ii_inac_[size_t(k)]);
+        b.push_back(jj_inac_[size_t(k)]);
+      }
+      bi.insert(bi.begin(), a.begin(), a.end());
+      bj.insert(bj.begin(), b.begin(), b.end());
+      target = at::cat({Rows(target_inac_, sel), target}, 0);
+      weight = at::cat({Rows(weight_inac_, sel), weight}, 0);
+    }
+  }
+  Ba(target, weight, bi, bj, t0, t1, motion_only, lm, ep, ba_steps);
+  for (auto& a : age_) ++a;
+}
+
+void FactorGraph::UpdateLowMem(int64_t steps, int64_t chunk, double lm, double ep, int64_t ba_steps) {
+  if (ii_.empty()) return;
+  const int64_t n = buf_->size();
+  for (int64_t s = 0; s < steps; ++s) {
+    for (int64_t a = 0; a < n; a += chunk) {
+      std::vector<int64_t> sel;
+      for (size_t k = 0; k < ii_.size(); ++k)
+        if (ii_[k] >= a && ii_[k] < a + chunk) sel.push_back(int64_t(k));
+      if (!sel.empty()) OperatorPass(sel);
+    }
+    Ba(target_, weight_, ii_, jj_, 1, n, false, lm, ep, ba_steps);
+    for (auto& a : age_) ++a;
+  }
+}
+
+void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const std::vector<int64_t>& ii,
+                     const std::vector<int64_t>& jj, int64_t t0, int64_t t1, bool motion_only, double lm,
+                     double ep, int64_t steps) {
+  const auto o = buf_->options();
+  const auto dev = o.device();
+  const int64_t h = buf_->ht(), w = buf_->wd();
+  // Edges inside [.., t1).
+  std::vector<int64_t> keep;
+  int64_t lo = std::numeric_limits<int64_t>::max();
+  for (size_t k = 0; k < ii.size(); ++k)
+    if (ii[k] < t1 && jj[k] < t1) {
+      keep.push_back(int64_t(k));
+      lo = std::min({lo, ii[k], jj[k]});
+    }
+  if (keep.empty() || lo >= t1) return;
+  const int64_t nf = t1 - lo;
+  // Virtual frames: stereo partners of the sources of (i, i) edges, then the RGB-D prior frames.
+  std::vector<int64_t> vslot;    // keyframe slot the virtual frame is tied to
+  std::vector<double> vbase;     // x baseline of the tie
+  std::vector<int64_t> ei, ej;   // local edges
+  std::vector<int64_t> stereo_v(size_t(nf), -1);
+  for (int64_t k : keep) {
+    const int64_t i = ii[size_t(k)], j = jj[size_t(k)];
+    if (i == j) {
+      if (stereo_v[size_t(i - lo)] < 0) {
+        stereo_v[size_t(i - lo)] = int64_t(vslot.size());
+        vslot.push_back(i);
+        vbase.push_back(cfg_.baseline);
+      }
+    }
+  }
+  const double kPriorBaseline = 1.0;
+  std::vector<int64_t> prior_slots;
+  if (cfg_.mode == Mode::kRgbd && !motion_only) {
+    auto has = (buf_->disps_sens.slice(0, lo, t1) > 0).any(2).any(1).to(at::kCPU);
+    for (int64_t s = std::max(lo, t0); s < t1; ++s)
+      if (has[s - lo].item<bool>()) {
+        prior_slots.push_back(s);
+        vslot.push_back(s);
+        vbase.push_back(kPriorBaseline);
+      }
+  }
+  const int64_t nv = int64_t(vslot.size());
+  auto local = [&](int64_t s) { return nv + (s - lo); };
+  std::vector<int64_t> rows;
+  for (int64_t k : keep) {
+    const int64_t i = ii[size_t(k)], j = jj[size_t(k)];
+    ei.push_back(local(i));
+    ej.push_back(i == j ? stereo_v[size_t(i - lo)] : local(j));
+    rows.push_back(k);
+  }
+  auto tgt = Rows(target, rows).to(o.dtype());
+  auto wgt = Rows(weight, rows).to(o.dtype());
+  if (!prior_slots.empty()) {
+    auto ps = ToTensor(prior_slots).to(dev);
+    auto ds = buf_->disps_sens.index_select(0, ps);                   // [P, h, w]
+    auto f = buf_->intrinsics.index_select(0, ps).select(1, 0).view({-1, 1, 1});
+    auto grid = geo::CoordsGrid(h, w, o).unsqueeze(0).repeat({int64_t(prior_slots.size()), 1, 1, 1});
+    auto tx = grid.select(-1, 0) - f * kPriorBaseline * ds;
+    auto pt = at::stack({tx, grid.select(-1, 1)}, -1);
+    const double wx = cfg_.depth_weight;
+    auto scale = (f * kPriorBaseline).pow(2);
+    auto pw = at::stack({(ds > 0).to(o.dtype()) * wx / scale, at::zeros_like(ds)}, -1);
+    tgt = at::cat({tgt, pt}, 0);
+    wgt = at::cat({wgt, pw}, 0);
+    for (size_t p = 0; p < prior_slots.size(); ++p) {
+      ei.push_back(local(prior_slots[p]));
+      ej.push_back(int64_t(p) + (nv - int64_t(prior_slots.size())));
+    }
+  }
+  // Local tensors: [virtual..., slots lo..t1).
+  auto vs = ToTensor(vslot).to(dev);
+  auto vb = torch::tensor(vbase, torch::kDouble).to(o);
+  auto ties = at::zeros({nv, 7}, o);
+  ties.select(1, 0).copy_(-vb);
+  ties.select(1, 6).fill_(1.0);
+  auto P = buf_->poses.slice(0, lo, t1);
+  auto D = buf_->disps.slice(0, lo, t1);
+  auto K = buf_->intrinsics.slice(0, lo, t1);
+  auto E = eta_.slice(0, lo, t1);
+  at::Tensor poses, disps, intr, eta;
+  auto tie = [&](const at::Tensor& p) { return geo::Mul(geo::Group::kSE3, ties, p.index_select(0, vs - lo)); };
+  if (nv > 0) {
+    poses = at::cat({tie(P), P}, 0);
+    disps = at::cat({D.index_select(0, vs - lo), D}, 0);
+    intr = at::cat({K.index_select(0, vs - lo), K}, 0);
+    eta = at::cat({at::zeros({nv, h, w}, o), E}, 0);
+  } else {
+    poses = P.clone();
+    disps = D.clone();
+    intr = K;
+    eta = E;
+  }
+  ba::Options bo;
+  bo.fixedp = nv + std::clamp<int64_t>(t0 - lo, 0, nf);
+  bo.lm = lm;
+  bo.ep = ep;
+  auto ti = ToTensor(ei).to(dev), tj = ToTensor(ej).to(dev);
+  poses = poses.unsqueeze(0);
+  disps = disps.unsqueeze(0);
+  intr = intr.unsqueeze(0);
+  eta = eta.unsqueeze(0);
+  tgt = tgt.unsqueeze(0);
+  wgt = wgt.unsqueeze(0);
+  for (int64_t s = 0; s < steps; ++s) {
+    if (motion_only) {
+      poses = ba::MotionOnlyBAStep(tgt, wgt, poses, disps, intr, ti, tj, bo);
+    } else {
+      std::tie(poses, disps) = ba::DenseBAStep(tgt, wgt, eta, poses, disps, intr, ti, tj, bo);
+    }
+    if (nv > 0) {
+      auto kf = poses[0].slice(0, nv);
+      poses = at::cat({tie(kf), kf}, 0).unsqueeze(0);
+    }
+  }
+  buf_->poses.slice(0, lo, t1).copy_(poses[0].slice(0, nv));
+  if (!motion_only) buf_->disps.slice(0, lo, t1).copy_(disps[0].slice(0, nv));
+}
+
+}  // namespace slam
+}  // namespace d3flow

@@ -1,0 +1,88 @@
+// The frame graph of the SLAM (DROID's FactorGraph): edges (ii, jj) between buffer slots with their operator
+// state, proximity edges by frame distance with non-maximum suppression, edge ageing into "inactive" factors
+// (their last targets/weights keep constraining the BA), keyframe removal, and the BA over a slot window.
+//
+// Stereo edges (i, i) and the RGB-D depth prior are realised in the BA by virtual frames: a frame rigidly tied to
+// keyframe i by a fixed relative pose (the stereo baseline, or a virtual unit baseline for the depth prior) whose
+// pose is held fixed in each DBA step and re-tied after it. For the prior, the target of pixel p is where a point
+// at the sensor depth projects, so the residual is f/8 * b_v * (d - d_sensor). This keeps core/ba unchanged.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include <ATen/core/Tensor.h>
+
+#include "core/slam/frame_buffer.h"
+#include "core/slam/options.h"
+#include "core/slam/update_operator.h"
+
+namespace d3flow {
+namespace slam {
+
+struct GraphConfig {
+  Mode mode = Mode::kMono;
+  double baseline = 0;         // stereo baseline (scene units = metres in stereo/RGB-D)
+  double depth_weight = 100;   // RGB-D prior weight
+  int64_t max_factors = 0;     // 0 = unlimited; with remove = true the oldest edges make room
+};
+
+class FactorGraph {
+ public:
+  FactorGraph(FrameBuffer* buffer, UpdateOperator* op, const GraphConfig& cfg);
+
+  int64_t num_edges() const { return int64_t(ii_.size()); }
+  int64_t num_inactive() const { return int64_t(ii_inac_.size()); }
+  const std::vector<int64_t>& ii() const { return ii_; }
+  const std::vector<int64_t>& jj() const { return jj_; }
+
+  // Adds edges not yet present (active or inactive). remove: drop the oldest edges beyond max_factors.
+  void AddFactors(std::vector<int64_t> ii, std::vector<int64_t> jj, bool remove = false);
+  // Removes the edges where mask[e]; store = keep them as inactive factors (target, weight).
+  void RemoveFactors(const std::vector<bool>& mask, bool store);
+  void RemoveOlderThan(int64_t max_age);
+  void RemoveSourcesBelow(int64_t slot, bool store);
+  // All pairs 0 < |i - j| <= r within [t0, t1) (both directions).
+  void AddNeighborhood(int64_t t0, int64_t t1, int64_t r);
+  // DROID's add_proximity_factors over sources [t0, n) and targets [t1, n): temporal edges within rad, the
+  // closest pairs by frame distance (<= thresh) with NMS; stereo edges (i, i) for new sources.
+  void AddProximity(int64_t t0, int64_t t1, int64_t rad, int64_t nms, double thresh, double beta, bool remove);
+  // Removes keyframe slot ix from the graph and the buffer (edges renumbered).
+  void RemoveKeyframe(int64_t ix);
+  void Clear();
+
+  // One update: the operator's pass over all active edges, then ba_steps DBA steps over slots [t0, t1) (earlier
+  // slots fixed; t0 < 0: max(1, min(ii) + 1) as DROID; t1 < 0: buffer size). Inactive factors with both ends
+  // >= t0 - 3 join the BA when use_inactive. motion_only: poses only (the filler).
+  void Update(int64_t t0, int64_t t1, bool use_inactive, bool motion_only, double lm, double ep, int64_t ba_steps);
+  // The backend's low-memory update: the operator runs on chunks of `chunk` source slots, then one BA over all.
+  void UpdateLowMem(int64_t steps, int64_t chunk, double lm, double ep, int64_t ba_steps);
+
+  // Frame distance (1/8-res px) of edges: mean over valid pixels of beta |flow| + (1 - beta) |translation-only
+  // flow| of the current poses/disps; 1000 when fewer than 75% of the pixels are valid. CPU double [E].
+  std::vector<double> Distance(const std::vector<int64_t>& ii, const std::vector<int64_t>& jj, double beta,
+                               bool bidirectional) const;
+  // Induced coordinates [E, h, w, 2] of the current poses/disps (stereo edges: into the right image), and the
+  // validity [E, h, w] if asked.
+  at::Tensor InducedCoords(const std::vector<int64_t>& ii, const std::vector<int64_t>& jj,
+                           at::Tensor* valid = nullptr) const;
+
+ private:
+  void OperatorPass(const std::vector<int64_t>& sel);  // updates target_/weight_/state_ rows `sel`
+  void Ba(const at::Tensor& target, const at::Tensor& weight, const std::vector<int64_t>& ii,
+          const std::vector<int64_t>& jj, int64_t t0, int64_t t1, bool motion_only, double lm, double ep,
+          int64_t steps);
+
+  FrameBuffer* buf_;
+  UpdateOperator* op_;
+  GraphConfig cfg_;
+  std::vector<int64_t> ii_, jj_, age_;
+  EdgeState state_;
+  at::Tensor target_, weight_;  // [E, h, w, 2]
+  at::Tensor eta_;              // [C, h, w] last damping per slot
+  std::vector<int64_t> ii_inac_, jj_inac_;
+  at::Tensor target_inac_, weight_inac_;
+};
+
+}  // namespace slam
+}  // namespace d3flow

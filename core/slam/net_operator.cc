@@ -1,0 +1,131 @@
+// NetUpdateOperator: D3FlowNet's update module as the SLAM's update operator.
+#include "core/slam/net_operator.h"
+
+#include <map>
+
+#include <torch/torch.h>
+
+#include "core/ba/dba.h"
+#include "core/geometry/projective.h"
+#include "core/ops/corr_pyramid.h"
+#include "core/slam/frame_buffer.h"
+
+namespace d3flow {
+namespace slam {
+
+NetUpdateOperator::NetUpdateOperator(net::D3FlowNet net, bool stereo, const std::string& device)
+    : net_(std::move(net)), stereo_(stereo), device_(device) {
+  net_->to(torch::Device(device_));
+  net_->eval();
+}
+
+EncodedFrame NetUpdateOperator::Encode(const FrameInput& f) {
+  torch::NoGradGuard ng;
+  const torch::Device dev(device_);
+  std::vector<at::Tensor> imgs{f.image.to(dev).to(at::kFloat)};
+  if (stereo_) imgs.push_back(f.image_right.to(dev).to(at::kFloat));
+  auto feats = net_->ExtractFeatures(at::stack(imgs, 0).unsqueeze(0));  // [1, 1|2, C, h, w]
+  EncodedFrame e;
+  e.index = f.index;
+  e.tensors = {feats.fmaps[0][0], feats.net[0][0], feats.inp[0][0]};
+  if (stereo_) e.tensors.push_back(feats.fmaps[0][1]);
+  return e;
+}
+
+void NetUpdateOperator::Store(const EncodedFrame& e, FrameBuffer& buffer, int64_t slot) {
+  const auto shape = e.tensors[0].sizes();
+  buffer.Feature("fmap", shape)[slot].copy_(e.tensors[0]);
+  buffer.Feature("net", e.tensors[1].sizes())[slot].copy_(e.tensors[1]);
+  buffer.Feature("inp", e.tensors[2].sizes())[slot].copy_(e.tensors[2]);
+  if (stereo_) buffer.Feature("fmap_right", shape)[slot].copy_(e.tensors[3]);
+}
+
+double NetUpdateOperator::MotionMagnitude(const FrameBuffer& buffer, int64_t ref_slot, const EncodedFrame& e) {
+  torch::NoGradGuard ng;
+  const auto& opt = net_->options();
+  auto f1 = buffer.Feature("fmap")[ref_slot].to(at::kFloat).view({1, 1, -1, buffer.ht(), buffer.wd()});
+  auto f2 = e.tensors[0].to(at::kFloat).view({1, 1, -1, buffer.ht(), buffer.wd()});
+  ops::CorrPyramid vol(f1, f2, opt.corr_levels, opt.corr_radius);
+  auto coords0 = geo::CoordsGrid(buffer.ht(), buffer.wd(), f1.options()).view({1, 1, buffer.ht(), buffer.wd(), 2});
+  auto corr = vol.Lookup(coords0);
+  auto net = buffer.Feature("net")[ref_slot].to(at::kFloat).view({1, 1, -1, buffer.ht(), buffer.wd()});
+  auto inp = buffer.Feature("inp")[ref_slot].to(at::kFloat).view({1, 1, -1, buffer.ht(), buffer.wd()});
+  auto motion = at::zeros({1, 1, 4, buffer.ht(), buffer.wd()}, f1.options());
+  auto dyn = at::cat({at::zeros({1, 1, 2, buffer.ht(), buffer.wd()}, f1.options()),
+                      at::full({1, 1, 2, buffer.ht(), buffer.wd()}, 0.5, f1.options())}, 2);
+  auto ii = at::zeros({1}, at::TensorOptions().dtype(at::kLong).device(f1.device()));
+  auto up = net_->update()->forward(net, inp, corr, motion, dyn, ii);
+  return up.delta.norm(2, -1).mean().item<double>();
+}
+
+EdgeState NetUpdateOperator::InitEdges(const FrameBuffer& buffer, const at::Tensor& ii, const at::Tensor&) {
+  const auto dev = buffer.options().device();
+  auto idx = ii.to(dev);
+  const int64_t e = ii.size(0), h = buffer.ht(), w = buffer.wd();
+  auto net = buffer.Feature("net").index_select(0, idx).to(at::kFloat);
+  auto o = buffer.options();
+  return {net, at::zeros({e, h, w, 2}, o),
+          at::full({e, h, w, 2}, net_->options().initial_mask_logit, o)};
+}
+
+UpdateResult NetUpdateOperator::Update(const FrameBuffer& buffer, const at::Tensor& ii, const at::Tensor& jj,
+                                       const at::Tensor& coords1, const at::Tensor& prev_target, EdgeState& state) {
+  torch::NoGradGuard ng;
+  const auto& opt = net_->options();
+  const auto o = buffer.options();
+  const auto dev = o.device();
+  const int64_t e = ii.size(0), h = buffer.ht(), w = buffer.wd();
+  // Local frame table: left fmaps of every referenced slot, then right fmaps of stereo sources.
+  std::map<int64_t, int64_t> left, right;
+  std::vector<int64_t> order_l, order_r, li(static_cast<size_t>(e)), lj(static_cast<size_t>(e));
+  auto iia = ii.accessor<int64_t, 1>();
+  auto jja = jj.accessor<int64_t, 1>();
+  auto add = [&](std::map<int64_t, int64_t>& m, std::vector<int64_t>& ord, int64_t s) {
+    auto it = m.find(s);
+    if (it != m.end()) return it->second;
+    m[s] = int64_t(ord.size());
+    ord.push_back(s);
+    return int64_t(ord.size()) - 1;
+  };
+  for (int64_t k = 0; k < e; ++k) li[size_t(k)] = add(left, order_l, iia[k]);
+  for (int64_t k = 0; k < e; ++k)
+    if (iia[k] != jja[k]) lj[size_t(k)] = add(left, order_l, jja[k]);
+  for (int64_t k = 0; k < e; ++k)
+    if (iia[k] == jja[k]) lj[size_t(k)] = -1 - add(right, order_r, iia[k]);
+  const int64_t nl = int64_t(order_l.size());
+  for (auto& v : lj)
+    if (v < 0) v = nl + (-1 - v);
+  auto idx = [&](const std::vector<int64_t>& v) { return torch::tensor(v, torch::kLong).to(dev); };
+  std::vector<at::Tensor> fm{buffer.Feature("fmap").index_select(0, idx(order_l))};
+  if (!order_r.empty()) fm.push_back(buffer.Feature("fmap_right").index_select(0, idx(order_r)));
+  auto fmaps = at::cat(fm, 0).to(at::kFloat).unsqueeze(0);
+  ops::AltCorrPyramid alt(fmaps, opt.corr_levels, opt.corr_radius);
+
+  auto& net = state.at(0);
+  auto& dyn_flow = state.at(1);
+  auto& mask_logits = state.at(2);
+  auto coords0 = geo::CoordsGrid(h, w, o);
+  auto c1 = coords1.to(o.dtype());
+  auto static_flow = c1 - coords0;
+  auto optical_flow = static_flow + dyn_flow;
+  auto corr = alt.Lookup((coords0 + optical_flow).unsqueeze(0), idx(li), idx(lj));
+  auto motion = at::cat({optical_flow, prev_target.to(o.dtype()) - c1}, -1).permute({0, 3, 1, 2}).clamp(-64.0, 64.0);
+  auto dyn = at::cat({static_flow.clamp(-64.0, 64.0), at::sigmoid(mask_logits)}, -1).permute({0, 3, 1, 2});
+  auto ii_dev = ii.to(dev);
+  auto inp = buffer.Feature("inp").index_select(0, ii_dev).to(at::kFloat);
+  auto up = net_->update()->forward(net.unsqueeze(0), inp.unsqueeze(0), corr, motion.unsqueeze(0), dyn.unsqueeze(0),
+                                    ii_dev);
+  net = up.net[0];
+  dyn_flow = up.dyn_flow[0];
+  mask_logits = mask_logits + up.mask_delta[0];
+  UpdateResult r;
+  r.target = c1 + up.delta[0];
+  auto m = at::sigmoid(mask_logits);
+  r.weight = ba::MaskedWeight(up.weight[0], m, opt.eta_mask);
+  r.eta = at::zeros({buffer.capacity(), h, w}, o).index_copy(0, up.agg.frames.to(dev), 0.2 * up.agg.eta[0]);
+  r.mask = m.mean(-1);
+  return r;
+}
+
+}  // namespace slam
+}  // namespace d3flow

@@ -1,0 +1,40 @@
+// The learned update operator: D3FlowNet's encoders and dynamic update module driven step by step by the SLAM
+// (per-edge GRU state kept in the factor graph; on-the-fly "alt" correlation over the referenced frames only).
+//
+// Per update, for edges (ii, jj) with induced coordinates coords1 (core/net/d3flow_net.h, one iteration):
+//   F_s = coords1 - coords0, F_o = F_s + F_d, corr = alt lookup at coords1 + F_d (stereo: in the right fmaps),
+//   GRU -> r_s, w, F_d (assigned), dM_d (added to the edge's mask logits), eta (GraphAgg),
+//   target = coords1 + r_s,  w_d = sigmoid(w - (1 - M_d) eta_mask),  eta_ba = 0.2 eta (DROID's factor graph).
+// Features are stored in the frame buffer in its feature dtype (half on CUDA) and computed in float32.
+#pragma once
+
+#include <string>
+
+#include "core/net/d3flow_net.h"
+#include "core/slam/update_operator.h"
+
+namespace d3flow {
+namespace slam {
+
+class NetUpdateOperator : public UpdateOperator {
+ public:
+  // net: an initialised or loaded D3FlowNet (moved to `device` and put in eval mode); stereo: also encode the
+  // right images for (i, i) edges.
+  NetUpdateOperator(net::D3FlowNet net, bool stereo, const std::string& device);
+  std::string name() const override { return "d3flow-net"; }
+
+  EncodedFrame Encode(const FrameInput& f) override;
+  void Store(const EncodedFrame& e, FrameBuffer& buffer, int64_t slot) override;
+  double MotionMagnitude(const FrameBuffer& buffer, int64_t ref_slot, const EncodedFrame& e) override;
+  EdgeState InitEdges(const FrameBuffer& buffer, const at::Tensor& ii, const at::Tensor& jj) override;
+  UpdateResult Update(const FrameBuffer& buffer, const at::Tensor& ii, const at::Tensor& jj, const at::Tensor& coords1,
+                      const at::Tensor& prev_target, EdgeState& state) override;
+
+ private:
+  net::D3FlowNet net_;
+  bool stereo_;
+  std::string device_;
+};
+
+}  // namespace slam
+}  // namespace d3flow

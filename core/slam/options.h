@@ -1,0 +1,72 @@
+// Options of the SLAM system and the per-dataset presets (DROID-SLAM's public defaults, ARCHITECTURE §6).
+//
+// Units: every threshold is a mean flow magnitude in pixels of the 1/8-resolution grid (as in DROID, whose
+// motion filter and frame distance work on the 1/8 feature maps); windows and radii count keyframes.
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+namespace d3flow {
+namespace slam {
+
+enum class Mode { kMono, kStereo, kRgbd };
+Mode ParseMode(const std::string& s);  // mono | stereo | rgbd (InvalidArgument otherwise)
+std::string ToString(Mode m);
+
+enum class Preset { kDemo, kTum, kEuroc, kTartanAir, kEth3d };
+Preset ParsePreset(const std::string& s);  // demo | tum | euroc | tartanair | eth3d
+std::string ToString(Preset p);
+
+struct SlamOptions {
+  Mode mode = Mode::kMono;
+  // Motion filter and keyframes.
+  double filter_thresh = 2.4;     // a frame becomes a keyframe candidate when its mean flow exceeds this, > 0
+  int64_t warmup = 8;             // keyframes collected before initialisation, >= 3
+  double beta = 0.3;              // frame distance = beta |full flow| + (1 - beta) |translation-only flow|, [0, 1]
+  double keyframe_thresh = 4.0;   // keyframe t-2 is removed when its distance to t-3 is below this, >= 0
+  // Frontend (sliding window).
+  double frontend_thresh = 16.0;  // max frame distance of a proximity edge, > 0
+  int64_t frontend_window = 25;   // proximity edges reach back this many keyframes, >= 1
+  int64_t frontend_radius = 2;    // always connect keyframes within this distance, >= 0
+  int64_t frontend_nms = 1;       // non-maximum suppression radius of proximity edges, >= 0
+  int64_t frontend_max_age = 25;  // edges older than this many updates become inactive, >= 1
+  int64_t frontend_iters1 = 4;    // updates per new keyframe, >= 1
+  int64_t frontend_iters2 = 2;    // further updates when the keyframe is kept, >= 0
+  int64_t ba_steps = 2;           // DBA steps per update, >= 1
+  double frontend_lm = 1e-4, frontend_ep = 0.1;
+  // Backend (global BA over the buffer at the end).
+  bool backend = true;
+  double backend_thresh = 22.0;   // > 0
+  int64_t backend_radius = 2;     // >= 0
+  int64_t backend_nms = 3;        // >= 0
+  int64_t backend_steps1 = 7;     // DROID runs backend(7) then backend(12); 0 disables a pass
+  int64_t backend_steps2 = 12;
+  int64_t backend_chunk = 8;      // source keyframes per GRU chunk (bounds the memory of the update), >= 1
+  double backend_lm = 1e-5, backend_ep = 1e-2;
+  // Trajectory filler for non-keyframes.
+  bool filler = true;             // motion-only refinement (else SE3 interpolation only)
+  int64_t filler_batch = 16;      // >= 1
+  int64_t filler_iters = 6;       // >= 1
+  // Memory.
+  int64_t max_keyframes = 512;    // buffer slots; the oldest keyframes are evicted beyond this, >= frontend_window + 8
+  bool keep_keyframe_depths = true;  // keep evicted keyframes' 1/8 depths for the outputs (CPU, ~h*w*9 bytes each)
+  // Stereo / RGB-D.
+  double baseline = 0.0;          // metres, right camera = left shifted +baseline along x; > 0 in stereo mode
+  double depth_weight = 100.0;    // RGB-D: weight of the sensor depth prior per pixel, > 0
+  // Compute.
+  std::string device = "cpu";     // "cpu" | "cuda" | "cuda:N"
+  int64_t height = 0, width = 0;  // working resolution (multiples of 8); 0 = take the first frame's
+
+  // Throws d3flow::InvalidArgument "Invalid configuration. SlamOptions::<field> = <v>. Violated constraint: ...".
+  void Validate() const;
+};
+
+// DROID's defaults for a dataset kind (frontend/backend thresholds, warm-up, beta); other fields untouched.
+void ApplyPreset(Preset p, SlamOptions* o);
+// The working resolution DROID uses for a dataset kind (H, W): TUM 240x320, EuRoC 320x512, TartanAir 384x512,
+// otherwise the ~384x512 area keeping the aspect ratio of (h0, w0), multiples of 8.
+void PresetResolution(Preset p, int64_t h0, int64_t w0, int64_t* h, int64_t* w);
+
+}  // namespace slam
+}  // namespace d3flow

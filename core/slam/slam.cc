@@ -1,0 +1,386 @@
+// Slam: DROID's motion filter, frontend, backend and trajectory filler over the frame buffer and factor graph.
+#include "core/slam/slam.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <map>
+#include <sstream>
+
+#include <torch/torch.h>
+
+#ifdef D3FLOW_HAVE_CUDA
+#include <c10/cuda/CUDACachingAllocator.h>
+#endif
+
+#include "common/error.h"
+#include "core/geometry/lie.h"
+#include "core/slam/factor_graph.h"
+#include "core/slam/frame_buffer.h"
+
+namespace d3flow {
+namespace slam {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double Since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+std::string Sz(const at::Tensor& t) {
+  std::ostringstream s;
+  s << t.sizes();
+  return s.str();
+}
+
+Pose7d ToPose7(const at::Tensor& p) {
+  auto c = p.to(at::kCPU, at::kDouble).contiguous();
+  Pose7d o;
+  for (int k = 0; k < 7; ++k) o[size_t(k)] = c.data_ptr<double>()[k];
+  return o;
+}
+
+at::Tensor FromPose7(const Pose7d& p) { return torch::tensor(std::vector<double>(p.begin(), p.end()), torch::kDouble); }
+
+// Samples a full-resolution [C, H, W] tensor at the grid pixels (8x, 8y).
+at::Tensor Subsample(const at::Tensor& t) { return t.slice(-2, 0, c10::nullopt, 8).slice(-1, 0, c10::nullopt, 8); }
+
+}  // namespace
+
+Slam::Slam(const SlamOptions& options, std::shared_ptr<UpdateOperator> op) : opt_(options), op_(std::move(op)) {
+  opt_.Validate();
+  if (!op_) throw InvalidArgument("Slam: no update operator");
+}
+
+Slam::~Slam() = default;
+
+int64_t Slam::num_keyframes() const { return (buf_ ? buf_->size() : 0) + int64_t(archive_.size()); }
+
+void Slam::CheckStop() const {
+  if (stop_ && stop_->load()) throw Cancelled();
+}
+
+void Slam::CheckFrame(const FrameInput& f) {
+  const std::string at = "frame " + std::to_string(f.index) + ": ";
+  if (!f.image.defined() || f.image.dim() != 3 || f.image.size(0) != 3)
+    throw InvalidArgument(at + "FrameInput::image must be [3, H, W] RGB, got " +
+                          (f.image.defined() ? Sz(f.image) : std::string("none")));
+  const int64_t h = f.image.size(1), w = f.image.size(2);
+  const int64_t eh = H_ ? H_ : opt_.height, ew = W_ ? W_ : opt_.width;
+  if ((eh && h != eh) || (ew && w != ew))
+    throw InvalidArgument(at + "FrameInput::image is " + std::to_string(h) + "x" + std::to_string(w) +
+                          " (HxW) but the sequence is " + std::to_string(eh) + "x" + std::to_string(ew) +
+                          ": all images must have the same size");
+  if (h % 8 || w % 8 || h < 16 || w < 16)
+    throw InvalidArgument(at + "FrameInput::image size " + std::to_string(h) + "x" + std::to_string(w) +
+                          " must be multiples of 8 and at least 16x16");
+  for (double v : {f.fx, f.fy, f.cx, f.cy})
+    if (!std::isfinite(v))
+      throw InvalidArgument(at + "FrameInput intrinsics (fx fy cx cy) must be finite, got " + std::to_string(f.fx) +
+                            " " + std::to_string(f.fy) + " " + std::to_string(f.cx) + " " + std::to_string(f.cy));
+  if (f.fx <= 0 || f.fy <= 0)
+    throw InvalidArgument(at + "FrameInput::fx/fy must be > 0, got " + std::to_string(f.fx) + " " +
+                          std::to_string(f.fy));
+  if (f.index <= last_index_)
+    throw InvalidArgument(at + "FrameInput::index must increase (previous " + std::to_string(last_index_) + ")");
+  if (!std::isfinite(f.timestamp) || (last_index_ >= 0 && f.timestamp <= last_time_))
+    throw InvalidArgument(at + "FrameInput::timestamp " + std::to_string(f.timestamp) +
+                          " must be finite and after the previous frame's " + std::to_string(last_time_) +
+                          " (timestamps out of order)");
+  if (opt_.mode == Mode::kStereo &&
+      (!f.image_right.defined() || f.image_right.sizes() != f.image.sizes()))
+    throw InvalidArgument(at + "FrameInput::image_right must be given in stereo mode with the left image's size " +
+                          Sz(f.image));
+  if (opt_.mode == Mode::kRgbd && (!f.depth.defined() || f.depth.dim() != 2 || f.depth.size(0) != h ||
+                                   f.depth.size(1) != w))
+    throw InvalidArgument(at + "FrameInput::depth must be [H, W] metres in rgbd mode");
+}
+
+void Slam::Setup(const FrameInput& f) {
+  H_ = f.image.size(1);
+  W_ = f.image.size(2);
+  const torch::Device dev(opt_.device);
+  const auto fopts = torch::TensorOptions().dtype(torch::kFloat).device(dev);
+  const auto fdt = dev.is_cuda() ? at::kHalf : at::kFloat;
+  buf_ = std::make_unique<FrameBuffer>(opt_.max_keyframes + opt_.filler_batch, H_ / 8, W_ / 8, fopts, fdt);
+  GraphConfig c;
+  c.mode = opt_.mode;
+  c.baseline = opt_.baseline;
+  c.depth_weight = opt_.depth_weight;
+  graph_ = std::make_unique<FactorGraph>(buf_.get(), op_.get(), c);
+}
+
+bool Slam::Track(const FrameInput& f) {
+  CheckStop();
+  CheckFrame(f);
+  if (!buf_) Setup(f);
+  torch::NoGradGuard ng;
+  const auto t0 = Clock::now();
+  EncodedFrame enc = op_->Encode(f);
+  bool kf = buf_->size() == 0;
+  if (!kf) kf = op_->MotionMagnitude(*buf_, buf_->size() - 1, enc) > opt_.filter_thresh;
+  last_index_ = f.index;
+  last_time_ = f.timestamp;
+  frames_.push_back(f.index);
+  times_.push_back(f.timestamp);
+  if (kf) {
+    if (buf_->size() >= opt_.max_keyframes) EvictOldest();
+    const int64_t k = buf_->Append(f.index, f.timestamp);
+    op_->Store(enc, *buf_, k);
+    const auto o = buf_->options();
+    buf_->intrinsics[k].copy_(torch::tensor({f.fx / 8, f.fy / 8, f.cx / 8, f.cy / 8}, o));
+    buf_->colors[k].copy_(Subsample(f.image.to(at::kFloat).clamp(0, 255)).to(at::kByte));
+    if (initialized_ && k > 0) {
+      buf_->poses[k].copy_(buf_->poses[k - 1]);
+      buf_->disps[k].fill_(buf_->disps.slice(0, std::max<int64_t>(0, k - 4), k).mean().item<double>());
+    }
+    if (opt_.mode == Mode::kRgbd) {
+      auto d = Subsample(f.depth.to(at::kFloat)).to(o.device());
+      auto ok = at::isfinite(d) & (d > 0);
+      auto inv = at::where(ok, 1.0 / d.clamp_min(1e-6), at::zeros_like(d));
+      buf_->disps_sens[k].copy_(inv);
+      buf_->disps[k].copy_(at::where(inv > 0, inv, buf_->disps[k]));
+    }
+    if (!initialized_) {
+      if (buf_->size() >= opt_.warmup) Initialize();
+    } else {
+      FrontendStep();
+    }
+  }
+  stats_.seconds_track += Since(t0);
+  stats_.frames = int64_t(frames_.size());
+  return kf;
+}
+
+void Slam::Initialize() {
+  const int64_t t1 = buf_->size();
+  const int64_t it = 8;
+  graph_->AddNeighborhood(0, t1, 3);
+  for (int64_t k = 0; k < it; ++k) graph_->Update(1, -1, true, false, opt_.frontend_lm, opt_.frontend_ep, opt_.ba_steps);
+  graph_->AddProximity(0, 0, 2, 2, opt_.frontend_thresh, opt_.beta, false);
+  for (int64_t k = 0; k < it; ++k) graph_->Update(1, -1, true, false, opt_.frontend_lm, opt_.frontend_ep, opt_.ba_steps);
+  graph_->RemoveSourcesBelow(opt_.warmup - 4, true);
+  initialized_ = true;
+}
+
+void Slam::FrontendStep() {
+  const int64_t t1 = buf_->size();
+  graph_->RemoveOlderThan(opt_.frontend_max_age);
+  graph_->AddProximity(t1 - 5, std::max<int64_t>(t1 - opt_.frontend_window, 0), opt_.frontend_radius,
+                       opt_.frontend_nms, opt_.frontend_thresh, opt_.beta, true);
+  for (int64_t k = 0; k < opt_.frontend_iters1; ++k)
+    graph_->Update(-1, -1, true, false, opt_.frontend_lm, opt_.frontend_ep, opt_.ba_steps);
+  bool removed = false;
+  if (t1 >= 4) {
+    const double d = graph_->Distance({t1 - 3}, {t1 - 2}, opt_.beta, true)[0];
+    if (d < opt_.keyframe_thresh) {
+      graph_->RemoveKeyframe(t1 - 2);
+      removed = true;
+    }
+  }
+  if (!removed)
+    for (int64_t k = 0; k < opt_.frontend_iters2; ++k)
+      graph_->Update(-1, -1, true, false, opt_.frontend_lm, opt_.frontend_ep, opt_.ba_steps);
+}
+
+KeyframeOutput Slam::Snapshot(int64_t s) const {
+  KeyframeOutput k;
+  k.frame_index = buf_->frame_index[size_t(s)];
+  k.timestamp = buf_->timestamp[size_t(s)];
+  k.pose_cw = ToPose7(buf_->poses[s]);
+  auto in = buf_->intrinsics[s].to(at::kCPU, at::kDouble).contiguous();
+  for (int j = 0; j < 4; ++j) k.intrinsics[size_t(j)] = in.data_ptr<double>()[j];
+  if (opt_.keep_keyframe_depths) {
+    k.disps = buf_->disps[s].to(at::kCPU).clone();
+    k.mask = buf_->masks[s].to(at::kCPU).clone();
+    k.color = buf_->colors[s].to(at::kCPU).clone();
+  }
+  return k;
+}
+
+void Slam::EvictOldest() {
+  archive_.push_back(Snapshot(0));
+  graph_->RemoveKeyframe(0);
+  ++stats_.evicted;
+}
+
+void Slam::Backend(int64_t steps) {
+  const int64_t n = buf_->size();
+  if (n < 2 || steps <= 0) return;
+  GraphConfig c;
+  c.mode = opt_.mode;
+  c.baseline = opt_.baseline;
+  c.depth_weight = opt_.depth_weight;
+  c.max_factors = 16 * n;
+  FactorGraph g(buf_.get(), op_.get(), c);
+  g.AddProximity(0, 0, opt_.backend_radius, opt_.backend_nms, opt_.backend_thresh, opt_.beta, false);
+  for (int64_t s = 0; s < steps; ++s) {
+    CheckStop();
+    g.UpdateLowMem(1, opt_.backend_chunk, opt_.backend_lm, opt_.backend_ep, opt_.ba_steps);
+    if (progress_) progress_({"backend", s + 1, steps, num_keyframes()});
+  }
+}
+
+void Slam::Fill(const FrameProvider& provider, SlamResult* r) {
+  // All keyframes (archived + in the buffer), by frame index.
+  struct Kf {
+    Pose7d pose;
+    double t;
+    int64_t slot;
+  };
+  std::map<int64_t, Kf> kfs;
+  for (const auto& a : archive_) kfs[a.frame_index] = {a.pose_cw, a.timestamp, -1};
+  for (int64_t s = 0; s < buf_->size(); ++s)
+    kfs[buf_->frame_index[size_t(s)]] = {ToPose7(buf_->poses[s]), buf_->timestamp[size_t(s)], s};
+  const size_t n = frames_.size();
+  r->frame_index = frames_;
+  r->timestamps = times_;
+  r->poses_cw.assign(n, Pose7d{0, 0, 0, 0, 0, 0, 1});
+  r->is_keyframe.assign(n, false);
+  struct Todo {
+    size_t k;
+    int64_t s0, s1;
+    at::Tensor pose;
+  };
+  std::vector<Todo> todo;
+  for (size_t k = 0; k < n; ++k) {
+    auto it = kfs.find(frames_[k]);
+    if (it != kfs.end()) {
+      r->poses_cw[k] = it->second.pose;
+      r->is_keyframe[k] = true;
+      continue;
+    }
+    auto hi = kfs.upper_bound(frames_[k]);
+    if (hi == kfs.begin()) continue;  // cannot happen: the first frame is a keyframe
+    auto lo = std::prev(hi);
+    if (hi == kfs.end()) hi = lo;
+    const double dt = hi->second.t - lo->second.t;
+    const double alpha = dt > 0 ? std::clamp((times_[k] - lo->second.t) / dt, 0.0, 1.0) : 0.0;
+    auto P0 = FromPose7(lo->second.pose), P1 = FromPose7(hi->second.pose);
+    auto P = geo::Interpolate(geo::Group::kSE3, P0, P1, torch::tensor(alpha, torch::kDouble));
+    r->poses_cw[k] = ToPose7(P);
+    if (provider && opt_.filler && lo->second.slot >= 0 && hi->second.slot >= 0)
+      todo.push_back({k, lo->second.slot, hi->second.slot, P});
+  }
+  const int64_t M = buf_->size();
+  GraphConfig c;
+  c.mode = opt_.mode == Mode::kStereo ? Mode::kMono : opt_.mode;
+  for (size_t b = 0; b < todo.size(); b += size_t(opt_.filler_batch)) {
+    CheckStop();
+    const size_t e = std::min(todo.size(), b + size_t(opt_.filler_batch));
+    std::vector<int64_t> ii, jj;
+    for (size_t q = b; q < e; ++q) {
+      const auto& t = todo[q];
+      FrameInput f = provider(frames_[t.k]);
+      const int64_t s = buf_->Append(frames_[t.k], times_[t.k]);
+      buf_->poses[s].copy_(t.pose.to(at::kFloat));
+      buf_->intrinsics[s].copy_(torch::tensor({f.fx / 8, f.fy / 8, f.cx / 8, f.cy / 8}, buf_->options()));
+      op_->Store(op_->Encode(f), *buf_, s);
+      ii.insert(ii.end(), {t.s0, t.s1});
+      jj.insert(jj.end(), {s, s});
+    }
+    FactorGraph g(buf_.get(), op_.get(), c);
+    g.AddFactors(ii, jj, false);
+    for (int64_t it = 0; it < opt_.filler_iters; ++it)
+      g.Update(M, M + int64_t(e - b), false, true, opt_.frontend_lm, opt_.frontend_ep, opt_.ba_steps);
+    for (size_t q = b; q < e; ++q) r->poses_cw[todo[q].k] = ToPose7(buf_->poses[M + int64_t(q - b)]);
+    buf_->Truncate(M);
+    if (progress_) progress_({"filler", int64_t(e), int64_t(todo.size()), num_keyframes()});
+  }
+}
+
+SlamResult Slam::Finish(const FrameProvider& provider) {
+  SlamResult r;
+  if (!buf_) {
+    r.initialized = false;
+    return r;
+  }
+  torch::NoGradGuard ng;
+  CheckStop();
+  if (!initialized_ && buf_->size() >= 2) Initialize();
+  auto t0 = Clock::now();
+  if (initialized_ && opt_.backend) {
+    if (opt_.mode == Mode::kMono) {
+      // DROID's normalize(): mean inverse depth 1 (translations scale inversely with the inverse depth).
+      const int64_t n = buf_->size();
+      const double s = buf_->disps.slice(0, 0, n).mean().item<double>();
+      if (std::isfinite(s) && s > 0) {
+        buf_->disps.slice(0, 0, n).div_(s);
+        buf_->poses.slice(0, 0, n).slice(1, 0, 3).mul_(s);
+        for (auto& a : archive_) {
+          for (int j = 0; j < 3; ++j) a.pose_cw[size_t(j)] *= s;
+          if (a.disps.defined()) a.disps.div_(s);
+        }
+      }
+    }
+    Backend(opt_.backend_steps1);
+    Backend(opt_.backend_steps2);
+  }
+  stats_.seconds_backend = Since(t0);
+  t0 = Clock::now();
+  Fill(provider, &r);
+  stats_.seconds_filler = Since(t0);
+  r.keyframes = archive_;
+  for (int64_t s = 0; s < buf_->size(); ++s) r.keyframes.push_back(Snapshot(s));
+  r.ht = buf_->ht();
+  r.wd = buf_->wd();
+  r.initialized = initialized_;
+  stats_.keyframes = int64_t(r.keyframes.size());
+  stats_.buffer_bytes = buf_->MemoryBytes();
+  const torch::Device dev(opt_.device);
+  stats_.peak_device_bytes = dev.is_cuda() ? CudaPeakAllocatedBytes(dev.has_index() ? dev.index() : 0) : PeakRssBytes();
+  r.stats = stats_;
+  if (progress_) progress_({"done", int64_t(frames_.size()), int64_t(frames_.size()), stats_.keyframes});
+  return r;
+}
+
+SlamResult RunSlam(const SlamOptions& options, std::shared_ptr<UpdateOperator> op, int64_t num_frames,
+                   const FrameProvider& provider, const ProgressFn& progress, const std::atomic<bool>* stop) {
+  Slam slam(options, std::move(op));
+  slam.SetStopFlag(stop);
+  if (progress) slam.SetProgressCallback(progress);
+  for (int64_t i = 0; i < num_frames; ++i) {
+    slam.Track(provider(i));
+    if (progress) progress({"track", i + 1, num_frames, slam.num_keyframes()});
+  }
+  return slam.Finish(provider);
+}
+
+namespace {
+int64_t ProcStatusKb(const std::string& key) {
+  std::ifstream f("/proc/self/status");
+  std::string line;
+  while (std::getline(f, line))
+    if (line.rfind(key, 0) == 0) {
+      std::istringstream s(line.substr(key.size()));
+      int64_t kb = 0;
+      s >> kb;
+      return kb;
+    }
+  return 0;
+}
+}  // namespace
+
+int64_t CurrentRssBytes() { return ProcStatusKb("VmRSS:") * 1024; }
+int64_t PeakRssBytes() { return ProcStatusKb("VmHWM:") * 1024; }
+
+int64_t CudaPeakAllocatedBytes(int device) {
+#ifdef D3FLOW_HAVE_CUDA
+  auto st = c10::cuda::CUDACachingAllocator::getDeviceStats(device);
+  return st.allocated_bytes[0].peak;  // index 0 = StatType::AGGREGATE
+#else
+  (void)device;
+  return 0;
+#endif
+}
+
+void ResetCudaPeak(int device) {
+#ifdef D3FLOW_HAVE_CUDA
+  c10::cuda::CUDACachingAllocator::resetPeakStats(device);
+#else
+  (void)device;
+#endif
+}
+
+}  // namespace slam
+}  // namespace d3flow

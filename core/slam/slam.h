@@ -1,0 +1,138 @@
+// The D3FlowSLAM system (DROID-SLAM's design): motion filter -> keyframe buffer -> warm-up initialisation ->
+// frontend (sliding-window factor graph, keyframe removal) -> backend global BA -> trajectory filler, around an
+// UpdateOperator (D3FlowNet, or the ground-truth oracle for tests). Modes: mono, stereo ((i, i) edges with the
+// right image and the real baseline), RGB-D (sensor depth prior). Memory is bounded by max_keyframes: the oldest
+// keyframes are evicted to a CPU archive (pose frozen) when the buffer is full.
+//
+// Outputs: T_cw (world -> camera) for every tracked frame with its timestamp, keyframe inverse depths, dynamic
+// masks M_d (1 = static) and colours at 1/8 resolution, and a scale note: monocular results are in the SLAM's
+// own scale (normalised to mean inverse depth 1 before the backend); stereo / RGB-D in metres.
+//
+// Threading: one Slam per thread. The stop flag and the progress callback are polled/called from the thread that
+// runs Track/Finish; a set stop flag makes them throw slam::Cancelled.
+#pragma once
+
+#include <array>
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <ATen/core/Tensor.h>
+
+#include "core/slam/options.h"
+#include "core/slam/update_operator.h"
+
+namespace d3flow {
+namespace slam {
+
+class FrameBuffer;
+class FactorGraph;
+
+// Thrown by Track/Finish/RunSlam when the stop flag is set.
+class Cancelled : public std::runtime_error {
+ public:
+  Cancelled() : std::runtime_error("SLAM run cancelled") {}
+};
+
+struct SlamProgress {
+  std::string stage;   // "track" | "backend" | "filler" | "done"
+  int64_t done = 0;    // frames tracked / backend steps / frames filled
+  int64_t total = 0;   // 0 = unknown
+  int64_t keyframes = 0;
+};
+using ProgressFn = std::function<void(const SlamProgress&)>;
+using FrameProvider = std::function<FrameInput(int64_t frame_index)>;
+
+using Pose7d = std::array<double, 7>;  // tx ty tz qx qy qz qw
+
+struct KeyframeOutput {
+  int64_t frame_index = 0;
+  double timestamp = 0;
+  Pose7d pose_cw{};                 // world -> camera
+  std::array<double, 4> intrinsics{};  // fx fy cx cy at 1/8 resolution
+  at::Tensor disps;                 // [h, w] float32 CPU inverse depth (undefined if not kept)
+  at::Tensor mask;                  // [h, w] float32 CPU M_d, 1 = static
+  at::Tensor color;                 // [3, h, w] uint8 CPU
+};
+
+struct SlamStats {
+  int64_t frames = 0, keyframes = 0, evicted = 0;
+  double seconds_track = 0, seconds_backend = 0, seconds_filler = 0;
+  int64_t buffer_bytes = 0;       // frame buffer tensors (fixed after the first frame)
+  int64_t peak_device_bytes = 0;  // CUDA: peak allocated by the caching allocator; CPU: peak RSS of the process
+};
+
+struct SlamResult {
+  std::vector<int64_t> frame_index;  // every tracked frame, increasing
+  std::vector<double> timestamps;    // seconds
+  std::vector<Pose7d> poses_cw;      // T_cw per tracked frame
+  std::vector<bool> is_keyframe;
+  std::vector<KeyframeOutput> keyframes;
+  int64_t ht = 0, wd = 0;            // 1/8-resolution grid
+  bool initialized = false;          // false: too few keyframes for a map (poses are then identity)
+  SlamStats stats;
+};
+
+class Slam {
+ public:
+  // Throws InvalidArgument (options) naming the field.
+  Slam(const SlamOptions& options, std::shared_ptr<UpdateOperator> op);
+  ~Slam();
+  void SetProgressCallback(ProgressFn fn) { progress_ = std::move(fn); }
+  void SetStopFlag(const std::atomic<bool>* stop) { stop_ = stop; }
+
+  // Processes one frame; returns whether it became a keyframe. Throws InvalidArgument naming the FrameInput field
+  // (sizes differ from the first frame, bad intrinsics, timestamps / indices not increasing, missing right image
+  // or depth for the mode). A rejected frame leaves the state unchanged.
+  bool Track(const FrameInput& f);
+  // Backend + filler; `provider` re-reads frames for the filler's motion-only refinement (null: interpolation).
+  SlamResult Finish(const FrameProvider& provider = nullptr);
+
+  int64_t num_keyframes() const;
+  const SlamOptions& options() const { return opt_; }
+
+ private:
+  void CheckFrame(const FrameInput& f);
+  void CheckStop() const;
+  void Setup(const FrameInput& f);
+  void Initialize();
+  void FrontendStep();
+  void EvictOldest();
+  void Backend(int64_t steps);
+  void Fill(const FrameProvider& provider, SlamResult* r);
+  KeyframeOutput Snapshot(int64_t slot) const;
+
+  SlamOptions opt_;
+  std::shared_ptr<UpdateOperator> op_;
+  std::unique_ptr<FrameBuffer> buf_;
+  std::unique_ptr<FactorGraph> graph_;
+  ProgressFn progress_;
+  const std::atomic<bool>* stop_ = nullptr;
+  bool initialized_ = false;
+  int64_t H_ = 0, W_ = 0;
+  int64_t last_index_ = -1;
+  double last_time_ = 0;
+  std::vector<int64_t> frames_;
+  std::vector<double> times_;
+  std::vector<KeyframeOutput> archive_;
+  SlamStats stats_;
+};
+
+// Track every frame 0..num_frames-1 from `provider`, then Finish(provider).
+SlamResult RunSlam(const SlamOptions& options, std::shared_ptr<UpdateOperator> op, int64_t num_frames,
+                   const FrameProvider& provider, const ProgressFn& progress = nullptr,
+                   const std::atomic<bool>* stop = nullptr);
+
+// Memory probes: resident set size now and its peak (bytes, from /proc/self/status; 0 if unavailable), and the
+// CUDA caching allocator's peak allocated bytes on `device` (0 on CPU builds) with its reset.
+int64_t CurrentRssBytes();
+int64_t PeakRssBytes();
+int64_t CudaPeakAllocatedBytes(int device);
+void ResetCudaPeak(int device);
+
+}  // namespace slam
+}  // namespace d3flow

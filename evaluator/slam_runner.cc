@@ -1,0 +1,184 @@
+// SLAM runner: Sequence -> FrameInput, operator construction, the run, and its evaluation.
+#include "evaluator/slam_runner.h"
+
+#include <chrono>
+#include <cmath>
+
+#include <torch/torch.h>
+
+#include "common/error.h"
+#include "core/net/weights.h"
+#include "core/slam/net_operator.h"
+#include "dataloader/pose.h"
+#include "evaluator/oracle_source.h"
+
+namespace d3flow {
+namespace eval {
+
+void SlamRunOptions::Validate() const {
+  slam.Validate();
+  D3FLOW_CHECK_OPTION(height >= 0 && height % 8 == 0, "SlamRunOptions", "height", std::to_string(height));
+  D3FLOW_CHECK_OPTION(width >= 0 && width % 8 == 0, "SlamRunOptions", "width", std::to_string(width));
+  D3FLOW_CHECK_OPTION(max_frames >= 0, "SlamRunOptions", "max_frames", std::to_string(max_frames));
+  D3FLOW_CHECK_OPTION(stride >= 1, "SlamRunOptions", "stride", std::to_string(stride));
+  D3FLOW_CHECK_OPTION(rpe_delta >= 1, "SlamRunOptions", "rpe_delta", std::to_string(rpe_delta));
+}
+
+void WorkingResolution(const data::Sequence& seq, const SlamRunOptions& o, int64_t* h, int64_t* w) {
+  *h = o.height ? o.height : (seq.height / 8) * 8;
+  *w = o.width ? o.width : (seq.width / 8) * 8;
+}
+
+namespace {
+at::Tensor ToTensor(const data::ImageU8& im, int64_t h, int64_t w) {
+  auto t = torch::from_blob(const_cast<uint8_t*>(im.data.data()), {im.height, im.width, im.channels}, torch::kByte)
+               .permute({2, 0, 1});
+  if (im.channels == 1) t = t.expand({3, im.height, im.width});
+  if (im.height == h && im.width == w) return t.clone();
+  auto f = at::upsample_bilinear2d(t.to(at::kFloat).unsqueeze(0), {h, w}, false);
+  return f[0].round().clamp(0, 255).to(at::kByte);
+}
+}  // namespace
+
+slam::FrameInput LoadFrame(const data::Sequence& seq, int64_t i, int64_t h, int64_t w, slam::Mode mode) {
+  const data::ImageU8 left = seq.Left(int(i));
+  if (left.width != seq.width || left.height != seq.height || (left.channels != 3 && left.channels != 1))
+    throw InvalidArgument("sequence " + seq.name + ", frame " + std::to_string(i) + ": image is " +
+                          std::to_string(left.width) + "x" + std::to_string(left.height) + "x" +
+                          std::to_string(left.channels) + " (WxHxC) but the sequence is " + std::to_string(seq.width) +
+                          "x" + std::to_string(seq.height) + "x3: images of different sizes");
+  slam::FrameInput f;
+  f.index = i;
+  f.timestamp = seq.timestamps[size_t(i)];
+  const double sx = double(w) / seq.width, sy = double(h) / seq.height;
+  const auto& K = seq.intrinsics[size_t(i)];
+  f.fx = K.fx * sx;
+  f.fy = K.fy * sy;
+  f.cx = K.cx * sx;
+  f.cy = K.cy * sy;
+  f.image = ToTensor(left, h, w);
+  if (mode == slam::Mode::kStereo) {
+    if (!seq.has_right()) throw InvalidArgument("sequence " + seq.name + ": stereo mode needs right images");
+    const data::ImageU8 r = seq.Right(int(i));
+    if (r.width != left.width || r.height != left.height)
+      throw InvalidArgument("sequence " + seq.name + ", frame " + std::to_string(i) +
+                            ": right image size differs from the left");
+    f.image_right = ToTensor(r, h, w);
+  }
+  if (mode == slam::Mode::kRgbd) {
+    if (!seq.has_depth()) throw InvalidArgument("sequence " + seq.name + ": rgbd mode needs depth");
+    const data::ImageF32 d = seq.Depth(int(i));
+    auto t = torch::from_blob(const_cast<float*>(d.data.data()), {d.height, d.width}, torch::kFloat).clone();
+    if (d.height != h || d.width != w)  // nearest: never blend depths across edges
+      t = at::upsample_nearest2d(t.view({1, 1, d.height, d.width}), {h, w})[0][0];
+    f.depth = t;
+  }
+  return f;
+}
+
+std::shared_ptr<slam::UpdateOperator> MakeOperator(const data::Sequence& seq, const SlamRunOptions& o, int64_t h,
+                                                   int64_t w) {
+  if (o.oracle) {
+    slam::OracleOptions oo;
+    oo.use_gt_mask = o.oracle_mask && seq.has_dynamic_mask();
+    return std::make_shared<slam::OracleUpdateOperator>(std::make_shared<SequenceGtSource>(seq, h, w), oo);
+  }
+  net::D3FlowNetOptions no;
+  no.alt_corr = true;
+  no.upsample = false;
+  net::D3FlowNet model(no);
+  if (!o.weights.empty()) {
+    if (o.droid_weights)
+      net::LoadDroidStateDict(model, o.weights);
+    else
+      net::LoadCheckpoint(model, o.weights);
+  }
+  return std::make_shared<slam::NetUpdateOperator>(model, o.slam.mode == slam::Mode::kStereo, o.slam.device);
+}
+
+Trajectory GroundTruthTrajectory(const data::Sequence& seq, const std::vector<int64_t>& ids) {
+  Trajectory t;
+  if (!seq.has_gt_poses()) return t;
+  for (int64_t i : ids) {
+    t.timestamps.push_back(seq.timestamps[size_t(i)]);
+    t.poses.push_back(data::PoseFromVec7(seq.gt_poses[size_t(i)]).inverse().matrix());
+  }
+  return t;
+}
+
+void WriteTumTrajectory(const std::string& path, const Trajectory& t) { WriteTrajectory(path, t, TrajectoryFormat::kTum); }
+
+void EvaluateRun(SequenceRun* run, slam::Mode mode, double rpe_delta) {
+  const Trajectory& gt = run->ground_truth;
+  if (gt.size() < 3 || run->estimate.size() < 3) {
+    run->note = gt.empty() ? "no ground truth" : "fewer than 3 poses: not evaluated";
+    return;
+  }
+  for (size_t k = 1; k < gt.size(); ++k) run->path_length += (gt.Position(k) - gt.Position(k - 1)).norm();
+  TrajectoryEvalOptions o;
+  o.alignment = mode == slam::Mode::kMono ? AlignmentMethod::kSim3 : AlignmentMethod::kSE3;
+  o.association.method = AssociationMethod::kEvo;
+  o.compute_rpe = true;
+  o.rpe.delta = rpe_delta;
+  try {
+    run->report = EvaluateTrajectories(gt, run->estimate, o);
+  } catch (const InvalidArgument& e) {
+    run->note = std::string("not evaluated: ") + e.what();  // e.g. a degenerate (static) trajectory
+    return;
+  }
+  run->evaluated = true;
+  run->ate_rmse = run->report.Get("ape_trans").stats.rmse;
+  run->rpe_trans = run->report.Get("rpe_trans").stats.rmse;
+  run->rpe_rot_deg = run->report.Get("rpe_rot").stats.rmse;
+}
+
+SequenceRun RunSequence(const data::Sequence& seq, const SlamRunOptions& options, const RunProgressFn& progress,
+                        const std::atomic<bool>* stop) {
+  options.Validate();
+  if (seq.num_frames <= 0)
+    throw InvalidArgument("sequence " + seq.name + ": no frames (Sequence::num_frames = " +
+                          std::to_string(seq.num_frames) + ")");
+  seq.Validate();
+  SlamRunOptions o = options;
+  if (o.slam.mode == slam::Mode::kStereo && o.slam.baseline <= 0) o.slam.baseline = seq.baseline;
+  if (o.slam.mode == slam::Mode::kStereo && !(o.slam.baseline > 0))
+    throw InvalidArgument("sequence " + seq.name + ": stereo mode needs a baseline > 0 (Sequence::baseline = " +
+                          std::to_string(seq.baseline) + ")");
+  int64_t h = 0, w = 0;
+  WorkingResolution(seq, o, &h, &w);
+  if (h < 16 || w < 16)
+    throw InvalidArgument("sequence " + seq.name + ": image size " + std::to_string(seq.width) + "x" +
+                          std::to_string(seq.height) + " is too small (>= 16x16 after rounding to 8)");
+  std::vector<int64_t> ids;
+  const int64_t n = o.max_frames > 0 ? std::min<int64_t>(seq.num_frames, o.max_frames * o.stride) : seq.num_frames;
+  for (int64_t i = 0; i < n; i += o.stride) ids.push_back(i);
+  SequenceRun run;
+  run.name = seq.name;
+  auto op = MakeOperator(seq, o, h, w);
+  run.method = op->name();
+  // Frame numbers given to the SLAM are the sequence indices (increasing, not necessarily consecutive).
+  slam::FrameProvider provider = [&](int64_t idx) { return LoadFrame(seq, idx, h, w, o.slam.mode); };
+  const auto t0 = std::chrono::steady_clock::now();
+  slam::Slam s(o.slam, op);
+  s.SetStopFlag(stop);
+  if (progress) s.SetProgressCallback(progress);
+  for (size_t k = 0; k < ids.size(); ++k) {
+    s.Track(provider(ids[k]));
+    if (progress) progress({"track", int64_t(k + 1), int64_t(ids.size()), s.num_keyframes()});
+  }
+  run.result = s.Finish(provider);
+  run.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  run.fps = run.seconds > 0 ? double(ids.size()) / run.seconds : 0;
+  for (size_t k = 0; k < run.result.frame_index.size(); ++k) {
+    const auto& p = run.result.poses_cw[k];
+    Eigen::Isometry3d T = data::PoseFromVec7({p[0], p[1], p[2], p[3], p[4], p[5], p[6]});
+    run.estimate.timestamps.push_back(run.result.timestamps[k]);
+    run.estimate.poses.push_back(T.inverse().matrix());
+  }
+  run.ground_truth = GroundTruthTrajectory(seq, run.result.frame_index);
+  EvaluateRun(&run, o.slam.mode, o.rpe_delta);
+  return run;
+}
+
+}  // namespace eval
+}  // namespace d3flow

@@ -1,0 +1,75 @@
+// Runs the SLAM on a data::Sequence and evaluates it against ground truth with the evaluator's APE/RPE
+// (Sim(3) alignment for monocular runs, SE(3) for stereo / RGB-D), and converts its outputs (TUM trajectory
+// camera -> world, keyframe depths, masks, point cloud) for the report writers.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "core/slam/slam.h"
+#include "dataloader/sequence.h"
+#include "evaluator/evaluate.h"
+#include "evaluator/trajectory.h"
+
+namespace d3flow {
+namespace eval {
+
+struct SlamRunOptions {
+  slam::SlamOptions slam;        // mode, thresholds (apply a preset first), device
+  bool oracle = false;           // ground-truth correspondences instead of the network (tests, upper bounds)
+  bool oracle_mask = true;       // oracle: weight by the GT dynamic mask when the sequence has one
+  std::string weights;           // D3FlowNet checkpoint (ours, or a DROID state dict with droid_weights)
+  bool droid_weights = false;
+  int64_t height = 0, width = 0; // working resolution (multiple of 8); 0 = the sequence's rounded down to 8
+  int64_t max_frames = 0;        // 0 = all
+  int64_t stride = 1;            // use every stride-th frame, >= 1
+  double rpe_delta = 1.0;        // RPE over this many (used) frames
+  // Throws InvalidArgument naming the field.
+  void Validate() const;
+};
+
+struct SequenceRun {
+  std::string name;
+  std::string method;            // "d3flow-net" / "oracle (...)"
+  slam::SlamResult result;
+  Trajectory estimate;           // T_wc per tracked frame (the SLAM's scale), timestamps in seconds
+  Trajectory ground_truth;       // T_wc of the same frames (empty without GT)
+  bool evaluated = false;
+  EvalReport report;             // when evaluated
+  double ate_rmse = 0, rpe_trans = 0, rpe_rot_deg = 0, path_length = 0;
+  double seconds = 0, fps = 0;   // SLAM wall time (track + backend + filler) and frames / s
+  std::string note;              // e.g. why it was not evaluated
+};
+
+using RunProgressFn = std::function<void(const slam::SlamProgress&)>;
+
+// Throws InvalidArgument for an empty sequence, images of different sizes, bad intrinsics or timestamps (the
+// message names the frame and field), IoError for unreadable frames, slam::Cancelled on stop.
+SequenceRun RunSequence(const data::Sequence& seq, const SlamRunOptions& options, const RunProgressFn& progress = {},
+                        const std::atomic<bool>* stop = nullptr);
+
+// Builds the SLAM's update operator for the options (oracle or network; throws InvalidArgument / IoError).
+std::shared_ptr<slam::UpdateOperator> MakeOperator(const data::Sequence& seq, const SlamRunOptions& options,
+                                                   int64_t height, int64_t width);
+
+// The working resolution for a sequence (options.height/width or the sequence's size rounded down to 8).
+void WorkingResolution(const data::Sequence& seq, const SlamRunOptions& options, int64_t* h, int64_t* w);
+
+// Frame i of the sequence at the working resolution (bilinear resize, intrinsics scaled).
+slam::FrameInput LoadFrame(const data::Sequence& seq, int64_t i, int64_t h, int64_t w, slam::Mode mode);
+
+// Evaluates an estimate against a ground truth (evo association, sim3 for mono else se3, APE + RPE).
+void EvaluateRun(SequenceRun* run, slam::Mode mode, double rpe_delta);
+
+// GT camera -> world trajectory of a sequence's frames `ids` (empty when it has no GT poses).
+Trajectory GroundTruthTrajectory(const data::Sequence& seq, const std::vector<int64_t>& ids);
+
+// Writes the estimate (TUM, camera -> world) and, if given, the ground truth.
+void WriteTumTrajectory(const std::string& path, const Trajectory& t);
+
+}  // namespace eval
+}  // namespace d3flow

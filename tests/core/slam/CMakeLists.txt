@@ -1,0 +1,5 @@
+# core/slam unit tests: options and presets, frame buffer, factor graph, frame validation, cancellation, the
+# network operator on random weights.
+if(TARGET d3flow_slam)
+  d3flow_add_test(NAME core/slam/slam_test TORCH SOURCES slam_test.cc DEPS d3flow_slam TIMEOUT 300)
+endif()

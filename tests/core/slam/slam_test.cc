@@ -1,0 +1,218 @@
+// Unit tests of core/slam: SlamOptions::Validate names the field, presets, FrameBuffer slot shifting, factor-graph
+// edges, Slam::Track rejecting bad frames, the stop flag, and the D3FlowNet update operator end to end.
+#include <atomic>
+#include <cmath>
+
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include "common/error.h"
+#include "core/net/d3flow_net.h"
+#include "core/slam/factor_graph.h"
+#include "core/slam/frame_buffer.h"
+#include "core/slam/net_operator.h"
+#include "core/slam/options.h"
+#include "core/slam/slam.h"
+
+namespace d3flow {
+namespace slam {
+namespace {
+
+template <typename F>
+std::string InvalidMessage(F f) {
+  try {
+    f();
+  } catch (const InvalidArgument& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(SlamOptions, ValidateNamesTheField) {
+  SlamOptions o;
+  EXPECT_NO_THROW(o.Validate());
+  o.warmup = 1;
+  EXPECT_NE(InvalidMessage([&] { o.Validate(); }).find("SlamOptions::warmup"), std::string::npos);
+  o = SlamOptions();
+  o.mode = Mode::kStereo;
+  EXPECT_NE(InvalidMessage([&] { o.Validate(); }).find("baseline"), std::string::npos);
+  o.baseline = 0.1;
+  EXPECT_NO_THROW(o.Validate());
+  o.beta = 2;
+  EXPECT_NE(InvalidMessage([&] { o.Validate(); }).find("SlamOptions::beta"), std::string::npos);
+  EXPECT_NE(InvalidMessage([] { ParseMode("quad"); }).find("mono | stereo | rgbd"), std::string::npos);
+}
+
+TEST(SlamOptions, PresetsAreDroidDefaults) {
+  SlamOptions o;
+  ApplyPreset(Preset::kTum, &o);
+  EXPECT_DOUBLE_EQ(o.beta, 0.6);
+  EXPECT_DOUBLE_EQ(o.filter_thresh, 1.75);
+  EXPECT_EQ(o.warmup, 12);
+  EXPECT_DOUBLE_EQ(o.keyframe_thresh, 2.25);
+  EXPECT_DOUBLE_EQ(o.frontend_thresh, 12);
+  EXPECT_DOUBLE_EQ(o.backend_thresh, 15);
+  ApplyPreset(Preset::kEuroc, &o);
+  EXPECT_EQ(o.warmup, 15);
+  EXPECT_EQ(o.frontend_window, 20);
+  EXPECT_EQ(o.backend_nms, 2);
+  ApplyPreset(Preset::kTartanAir, &o);
+  EXPECT_EQ(o.frontend_radius, 1);
+  EXPECT_NO_THROW(o.Validate());
+  int64_t h, w;
+  PresetResolution(Preset::kTartanAir, 480, 640, &h, &w);
+  EXPECT_EQ(h, 384);
+  EXPECT_EQ(w, 512);
+  PresetResolution(Preset::kEth3d, 480, 752, &h, &w);
+  EXPECT_EQ(h % 8, 0);
+  EXPECT_EQ(w % 8, 0);
+  EXPECT_EQ(ParsePreset("eth3d"), Preset::kEth3d);
+}
+
+TEST(FrameBuffer, RemoveShiftsSlotsAndFeatures) {
+  FrameBuffer b(6, 2, 3, torch::TensorOptions(), at::kFloat);
+  auto& f = b.Feature("fmap", {4, 2, 3});
+  for (int k = 0; k < 4; ++k) {
+    const int64_t s = b.Append(10 + k, 0.1 * k);
+    b.disps[s].fill_(k + 1.0);
+    f[s].fill_(100.0 + k);
+  }
+  b.Remove(1);
+  ASSERT_EQ(b.size(), 3);
+  EXPECT_EQ(b.frame_index[1], 12);
+  EXPECT_FLOAT_EQ(b.disps[1][0][0].item<float>(), 3.0f);
+  EXPECT_FLOAT_EQ(b.Feature("fmap")[2][0][0][0].item<float>(), 103.0f);
+  EXPECT_GT(b.MemoryBytes(), 0);
+  b.Truncate(1);
+  EXPECT_EQ(b.size(), 1);
+}
+
+// An operator that returns the current induced coordinates (no motion information at all).
+class NullOperator : public UpdateOperator {
+ public:
+  std::string name() const override { return "null"; }
+  EncodedFrame Encode(const FrameInput& f) override { return {f.index, {}}; }
+  void Store(const EncodedFrame&, FrameBuffer&, int64_t) override {}
+  double MotionMagnitude(const FrameBuffer&, int64_t, const EncodedFrame&) override { return 100.0; }
+  EdgeState InitEdges(const FrameBuffer&, const at::Tensor&, const at::Tensor&) override { return {}; }
+  UpdateResult Update(const FrameBuffer& b, const at::Tensor&, const at::Tensor&, const at::Tensor& coords1,
+                      const at::Tensor&, EdgeState&) override {
+    return {coords1.clone(), at::ones_like(coords1), at::full({b.capacity(), b.ht(), b.wd()}, 1e-3), {}};
+  }
+};
+
+FrameInput Frame(int64_t i, int64_t h = 32, int64_t w = 48) {
+  FrameInput f;
+  f.index = i;
+  f.timestamp = 0.1 * i;
+  f.image = at::full({3, h, w}, 100, at::kByte);
+  f.fx = f.fy = 40;
+  f.cx = w / 2.0;
+  f.cy = h / 2.0;
+  return f;
+}
+
+TEST(FactorGraph, NeighborhoodProximityAndRemoval) {
+  FrameBuffer b(12, 4, 6, torch::TensorOptions(), at::kFloat);
+  NullOperator op;
+  for (int k = 0; k < 8; ++k) {
+    const int64_t s = b.Append(k, k);
+    b.intrinsics[s].copy_(torch::tensor({5.0, 5.0, 3.0, 2.0}));
+    b.poses[s][0] = 0.05 * k;  // a translating camera
+  }
+  GraphConfig c;
+  FactorGraph g(&b, &op, c);
+  g.AddNeighborhood(0, 8, 2);
+  EXPECT_EQ(g.num_edges(), 2 * (7 + 6));
+  g.AddNeighborhood(0, 8, 2);  // duplicates are ignored
+  EXPECT_EQ(g.num_edges(), 26);
+  auto d = g.Distance({0, 0}, {1, 5}, 0.5, true);
+  EXPECT_GT(d[1], d[0]);
+  g.Update(1, -1, false, false, 1e-4, 0.1, 1);
+  g.RemoveKeyframe(3);
+  EXPECT_EQ(b.size(), 7);
+  for (int64_t v : g.ii()) EXPECT_LT(v, 7);
+  for (size_t k = 0; k < g.ii().size(); ++k) EXPECT_NE(g.ii()[k], g.jj()[k]);
+  g.RemoveOlderThan(0);
+  EXPECT_EQ(g.num_edges(), 0);
+  EXPECT_GT(g.num_inactive(), 0);
+  g.AddProximity(0, 0, 1, 1, 1e9, 0.3, false);
+  EXPECT_GT(g.num_edges(), 0);
+}
+
+TEST(Slam, TrackRejectsBadFramesWithoutStateChange) {
+  SlamOptions o;
+  o.warmup = 3;
+  o.max_keyframes = 40;
+  Slam s(o, std::make_shared<NullOperator>());
+  EXPECT_TRUE(s.Track(Frame(0)));
+  auto bad = Frame(1, 40, 48);
+  EXPECT_NE(InvalidMessage([&] { s.Track(bad); }).find("same size"), std::string::npos);
+  bad = Frame(1);
+  bad.fx = std::nan("");
+  EXPECT_NE(InvalidMessage([&] { s.Track(bad); }).find("finite"), std::string::npos);
+  bad = Frame(1);
+  bad.fy = 0;
+  EXPECT_NE(InvalidMessage([&] { s.Track(bad); }).find("fx/fy"), std::string::npos);
+  bad = Frame(1);
+  bad.timestamp = -1;
+  EXPECT_NE(InvalidMessage([&] { s.Track(bad); }).find("out of order"), std::string::npos);
+  bad = Frame(1);
+  bad.image = at::zeros({32, 48}, at::kByte);
+  EXPECT_NE(InvalidMessage([&] { s.Track(bad); }).find("FrameInput::image"), std::string::npos);
+  EXPECT_EQ(InvalidMessage([&] { s.Track(Frame(1)); }), "");
+  auto r = s.Finish();
+  EXPECT_EQ(r.poses_cw.size(), 2u);
+}
+
+TEST(Slam, StopFlagCancels) {
+  SlamOptions o;
+  o.warmup = 3;
+  o.max_keyframes = 40;
+  std::atomic<bool> stop{false};
+  int calls = 0;
+  auto provider = [](int64_t i) { return Frame(i); };
+  auto progress = [&](const SlamProgress& p) {
+    ++calls;
+    if (p.stage == "track" && p.done == 4) stop = true;
+  };
+  EXPECT_THROW(RunSlam(o, std::make_shared<NullOperator>(), 10, provider, progress, &stop), Cancelled);
+  EXPECT_EQ(calls, 4);
+}
+
+TEST(Slam, NetOperatorRunsEndToEnd) {
+  torch::manual_seed(0);
+  net::D3FlowNetOptions no;
+  no.alt_corr = true;
+  no.upsample = false;
+  net::D3FlowNet model(no);
+  for (bool stereo : {false, true}) {
+    SlamOptions o;
+    o.mode = stereo ? Mode::kStereo : Mode::kMono;
+    o.baseline = 0.1;
+    o.warmup = 3;
+    o.max_keyframes = 40;
+    o.filter_thresh = 1e-6;  // random weights: make every frame a keyframe
+    o.backend_steps1 = 1;
+    o.backend_steps2 = 1;
+    o.filler_iters = 1;
+    auto op = std::make_shared<NetUpdateOperator>(model, stereo, "cpu");
+    auto provider = [&](int64_t i) {
+      auto f = Frame(i, 32, 48);
+      f.image = (torch::rand({3, 32, 48}) * 255).to(at::kByte);
+      if (stereo) f.image_right = f.image.roll(2, 2);
+      return f;
+    };
+    auto r = RunSlam(o, op, 6, provider);
+    ASSERT_EQ(r.poses_cw.size(), 6u);
+    EXPECT_TRUE(r.initialized);
+    for (const auto& p : r.poses_cw)
+      for (double v : p) EXPECT_TRUE(std::isfinite(v));
+    ASSERT_FALSE(r.keyframes.empty());
+    EXPECT_EQ(r.keyframes[0].disps.size(0), 4);
+  }
+}
+
+}  // namespace
+}  // namespace slam
+}  // namespace d3flow

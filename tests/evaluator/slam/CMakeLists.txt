@@ -1,0 +1,6 @@
+# SLAM end-to-end tests on synthetic scenes (oracle operator), bad input, and the report writers.
+if(TARGET d3flow_evaluator_slam)
+  d3flow_add_test(NAME evaluator/slam_oracle_test TORCH SOURCES slam_oracle_test.cc DEPS d3flow_evaluator_slam TIMEOUT 300)
+  d3flow_add_test(NAME evaluator/slam_bad_input_test TORCH SOURCES slam_bad_input_test.cc DEPS d3flow_evaluator_slam TIMEOUT 300)
+  d3flow_add_test(NAME evaluator/slam_outputs_test TORCH SOURCES slam_outputs_test.cc DEPS d3flow_evaluator_slam TIMEOUT 300)
+endif()

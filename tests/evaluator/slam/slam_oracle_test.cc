@@ -1,0 +1,62 @@
+// With the oracle (ground-truth flow) in place of the network, the SLAM recovers synthetic trajectories: ATE <= 1%
+// of the path in mono and stereo, static and dynamic scenes; on dynamic scenes GT masks keep the ATE low and no
+// masks raise it.
+#include <cstdio>
+
+#include <gtest/gtest.h>
+
+#include "tests/evaluator/slam/test_util.h"
+
+namespace d3flow {
+namespace eval {
+namespace {
+
+using testing::TinyRun;
+using testing::TinyScene;
+
+SequenceRun RunScene(const data::SynthOptions& so, slam::Mode mode, bool mask, const char* label) {
+  data::Sequence seq = SynthSequence(so, label);
+  SlamRunOptions o = TinyRun(mode);
+  o.oracle_mask = mask;
+  SequenceRun r = RunSequence(seq, o);
+  std::printf("[%s] %s %s: frames %zu keyframes %lld  ATE %.4f m  path %.3f m  (%.2f%%)  RPE %.4f m %.3f deg  "
+              "%.1f fps\n",
+              label, slam::ToString(mode).c_str(), r.method.c_str(), r.estimate.size(),
+              (long long)r.result.stats.keyframes, r.ate_rmse, r.path_length,
+              r.path_length > 0 ? 100 * r.ate_rmse / r.path_length : 0.0, r.rpe_trans, r.rpe_rot_deg, r.fps);
+  return r;
+}
+
+TEST(SlamOracle, MonoStatic) {
+  auto r = RunScene(TinyScene(40, 0, 1), slam::Mode::kMono, true, "mono-static");
+  ASSERT_TRUE(r.evaluated) << r.note;
+  EXPECT_GT(r.result.stats.keyframes, 4);
+  EXPECT_LE(r.ate_rmse, 0.01 * r.path_length);
+}
+
+TEST(SlamOracle, StereoStatic) {
+  auto r = RunScene(TinyScene(40, 0, 2), slam::Mode::kStereo, true, "stereo-static");
+  ASSERT_TRUE(r.evaluated) << r.note;
+  EXPECT_LE(r.ate_rmse, 0.01 * r.path_length);
+}
+
+TEST(SlamOracle, RgbdStatic) {
+  auto r = RunScene(TinyScene(30, 0, 3), slam::Mode::kRgbd, true, "rgbd-static");
+  ASSERT_TRUE(r.evaluated) << r.note;
+  EXPECT_LE(r.ate_rmse, 0.01 * r.path_length);
+}
+
+TEST(SlamOracle, DynamicMasksMatter) {
+  for (slam::Mode mode : {slam::Mode::kMono, slam::Mode::kStereo}) {
+    const auto so = TinyScene(40, 3, 5);
+    auto with = RunScene(so, mode, true, "dynamic+gt-mask");
+    auto without = RunScene(so, mode, false, "dynamic-no-mask");
+    ASSERT_TRUE(with.evaluated && without.evaluated);
+    EXPECT_LE(with.ate_rmse, 0.01 * with.path_length) << slam::ToString(mode);
+    EXPECT_GT(without.ate_rmse, with.ate_rmse) << slam::ToString(mode);
+  }
+}
+
+}  // namespace
+}  // namespace eval
+}  // namespace d3flow

@@ -1,0 +1,150 @@
+// Outputs of a SLAM run: the report table (markdown / CSV / JSON), the TUM trajectory (camera -> world), the PLY
+// point cloud, the plots and keyframe pictures, and the classical ORB VO baseline row.
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include <gtest/gtest.h>
+
+#include "common/error.h"
+#include "evaluator/ply.h"
+#include "evaluator/report.h"
+#include "tests/evaluator/slam/test_util.h"
+#ifdef D3FLOW_EVALUATOR_HAS_OPENCV
+#include "evaluator/baseline_vo.h"
+#include "evaluator/plot.h"
+#endif
+
+namespace d3flow {
+namespace eval {
+namespace {
+
+namespace fs = std::filesystem;
+
+class SlamOutputs : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    seq_ = new data::Sequence(SynthSequence(testing::TinyScene(24, 1, 21), "outputs"));
+    run_ = new SequenceRun(RunSequence(*seq_, testing::TinyRun(slam::Mode::kStereo)));
+    dir_ = (fs::temp_directory_path() / ("d3flow_slam_outputs_" + std::to_string(::getpid()))).string();
+    fs::create_directories(dir_);
+  }
+  static void TearDownTestSuite() {
+    fs::remove_all(dir_);
+    delete run_;
+    delete seq_;
+  }
+  static data::Sequence* seq_;
+  static SequenceRun* run_;
+  static std::string dir_;
+};
+data::Sequence* SlamOutputs::seq_ = nullptr;
+SequenceRun* SlamOutputs::run_ = nullptr;
+std::string SlamOutputs::dir_;
+
+TEST_F(SlamOutputs, ReportFormats) {
+  ASSERT_TRUE(run_->evaluated) << run_->note;
+  ReportRow r;
+  r.sequence = "outputs";
+  r.method = run_->method;
+  r.mode = "stereo";
+  r.alignment = "se3";
+  r.frames = int64_t(run_->estimate.size());
+  r.keyframes = run_->result.stats.keyframes;
+  r.evaluated = true;
+  r.ate_rmse = run_->ate_rmse;
+  r.path_length = run_->path_length;
+  r.fps = run_->fps;
+  r.peak_memory_bytes = run_->result.stats.peak_device_bytes;
+  ReportRow bad = r;
+  bad.sequence = "x,\"y\"";
+  bad.evaluated = false;
+  bad.note = "no ground truth";
+  const std::string md = FormatRows({r, bad}, ReportFormat::kMarkdown);
+  EXPECT_NE(md.find("| sequence | method |"), std::string::npos);
+  EXPECT_NE(md.find("| - |"), std::string::npos);
+  const std::string csv = FormatRows({r, bad}, ReportFormat::kCsv);
+  EXPECT_EQ(std::count(csv.begin(), csv.end(), '\n'), 3);
+  EXPECT_NE(csv.find("\"x,\"\"y\"\"\""), std::string::npos);
+  const std::string js = FormatRows({r, bad}, ReportFormat::kJson);
+  EXPECT_NE(js.find("\"ate_rmse\": null"), std::string::npos);
+  EXPECT_NE(js.find("\"sequence\": \"outputs\""), std::string::npos);
+  std::printf("%s", md.c_str());
+}
+
+TEST_F(SlamOutputs, TumTrajectoryRoundTrip) {
+  const std::string p = dir_ + "/est.tum";
+  WriteTumTrajectory(p, run_->estimate);
+  Trajectory t = ReadTrajectory(p, TrajectoryFormat::kTum);
+  ASSERT_EQ(t.size(), run_->estimate.size());
+  EXPECT_NEAR((t.Position(5) - run_->estimate.Position(5)).norm(), 0.0, 1e-6);
+  EXPECT_EQ(run_->estimate.size(), size_t(seq_->num_frames));
+}
+
+TEST_F(SlamOutputs, PointCloud) {
+  const std::string p = dir_ + "/cloud.ply";
+  const int64_t n = WritePointCloudPly(p, run_->result);
+  EXPECT_GT(n, 100);
+  std::ifstream f(p, std::ios::binary);
+  std::string magic;
+  std::getline(f, magic);
+  EXPECT_EQ(magic, "ply");
+  EXPECT_GT(fs::file_size(p), size_t(n) * 15);
+  // Stereo: metric depths; points lie inside the synthetic room (a few metres).
+  EXPECT_LT(n, int64_t(run_->result.keyframes.size()) * run_->result.ht * run_->result.wd + 1);
+}
+
+#ifdef D3FLOW_EVALUATOR_HAS_OPENCV
+TEST_F(SlamOutputs, PlotsAndPictures) {
+  PlotTrajectories(dir_ + "/traj.png", run_->report.gt_associated, run_->report.est_aligned, "outputs");
+  EXPECT_GT(fs::file_size(dir_ + "/traj.png"), 1000u);
+  EXPECT_GE(WriteKeyframeVisuals(dir_ + "/kf", run_->result, 3), 5);
+  EXPECT_THROW(PlotTrajectories("/nonexistent_dir/x.png", {}, run_->estimate, "x"), IoError);
+}
+
+TEST_F(SlamOutputs, OrbBaselineRow) {
+  for (slam::Mode mode : {slam::Mode::kStereo, slam::Mode::kMono}) {
+    BaselineVoOptions o;
+    o.mode = mode;
+    BaselineVoResult vo = RunBaselineVo(*seq_, o);
+    ASSERT_EQ(vo.poses_cw.size(), size_t(seq_->num_frames));
+    SequenceRun b;
+    for (size_t k = 0; k < vo.poses_cw.size(); ++k) {
+      const auto& p = vo.poses_cw[k];
+      b.estimate.timestamps.push_back(vo.timestamps[k]);
+      b.estimate.poses.push_back(data::PoseFromVec7({p[0], p[1], p[2], p[3], p[4], p[5], p[6]}).inverse().matrix());
+    }
+    b.ground_truth = GroundTruthTrajectory(*seq_, vo.frame_index);
+    EvaluateRun(&b, mode, 1.0);
+    std::printf("orb-vo %s: ATE %.4f m over a %.3f m path (%.1f%%), %lld keyframes, %lld lost, SLAM oracle ATE %.4f\n",
+                slam::ToString(mode).c_str(), b.ate_rmse, b.path_length,
+                b.path_length > 0 ? 100 * b.ate_rmse / b.path_length : 0.0, (long long)vo.keyframes,
+                (long long)vo.lost_frames, run_->ate_rmse);
+    EXPECT_TRUE(b.evaluated || !b.note.empty());
+    for (const auto& p : b.estimate.poses) EXPECT_TRUE(p.allFinite());
+  }
+}
+#endif
+
+TEST(SynthSpec, ParsesAndNamesBadKeys) {
+  auto o = ParseSynthSpec("synth:frames=12,width=96,height=64,dynamic=2,seed=3");
+  EXPECT_EQ(o.num_frames, 12);
+  EXPECT_EQ(o.width, 96);
+  EXPECT_EQ(o.num_dynamic_objects, 2);
+  EXPECT_THROW(ParseSynthSpec("synth:frames=abc"), InvalidArgument);
+  try {
+    ParseSynthSpec("synth:colour=red");
+    ADD_FAILURE();
+  } catch (const InvalidArgument& e) {
+    EXPECT_NE(std::string(e.what()).find("colour"), std::string::npos);
+  }
+  auto seqs = OpenDataset("synth:frames=5,width=64,height=48");
+  ASSERT_EQ(seqs.size(), 1u);
+  EXPECT_EQ(seqs[0].num_frames, 5);
+  EXPECT_THROW(OpenDataset("/nonexistent/path"), IoError);
+}
+
+}  // namespace
+}  // namespace eval
+}  // namespace d3flow
