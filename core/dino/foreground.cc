@@ -22,13 +22,15 @@ void DinoMaskOptions::Validate() const {
   D3FLOW_CHECK_OPTION(saliency_threshold >= 0 && saliency_threshold <= 1, o, "saliency_threshold",
                       std::to_string(saliency_threshold));
   D3FLOW_CHECK_OPTION(vote_fraction > 0 && vote_fraction <= 1, o, "vote_fraction", std::to_string(vote_fraction));
+  D3FLOW_CHECK_OPTION(max_foreground_fraction > 0 && max_foreground_fraction <= 1, o, "max_foreground_fraction",
+                      std::to_string(max_foreground_fraction));
   D3FLOW_CHECK_OPTION(window_frames >= 1, o, "window_frames", std::to_string(window_frames));
   D3FLOW_CHECK_OPTION(max_fit_descriptors >= 100, o, "max_fit_descriptors", std::to_string(max_fit_descriptors));
   D3FLOW_CHECK_OPTION(batch_size >= 1, o, "batch_size", std::to_string(batch_size));
 }
 
 at::Tensor SelectForegroundClusters(const at::Tensor& labels, const at::Tensor& saliency, int64_t k,
-                                    double thr, double votes) {
+                                    double thr, double votes, double max_fraction) {
   TORCH_CHECK(labels.dim() == 2 && saliency.sizes() == labels.sizes(), "SelectForegroundClusters: labels ",
               labels.sizes(), " and saliency ", saliency.sizes(), " must both be [F,N]");
   const at::Tensor onehot = torch::one_hot(labels, k).to(torch::kFloat);            // [F,N,K]
@@ -37,7 +39,21 @@ at::Tensor SelectForegroundClusters(const at::Tensor& labels, const at::Tensor& 
   const at::Tensor present = count > 0;
   const at::Tensor salient = present & (sal / count.clamp_min(1) > thr);
   const at::Tensor n_present = present.sum(0).to(torch::kFloat), n_salient = salient.sum(0).to(torch::kFloat);
-  return (n_present > 0) & (n_salient >= torch::ceil(n_present * votes - 1e-9));
+  at::Tensor fg = (n_present > 0) & (n_salient >= torch::ceil(n_present * votes - 1e-9));
+  if (max_fraction >= 1.0) return fg;
+  // Cap the foreground share: drop chosen clusters from the least salient up.
+  const at::Tensor size = count.sum(0).cpu(), mean_sal = (sal.sum(0) / count.sum(0).clamp_min(1)).cpu();
+  at::Tensor chosen = fg.cpu().clone();
+  const double total = double(labels.numel());
+  const at::Tensor order = mean_sal.argsort().contiguous();  // ascending saliency
+  double share = (size * chosen.to(torch::kFloat)).sum().item<double>() / total;
+  for (int64_t i = 0; i < k && share > max_fraction; ++i) {
+    const int64_t c = order[i].item<int64_t>();
+    if (!chosen[c].item<bool>()) continue;
+    chosen[c] = false;
+    share -= size[c].item<double>() / total;
+  }
+  return chosen.to(fg.device());
 }
 
 at::Tensor PatchMaskToPrior(const at::Tensor& fg, int patch, int stride, int in_h, int in_w, int out_h, int out_w,
@@ -124,7 +140,7 @@ at::Tensor DinoForeground::SegmentFrames(const at::Tensor& rgb, int out_h, int o
   const int64_t B = f.keys.size(0), N = f.keys.size(1);
   const at::Tensor labels = AssignClusters(f.keys.reshape({B * N, -1}), km.centroids).view({B, N});
   const at::Tensor fg = SelectForegroundClusters(labels, f.saliency, km.centroids.size(0), opt_.saliency_threshold,
-                                                 opt_.vote_fraction);
+                                                 opt_.vote_fraction, opt_.max_foreground_fraction);
   const at::Tensor patch_fg = fg.index({labels}).to(torch::kFloat).view({B, f.grid_h, f.grid_w});
   const int p = model_->config().patch_size, s = opt_.stride ? opt_.stride : p;
   return PatchMaskToPrior(patch_fg, p, s, f.in_h, f.in_w, out_h, out_w, opt_.bilinear).cpu();
@@ -154,7 +170,7 @@ at::Tensor DinoForeground::AddFrame(const at::Tensor& rgb, int out_h, int out_w)
   const int64_t Fn = keys.size(0), N = keys.size(1);
   const at::Tensor labels = AssignClusters(keys.reshape({Fn * N, -1}), km.centroids).view({Fn, N});
   const at::Tensor fg = SelectForegroundClusters(labels, sal, km.centroids.size(0), opt_.saliency_threshold,
-                                                 opt_.vote_fraction);
+                                                 opt_.vote_fraction, opt_.max_foreground_fraction);
   const Features& cur = window_.back();
   const at::Tensor patch_fg = fg.index({labels[Fn - 1]}).to(torch::kFloat).view({1, cur.grid_h, cur.grid_w});
   const int p = model_->config().patch_size, s = opt_.stride ? opt_.stride : p;

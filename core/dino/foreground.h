@@ -27,6 +27,8 @@ struct DinoMaskOptions {
   uint64_t seed = 0;
   double saliency_threshold = 0.065;  // on min-max normalised CLS attention (0..1)
   double vote_fraction = 0.75;        // salient in >= this fraction of the frames a cluster appears in
+  double max_foreground_fraction = 0.6;  // least salient foreground clusters are dropped above this share of
+                                         // patches (an all-foreground prior would leave L_geo no pixels)
   int window_frames = 8;              // online mode: frames whose descriptors are clustered together
   int max_fit_descriptors = 40000;    // k-means is fitted on at most this many (evenly strided) descriptors
   bool bilinear = true;               // upsampling of the patch decision: bilinear + 0.5 threshold, or nearest
@@ -36,8 +38,10 @@ struct DinoMaskOptions {
 };
 
 // labels: [F,N] int64 cluster per patch, saliency: [F,N] float in [0,1] -> [K] bool, true = foreground cluster.
+// When the chosen clusters hold more than max_fraction of all patches, the least salient ones (by mean saliency
+// over all frames) are dropped until they do not.
 at::Tensor SelectForegroundClusters(const at::Tensor& labels, const at::Tensor& saliency, int64_t k,
-                                    double saliency_threshold, double vote_fraction);
+                                    double saliency_threshold, double vote_fraction, double max_fraction = 1.0);
 
 // fg: [B,gh,gw] float (1 = foreground patch), patch cell (i, j) of an in_w x in_h ViT input centred at pixel
 // (j*stride + patch/2 - 0.5, i*stride + patch/2 - 0.5); the output grid out_w x out_h covers the same image.

@@ -2,6 +2,7 @@
 #include "core/dino/vit.h"
 
 #include <torch/torch.h>
+#include <torch/version.h>
 
 #include <cmath>
 #include <map>
@@ -44,6 +45,11 @@ at::Tensor AttentionImpl::forward(const at::Tensor& x, at::Tensor* keys, at::Ten
   const int64_t B = x.size(0), T = x.size(1), D = x.size(2), hd = D / heads_;
   const at::Tensor qkv_t = qkv(x).reshape({B, T, 3, heads_, hd}).permute({2, 0, 3, 1, 4});
   const at::Tensor q = qkv_t[0], k = qkv_t[1], v = qkv_t[2];  // [B,h,T,hd]
+#if TORCH_VERSION_MAJOR >= 2
+  // Blocks whose attention nobody reads use the fused kernel (flash / memory-efficient on CUDA); same scale.
+  if (!keys && !attn_out)
+    return proj(at::scaled_dot_product_attention(q, k, v).transpose(1, 2).reshape({B, T, D}));
+#endif
   const at::Tensor attn = torch::softmax(torch::matmul(q, k.transpose(-2, -1)) * (1.0 / std::sqrt(double(hd))), -1);
   if (keys) *keys = k;
   if (attn_out) *attn_out = attn;
