@@ -15,7 +15,7 @@ namespace server {
 namespace testing {
 namespace {
 
-int Run(const std::string& cmd, std::string* output) {
+int RunCommand(const std::string& cmd, std::string* output) {
   const std::string log = ::testing::TempDir() + "/d3flow_submit_cli_" + std::to_string(::getpid()) + ".log";
   const int rc = std::system((cmd + " > " + log + " 2>&1").c_str());
   std::ifstream f(log);
@@ -28,14 +28,14 @@ int Run(const std::string& cmd, std::string* output) {
 TEST(SubmitCliTest, SynthSubmitPrintsAteAndWritesTrajectory) {
   const std::string dir = ::testing::TempDir() + "/d3flow_submit_" + std::to_string(::getpid());
   std::string out;
-  ASSERT_EQ(Run(std::string(D3FLOW_BIN) + " synth " + dir + "/seq --frames 10 --width 128 --height 96 "
+  ASSERT_EQ(RunCommand(std::string(D3FLOW_BIN) + " synth " + dir + "/seq --frames 10 --width 128 --height 96 "
                 "--dynamic-objects 1 --quiet --threads 1", &out), 0) << out;
   ServerOptions o = LoopbackOptions();
   o.auth_token = "tok";
   TestServer ts(o);
   const std::string submit = std::string(D3FLOW_BIN) + " submit " + dir + "/seq --server " + ts.target() +
                              " --out " + dir + "/traj.txt --plot " + dir + "/plot.png --quiet";
-  ASSERT_EQ(Run(submit + " --token tok", &out), 0) << out;
+  ASSERT_EQ(RunCommand(submit + " --token tok", &out), 0) << out;
   EXPECT_NE(out.find("ATE (RMSE) = "), std::string::npos) << out;
   EXPECT_NE(out.find("ape_trans"), std::string::npos) << out;
   const eval::Trajectory t = eval::ReadTrajectory(dir + "/traj.txt", eval::TrajectoryFormat::kTum);
@@ -49,7 +49,7 @@ TEST(SubmitCliTest, SynthSubmitPrintsAteAndWritesTrajectory) {
   ASSERT_EQ(r.trajectory.size(), t.size());
   for (size_t i = 0; i < t.size(); ++i) EXPECT_LT((r.trajectory.poses[i] - t.poses[i]).norm(), 1e-6);
   // Without the token: the CLI fails with the code in its message.
-  EXPECT_NE(Run(submit, &out), 0);
+  EXPECT_NE(RunCommand(submit, &out), 0);
   EXPECT_NE(out.find("UNAUTHENTICATED"), std::string::npos) << out;
 }
 
