@@ -116,12 +116,27 @@ TrainState LoadCheckpoint(const std::string& path, torch::nn::Module& model, tor
   } catch (const std::exception& e) {
     throw IoError(path, std::string("not a readable checkpoint: ") + e.what());
   }
+  // Module::load replaces tensors without checking shapes: compare them ourselves.
+  std::vector<std::pair<std::string, std::vector<int64_t>>> shapes;
+  for (const auto& kv : model.named_parameters()) shapes.emplace_back(kv.key(), kv.value().sizes().vec());
+  for (const auto& kv : model.named_buffers()) shapes.emplace_back(kv.key(), kv.value().sizes().vec());
   try {
     torch::serialize::InputArchive model_ar;
     ar.read("model", model_ar);
     model.load(model_ar);
   } catch (const std::exception& e) {
     throw InvalidArgument("checkpoint " + path + ": the model does not match: " + e.what());
+  }
+  size_t k = 0;
+  for (const auto& kv : model.named_parameters()) {
+    if (kv.value().sizes().vec() != shapes[k++].second) {
+      throw InvalidArgument("checkpoint " + path + ": parameter " + kv.key() + " has another shape than the model's");
+    }
+  }
+  for (const auto& kv : model.named_buffers()) {
+    if (kv.value().sizes().vec() != shapes[k++].second) {
+      throw InvalidArgument("checkpoint " + path + ": buffer " + kv.key() + " has another shape than the model's");
+    }
   }
   if (optimizer) {
     torch::serialize::InputArchive opt_ar;

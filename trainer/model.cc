@@ -58,7 +58,9 @@ class TinyModel : public Model {
     const int64_t B = c.images.size(0), N = c.images.size(1), H = c.images.size(3), W = c.images.size(4);
     const int64_t E = c.ii.numel();
     const at::Tensor x = c.images / 255.0 - 0.5;
-    at::Tensor disps = 0.1 + torch::softplus(net_->d2(torch::relu(net_->d1(x.view({B * N, 3, H, W})))));
+    // Starts near 0.13 and can reach the small disparities of a unit-baseline scene (floor 0.002).
+    at::Tensor disps =
+        0.002 + torch::softplus(net_->d2(torch::relu(net_->d1(x.view({B * N, 3, H, W})))) - 2.0);
     disps = disps.view({B, N, H, W});
     at::Tensor poses = batch.init_poses;
     if (N > 2) {

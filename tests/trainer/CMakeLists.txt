@@ -1,0 +1,22 @@
+# trainer tests. trainer_test: units, label-free, learning, guard and metrics (one binary, several ctest names);
+# distributed_test: 2 real Gloo processes (the train_worker helper), kill, resume, two network namespaces.
+if(NOT TARGET d3flow_trainer)
+  return()
+endif()
+d3flow_add_test(NAME trainer/unit_test TORCH SOURCES trainer_test.cc DEPS d3flow_trainer TIMEOUT 120
+                ARGS --gtest_filter=Sampler.*:Schedule.*:Checkpoint.*:Options.*:Guard.*)
+add_test(NAME trainer/label_free_test COMMAND trainer_unit_test --gtest_filter=LabelFree.*)
+add_test(NAME trainer/learning_test COMMAND trainer_unit_test --gtest_filter=Learning.*)
+add_test(NAME trainer/metrics_test COMMAND trainer_unit_test --gtest_filter=Metrics.*)
+set_tests_properties(trainer/label_free_test trainer/learning_test trainer/metrics_test PROPERTIES TIMEOUT 120)
+
+add_executable(trainer_train_worker train_worker.cc)
+target_include_directories(trainer_train_worker PRIVATE ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/generated)
+target_compile_options(trainer_train_worker PRIVATE ${D3FLOW_WARNINGS})
+target_link_libraries(trainer_train_worker PRIVATE d3flow_trainer ${TORCH_LIBRARIES})
+d3flow_reuse_pch_in_executable(trainer_train_worker)
+if(D3FLOW_HAVE_C10D_GLOO)
+  d3flow_add_test(NAME trainer/distributed_test TORCH SOURCES distributed_test.cc DEPS d3flow_trainer TIMEOUT 120
+                  DEFINES D3FLOW_TRAIN_WORKER="$<TARGET_FILE:trainer_train_worker>")
+  add_dependencies(trainer_distributed_test trainer_train_worker)
+endif()
