@@ -20,7 +20,7 @@ namespace eval {
 void BaselineVoOptions::Validate() const {
   D3FLOW_CHECK_OPTION(num_features >= 50, "BaselineVoOptions", "num_features", std::to_string(num_features));
   D3FLOW_CHECK_OPTION(ratio > 0 && ratio <= 1, "BaselineVoOptions", "ratio", std::to_string(ratio));
-  D3FLOW_CHECK_OPTION(keyframe_parallax > 0, "BaselineVoOptions", "keyframe_parallax", std::to_string(keyframe_parallax));
+  D3FLOW_CHECK_OPTION(keyframe_parallax > 0 && keyframe_parallax < 1, "BaselineVoOptions", "keyframe_parallax", std::to_string(keyframe_parallax));
   D3FLOW_CHECK_OPTION(ransac_px > 0, "BaselineVoOptions", "ransac_px", std::to_string(ransac_px));
   D3FLOW_CHECK_OPTION(min_inliers >= 6, "BaselineVoOptions", "min_inliers", std::to_string(min_inliers));
 }
@@ -84,7 +84,10 @@ BaselineVoResult RunBaselineVo(const data::Sequence& seq, const BaselineVoOption
   if (ids.empty())
     for (int64_t i = 0; i < seq.num_frames; ++i) ids.push_back(i);
   const auto t0 = std::chrono::steady_clock::now();
-  auto orb = cv::ORB::create(o.num_features);
+  // Small patches so that low-resolution images (160x120 in the tests) still yield features.
+  const int patch = seq.width < 400 ? 15 : 31;
+  auto orb = cv::ORB::create(o.num_features, 1.2f, seq.width < 400 ? 4 : 8, patch, 0, 2, cv::ORB::HARRIS_SCORE, patch, 10);
+  const double kf_parallax = o.keyframe_parallax * seq.width;
   BaselineVoResult res;
   Keyframe kf;
   bool have_kf = false;
@@ -163,7 +166,7 @@ BaselineVoResult RunBaselineVo(const data::Sequence& seq, const BaselineVoOption
           T = FromRt(R, tvec);
           ok = true;
         }
-      } else if (o.mode == slam::Mode::kMono && kf.points.empty() && parallax > o.keyframe_parallax &&
+      } else if (o.mode == slam::Mode::kMono && kf.points.empty() && parallax > kf_parallax &&
                  int(matches.size()) >= o.min_inliers) {
         // Bootstrap: relative pose from the essential matrix with unit baseline.
         std::vector<cv::Point2f> a, b;
@@ -179,7 +182,15 @@ BaselineVoResult RunBaselineVo(const data::Sequence& seq, const BaselineVoOption
         }
       }
       if (!ok && !(o.mode == slam::Mode::kMono && kf.points.empty())) ++res.lost_frames;
-      if (ok && parallax > o.keyframe_parallax) {
+      if (!ok && o.mode != slam::Mode::kMono) {  // re-anchor on the current frame at the last pose
+        Keyframe nk{f, T, {}, {}};
+        metric_points(i, &nk, K);
+        if (int(nk.points.size()) >= o.min_inliers) {
+          kf = std::move(nk);
+          ++res.keyframes;
+        }
+      }
+      if (ok && parallax > kf_parallax) {
         Keyframe nk{f, T, {}, {}};
         nk.point.assign(f.kp.size(), -1);
         if (o.mode != slam::Mode::kMono) {

@@ -20,7 +20,7 @@ struct BaselineVoOptions {
   slam::Mode mode = slam::Mode::kMono;
   int num_features = 1500;
   double ratio = 0.8;            // Lowe's ratio test
-  double keyframe_parallax = 12; // median pixel displacement that makes a new keyframe
+  double keyframe_parallax = 0.025;  // median displacement (fraction of the image width) for a new keyframe
   double ransac_px = 1.5;
   int min_inliers = 12;
   // Throws InvalidArgument naming the field.

@@ -134,7 +134,6 @@ void EvaluateRun(SequenceRun* run, slam::Mode mode, double rpe_delta) {
 
 SequenceRun RunSequence(const data::Sequence& seq, const SlamRunOptions& options, const RunProgressFn& progress,
                         const std::atomic<bool>* stop) {
-  options.Validate();
   if (seq.num_frames <= 0)
     throw InvalidArgument("sequence " + seq.name + ": no frames (Sequence::num_frames = " +
                           std::to_string(seq.num_frames) + ")");
@@ -144,6 +143,7 @@ SequenceRun RunSequence(const data::Sequence& seq, const SlamRunOptions& options
   if (o.slam.mode == slam::Mode::kStereo && !(o.slam.baseline > 0))
     throw InvalidArgument("sequence " + seq.name + ": stereo mode needs a baseline > 0 (Sequence::baseline = " +
                           std::to_string(seq.baseline) + ")");
+  o.Validate();
   int64_t h = 0, w = 0;
   WorkingResolution(seq, o, &h, &w);
   if (h < 16 || w < 16)

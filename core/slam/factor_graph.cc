@@ -432,17 +432,21 @@ void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const s
   std::vector<double> vbase;     // x baseline of the tie
   std::vector<int64_t> ei, ej;   // local edges
   std::vector<int64_t> stereo_v(size_t(nf), -1);
+  // Stereo edges and the depth prior both become per-pixel inverse-depth priors realised through a virtual
+  // frame at a large baseline kPriorBaseline: the prior's pull on the pose of the tied keyframe then scales with
+  // (d / kPriorBaseline)^2 (negligible), while its depth information is exact (rectified stereo: the x residual
+  // is linear in d, x_r = x - f b d; the y residual carries no depth information and is dropped).
+  const double kPriorBaseline = 100.0;
   for (int64_t k : keep) {
     const int64_t i = ii[size_t(k)], j = jj[size_t(k)];
     if (i == j) {
       if (stereo_v[size_t(i - lo)] < 0) {
         stereo_v[size_t(i - lo)] = int64_t(vslot.size());
         vslot.push_back(i);
-        vbase.push_back(cfg_.baseline);
+        vbase.push_back(kPriorBaseline);
       }
     }
   }
-  const double kPriorBaseline = 1.0;
   std::vector<int64_t> prior_slots;
   if (cfg_.mode == Mode::kRgbd && !motion_only) {
     auto has = (buf_->disps_sens.slice(0, lo, t1) > 0).any(2).any(1).to(at::kCPU);
@@ -464,6 +468,23 @@ void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const s
   }
   auto tgt = Rows(target, rows).to(o.dtype());
   auto wgt = Rows(weight, rows).to(o.dtype());
+  {
+    std::vector<int64_t> srows;
+    for (size_t r = 0; r < rows.size(); ++r)
+      if (ii[size_t(rows[r])] == jj[size_t(rows[r])]) srows.push_back(int64_t(r));
+    if (!srows.empty()) {
+      // x - f b d_s with d_s = (x - x_r) / (f b)  ->  target at the virtual baseline: x - (B / b) (x - x_r).
+      auto sr = ToTensor(srows).to(dev);
+      auto grid = geo::CoordsGrid(h, w, o);
+      auto t = tgt.index_select(0, sr);
+      auto gx = grid.select(-1, 0).unsqueeze(0);
+      const double ratio = kPriorBaseline / cfg_.baseline;
+      auto tx = gx - ratio * (gx - t.select(-1, 0));
+      tgt.index_copy_(0, sr, at::stack({tx, grid.select(-1, 1).unsqueeze(0).expand_as(tx)}, -1));
+      auto wx = wgt.index_select(0, sr).select(-1, 0) / (ratio * ratio);
+      wgt.index_copy_(0, sr, at::stack({wx, at::zeros_like(wx)}, -1));
+    }
+  }
   if (!prior_slots.empty()) {
     auto ps = ToTensor(prior_slots).to(dev);
     auto ds = buf_->disps_sens.index_select(0, ps);                   // [P, h, w]

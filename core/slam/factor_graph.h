@@ -3,9 +3,11 @@
 // (their last targets/weights keep constraining the BA), keyframe removal, and the BA over a slot window.
 //
 // Stereo edges (i, i) and the RGB-D depth prior are realised in the BA by virtual frames: a frame rigidly tied to
-// keyframe i by a fixed relative pose (the stereo baseline, or a virtual unit baseline for the depth prior) whose
-// pose is held fixed in each DBA step and re-tied after it. For the prior, the target of pixel p is where a point
-// at the sensor depth projects, so the residual is f/8 * b_v * (d - d_sensor). This keeps core/ba unchanged.
+// keyframe i by a fixed translation of B = 100 scene units along x, held fixed in each DBA step and re-tied after
+// it. Its target for pixel p is where a point at the prior inverse depth d_s projects, so the residual is
+// f/8 * B * (d - d_s): exact depth information with a pull on the keyframe pose of relative size (d / B)^2.
+// A rectified stereo edge is exactly such a prior (x_r = x - f/8 b d, so d_s = (x - x_r) / (f/8 b), weight
+// w_x (f/8 b)^2); the RGB-D prior uses the sensor depth with weight depth_weight. This keeps core/ba unchanged.
 #pragma once
 
 #include <cstdint>

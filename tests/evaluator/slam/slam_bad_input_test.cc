@@ -44,7 +44,11 @@ TEST(SlamBadInput, EmptySequence) {
 }
 
 TEST(SlamBadInput, OneFrameIsGraceful) {
-  data::Sequence s = Scene(1);
+  data::Sequence s = Scene(2);
+  s.num_frames = 1;
+  s.intrinsics.resize(1);
+  s.timestamps.resize(1);
+  s.gt_poses.resize(1);
   SequenceRun r = RunSequence(s, TinyRun(slam::Mode::kMono));
   ASSERT_EQ(r.estimate.size(), 1u);
   EXPECT_FALSE(r.result.initialized);
@@ -77,11 +81,17 @@ TEST(SlamBadInput, NanAndZeroIntrinsics) {
   for (double bad : {std::nan(""), 0.0, -5.0}) {
     data::Sequence s = Scene(5);
     s.intrinsics[2].fx = bad;
-    ExpectInvalid([&] { RunSequence(s, TinyRun(slam::Mode::kMono)); }, {"frame 2", "fx"});
+    ExpectInvalid([&] { RunSequence(s, TinyRun(slam::Mode::kMono)); }, {"intrinsics", "fx"});
   }
   data::Sequence s = Scene(5);
   s.intrinsics[0].cy = std::nan("");
-  ExpectInvalid([&] { RunSequence(s, TinyRun(slam::Mode::kMono)); }, {"frame 0", "intrinsics"});
+  ExpectInvalid([&] { RunSequence(s, TinyRun(slam::Mode::kMono)); }, {"intrinsics"});
+  // The SLAM itself names the frame and the FrameInput field (streams that bypass Sequence::Validate).
+  s = Scene(5);
+  auto f = LoadFrame(s, 0, 120, 160, slam::Mode::kMono);
+  f.fx = std::nan("");
+  slam::Slam slam(TinyRun(slam::Mode::kMono).slam, MakeOperator(s, TinyRun(slam::Mode::kMono), 120, 160));
+  ExpectInvalid([&] { slam.Track(f); }, {"frame 0", "intrinsics", "finite"});
 }
 
 TEST(SlamBadInput, TimestampsOutOfOrder) {

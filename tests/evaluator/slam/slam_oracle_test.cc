@@ -19,7 +19,7 @@ SequenceRun RunScene(const data::SynthOptions& so, slam::Mode mode, bool mask, c
   SlamRunOptions o = TinyRun(mode);
   o.oracle_mask = mask;
   SequenceRun r = RunSequence(seq, o);
-  std::printf("[%s] %s %s: frames %zu keyframes %lld  ATE %.4f m  path %.3f m  (%.2f%%)  RPE %.4f m %.3f deg  "
+  std::printf("[%s] %s %s: frames %zu keyframes %lld  ATE %.3g m  path %.3f m  (%.3g%%)  RPE %.3g m %.3g deg  "
               "%.1f fps\n",
               label, slam::ToString(mode).c_str(), r.method.c_str(), r.estimate.size(),
               (long long)r.result.stats.keyframes, r.ate_rmse, r.path_length,
@@ -48,12 +48,12 @@ TEST(SlamOracle, RgbdStatic) {
 
 TEST(SlamOracle, DynamicMasksMatter) {
   for (slam::Mode mode : {slam::Mode::kMono, slam::Mode::kStereo}) {
-    const auto so = TinyScene(40, 3, 5);
+    const auto so = TinyScene(40, 6, 5);
     auto with = RunScene(so, mode, true, "dynamic+gt-mask");
     auto without = RunScene(so, mode, false, "dynamic-no-mask");
     ASSERT_TRUE(with.evaluated && without.evaluated);
     EXPECT_LE(with.ate_rmse, 0.01 * with.path_length) << slam::ToString(mode);
-    EXPECT_GT(without.ate_rmse, with.ate_rmse) << slam::ToString(mode);
+    EXPECT_GT(without.ate_rmse, 10 * with.ate_rmse) << slam::ToString(mode);
   }
 }
 

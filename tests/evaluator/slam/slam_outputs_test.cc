@@ -27,6 +27,12 @@ class SlamOutputs : public ::testing::Test {
   static void SetUpTestSuite() {
     seq_ = new data::Sequence(SynthSequence(testing::TinyScene(24, 1, 21), "outputs"));
     run_ = new SequenceRun(RunSequence(*seq_, testing::TinyRun(slam::Mode::kStereo)));
+    std::printf("stereo oracle run: ATE %.4g m over %.3f m, %lld keyframes\n", run_->ate_rmse, run_->path_length,
+                (long long)run_->result.stats.keyframes);
+    if (run_->evaluated) {
+      const auto& e = run_->report.Get("ape_trans").errors;
+      for (size_t k = 0; k < e.size(); ++k) std::printf("%.3f%s", e[k], k + 1 < e.size() ? " " : "\n");
+    }
     dir_ = (fs::temp_directory_path() / ("d3flow_slam_outputs_" + std::to_string(::getpid()))).string();
     fs::create_directories(dir_);
   }
@@ -45,6 +51,7 @@ std::string SlamOutputs::dir_;
 
 TEST_F(SlamOutputs, ReportFormats) {
   ASSERT_TRUE(run_->evaluated) << run_->note;
+  EXPECT_LE(run_->ate_rmse, 0.01 * run_->path_length);
   ReportRow r;
   r.sequence = "outputs";
   r.method = run_->method;
@@ -54,6 +61,8 @@ TEST_F(SlamOutputs, ReportFormats) {
   r.keyframes = run_->result.stats.keyframes;
   r.evaluated = true;
   r.ate_rmse = run_->ate_rmse;
+  r.rpe_trans = run_->rpe_trans;
+  r.rpe_rot_deg = run_->rpe_rot_deg;
   r.path_length = run_->path_length;
   r.fps = run_->fps;
   r.peak_memory_bytes = run_->result.stats.peak_device_bytes;
