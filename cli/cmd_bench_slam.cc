@@ -79,9 +79,10 @@ int RunBench(const BenchArgs& a) {
               (long long)a.keyframe_every, TORCH_VERSION);
   std::stringstream ss(a.sizes);
   std::string sz;
-  std::printf("| size (HxW) | frames | keyframes | evicted | fps | track fps | buffer MB | peak %s MB | rss MB along the run |\n",
+  std::printf("| size (HxW) | frames | keyframes | evicted | fps | track fps | backend s | filler s | buffer MB | "
+              "peak %s MB | rss MB along the run |\n",
               cuda ? "CUDA" : "RSS");
-  std::printf("|---|---|---|---|---|---|---|---|---|\n");
+  std::printf("|---|---|---|---|---|---|---|---|---|---|---|\n");
   while (std::getline(ss, sz, ',')) {
     int h = 0, w = 0;
     if (std::sscanf(sz.c_str(), "%dx%d", &h, &w) != 2 || h % 8 || w % 8 || h < 16 || w < 16)
@@ -124,9 +125,10 @@ int RunBench(const BenchArgs& a) {
     Sync(a.device);
     slam_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const double peak = cuda ? double(slam::CudaPeakAllocatedBytes(dev_index)) : double(slam::PeakRssBytes());
-    std::printf("| %dx%d | %lld | %lld | %lld | %.2f | %.2f | %.1f | %.1f | %s |\n", h, w, (long long)a.frames,
-                (long long)r.stats.keyframes, (long long)r.stats.evicted, a.frames / slam_s, a.frames / track_s,
-                r.stats.buffer_bytes / 1048576.0, peak / 1048576.0, rss.c_str());
+    std::printf("| %dx%d | %lld | %lld | %lld | %.2f | %.2f | %.1f | %.1f | %.1f | %.1f | %s |\n", h, w,
+                (long long)a.frames, (long long)r.stats.keyframes, (long long)r.stats.evicted, a.frames / slam_s,
+                a.frames / track_s, r.stats.seconds_backend, r.stats.seconds_filler, r.stats.buffer_bytes / 1048576.0,
+                peak / 1048576.0, rss.c_str());
     std::fflush(stdout);
   }
   return 0;
