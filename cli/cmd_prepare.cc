@@ -5,6 +5,9 @@
 #include <cstdio>
 
 #include "cli/commands.h"
+#ifdef D3FLOW_DINO_PRIOR_AVAILABLE
+#include "dataloader/real/dino_prior.h"
+#endif
 #include "common/error.h"
 #include "dataloader/prepare.h"
 
@@ -14,6 +17,7 @@ namespace {
 
 struct PrepareArgs {
   std::string kind, input, out, prior = "object", resize;
+  std::string dino_weights, dino_device = "auto";
   data::PrepareOptions o;
   bool no_gt = false, quiet = false;
 };
@@ -26,6 +30,14 @@ int RunPrepareCmd(PrepareArgs a) {
   if (!a.resize.empty()) data::ParseResize(a.resize, "--resize", &a.o.width, &a.o.height);
   a.o.write_ground_truth = !a.no_gt;
   a.o.progress = !a.quiet;
+#ifdef D3FLOW_DINO_PRIOR_AVAILABLE
+  if (a.prior == "dino") {  // registered before RunPrepare: Validate() builds the provider
+    data::DinoPriorOptions d;
+    d.weights = a.dino_weights;
+    d.device = a.dino_device;
+    data::RegisterDinoPrior(d);
+  }
+#endif
   const data::PrepareStats st = data::RunPrepare(a.o);
   std::printf("prepare: %d sequences, %lld frames, %lld pairs in %.2f s = %.1f frames/s -> %s\n", st.sequences,
               (long long)st.frames, (long long)st.pairs, st.seconds, st.frames_per_second, a.out.c_str());
@@ -35,11 +47,14 @@ int RunPrepareCmd(PrepareArgs a) {
 Registrar reg{"prepare", [](CLI::App& app, CommandFn* fn) {
                 auto a = std::make_shared<PrepareArgs>();
                 auto* sub = app.add_subcommand("prepare", "Decode, resize, prior masks, pair selection -> HDF5 shard");
-                sub->add_option("kind", a->kind, "tartanair | pointodyssey")->required();
+                sub->add_option("kind", a->kind, "tartanair | pointodyssey | tum | euroc | kitti | vkitti2")->required();
                 sub->add_option("path", a->input, "A sequence folder or a folder holding several")->required();
                 sub->add_option("--out", a->out, "Output shard (.h5); written atomically")->required();
                 sub->add_option("--prior", a->prior, "object | saliency | dino (when registered)");
                 sub->add_option("--resize", a->resize, "WxH, e.g. 320x240 (default: keep)");
+                sub->add_option("--dino-weights", a->dino_weights,
+                                "DINO checkpoint (e.g. dino_deitsmall8_pretrain.pth) for --prior dino");
+                sub->add_option("--dino-device", a->dino_device, "auto | cpu | cuda[:N] for --prior dino");
                 sub->add_option("--window", a->o.pairs.window, "Pair-selection window N (frames)");
                 sub->add_option("--flow-lo", a->o.pairs.flow_lo, "Minimum mean sparse flow of a pair (px)");
                 sub->add_option("--flow-hi", a->o.pairs.flow_hi, "Maximum mean sparse flow of a pair (px)");

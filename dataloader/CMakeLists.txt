@@ -15,7 +15,8 @@ if(D3FLOW_WITH_OPENCV)
   else()
     set(_dl_saliency ON)
   endif()
-  list(APPEND _dl_sources synth_io.cc readers.cc pairs.cc saliency_prior.cc prepare.cc bench_data.cc)
+  list(APPEND _dl_sources synth_io.cc readers.cc pairs.cc saliency_prior.cc prepare.cc bench_data.cc
+                          real/real_readers.cc)
   list(APPEND _dl_private ${OpenCV_LIBS})
 endif()
 
@@ -30,3 +31,6 @@ if(D3FLOW_WITH_OPENCV)
     target_compile_definitions(d3flow_dataloader PRIVATE D3FLOW_DATALOADER_HAS_SALIENCY=1)
   endif()
 endif()
+
+# Real datasets (TUM, EuRoC, KITTI, VKITTI2) live in d3flow_dataloader; the DINO prior provider in real/.
+add_subdirectory(real)

@@ -1,6 +1,8 @@
 // TartanAir and PointOdyssey readers (OpenCV decode), conversion to OpenCV axes and T_cw.
 #include "dataloader/readers.h"
 
+#include "dataloader/real/real_readers.h"
+
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -268,11 +270,25 @@ Sequence ReadPointOdyssey(const std::string& dir_in, const std::string& name) {
   return s;
 }
 
+namespace {
+bool IsReal(DatasetKind k) { return k != DatasetKind::kTartanAir && k != DatasetKind::kPointOdyssey; }
+RealDatasetKind ToReal(DatasetKind k) {
+  switch (k) {
+    case DatasetKind::kTum: return RealDatasetKind::kTum;
+    case DatasetKind::kEuroc: return RealDatasetKind::kEuroc;
+    case DatasetKind::kKitti: return RealDatasetKind::kKitti;
+    default: return RealDatasetKind::kVkitti2;
+  }
+}
+}  // namespace
+
 Sequence ReadSequence(DatasetKind kind, const std::string& dir, const std::string& name) {
+  if (IsReal(kind)) return ReadRealSequence(ToReal(kind), dir, name);
   return kind == DatasetKind::kTartanAir ? ReadTartanAir(dir, name) : ReadPointOdyssey(dir, name);
 }
 
 std::vector<SequenceDir> FindSequences(DatasetKind kind, const std::string& root_in) {
+  if (IsReal(kind)) return FindRealSequences(ToReal(kind), root_in);
   const fs::path root = fs::path(root_in).lexically_normal();
   if (!IsDir(root.string())) throw IoError(root.string(), "no such directory");
   auto is_seq = [&](const fs::path& p) {

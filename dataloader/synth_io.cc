@@ -18,9 +18,23 @@ namespace data {
 DatasetKind ParseDatasetKind(const std::string& s) {
   if (s == "tartanair") return DatasetKind::kTartanAir;
   if (s == "pointodyssey") return DatasetKind::kPointOdyssey;
-  throw InvalidArgument("dataset kind '" + s + "': expected tartanair or pointodyssey");
+  if (s == "tum") return DatasetKind::kTum;
+  if (s == "euroc") return DatasetKind::kEuroc;
+  if (s == "kitti") return DatasetKind::kKitti;
+  if (s == "vkitti2") return DatasetKind::kVkitti2;
+  throw InvalidArgument("dataset kind '" + s + "': expected tartanair, pointodyssey, tum, euroc, kitti or vkitti2");
 }
-std::string DatasetKindName(DatasetKind k) { return k == DatasetKind::kTartanAir ? "tartanair" : "pointodyssey"; }
+std::string DatasetKindName(DatasetKind k) {
+  switch (k) {
+    case DatasetKind::kTartanAir: return "tartanair";
+    case DatasetKind::kPointOdyssey: return "pointodyssey";
+    case DatasetKind::kTum: return "tum";
+    case DatasetKind::kEuroc: return "euroc";
+    case DatasetKind::kKitti: return "kitti";
+    case DatasetKind::kVkitti2: return "vkitti2";
+  }
+  return "unknown";
+}
 
 namespace {
 
@@ -82,6 +96,10 @@ ImageU8 DynamicToVisible(const ImageU8& m) {  // 255 = dynamic, 0 = static (on d
 }  // namespace
 
 void WriteSynthDataset(const SynthScene& scene, const std::string& dir, const SynthWriteOptions& w) {
+  if (w.layout != DatasetKind::kTartanAir && w.layout != DatasetKind::kPointOdyssey) {
+    throw InvalidArgument("synth: layout '" + DatasetKindName(w.layout) +
+                          "' is a real dataset; the generator writes tartanair or pointodyssey");
+  }
   const auto& o = scene.options();
   const int N = o.num_frames, W = o.width, H = o.height;
   MakeDirs(dir);

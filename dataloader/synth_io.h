@@ -10,7 +10,7 @@
 namespace d3flow {
 namespace data {
 
-enum class DatasetKind { kTartanAir, kPointOdyssey };
+enum class DatasetKind { kTartanAir, kPointOdyssey, kTum, kEuroc, kKitti, kVkitti2 };
 // "tartanair" | "pointodyssey" (InvalidArgument otherwise).
 DatasetKind ParseDatasetKind(const std::string& s);
 std::string DatasetKindName(DatasetKind k);
