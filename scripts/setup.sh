@@ -33,6 +33,8 @@ fi
 BUILD_DIR="${D3FLOW_BUILD_DIR:-build}"
 JOBS="${D3FLOW_JOBS:-$(nproc)}"
 export CCACHE_DIR="${CCACHE_DIR:-$HOME/.cache/ccache}"
+# Relative paths in the cache keys: clones in other folders (CI) reuse the same cache entries.
+export CCACHE_BASEDIR="${CCACHE_BASEDIR:-$PWD}"
 start=$(date +%s)
 cmake -S . -B "$BUILD_DIR" -DCMAKE_BUILD_TYPE=Release ${D3FLOW_CMAKE_ARGS:-} >/dev/null
 cmake --build "$BUILD_DIR" -j "$JOBS"
