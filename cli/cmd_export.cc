@@ -19,7 +19,7 @@ namespace cli {
 namespace {
 
 struct ExportArgs {
-  std::string input, out;
+  std::string input, out, variant = "full";
 };
 
 int RunExport(const ExportArgs& a) {
@@ -29,7 +29,12 @@ int RunExport(const ExportArgs& a) {
     path = train::LatestCheckpoint(a.input);
     if (path.empty()) throw IoError(a.input, "no complete checkpoint in this folder");
   }
-  net::D3FlowNet model(net::D3FlowNetOptions{});
+  if (a.variant != "full" && a.variant != "df" && a.variant != "sf") {
+    throw InvalidArgument("export: --variant must be full, df or sf, got '" + a.variant + "'");
+  }
+  net::D3FlowNetOptions no;
+  no.dynamic_branch = a.variant != "sf";  // stored in the network checkpoint; eval/serve then run SF weights as SF
+  net::D3FlowNet model(no);
   const train::TrainState st = train::LoadCheckpoint(path, *model, nullptr, /*restore_rng=*/false);
   net::SaveCheckpoint(model, a.out);
   std::printf("export: %s (step %lld of %lld, %lld samples, %lld non-finite steps skipped) -> %s (%lld parameters)\n",
@@ -44,6 +49,8 @@ Registrar reg{"export", [](CLI::App& app, CommandFn* fn) {
                 auto* sub = app.add_subcommand("export", "Extract D3FlowNet weights from a training checkpoint");
                 sub->add_option("checkpoint", a->input, "ckpt-*.pt written by d3flow train, or its folder")->required();
                 sub->add_option("--out", a->out, "Network checkpoint to write (for --weights)")->required();
+                sub->add_option("--variant", a->variant,
+                                "full | df | sf: the --variant the checkpoint was trained with (sf: no dynamic branch)");
                 sub->callback([fn, a] { *fn = [a] { return RunExport(*a); }; });
               }};
 

@@ -88,9 +88,15 @@ class TinyModel : public Model {
 };
 
 #ifdef D3FLOW_TRAINER_HAS_NET
+net::D3FlowNetOptions NetOptions(const ModelOptions& o) {
+  net::D3FlowNetOptions no;
+  no.dynamic_branch = !o.static_flow_only;  // SF ablation: F_d = 0 and M_d = 1 inside the update and the DBA
+  return no;
+}
+
 class D3FlowModel : public Model {
  public:
-  explicit D3FlowModel(const ModelOptions& o) : o_(o), net_(net::D3FlowNetOptions{}) {}
+  explicit D3FlowModel(const ModelOptions& o) : o_(o), net_(NetOptions(o)) {}
   torch::nn::Module& module() override { return *net_; }
   std::string name() const override { return "d3flow"; }
 

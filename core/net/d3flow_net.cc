@@ -77,7 +77,10 @@ std::vector<IterationOutput> D3FlowNetImpl::Update(const Features& features, con
   auto coords1 = std::get<0>(geo::InducedFlow(poses, disps, intrinsics, ii, jj)) + coords0;
   auto target = coords1;
   auto dyn_flow = at::zeros({b, e, h, w, 2}, opt);
-  auto mask_logits = at::full({b, e, h, w, 2}, options_.initial_mask_logit, opt);
+  // SF (no dynamic branch): logits of a fully static mask; MaskedWeight gets exactly M_d = 1 below.
+  constexpr double kStaticLogit = 20.0;
+  auto mask_logits =
+      at::full({b, e, h, w, 2}, options_.dynamic_branch ? options_.initial_mask_logit : kStaticLogit, opt);
 
   std::vector<IterationOutput> outs;
   for (int64_t k = 0; k < num_iters; ++k) {
@@ -99,9 +102,14 @@ std::vector<IterationOutput> D3FlowNetImpl::Update(const Features& features, con
 
     IterationOutput o;
     target = coords1 + up.delta;
-    dyn_flow = up.dyn_flow;
-    mask_logits = mask_logits + up.mask_delta;
-    auto weight = ba::MaskedWeight(up.weight, at::sigmoid(mask_logits), options_.eta_mask);
+    at::Tensor weight;
+    if (options_.dynamic_branch) {
+      dyn_flow = up.dyn_flow;
+      mask_logits = mask_logits + up.mask_delta;
+      weight = ba::MaskedWeight(up.weight, at::sigmoid(mask_logits), options_.eta_mask);
+    } else {
+      weight = ba::MaskedWeight(up.weight, at::ones_like(up.weight), options_.eta_mask);
+    }
     // GraphAgg's per-frame outputs scattered to all N frames (frames without outgoing edges: eta 0, uniform mask).
     auto eta = at::zeros({b, n, h, w}, opt).index_copy(1, up.agg.frames, up.agg.eta);
     for (int64_t s = 0; s < options_.ba_steps; ++s) {

@@ -33,6 +33,9 @@ struct D3FlowNetOptions {
   double eta_mask = 10.0;           // eta in w_d = sigmoid(w - (1 - M_d) eta), >= 0 (paper: 10)
   double initial_mask_logit = 0.0;  // mask logits at iteration 0 ("M_d starts at 0": logits 0)
   bool upsample = true;             // also return the full-resolution (x8) fields
+  // false = the paper's SF ablation: no dynamic branch. F_d stays 0 (F_o = F_s), M_d stays 1 (every pixel static,
+  // w_d = sigmoid(w)); the dynamic-flow and mask heads still run (same parameters) but their outputs are unused.
+  bool dynamic_branch = true;
   ba::Options ba{/*fixedp=*/2};     // DROID's training forward fixes 2 frames
   // Throws d3flow::InvalidArgument naming the field and the violated constraint.
   void Validate() const;
@@ -82,6 +85,8 @@ class D3FlowNetImpl : public torch::nn::Module {
                                        int64_t num_iters);
 
   const D3FlowNetOptions& options() const { return options_; }
+  // Set by LoadCheckpoint from the checkpoint (SF-ablation weights run without the dynamic branch).
+  void set_dynamic_branch(bool on) { options_.dynamic_branch = on; }
   UpdateModule& update() { return update_; }
 
  private:

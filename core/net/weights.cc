@@ -15,6 +15,8 @@ namespace net {
 namespace {
 
 constexpr const char* kVersionKey = "__d3flow_checkpoint_version";
+// Optional int64 [1]: 0 = trained as the SF ablation (no dynamic branch); absent = 1 (the dual-flow model).
+constexpr const char* kDynamicBranchKey = "__d3flow_dynamic_branch";
 
 std::map<std::string, at::Tensor> NamedState(D3FlowNet& model) {
   std::map<std::string, at::Tensor> out;
@@ -65,6 +67,7 @@ void SaveCheckpoint(D3FlowNet& model, const std::string& path) {
   torch::serialize::OutputArchive ar;
   for (const auto& kv : NamedState(model)) ar.write(kv.first, kv.second.detach().cpu(), kv.second.is_floating_point() ? false : true);
   ar.write(kVersionKey, torch::tensor({int64_t{1}}), /*is_buffer=*/true);
+  ar.write(kDynamicBranchKey, torch::tensor({int64_t{model->options().dynamic_branch ? 1 : 0}}), /*is_buffer=*/true);
   try {
     ar.save_to(path);
   } catch (const c10::Error& e) {
@@ -81,6 +84,8 @@ void LoadCheckpoint(D3FlowNet& model, const std::string& path) {
   }
   at::Tensor version;
   if (!ar.try_read(kVersionKey, version)) throw IoError(path, "not a d3flow checkpoint (no version entry)");
+  at::Tensor dynamic_branch;
+  model->set_dynamic_branch(!ar.try_read(kDynamicBranchKey, dynamic_branch) || dynamic_branch.item<int64_t>() != 0);
   torch::NoGradGuard ng;
   for (auto& kv : NamedState(model)) {
     at::Tensor t;

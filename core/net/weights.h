@@ -2,7 +2,9 @@
 //
 // Our checkpoint (SaveCheckpoint): a torch::serialize archive (TorchScript zip) holding every parameter and buffer
 // under its module path ("fnet.conv1.weight", "update.dyn_flow.2.bias", ...) plus the int64 tensor
-// "__d3flow_checkpoint_version" = [1]. LoadCheckpoint is strict: every parameter present, shapes equal.
+// "__d3flow_checkpoint_version" = [1] and "__d3flow_dynamic_branch" = [0 | 1] (0: SF-ablation weights; LoadCheckpoint
+// sets the model's D3FlowNetOptions::dynamic_branch from it, absent = 1). LoadCheckpoint is strict: every parameter
+// present, shapes equal.
 //
 // DROID weights (LoadDroidStateDict): either a torch.save'd dict of tensors (droid.pth; torch.save's zip format,
 // read with torch::pickle_load) or a torch::serialize archive of named tensors. Keys lose a leading "module."

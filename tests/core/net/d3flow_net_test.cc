@@ -74,6 +74,46 @@ TEST(D3FlowNet, ShapesAndGradientsReachEveryParameter) {
   std::cout << model->named_parameters().size() << " parameter tensors, " << without << " without gradient\n";
 }
 
+// SF ablation (dynamic_branch = false): F_d stays 0, M_d stays 1, so the DBA weight is sigmoid(confidence);
+// the same parameters otherwise.
+TEST(D3FlowNet, StaticFlowOnlySwitchesTheDynamicBranchOff) {
+  torch::manual_seed(3);
+  D3FlowNetOptions opt;
+  opt.ba.fixedp = 1;
+  opt.dynamic_branch = false;
+  D3FlowNet model(opt);
+  Clip c = TinyClip(2, 32, 48);
+  auto outs = model->forward(c.images, c.poses, c.disps, c.intrinsics, c.ii, c.jj, 2);
+  for (const auto& o : outs) {
+    EXPECT_EQ(o.dynamic_flow.abs().max().item<double>(), 0.0);
+    EXPECT_TRUE(o.optical_flow.equal(o.static_flow + o.dynamic_flow));
+    EXPECT_GT(torch::sigmoid(o.mask_logits).min().item<double>(), 1.0 - 1e-6);
+    EXPECT_TRUE(torch::allclose(o.weight, torch::sigmoid(o.confidence), 1e-6, 1e-7));
+  }
+  // The dual-flow model on the same input and weights does use its dynamic branch.
+  D3FlowNetOptions dual = opt;
+  dual.dynamic_branch = true;
+  D3FlowNet m2(dual);
+  {
+    torch::NoGradGuard ng;
+    auto pa = model->named_parameters(), pb = m2->named_parameters();
+    for (const auto& p : pa) pb[p.key()].copy_(p.value());
+  }
+  auto o2 = m2->forward(c.images, c.poses, c.disps, c.intrinsics, c.ii, c.jj, 2).back();
+  EXPECT_GT(o2.dynamic_flow.abs().max().item<double>(), 0.0);
+  // The flag travels with the network checkpoint.
+  const std::string path = ::testing::TempDir() + "d3flow_sf_ckpt_test.pt";
+  SaveCheckpoint(model, path);
+  D3FlowNet loaded;
+  EXPECT_TRUE(loaded->options().dynamic_branch);
+  LoadCheckpoint(loaded, path);
+  EXPECT_FALSE(loaded->options().dynamic_branch);
+  SaveCheckpoint(m2, path);
+  LoadCheckpoint(loaded, path);
+  EXPECT_TRUE(loaded->options().dynamic_branch);
+  std::remove(path.c_str());
+}
+
 TEST(D3FlowNet, ParameterCountIsDroidPlusNewHeads) {
   D3FlowNet model;
   const int64_t total = CountParameters(model), fnet = CountParameters(model, "fnet."),
