@@ -1,7 +1,13 @@
-// Dense bundle adjustment: linearisation, Schur-complement solve and retraction in batched torch ops.
+// Dense bundle adjustment: linearisation, Schur-complement solve (sparse per-edge layout, and the dense-E
+// reference) and retraction in batched torch ops.
 #include "core/ba/dba.h"
 
+#include <algorithm>
+#include <vector>
+
 #include <torch/torch.h>
+
+#include "core/ba/ba_assembly.h"
 
 #include "common/error.h"
 #include "core/geometry/lie.h"
@@ -65,7 +71,7 @@ void CheckInputs(const at::Tensor& target, const at::Tensor& weight, const at::T
   }
 }
 
-System Assemble(const at::Tensor& target, const at::Tensor& weight, const at::Tensor& poses, const at::Tensor& disps,
+System AssembleDense(const at::Tensor& target, const at::Tensor& weight, const at::Tensor& poses, const at::Tensor& disps,
                 const at::Tensor& intrinsics, const at::Tensor& ii, const at::Tensor& jj, const Options& opts,
                 bool with_depth) {
   const int64_t b = disps.size(0), n = disps.size(1), h = disps.size(2), wd = disps.size(3), hw = h * wd;
@@ -132,22 +138,175 @@ at::Tensor RetractPoses(const at::Tensor& poses, const at::Tensor& dx, int64_t P
   return geo::Retr(geo::Group::kSE3, poses, full);
 }
 
-}  // namespace
 
-std::pair<at::Tensor, at::Tensor> DenseBAStep(const at::Tensor& target, const at::Tensor& weight,
-                                              const at::Tensor& eta, const at::Tensor& poses,
-                                              const at::Tensor& disps, const at::Tensor& intrinsics,
-                                              const at::Tensor& ii_in, const at::Tensor& jj_in, const Options& opts) {
-  auto ii = ii_in.to(disps.device(), at::kLong), jj = jj_in.to(disps.device(), at::kLong);
-  CheckInputs(target, weight, poses, disps, intrinsics, ii, jj, opts);
-  if (ii.numel() == 0) return {poses, disps};
-  const int64_t b = disps.size(0), h = disps.size(2), w = disps.size(3);
-  System s = Assemble(target, weight, poses, disps, intrinsics, ii, jj, opts, /*with_depth=*/true);
-  auto C = s.C + 1e-7;
-  if (eta.defined()) {
-    TORCH_CHECK(eta.sizes() == disps.sizes(), "DBA: eta must be [B, N, h, w] like disps, got ", eta.sizes());
-    C = C + eta.index_select(1, s.kx).reshape({b, s.M * h * w});
+// ---- sparse layout ------------------------------------------------------------------------------------------
+
+// Index structure of the sparse Schur complement; depends only on (ii, jj, N, fixedp).
+// Source frame m = kx[m] has slots 0..size_m-1: the free poses its edges touch (the source itself, then the jj of
+// its edges in edge order, duplicates merged), padded to nmax slots.
+struct SparseLayout {
+  int64_t n = 0, P = 0, fixed = 0, M = 0, nmax = 0;
+  at::Tensor kx;         // [M] source frames (sorted unique ii)
+  at::Tensor kk;         // [E] group of every edge
+  at::Tensor ez_slot;    // [2E] row of Ei_k, Ej_k in the padded [M * nmax + 1] slot list (last: fixed pose, dropped)
+  at::Tensor slot_pose;  // [M * nmax] free-pose index (pose - fixed) of every slot, P for an empty slot
+  at::Tensor pair_idx;   // [M * nmax * nmax] destination of slot pair (r, s) of group m in [P * P + 1] (last: dropped)
+};
+
+at::Tensor ToDevice(const std::vector<int64_t>& v, const at::Device& dev) {
+  return at::tensor(v, at::TensorOptions().dtype(at::kLong)).to(dev);
+}
+
+SparseLayout MakeLayout(const at::Tensor& ii_dev, const at::Tensor& jj_dev, int64_t n, int64_t fixedp) {
+  const auto dev = ii_dev.device();
+  auto ii_c = ii_dev.to(at::kCPU).contiguous(), jj_c = jj_dev.to(at::kCPU).contiguous();
+  const int64_t e = ii_c.numel();
+  const int64_t* ii = ii_c.data_ptr<int64_t>();
+  const int64_t* jj = jj_c.data_ptr<int64_t>();
+  SparseLayout L;
+  L.n = n;
+  L.P = n - std::min<int64_t>(fixedp, n);
+  L.fixed = n - L.P;
+  std::vector<int64_t> group_of(n, -1), kx;
+  for (int64_t k = 0; k < e; ++k) group_of[ii[k]] = 0;
+  for (int64_t f = 0; f < n; ++f)
+    if (group_of[f] == 0) group_of[f] = static_cast<int64_t>(kx.size()), kx.push_back(f);
+  L.M = static_cast<int64_t>(kx.size());
+  std::vector<std::vector<int64_t>> slots(L.M);
+  auto slot_of = [&](int64_t m, int64_t pose) -> int64_t {
+    if (pose < L.fixed) return -1;
+    auto& s = slots[m];
+    auto it = std::find(s.begin(), s.end(), pose);
+    if (it != s.end()) return it - s.begin();
+    s.push_back(pose);
+    return static_cast<int64_t>(s.size()) - 1;
+  };
+  std::vector<int64_t> kk(e), si(e), sj(e);
+  for (int64_t m = 0; m < L.M; ++m) slot_of(m, kx[m]);
+  for (int64_t k = 0; k < e; ++k) {
+    const int64_t m = group_of[ii[k]];
+    kk[k] = m;
+    si[k] = slot_of(m, ii[k]);
+    sj[k] = slot_of(m, jj[k]);
   }
+  for (const auto& s : slots) L.nmax = std::max<int64_t>(L.nmax, static_cast<int64_t>(s.size()));
+  const int64_t nm = L.nmax, ns = L.M * nm;
+  std::vector<int64_t> ez_slot(2 * e), slot_pose(ns, L.P), pair_idx(ns * nm, L.P * L.P);
+  for (int64_t k = 0; k < e; ++k) {
+    ez_slot[2 * k + 0] = si[k] < 0 ? ns : kk[k] * nm + si[k];
+    ez_slot[2 * k + 1] = sj[k] < 0 ? ns : kk[k] * nm + sj[k];
+  }
+  for (int64_t m = 0; m < L.M; ++m) {
+    const auto& s = slots[m];
+    const int64_t sz = static_cast<int64_t>(s.size());
+    for (int64_t r = 0; r < sz; ++r) {
+      slot_pose[m * nm + r] = s[r] - L.fixed;
+      for (int64_t c = 0; c < sz; ++c) pair_idx[(m * nm + r) * nm + c] = (s[r] - L.fixed) * L.P + (s[c] - L.fixed);
+    }
+  }
+  L.kx = ToDevice(kx, dev);
+  L.kk = ToDevice(kk, dev);
+  L.ez_slot = ToDevice(ez_slot, dev);
+  L.slot_pose = ToDevice(slot_pose, dev);
+  L.pair_idx = ToDevice(pair_idx, dev);
+  return L;
+}
+
+// Pose block [B, 6P, 6P] and right-hand side [B, 6P] of the free poses (frames >= fixed) from the per-edge terms.
+std::pair<at::Tensor, at::Tensor> PoseSystem(const EdgeTerms& t, const at::Tensor& ii, const at::Tensor& jj,
+                                             int64_t n, int64_t fixed) {
+  const int64_t b = t.H.size(0), e = t.H.size(1), P = n - fixed;
+  auto hidx = at::stack({ii * n + ii, ii * n + jj, jj * n + ii, jj * n + jj}, 1).reshape({4 * e});
+  auto H = at::zeros({b, n * n, kD, kD}, t.H.options()).index_add(1, hidx, t.H.reshape({b, 4 * e, kD, kD}));
+  H = H.reshape({b, n, n, kD, kD}).slice(1, fixed).slice(2, fixed);
+  H = H.permute({0, 1, 3, 2, 4}).reshape({b, P * kD, P * kD});
+  auto vidx = at::stack({ii, jj}, 1).reshape({2 * e});
+  auto v = at::zeros({b, n, kD}, t.v.options()).index_add(1, vidx, t.v.reshape({b, 2 * e, kD}));
+  return {H, v.slice(1, fixed).reshape({b, P * kD})};
+}
+
+bool NeedsGrad(std::initializer_list<const at::Tensor*> ts) {
+  if (!at::GradMode::is_enabled()) return false;
+  for (const auto* t : ts)
+    if (t->defined() && t->requires_grad()) return true;
+  return false;
+}
+
+bool UseKernel(Backend backend, const at::Tensor& disps, bool needs_grad) {
+  if (backend == Backend::kSparseKernel) {
+    TORCH_CHECK(HaveAssemblyKernel(), "DBA: Backend::kSparseKernel needs a build with D3FLOW_WITH_CUDA=ON");
+    TORCH_CHECK(disps.is_cuda(), "DBA: Backend::kSparseKernel needs CUDA tensors, got ", disps.device());
+    return true;
+  }
+  return backend == Backend::kAuto && disps.is_cuda() && HaveAssemblyKernel() && !needs_grad;
+}
+
+EdgeTerms AssembleEdges(bool kernel, const at::Tensor& target, const at::Tensor& weight, const at::Tensor& poses,
+                        const at::Tensor& disps, const at::Tensor& intrinsics, const at::Tensor& ii,
+                        const at::Tensor& jj, const Options& opts, bool with_depth) {
+  if (kernel) return AssembleEdgesCuda(target, weight, poses, disps, intrinsics, ii, jj, opts.weight_scale, with_depth);
+  return AssembleEdgesATen(target, weight, poses, disps, intrinsics, ii, jj, opts.weight_scale, with_depth);
+}
+
+std::pair<at::Tensor, at::Tensor> SparseStep(const at::Tensor& target, const at::Tensor& weight, const at::Tensor& eta,
+                                             const at::Tensor& poses, const at::Tensor& disps,
+                                             const at::Tensor& intrinsics, const at::Tensor& ii, const at::Tensor& jj,
+                                             const Options& opts, bool kernel) {
+  const int64_t b = disps.size(0), h = disps.size(2), wd = disps.size(3), hw = h * wd, e = ii.size(0);
+  const SparseLayout L = MakeLayout(ii, jj, disps.size(1), opts.fixedp);
+  const EdgeTerms t = AssembleEdges(kernel, target, weight, poses, disps, intrinsics, ii, jj, opts, true);
+  auto opt = disps.options();
+  auto C = at::zeros({b, L.M, hw}, opt).index_add(1, L.kk, t.C) + 1e-7;
+  if (eta.defined()) C = C + eta.index_select(1, L.kx).reshape({b, L.M, hw});
+  auto w = at::zeros({b, L.M, hw}, opt).index_add(1, L.kk, t.w);
+  auto Q = 1.0 / C;  // [B, M, hw]
+  at::Tensor dz;
+  at::Tensor new_poses = poses;
+  if (L.P > 0) {
+    auto [H, v] = PoseSystem(t, ii, jj, L.n, L.fixed);
+    auto S = Damp(H, opts);
+    auto y = v;
+    at::Tensor Epad;
+    const int64_t nm = L.nmax, ns = L.M * nm;
+    if (nm > 0) {
+      // E rows of every source frame, stacked per slot: [B, M, nmax * 6, hw].
+      Epad = at::zeros({b, ns + 1, kD, hw}, opt)
+                 .index_add(1, L.ez_slot, t.Ez.reshape({b, 2 * e, kD, hw}))
+                 .slice(1, 0, ns)
+                 .reshape({b, L.M, nm * kD, hw});
+      auto Sg = at::matmul(Epad * Q.unsqueeze(2), Epad.transpose(-1, -2));  // [B, M, nmax*6, nmax*6]
+      Sg = Sg.reshape({b, L.M, nm, kD, nm, kD}).permute({0, 1, 2, 4, 3, 5}).reshape({b, ns * nm, kD, kD});
+      auto Sb = at::zeros({b, L.P * L.P + 1, kD, kD}, opt).index_add(1, L.pair_idx, Sg).slice(1, 0, L.P * L.P);
+      S = S - Sb.reshape({b, L.P, L.P, kD, kD}).permute({0, 1, 3, 2, 4}).reshape({b, L.P * kD, L.P * kD});
+      auto EQw = at::matmul(Epad, (Q * w).unsqueeze(-1)).reshape({b, ns, kD});
+      y = y - at::zeros({b, L.P + 1, kD}, opt).index_add(1, L.slot_pose, EQw).slice(1, 0, L.P).reshape({b, L.P * kD});
+    }
+    auto dx = CholeskySolve(S, y);
+    if (nm > 0) {
+      auto dxs = at::cat({dx.reshape({b, L.P, kD}), at::zeros({b, 1, kD}, opt)}, 1)
+                     .index_select(1, L.slot_pose)
+                     .reshape({b, L.M, 1, nm * kD});
+      dz = Q * (w - at::matmul(dxs, Epad).squeeze(2));
+    } else {
+      dz = Q * w;
+    }
+    new_poses = RetractPoses(poses, dx, L.P);
+  } else {
+    dz = Q * w;
+  }
+  auto new_disps = disps.index_add(1, L.kx, dz.reshape({b, L.M, h, wd}));
+  new_disps = at::where(new_disps > opts.max_disp, at::zeros_like(new_disps), new_disps).clamp_min(opts.min_disp);
+  return {new_poses, new_disps};
+}
+
+std::pair<at::Tensor, at::Tensor> DenseReferenceStep(const at::Tensor& target, const at::Tensor& weight,
+                                                     const at::Tensor& eta, const at::Tensor& poses,
+                                                     const at::Tensor& disps, const at::Tensor& intrinsics,
+                                                     const at::Tensor& ii, const at::Tensor& jj, const Options& opts) {
+  const int64_t b = disps.size(0), h = disps.size(2), w = disps.size(3);
+  System s = AssembleDense(target, weight, poses, disps, intrinsics, ii, jj, opts, /*with_depth=*/true);
+  auto C = s.C + 1e-7;
+  if (eta.defined()) C = C + eta.index_select(1, s.kx).reshape({b, s.M * h * w});
   auto Q = 1.0 / C;
   at::Tensor dz;
   at::Tensor new_poses = poses;
@@ -166,15 +325,63 @@ std::pair<at::Tensor, at::Tensor> DenseBAStep(const at::Tensor& target, const at
   return {new_poses, new_disps};
 }
 
+}  // namespace
+
+std::pair<at::Tensor, at::Tensor> DenseBAStep(const at::Tensor& target, const at::Tensor& weight,
+                                              const at::Tensor& eta, const at::Tensor& poses,
+                                              const at::Tensor& disps, const at::Tensor& intrinsics,
+                                              const at::Tensor& ii_in, const at::Tensor& jj_in, const Options& opts,
+                                              Backend backend) {
+  auto ii = ii_in.to(disps.device(), at::kLong), jj = jj_in.to(disps.device(), at::kLong);
+  CheckInputs(target, weight, poses, disps, intrinsics, ii, jj, opts);
+  if (ii.numel() == 0) return {poses, disps};
+  if (eta.defined()) {
+    TORCH_CHECK(eta.sizes() == disps.sizes(), "DBA: eta must be [B, N, h, w] like disps, got ", eta.sizes());
+  }
+  if (backend == Backend::kDenseReference)
+    return DenseReferenceStep(target, weight, eta, poses, disps, intrinsics, ii, jj, opts);
+  const bool kernel = UseKernel(backend, disps, NeedsGrad({&target, &weight, &eta, &poses, &disps, &intrinsics}));
+  return SparseStep(target, weight, eta, poses, disps, intrinsics, ii, jj, opts, kernel);
+}
+
+std::pair<at::Tensor, at::Tensor> DenseBAStep(const at::Tensor& target, const at::Tensor& weight,
+                                              const at::Tensor& eta, const at::Tensor& poses,
+                                              const at::Tensor& disps, const at::Tensor& intrinsics,
+                                              const at::Tensor& ii, const at::Tensor& jj, const Options& opts) {
+  return DenseBAStep(target, weight, eta, poses, disps, intrinsics, ii, jj, opts, Backend::kAuto);
+}
+
+std::pair<at::Tensor, at::Tensor> DenseBAStepReference(const at::Tensor& target, const at::Tensor& weight,
+                                                       const at::Tensor& eta, const at::Tensor& poses,
+                                                       const at::Tensor& disps, const at::Tensor& intrinsics,
+                                                       const at::Tensor& ii, const at::Tensor& jj,
+                                                       const Options& opts) {
+  return DenseBAStep(target, weight, eta, poses, disps, intrinsics, ii, jj, opts, Backend::kDenseReference);
+}
+
 at::Tensor MotionOnlyBAStep(const at::Tensor& target, const at::Tensor& weight, const at::Tensor& poses,
                             const at::Tensor& disps, const at::Tensor& intrinsics, const at::Tensor& ii_in,
-                            const at::Tensor& jj_in, const Options& opts) {
+                            const at::Tensor& jj_in, const Options& opts, Backend backend) {
   auto ii = ii_in.to(disps.device(), at::kLong), jj = jj_in.to(disps.device(), at::kLong);
   CheckInputs(target, weight, poses, disps, intrinsics, ii, jj, opts);
   if (ii.numel() == 0) return poses;
-  System s = Assemble(target, weight, poses, disps, intrinsics, ii, jj, opts, /*with_depth=*/false);
-  if (s.P == 0) return poses;
-  return RetractPoses(poses, CholeskySolve(Damp(s.H, opts), s.v), s.P);
+  if (backend == Backend::kDenseReference) {
+    System s = AssembleDense(target, weight, poses, disps, intrinsics, ii, jj, opts, /*with_depth=*/false);
+    if (s.P == 0) return poses;
+    return RetractPoses(poses, CholeskySolve(Damp(s.H, opts), s.v), s.P);
+  }
+  const int64_t n = disps.size(1), P = n - std::min<int64_t>(opts.fixedp, n);
+  if (P == 0) return poses;
+  const bool kernel = UseKernel(backend, disps, NeedsGrad({&target, &weight, &poses, &disps, &intrinsics}));
+  auto t = AssembleEdges(kernel, target, weight, poses, disps, intrinsics, ii, jj, opts, /*with_depth=*/false);
+  auto [H, v] = PoseSystem(t, ii, jj, n, n - P);
+  return RetractPoses(poses, CholeskySolve(Damp(H, opts), v), P);
+}
+
+at::Tensor MotionOnlyBAStep(const at::Tensor& target, const at::Tensor& weight, const at::Tensor& poses,
+                            const at::Tensor& disps, const at::Tensor& intrinsics, const at::Tensor& ii,
+                            const at::Tensor& jj, const Options& opts) {
+  return MotionOnlyBAStep(target, weight, poses, disps, intrinsics, ii, jj, opts, Backend::kAuto);
 }
 
 }  // namespace ba

@@ -16,6 +16,16 @@
 //
 // Everything is batched torch ops: it runs on CPU or CUDA tensors and autograd flows through H, b and the
 // solve into target, weight, eta, disps and poses (tangent-space gradients, core/geometry/lie.h).
+//
+// Layout (DROID-SLAM's): the system is assembled per edge k = (i, j) (ba_assembly.h: 6x6 blocks Hii, Hij, Hji, Hjj,
+// vi, vj and, per pixel of frame i, the 6-vectors Ei_k, Ej_k, C_k, w_k). E is never materialised densely: every
+// source frame m (unique(ii)) gets the list of free poses its edges touch (m itself and the jj of its edges,
+// duplicates merged), E's rows for m are stacked into a [slots * 6, hw] block, and
+//   S = B - sum_m E_m C_m^-1 E_m^T   is scattered block by block (pairs of edges sharing source m) into the
+// 6P x 6P matrix of free poses; y = v - sum_m E_m C_m^-1 w_m;  dz_m = C_m^-1 (w_m - E_m^T dxi).
+// Cost: sum_m (6 slots_m)^2 hw for S instead of (6P)^2 * M hw with the dense E. The per-edge terms come from
+// ATen ops (differentiable, any device) or, for CUDA tensors with no gradient required, a CUDA kernel (one thread
+// block per edge, core/ba/cuda). DenseBAStepReference keeps the dense-E path as the reference for tests/bench.
 #pragma once
 
 #include <string>
@@ -52,11 +62,39 @@ std::pair<at::Tensor, at::Tensor> DenseBAStep(const at::Tensor& target, const at
                                               const at::Tensor& disps, const at::Tensor& intrinsics,
                                               const at::Tensor& ii, const at::Tensor& jj, const Options& opts);
 
+// Which implementation runs a step; all give the same result to rounding.
+enum class Backend {
+  kAuto,            // sparse Schur solve; CUDA kernel assembly when the tensors are CUDA, this build has the kernel
+                    // and no gradient is required (GradMode off or no input requires grad), ATen assembly otherwise
+  kSparseATen,      // sparse Schur solve, ATen assembly (differentiable, any device)
+  kSparseKernel,    // sparse Schur solve, CUDA kernel assembly; throws c10::Error unless CUDA tensors + kernel build
+                    // (never differentiable: use it under NoGradGuard)
+  kDenseReference,  // the dense-E path ([B, 6P, M hw] E, one big matmul): reference for tests and the benchmark
+};
+
+// DenseBAStep with an explicit backend (DenseBAStep above = Backend::kAuto).
+std::pair<at::Tensor, at::Tensor> DenseBAStep(const at::Tensor& target, const at::Tensor& weight,
+                                              const at::Tensor& eta, const at::Tensor& poses,
+                                              const at::Tensor& disps, const at::Tensor& intrinsics,
+                                              const at::Tensor& ii, const at::Tensor& jj, const Options& opts,
+                                              Backend backend);
+// = DenseBAStep(..., Backend::kDenseReference).
+std::pair<at::Tensor, at::Tensor> DenseBAStepReference(const at::Tensor& target, const at::Tensor& weight,
+                                                       const at::Tensor& eta, const at::Tensor& poses,
+                                                       const at::Tensor& disps, const at::Tensor& intrinsics,
+                                                       const at::Tensor& ii, const at::Tensor& jj,
+                                                       const Options& opts);
+
 // Motion-only step: the same energy with the depths held fixed (poses only; DROID's motion-only BA used by the
 // trajectory filler). Returns the updated poses [B, N, 7].
 at::Tensor MotionOnlyBAStep(const at::Tensor& target, const at::Tensor& weight, const at::Tensor& poses,
                             const at::Tensor& disps, const at::Tensor& intrinsics, const at::Tensor& ii,
                             const at::Tensor& jj, const Options& opts);
+// With an explicit backend (the pose system has no E; kSparse* assemble per edge, kDenseReference is the original
+// all-pixels matmul; kAuto uses the kernel under the same conditions as DenseBAStep).
+at::Tensor MotionOnlyBAStep(const at::Tensor& target, const at::Tensor& weight, const at::Tensor& poses,
+                            const at::Tensor& disps, const at::Tensor& intrinsics, const at::Tensor& ii,
+                            const at::Tensor& jj, const Options& opts, Backend backend);
 
 }  // namespace ba
 }  // namespace d3flow

@@ -1,0 +1,147 @@
+// The sparse per-edge Schur solve (DenseBAStep) against the dense-E reference (DenseBAStepReference) on random
+// problems: several edges per source frame, repeated edges, a self edge, frames without outgoing edges, fixedp
+// 0/1/2, eta undefined/defined, batch 2; values and autograd gradients.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include "core/ba/ba_assembly.h"
+#include "core/ba/dba.h"
+#include "core/geometry/lie.h"
+#include "core/geometry/projective.h"
+
+namespace d3flow {
+namespace ba {
+namespace {
+
+using geo::Group;
+const auto kF64 = torch::TensorOptions().dtype(torch::kFloat64);
+
+struct Problem {
+  torch::Tensor target, weight, eta, poses, disps, intrinsics, ii, jj;
+};
+
+// N frames, b batches; frame N-1 (and N-2 when N > 4) has no outgoing edges; edges repeat and one is i == j.
+Problem MakeProblem(int64_t b, int64_t n, int64_t h, int64_t w, uint64_t seed) {
+  torch::manual_seed(seed);
+  Problem p;
+  auto xi = 0.05 * torch::randn({b, n, 6}, kF64);
+  xi.select(2, 0) += 0.1 * torch::arange(n, kF64);
+  p.poses = geo::Exp(Group::kSE3, xi);
+  p.disps = 0.3 + 0.8 * torch::rand({b, n, h, w}, kF64);
+  p.intrinsics = torch::tensor({w * 0.9, w * 0.9, w / 2.0, h / 2.0}, kF64).view({1, 1, 4}).repeat({b, n, 1});
+  p.intrinsics = p.intrinsics * (1.0 + 0.02 * torch::rand({b, n, 4}, kF64));
+  std::vector<int64_t> ii, jj;
+  const int64_t sources = n > 4 ? n - 2 : n - 1;
+  for (int64_t i = 0; i < sources; ++i)
+    for (int64_t j = 0; j < n; ++j)
+      if (j != i && (std::abs(i - j) <= 2 || (i + j) % 3 == 0)) ii.push_back(i), jj.push_back(j);
+  // repeated edges and a self edge
+  ii.push_back(0), jj.push_back(1);
+  ii.push_back(1), jj.push_back(0);
+  ii.push_back(sources - 1), jj.push_back(n - 1);
+  ii.push_back(1), jj.push_back(1);
+  p.ii = torch::tensor(ii, torch::kLong);
+  p.jj = torch::tensor(jj, torch::kLong);
+  const int64_t e = p.ii.size(0);
+  auto coords = geo::ProjectiveTransform(p.poses, p.disps, p.intrinsics, p.ii, p.jj).coords;
+  p.target = (coords + 0.5 * torch::randn({b, e, h, w, 2}, kF64)).detach();
+  p.weight = torch::rand({b, e, h, w, 2}, kF64);
+  p.eta = 1e-3 + 1e-2 * torch::rand({b, n, h, w}, kF64);
+  return p;
+}
+
+double MaxDiff(const torch::Tensor& a, const torch::Tensor& b) { return (a - b).abs().max().item<double>(); }
+
+TEST(SparseBA, MatchesDenseReference) {
+  double worst = 0;
+  for (int64_t n : {4, 6}) {
+    Problem p = MakeProblem(2, n, 5, 7, 11 + n);
+    for (int64_t fixedp : {0, 1, 2}) {
+      for (bool with_eta : {false, true}) {
+        Options opts;
+        opts.fixedp = fixedp;
+        auto eta = with_eta ? p.eta : torch::Tensor();
+        auto ref = DenseBAStepReference(p.target, p.weight, eta, p.poses, p.disps, p.intrinsics, p.ii, p.jj, opts);
+        auto sp = DenseBAStep(p.target, p.weight, eta, p.poses, p.disps, p.intrinsics, p.ii, p.jj, opts);
+        auto sa = DenseBAStep(p.target, p.weight, eta, p.poses, p.disps, p.intrinsics, p.ii, p.jj, opts,
+                              Backend::kSparseATen);
+        const double dp = MaxDiff(ref.first, sp.first), dd = MaxDiff(ref.second, sp.second);
+        SCOPED_TRACE("n=" + std::to_string(n) + " fixedp=" + std::to_string(fixedp) + " eta=" + std::to_string(with_eta));
+        EXPECT_LT(dp, 1e-9);
+        EXPECT_LT(dd, 1e-9);
+        worst = std::max({worst, dp, dd});
+        EXPECT_TRUE(sa.first.equal(sp.first) && sa.second.equal(sp.second));
+        // The step must do something: poses of free frames and the depths of source frames move.
+        if (fixedp < n) {
+          EXPECT_GT(MaxDiff(sp.first, p.poses), 1e-6);
+        }
+        EXPECT_GT(MaxDiff(sp.second, p.disps), 1e-6);
+        // Frames without outgoing edges keep their depths.
+        EXPECT_TRUE(sp.second.select(1, n - 1).equal(p.disps.select(1, n - 1)));
+      }
+    }
+  }
+  std::cout << "sparse vs dense reference (float64, 12 configurations): max |difference| = " << worst << "\n";
+}
+
+TEST(SparseBA, MotionOnlyMatchesDenseReference) {
+  Problem p = MakeProblem(2, 5, 4, 6, 5);
+  for (int64_t fixedp : {0, 1, 2}) {
+    Options opts;
+    opts.fixedp = fixedp;
+    auto ref = MotionOnlyBAStep(p.target, p.weight, p.poses, p.disps, p.intrinsics, p.ii, p.jj, opts,
+                                Backend::kDenseReference);
+    auto sp = MotionOnlyBAStep(p.target, p.weight, p.poses, p.disps, p.intrinsics, p.ii, p.jj, opts);
+    EXPECT_LT(MaxDiff(ref, sp), 1e-9) << "fixedp=" << fixedp;
+  }
+}
+
+TEST(SparseBA, GradientsMatchDenseReference) {
+  const int64_t n = 5;
+  Problem p = MakeProblem(2, n, 4, 5, 3);
+  Options opts;
+  opts.fixedp = 1;
+  auto gp = torch::randn({2, n, 6}, kF64), gd = torch::randn(p.disps.sizes(), kF64);
+  auto grads = [&](Backend backend) {
+    auto t = p.target.clone().set_requires_grad(true), wt = p.weight.clone().set_requires_grad(true);
+    auto et = p.eta.clone().set_requires_grad(true), d = p.disps.clone().set_requires_grad(true);
+    auto ps = p.poses.clone().set_requires_grad(true);
+    auto out = DenseBAStep(t, wt, et, ps, d, p.intrinsics, p.ii, p.jj, opts, backend);
+    ((gp * geo::Log(Group::kSE3, out.first)).sum() + (gd * out.second).sum()).backward();
+    return std::vector<torch::Tensor>{t.grad(), wt.grad(), et.grad(), d.grad(), geo::TangentGrad(Group::kSE3, ps.grad())};
+  };
+  auto ref = grads(Backend::kDenseReference), sp = grads(Backend::kAuto);
+  const char* names[] = {"target", "weight", "eta", "disps", "poses"};
+  for (size_t k = 0; k < ref.size(); ++k) {
+    const double scale = std::max(1.0, ref[k].abs().max().item<double>());
+    const double diff = MaxDiff(ref[k], sp[k]);
+    std::cout << "grad " << names[k] << ": max |sparse - dense| = " << diff << " (max |grad| " << scale << ")\n";
+    EXPECT_LT(diff, 1e-9 * scale) << names[k];
+    EXPECT_GT(sp[k].abs().max().item<double>(), 0.0) << names[k];
+  }
+}
+
+TEST(SparseBA, BatchEntriesAreIndependent) {
+  // Batch 2 equals two batch-1 problems (the index layout is shared, the data is not).
+  Problem p = MakeProblem(2, 5, 4, 5, 9);
+  Options opts;
+  auto both = DenseBAStep(p.target, p.weight, p.eta, p.poses, p.disps, p.intrinsics, p.ii, p.jj, opts);
+  for (int64_t k = 0; k < 2; ++k) {
+    auto sl = [&](const torch::Tensor& t) { return t.slice(0, k, k + 1); };
+    auto one = DenseBAStep(sl(p.target), sl(p.weight), sl(p.eta), sl(p.poses), sl(p.disps), sl(p.intrinsics), p.ii,
+                           p.jj, opts);
+    EXPECT_LT(MaxDiff(one.first, sl(both.first)), 1e-12);
+    EXPECT_LT(MaxDiff(one.second, sl(both.second)), 1e-12);
+  }
+}
+
+TEST(SparseBA, KernelBackendNeedsCudaTensors) {
+  Problem p = MakeProblem(1, 3, 3, 4, 1);
+  EXPECT_THROW(DenseBAStep(p.target, p.weight, p.eta, p.poses, p.disps, p.intrinsics, p.ii, p.jj, Options{},
+                           Backend::kSparseKernel),
+               c10::Error);
+}
+
+}  // namespace
+}  // namespace ba
+}  // namespace d3flow
