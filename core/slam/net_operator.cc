@@ -64,8 +64,9 @@ EdgeState NetUpdateOperator::InitEdges(const FrameBuffer& buffer, const at::Tens
   const int64_t e = ii.size(0), h = buffer.ht(), w = buffer.wd();
   auto net = buffer.Feature("net").index_select(0, idx).to(at::kFloat);
   auto o = buffer.options();
-  return {net, at::zeros({e, h, w, 2}, o),
-          at::full({e, h, w, 2}, net_->options().initial_mask_logit, o)};
+  // SF weights (no dynamic branch): a fully static mask that the updates leave alone (D3FlowNet::Update's rule).
+  const double logit = net_->options().dynamic_branch ? net_->options().initial_mask_logit : 20.0;
+  return {net, at::zeros({e, h, w, 2}, o), at::full({e, h, w, 2}, logit, o)};
 }
 
 UpdateResult NetUpdateOperator::Update(const FrameBuffer& buffer, const at::Tensor& ii, const at::Tensor& jj,
@@ -116,11 +117,13 @@ UpdateResult NetUpdateOperator::Update(const FrameBuffer& buffer, const at::Tens
   auto up = net_->update()->forward(net.unsqueeze(0), inp.unsqueeze(0), corr, motion.unsqueeze(0), dyn.unsqueeze(0),
                                     ii_dev);
   net = up.net[0];
-  dyn_flow = up.dyn_flow[0];
-  mask_logits = mask_logits + up.mask_delta[0];
+  if (opt.dynamic_branch) {
+    dyn_flow = up.dyn_flow[0];
+    mask_logits = mask_logits + up.mask_delta[0];
+  }
   UpdateResult r;
   r.target = c1 + up.delta[0];
-  auto m = at::sigmoid(mask_logits);
+  auto m = opt.dynamic_branch ? at::sigmoid(mask_logits) : at::ones_like(mask_logits);
   r.weight = ba::MaskedWeight(up.weight[0], m, opt.eta_mask);
   r.eta = at::zeros({buffer.capacity(), h, w}, o).index_copy(0, up.agg.frames.to(dev), 0.2 * up.agg.eta[0]);
   r.mask = m.mean(-1);
