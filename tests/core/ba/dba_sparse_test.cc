@@ -7,48 +7,16 @@
 #include "core/ba/ba_assembly.h"
 #include "core/ba/dba.h"
 #include "core/geometry/lie.h"
-#include "core/geometry/projective.h"
+#include "tests/core/ba/ba_test_problem.h"
 
 namespace d3flow {
 namespace ba {
 namespace {
 
 using geo::Group;
+using testing::MakeProblem;
+using testing::Problem;
 const auto kF64 = torch::TensorOptions().dtype(torch::kFloat64);
-
-struct Problem {
-  torch::Tensor target, weight, eta, poses, disps, intrinsics, ii, jj;
-};
-
-// N frames, b batches; frame N-1 (and N-2 when N > 4) has no outgoing edges; edges repeat and one is i == j.
-Problem MakeProblem(int64_t b, int64_t n, int64_t h, int64_t w, uint64_t seed) {
-  torch::manual_seed(seed);
-  Problem p;
-  auto xi = 0.05 * torch::randn({b, n, 6}, kF64);
-  xi.select(2, 0) += 0.1 * torch::arange(n, kF64);
-  p.poses = geo::Exp(Group::kSE3, xi);
-  p.disps = 0.3 + 0.8 * torch::rand({b, n, h, w}, kF64);
-  p.intrinsics = torch::tensor({w * 0.9, w * 0.9, w / 2.0, h / 2.0}, kF64).view({1, 1, 4}).repeat({b, n, 1});
-  p.intrinsics = p.intrinsics * (1.0 + 0.02 * torch::rand({b, n, 4}, kF64));
-  std::vector<int64_t> ii, jj;
-  const int64_t sources = n > 4 ? n - 2 : n - 1;
-  for (int64_t i = 0; i < sources; ++i)
-    for (int64_t j = 0; j < n; ++j)
-      if (j != i && (std::abs(i - j) <= 2 || (i + j) % 3 == 0)) ii.push_back(i), jj.push_back(j);
-  // repeated edges and a self edge
-  ii.push_back(0), jj.push_back(1);
-  ii.push_back(1), jj.push_back(0);
-  ii.push_back(sources - 1), jj.push_back(n - 1);
-  ii.push_back(1), jj.push_back(1);
-  p.ii = torch::tensor(ii, torch::kLong);
-  p.jj = torch::tensor(jj, torch::kLong);
-  const int64_t e = p.ii.size(0);
-  auto coords = geo::ProjectiveTransform(p.poses, p.disps, p.intrinsics, p.ii, p.jj).coords;
-  p.target = (coords + 0.5 * torch::randn({b, e, h, w, 2}, kF64)).detach();
-  p.weight = torch::rand({b, e, h, w, 2}, kF64);
-  p.eta = 1e-3 + 1e-2 * torch::rand({b, n, h, w}, kF64);
-  return p;
-}
 
 double MaxDiff(const torch::Tensor& a, const torch::Tensor& b) { return (a - b).abs().max().item<double>(); }
 
