@@ -7,7 +7,7 @@ endif()
 add_subdirectory(${PROJECT_SOURCE_DIR}/proto ${CMAKE_BINARY_DIR}/proto)
 find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
 
-set(_srv_sources options.cc image_codec.cc job_manager.cc service.cc server.cc serve.cc client.cc convert.cc trajectory_plot.cc)
+set(_srv_sources options.cc image_codec.cc upload.cc job_manager.cc service.cc server.cc serve.cc client.cc convert.cc trajectory_plot.cc)
 # d3flow_proto (and with it gRPC's -pthread) stays PRIVATE: no public server header includes gRPC, and the CLI,
 # which reuses the torch PCH, must not inherit _REENTRANT (the PCH would be rejected).
 set(_srv_deps d3flow_evaluator d3flow_dataloader d3flow_common)

@@ -41,6 +41,7 @@ class EvaluationServiceImpl final : public v1::EvaluationService::Service {
   JobManager* manager_;
   metrics::Registry* registry_;
   std::atomic<int> uploads_{0};
+  metrics::Gauge* uploads_gauge_ = nullptr;  // d3flow_eval_uploads_active
 };
 
 }  // namespace server

@@ -3,6 +3,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <fstream>
@@ -10,6 +11,7 @@
 #include <sys/stat.h>
 
 #include "common/error.h"
+#include "dataloader/pose.h"
 #include "evaluator/ply.h"
 #include "evaluator/slam_runner.h"
 
@@ -31,6 +33,38 @@ int64_t ParseInt(const std::string& key, const std::string& v) {
   } catch (const std::exception&) {
   }
   throw InvalidArgument(key + " = " + v + ": expected an integer");
+}
+
+// T_wc of every tracked frame from the keyframe poses so far (empty before initialisation).
+eval::Trajectory TrackPoses(const data::Sequence& seq, const std::vector<int64_t>& tracked,
+                            const slam::TrackedKeyframes& t) {
+  eval::Trajectory out;
+  out.has_timestamps = true;
+  if (!t.initialized || t.frame_index.empty()) return out;
+  std::vector<Eigen::Isometry3d> kf;
+  for (const auto& p : t.poses_cw) kf.push_back(data::PoseFromVec7(p));
+  size_t hi = 0;  // first keyframe with frame index >= the frame's
+  for (const int64_t f : tracked) {
+    while (hi < t.frame_index.size() && t.frame_index[hi] < f) ++hi;
+    Eigen::Isometry3d T_cw;
+    if (hi < t.frame_index.size() && t.frame_index[hi] == f) {
+      T_cw = kf[hi];
+    } else if (hi == 0) {
+      T_cw = kf[0];
+    } else if (hi == t.frame_index.size()) {
+      T_cw = kf[hi - 1];
+    } else {
+      const double t0 = t.timestamps[hi - 1], t1 = t.timestamps[hi];
+      const double a = t1 > t0 ? std::clamp((seq.timestamps[size_t(f)] - t0) / (t1 - t0), 0.0, 1.0) : 0.0;
+      const Eigen::Quaterniond q0(kf[hi - 1].rotation()), q1(kf[hi].rotation());
+      T_cw = Eigen::Isometry3d::Identity();
+      T_cw.linear() = q0.slerp(a, q1).toRotationMatrix();
+      T_cw.translation() = (1 - a) * kf[hi - 1].translation() + a * kf[hi].translation();
+    }
+    out.timestamps.push_back(seq.timestamps[size_t(f)]);
+    out.poses.push_back(T_cw.inverse().matrix());
+  }
+  return out;
 }
 
 }  // namespace
@@ -96,6 +130,18 @@ JobOutcome SlamJobRunner::Run(const JobSpec& job, const ProgressFn& progress, co
   o.rpe_delta = job.eval.rpe.delta;
   o.Validate();
 
+  // Poses so far: every tracked frame gets one as soon as the map is initialised (keyframes their current pose,
+  // frames between keyframes an interpolation, frames after the last keyframe its pose); the final trajectory
+  // replaces them (backend BA, filler; monocular runs are rescaled there).
+  std::vector<int64_t> tracked;
+  eval::Trajectory poses_so_far;
+  poses_so_far.has_timestamps = true;
+  o.slam.on_track = [&](const slam::TrackedKeyframes& t) {
+    tracked.push_back(t.last_frame_index);
+    if (!progress) return;
+    poses_so_far = TrackPoses(job.sequence, tracked, t);
+  };
+
   const auto t0 = std::chrono::steady_clock::now();
   auto on_progress = [&](const slam::SlamProgress& p) {
     if (!progress) return;
@@ -106,7 +152,8 @@ JobOutcome SlamJobRunner::Run(const JobSpec& job, const ProgressFn& progress, co
     jp.stage = p.stage;
     const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     jp.fps = s > 0 ? jp.frames_processed / s : 0;
-    progress(jp);  // the SLAM runner reports no poses while tracking: WatchJob gets them with the result
+    jp.poses = poses_so_far;
+    progress(jp);
   };
   eval::SequenceRun run;
   try {

@@ -4,8 +4,11 @@
 // motion filter and frame distance work on the 1/8 feature maps); windows and radii count keyframes.
 #pragma once
 
+#include <array>
 #include <cstdint>
+#include <functional>
 #include <string>
+#include <vector>
 
 namespace d3flow {
 namespace slam {
@@ -17,6 +20,18 @@ std::string ToString(Mode m);
 enum class Preset { kDemo, kTum, kEuroc, kTartanAir, kEth3d };
 Preset ParsePreset(const std::string& s);  // demo | tum | euroc | tartanair | eth3d
 std::string ToString(Preset p);
+
+// The keyframe poses while tracking (SlamOptions::on_track): every keyframe so far (evicted ones included), by
+// increasing frame index, with its current T_cw (tx ty tz qx qy qz qw, the SLAM's scale: monocular runs are
+// rescaled once more by Finish). Empty until the map is initialised (the poses are identity before).
+struct TrackedKeyframes {
+  int64_t frames_tracked = 0;    // Track calls so far (this frame included)
+  int64_t last_frame_index = 0;  // FrameInput::index of this frame
+  bool initialized = false;
+  std::vector<int64_t> frame_index;
+  std::vector<double> timestamps;
+  std::vector<std::array<double, 7>> poses_cw;
+};
 
 struct SlamOptions {
   Mode mode = Mode::kMono;
@@ -57,6 +72,9 @@ struct SlamOptions {
   // Compute.
   std::string device = "cpu";     // "cpu" | "cuda" | "cuda:N"
   int64_t height = 0, width = 0;  // working resolution (multiples of 8); 0 = take the first frame's
+  // Optional observer, called at the end of every Slam::Track (same thread) with the keyframe poses so far; null =
+  // off (nothing is copied). For live progress (the evaluation service's WatchJob); not part of Validate.
+  std::function<void(const TrackedKeyframes&)> on_track;
 
   // Throws d3flow::InvalidArgument "Invalid configuration. SlamOptions::<field> = <v>. Violated constraint: ...".
   void Validate() const;

@@ -149,7 +149,33 @@ bool Slam::Track(const FrameInput& f) {
   }
   stats_.seconds_track += Since(t0);
   stats_.frames = int64_t(frames_.size());
+  if (opt_.on_track) ReportTrack();
   return kf;
+}
+
+void Slam::ReportTrack() const {
+  TrackedKeyframes t;
+  t.frames_tracked = int64_t(frames_.size());
+  t.last_frame_index = last_index_;
+  t.initialized = initialized_;
+  if (initialized_) {
+    for (const auto& a : archive_) {
+      t.frame_index.push_back(a.frame_index);
+      t.timestamps.push_back(a.timestamp);
+      t.poses_cw.push_back(a.pose_cw);
+    }
+    const int64_t n = buf_->size();
+    const auto p = buf_->poses.slice(0, 0, n).to(at::kCPU, at::kDouble).contiguous();  // one copy for all slots
+    const double* d = p.data_ptr<double>();
+    for (int64_t s = 0; s < n; ++s) {
+      t.frame_index.push_back(buf_->frame_index[size_t(s)]);
+      t.timestamps.push_back(buf_->timestamp[size_t(s)]);
+      Pose7d q;
+      for (int k = 0; k < 7; ++k) q[size_t(k)] = d[s * 7 + k];
+      t.poses_cw.push_back(q);
+    }
+  }
+  opt_.on_track(t);
 }
 
 void Slam::Initialize() {

@@ -98,6 +98,7 @@ class Slam {
  private:
   void CheckFrame(const FrameInput& f);
   void CheckStop() const;
+  void ReportTrack() const;  // opt_.on_track with the keyframe poses so far
   void Setup(const FrameInput& f);
   void Initialize();
   void FrontendStep();

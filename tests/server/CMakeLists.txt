@@ -10,6 +10,14 @@ if(TARGET d3flow_server)
 
   d3flow_add_test(NAME server/service_test SOURCES service_test.cc DEPS d3flow_test_vo_runner d3flow_proto
                   TIMEOUT 120)
+  d3flow_add_test(NAME server/concurrency_test SOURCES concurrency_test.cc DEPS d3flow_test_vo_runner d3flow_proto
+                  TIMEOUT 120)
+  find_program(D3FLOW_PROMETHEUS prometheus)
+  if(NOT D3FLOW_PROMETHEUS)
+    set(D3FLOW_PROMETHEUS "")
+  endif()
+  d3flow_add_test(NAME server/prometheus_scrape_test SOURCES prometheus_scrape_test.cc
+                  DEPS d3flow_test_vo_runner d3flow_proto TIMEOUT 180 DEFINES D3FLOW_PROMETHEUS="${D3FLOW_PROMETHEUS}")
   d3flow_add_test(NAME server/metrics_test SOURCES metrics_test.cc DEPS d3flow_test_vo_runner d3flow_proto
                   TIMEOUT 120 DEFINES D3FLOW_PROMTOOL="${D3FLOW_PROMTOOL}")
 
@@ -31,6 +39,36 @@ if(TARGET d3flow_server)
     d3flow_add_test(NAME server/submit_cli_test SOURCES submit_cli_test.cc DEPS d3flow_test_vo_runner d3flow_proto
                     TIMEOUT 120 DEFINES D3FLOW_BIN="$<TARGET_FILE:d3flow>")
     add_dependencies(server_submit_cli_test d3flow)
+  endif()
+endif()
+
+# Sanitizer build (tests/server/sanitize.sh: clang, -fsanitize=address,undefined,fuzzer-no-link, torch-free part
+# only): the service and concurrency tests carry the label "sanitize"; the libFuzzer targets run for a bounded time.
+option(D3FLOW_SANITIZE_TESTS "Label the sanitizer tests and add the libFuzzer targets (sanitizer build)" OFF)
+set(D3FLOW_FUZZ_SECONDS 60 CACHE STRING "libFuzzer -max_total_time per target in the sanitizer build")
+if(D3FLOW_SANITIZE_TESTS AND TARGET d3flow_server)
+  set(_san_env "ASAN_OPTIONS=detect_leaks=1:abort_on_error=1:detect_stack_use_after_return=1:strict_string_checks=1"
+               "UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1"
+               "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp:print_suppressions=0")
+  foreach(_t server/service_test server/concurrency_test)
+    set_tests_properties(${_t} PROPERTIES LABELS sanitize ENVIRONMENT "${_san_env}")
+  endforeach()
+  if(CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
+    foreach(_f fuzz_submit fuzz_image)
+      add_executable(server_${_f} ${_f}.cc)
+      target_compile_options(server_${_f} PRIVATE ${D3FLOW_WARNINGS} -fsanitize=fuzzer)
+      target_link_options(server_${_f} PRIVATE -fsanitize=fuzzer)
+      target_include_directories(server_${_f} PRIVATE ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/generated
+                                 ${OpenCV_INCLUDE_DIRS})
+      target_link_libraries(server_${_f} PRIVATE d3flow_server d3flow_proto ${OpenCV_LIBS})
+      # The committed seeds are read-only input; new inputs go to the build tree's corpus.
+      add_test(NAME server/${_f}
+               COMMAND ${CMAKE_COMMAND} -E env ${_san_env}
+                       ${CMAKE_CURRENT_SOURCE_DIR}/run_fuzz.sh $<TARGET_FILE:server_${_f}> ${D3FLOW_FUZZ_SECONDS}
+                       ${CMAKE_CURRENT_BINARY_DIR}/fuzz_corpus/${_f} ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_corpus/${_f})
+      set_tests_properties(server/${_f} PROPERTIES LABELS sanitize TIMEOUT 600)
+    endforeach()
   endif()
 endif()
 

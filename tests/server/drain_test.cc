@@ -6,7 +6,10 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <fstream>
+#include <thread>
+#include <vector>
 
 #include "tests/server/test_util.h"
 
@@ -93,6 +96,54 @@ TEST(DrainTest, RunningJobFinishesNewJobsUnavailable) {
   watcher.join();
   EXPECT_EQ(final_job.state, JobState::kSucceeded) << final_job.error_message;
   EXPECT_EQ(final_job.frames_processed, 30);
+  EXPECT_EQ(WaitExit(c.pid, 60), 0);
+}
+
+// Several clients at once: one job running, the others queued, each with a watcher; SIGTERM drains them all
+// (queued jobs still run), new uploads get UNAVAILABLE, the process exits 0.
+TEST(DrainTest, ConcurrentClientsQueuedJobsFinish) {
+  const std::string port_file = ::testing::TempDir() + "/d3flow_drain_port3_" + std::to_string(::getpid());
+  Child c = StartServe(port_file, 60.0);
+  ASSERT_FALSE(c.target.empty()) << "child did not start";
+  constexpr int kJobs = 4;  // = the default --max-uploads: all upload at once
+  SubmitSpec slow;
+  slow.options["throttle_ms"] = "40";
+  const data::Sequence seq = SynthSequence(8, 64, 48);
+  std::vector<JobSnapshot> finals(kJobs);
+  std::vector<std::thread> clients;
+  std::atomic<int> submitted{0};
+  for (int i = 0; i < kJobs; ++i) {
+    clients.emplace_back([&, i] {
+      try {
+        EvaluationClient client(Options(c.target));
+        const JobSnapshot job = client.Submit(seq, slow);
+        ++submitted;
+        finals[size_t(i)] = client.Watch(job.id, false);
+      } catch (const std::exception& e) {
+        ADD_FAILURE() << "client " << i << ": " << e.what();
+        ++submitted;
+      }
+    });
+  }
+  EvaluationClient probe(Options(c.target));
+  ASSERT_TRUE(WaitFor([&] { return submitted.load() == kJobs; }, 30));
+  int queued = 0;
+  for (const JobSnapshot& j : probe.List()) queued += j.state == JobState::kQueued;
+  EXPECT_GE(queued, 1) << "the drain should find queued jobs";
+  ASSERT_EQ(::kill(c.pid, SIGTERM), 0);
+  const bool refused = WaitFor([&] {
+    try {
+      probe.Submit(seq, slow);
+      return false;
+    } catch (const ServiceError& e) {
+      return e.code() == Code::kUnavailable;
+    }
+  }, 10);
+  EXPECT_TRUE(refused);
+  for (auto& t : clients) t.join();
+  for (int i = 0; i < kJobs; ++i) {
+    EXPECT_EQ(finals[size_t(i)].state, JobState::kSucceeded) << "job " << i << ": " << finals[size_t(i)].error_message;
+  }
   EXPECT_EQ(WaitExit(c.pid, 60), 0);
 }
 

@@ -5,6 +5,8 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <cstdio>
+
 #include "core/net/d3flow_net.h"
 #include "core/net/weights.h"
 #include "evaluator/slam_runner.h"
@@ -54,6 +56,51 @@ TEST(SlamEquivalenceTest, ServiceMatchesDirectRun) {
     EXPECT_NEAR(r.Find("rpe_trans")->rmse, run.rpe_trans, 1e-6 * std::max(1.0, run.rpe_trans));
     EXPECT_NEAR(r.Find("rpe_rot")->rmse, run.rpe_rot_deg, 1e-6 * std::max(1.0, run.rpe_rot_deg));
   }
+}
+
+// WatchJob with include_poses streams the SLAM's poses while it tracks (SlamOptions::on_track -> the runner's
+// progress), before the final state; what the client has then agrees with the final trajectory's prefix (same
+// frames and timestamps; positions close: the backend BA and the filler refine them afterwards). RGB-D with the
+// ground-truth oracle, so both are metric and accurate.
+TEST(SlamEquivalenceTest, WatchStreamsPosesWhileTracking) {
+  // 24 tracked frames at 320x240 give 9 keyframes with the default thresholds: the map is initialised (warm-up 8)
+  // while tracking, not only in Finish.
+  const data::Sequence seq = SynthSequence(48, 320, 240, /*dynamic_objects=*/1, /*seed=*/3);
+  TestServer ts(LoopbackOptions(), std::make_shared<SlamJobRunner>(std::map<std::string, std::string>{
+                                       {"oracle", "1"}, {"device", "cpu"}}));
+  EvaluationClient client(ts.client_options());
+  SubmitSpec spec;
+  spec.mode = SensorMode::kRgbd;  // the oracle needs depth; RGB-D runs are metric like stereo
+  spec.options["stride"] = "2";
+  const JobSnapshot job = client.Submit(seq, spec);
+  eval::Trajectory before_final;  // the client's poses at the last non-final update that had any
+  int updates_with_poses = 0;
+  size_t first_count = 0;
+  const JobSnapshot done = client.Watch(job.id, true, [&](const JobSnapshot& s, const eval::Trajectory& poses) {
+    if (IsFinal(s.state) || poses.size() == 0) return;
+    if (updates_with_poses++ == 0) first_count = poses.size();
+    EXPECT_LE(int(poses.size()), s.frames_processed);
+    before_final = poses;
+  });
+  ASSERT_EQ(done.state, JobState::kSucceeded) << done.error_code << ": " << done.error_message;
+  EXPECT_GE(updates_with_poses, 2) << "no poses before the final update";
+  EXPECT_GT(before_final.size(), first_count) << "the poses so far did not grow";
+  const ClientResult r = client.Result(job.id);
+  ASSERT_EQ(r.trajectory.size(), 24u);
+  ASSERT_LE(before_final.size(), r.trajectory.size());
+  ASSERT_GT(before_final.size(), 0u);
+  double path = 0, worst = 0;
+  for (size_t i = 1; i < r.trajectory.size(); ++i) {
+    path += (r.trajectory.poses[i].block<3, 1>(0, 3) - r.trajectory.poses[i - 1].block<3, 1>(0, 3)).norm();
+  }
+  for (size_t i = 0; i < before_final.size(); ++i) {
+    EXPECT_DOUBLE_EQ(before_final.timestamps[i], r.trajectory.timestamps[i]) << "frame " << i;
+    worst = std::max(worst, (before_final.poses[i].block<3, 1>(0, 3) - r.trajectory.poses[i].block<3, 1>(0, 3)).norm());
+  }
+  std::printf("poses before the final update: first %zu, last %zu of %zu frames, %d updates with poses, %d keyframes; "
+              "largest position change to the final %.4f m, path %.3f m\n",
+              first_count, before_final.size(), r.trajectory.size(), updates_with_poses, done.keyframes, worst, path);
+  EXPECT_LT(worst, 0.1 * path);
 }
 
 }  // namespace

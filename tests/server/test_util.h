@@ -10,6 +10,8 @@
 #include <grpcpp/grpcpp.h>
 
 #include <chrono>
+#include <cmath>
+#include <cstdlib>
 #include <memory>
 #include <string>
 #include <thread>
@@ -131,6 +133,20 @@ inline std::string HttpGet(int port, const std::string& path, std::string* statu
   if (status) *status = resp.substr(0, eol);
   const auto body = resp.find("\r\n\r\n");
   return body == std::string::npos ? "" : resp.substr(body + 4);
+}
+
+// The value of one series in a /metrics scrape (`series` as exposed, labels sorted by name, e.g.
+// d3flow_eval_requests_total{code="OK",method="Submit"}); NaN when absent.
+inline double SeriesValue(const std::string& body, const std::string& series) {
+  size_t at = 0;
+  while ((at = body.find(series + " ", at)) != std::string::npos) {
+    if (at == 0 || body[at - 1] == '\n') return std::strtod(body.c_str() + at + series.size() + 1, nullptr);
+    at += series.size();
+  }
+  return std::nan("");
+}
+inline double ScrapeValue(int metrics_port, const std::string& series) {
+  return SeriesValue(HttpGet(metrics_port, "/metrics"), series);
 }
 
 // Polls until pred() or timeout; bounded.
