@@ -204,11 +204,22 @@ SparseLayout MakeLayout(const at::Tensor& ii_dev, const at::Tensor& jj_dev, int6
       for (int64_t c = 0; c < sz; ++c) pair_idx[(m * nm + r) * nm + c] = (s[r] - L.fixed) * L.P + (s[c] - L.fixed);
     }
   }
-  L.kx = ToDevice(kx, dev);
-  L.kk = ToDevice(kk, dev);
-  L.ez_slot = ToDevice(ez_slot, dev);
-  L.slot_pose = ToDevice(slot_pose, dev);
-  L.pair_idx = ToDevice(pair_idx, dev);
+  // One host-to-device copy for all index lists.
+  std::vector<int64_t> all;
+  all.reserve(kx.size() + kk.size() + ez_slot.size() + slot_pose.size() + pair_idx.size());
+  for (const auto* v : {&kx, &kk, &ez_slot, &slot_pose, &pair_idx}) all.insert(all.end(), v->begin(), v->end());
+  auto packed = ToDevice(all, dev);
+  int64_t off = 0;
+  auto take = [&](const std::vector<int64_t>& v) {
+    auto t = packed.slice(0, off, off + static_cast<int64_t>(v.size()));
+    off += static_cast<int64_t>(v.size());
+    return t;
+  };
+  L.kx = take(kx);
+  L.kk = take(kk);
+  L.ez_slot = take(ez_slot);
+  L.slot_pose = take(slot_pose);
+  L.pair_idx = take(pair_idx);
   return L;
 }
 
