@@ -4,6 +4,7 @@
 //   d3flow train --shard a.h5:2 --shard b.h5 --output runs/x [--resume auto] [--steps 300000] ...
 //   torchrun --no-python --nproc-per-node 4 d3flow train ...          (rank/world from torchrun's environment)
 //   finetuning on unlabeled sequences: d3flow train --init runs/x/ckpt-000300000.pt --lr 1e-4 --shard new.h5 ...
+//   mixed precision: --amp auto|bf16|off; all-reduce overlapped with backward: --overlap-allreduce on|off
 #include <CLI/CLI.hpp>
 
 #include <cstdio>
@@ -23,12 +24,14 @@ struct TrainCommandOptions {
   std::vector<std::string> shards;
   std::string variant = "full";
   std::string crop;  // WxH
+  std::string overlap = "on";
 };
 
 int RunTrain(TrainCommandOptions& c) {
   train::TrainOptions& t = c.t;
   for (const auto& s : c.shards) t.shards.push_back(train::ShardSpec::Parse(s));
   t.loss_options.variant = losses::ParseVariant(c.variant);
+  t.overlap_allreduce = c.overlap == "on";
   if (!c.crop.empty()) {
     int w = 0, h = 0;
     char x = 0;
@@ -48,6 +51,9 @@ int RunTrain(TrainCommandOptions& c) {
       std::printf("loss first %.6f last %.6f\n", r.losses.front(), r.losses.back());
     }
     if (!r.last_checkpoint.empty()) std::printf("checkpoint %s\n", r.last_checkpoint.c_str());
+    std::printf("backend %s, amp %s; backward %.3f s, all-reduce wait %.3f s in total; peak GPU memory %.1f MiB\n",
+                r.backend.c_str(), r.amp.c_str(), r.backward_seconds, r.allreduce_seconds,
+                r.peak_gpu_memory_bytes / (1024.0 * 1024.0));
   }
   return 0;
 }
@@ -82,6 +88,10 @@ Registrar reg{"train", [](CLI::App& app, CommandFn* fn) {
   cmd->add_option("--dist-timeout", t.dist.timeout_s, "Store / collective timeout in seconds");
   cmd->add_option("--backend", t.dist.backend, "auto | gloo | nccl");
   cmd->add_option("--bucket-mb", t.bucket_mb, "Gradient all-reduce bucket size in MB");
+  cmd->add_option("--overlap-allreduce", opts->overlap, "on: all-reduce gradient buckets during backward | off")
+      ->check(CLI::IsMember({"on", "off"}));
+  cmd->add_option("--amp", t.amp, "Mixed precision: auto (bf16 on CUDA, off on CPU) | bf16 | off")
+      ->check(CLI::IsMember({"auto", "bf16", "off"}));
   cmd->add_option("--metrics-port", t.metrics_port, "Serve /metrics on this port + LOCAL_RANK (-1 off, 0 any)");
   cmd->add_option("--metrics-host", t.metrics_host, "Metrics bind address");
   cmd->add_option("--loss-log", t.loss_log, "CSV of per-step losses (rank 0)");

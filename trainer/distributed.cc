@@ -15,10 +15,13 @@
 
 #include "trainer/distributed.h"
 
+#include <torch/csrc/autograd/function.h>
+#include <torch/csrc/autograd/variable.h>
 #include <torch/torch.h>
 
 #include <chrono>
 #include <cstdlib>
+#include <unordered_set>
 
 #include <torch/csrc/distributed/c10d/PrefixStore.hpp>
 #include <torch/csrc/distributed/c10d/TCPStore.hpp>
@@ -62,13 +65,34 @@ int EnvInt(const char* name, int fallback) {
   }
 }
 
+class DonePending : public Distributed::Pending {
+ public:
+  void Wait() override {}
+};
+
 class LocalDistributed : public Distributed {
  public:
   LocalDistributed() { info_ = WorldInfo(); }
   std::string backend() const override { return "local"; }
+  std::unique_ptr<Pending> AllReduceSumAsync(const at::Tensor&) override { return std::make_unique<DonePending>(); }
   void AllReduceSum(std::vector<at::Tensor>&) override {}
   void Broadcast(std::vector<at::Tensor>&, int) override {}
   void Barrier() override {}
+};
+
+// A c10d work handle (1.13: c10::intrusive_ptr<ProcessGroup::Work>, 2.x: c10::intrusive_ptr<c10d::Work>) with
+// the argument vector it was issued with (kept alive until the work is done).
+template <typename WorkPtr>
+class C10dPending : public Distributed::Pending {
+ public:
+  C10dPending(std::vector<at::Tensor> args, WorkPtr work, std::chrono::milliseconds timeout)
+      : args_(std::move(args)), work_(std::move(work)), timeout_(timeout) {}
+  void Wait() override { work_->wait(timeout_); }
+
+ private:
+  std::vector<at::Tensor> args_;
+  WorkPtr work_;
+  std::chrono::milliseconds timeout_;
 };
 
 // A c10d process group of concrete type PG (ProcessGroupGloo / ProcessGroupNCCL).
@@ -82,7 +106,17 @@ class C10dDistributed : public Distributed {
   }
   std::string backend() const override { return name_; }
 
+  std::unique_ptr<Pending> AllReduceSumAsync(const at::Tensor& tensor) override {
+    std::vector<at::Tensor> args{tensor};
+    c10d::AllreduceOptions opts;
+    opts.timeout = timeout_;
+    std::lock_guard<std::mutex> lock(issue_mu_);
+    auto work = pg_->allreduce(args, opts);
+    return std::make_unique<C10dPending<decltype(work)>>(std::move(args), std::move(work), timeout_);
+  }
+
   void AllReduceSum(std::vector<at::Tensor>& tensors) override {
+    std::lock_guard<std::mutex> lock(issue_mu_);
     std::vector<std::vector<at::Tensor>> args(tensors.size());
     std::vector<decltype(pg_->allreduce(args[0]))> works;
     for (size_t i = 0; i < tensors.size(); ++i) {
@@ -95,6 +129,7 @@ class C10dDistributed : public Distributed {
   }
 
   void Broadcast(std::vector<at::Tensor>& tensors, int root) override {
+    std::lock_guard<std::mutex> lock(issue_mu_);
     std::vector<std::vector<at::Tensor>> args(tensors.size());
     std::vector<decltype(pg_->broadcast(args[0]))> works;
     for (size_t i = 0; i < tensors.size(); ++i) {
@@ -123,6 +158,7 @@ class C10dDistributed : public Distributed {
   std::string name_;
   c10::Device device_;
   std::chrono::milliseconds timeout_;
+  std::mutex issue_mu_;  // collectives are numbered in issue order: one issuing thread at a time
 };
 
 }  // namespace
@@ -154,7 +190,7 @@ std::unique_ptr<Distributed> Distributed::Local() { return std::make_unique<Loca
 std::unique_ptr<Distributed> Distributed::FromEnv(const DistributedOptions& options, const c10::Device& device) {
   options.Validate();
   WorldInfo info = WorldInfo::FromEnv();
-  if (info.world_size == 1) return Local();
+  if (info.world_size == 1 && options.backend == "auto") return Local();
   const auto timeout = std::chrono::milliseconds(int64_t(options.timeout_s * 1000));
   const std::string where = info.master_addr + ":" + std::to_string(info.master_port);
 
@@ -266,20 +302,160 @@ void Unflatten(const std::vector<at::Tensor>& flats, const std::vector<at::Tenso
 
 }  // namespace
 
-void AllReduceGradients(Distributed& dist, const std::vector<at::Tensor>& params, int64_t bucket_bytes) {
-  if (dist.world_size() == 1) return;
-  torch::NoGradGuard no_grad;
-  std::vector<at::Tensor> grads;
-  for (const auto& p : params) {
-    at::Tensor p_mut = p;
-    if (!p.grad().defined()) p_mut.mutable_grad() = torch::zeros_like(p);
-    grads.push_back(p.grad());
+GradientSync::GradientSync(Distributed& dist, std::vector<at::Tensor> params, int64_t bucket_bytes, bool overlap)
+    : dist_(dist), params_(std::move(params)), overlap_(overlap), active_(dist.backend() != "local") {
+  if (!active_) return;
+  // Reverse parameter order: backward produces the last layers' gradients first.
+  std::vector<at::Tensor> reversed(params_.rbegin(), params_.rend());
+  const size_t n = params_.size();
+  bucket_of_.assign(n, 0);
+  offset_of_.assign(n, 0);
+  arrived_.assign(n, 0);
+  for (const auto& idx : Buckets(reversed, bucket_bytes)) {
+    Bucket b;
+    int64_t off = 0;
+    for (size_t r : idx) {
+      const size_t i = n - 1 - r;
+      b.params.push_back(i);
+      bucket_of_[i] = buckets_.size();
+      offset_of_[i] = off;
+      off += params_[i].numel();
+    }
+    const at::Tensor& first = params_[b.params.front()];
+    b.flat = torch::zeros({off}, torch::TensorOptions().dtype(first.scalar_type()).device(first.device()));
+    buckets_.push_back(std::move(b));
   }
-  const auto buckets = Buckets(grads, bucket_bytes);
-  std::vector<at::Tensor> flats = Flatten(grads, buckets);
-  dist.AllReduceSum(flats);
-  for (auto& f : flats) f.div_(double(dist.world_size()));
-  Unflatten(flats, grads, buckets);
+  if (overlap_) {
+    for (size_t i = 0; i < n; ++i) {
+      if (!params_[i].requires_grad()) continue;  // never gets a gradient: a zero slot
+      const unsigned h = params_[i].register_hook([this, i](const at::Tensor& grad) { OnGradient(i, grad); });
+      hooks_.emplace_back(i, h);
+    }
+  }
+}
+
+GradientSync::~GradientSync() {
+  for (const auto& h : hooks_) params_[h.first].remove_hook(h.second);
+}
+
+void GradientSync::Arm(const at::Tensor& loss) {
+  if (!active_ || !overlap_) return;
+  // The gradient accumulators reachable from the loss: only those parameters' hooks will fire.
+  std::unordered_set<const torch::autograd::Node*> reached;
+  std::vector<torch::autograd::Node*> stack;
+  if (loss.defined() && loss.grad_fn()) stack.push_back(loss.grad_fn().get());
+  while (!stack.empty()) {
+    torch::autograd::Node* node = stack.back();
+    stack.pop_back();
+    if (!reached.insert(node).second) continue;
+    for (const auto& edge : node->next_edges()) {
+      if (edge.function) stack.push_back(edge.function.get());
+    }
+  }
+  std::lock_guard<std::mutex> lock(mu_);
+  std::fill(arrived_.begin(), arrived_.end(), 0);
+  for (const auto& h : hooks_) {  // expected through its hook
+    const auto acc = torch::autograd::impl::try_get_grad_accumulator(params_[h.first]);
+    if (acc && reached.count(acc.get())) arrived_[h.first] = 2;
+  }
+  torch::NoGradGuard no_grad;
+  for (auto& b : buckets_) {
+    b.missing = 0;
+    b.pending.reset();
+    for (size_t i : b.params) {
+      if (arrived_[i] == 2) {
+        arrived_[i] = 0;
+        ++b.missing;
+      } else {  // no hook (requires_grad off) or outside this loss's graph: its gradient is zero, now
+        b.flat.narrow(0, offset_of_[i], params_[i].numel()).zero_();
+        arrived_[i] = 1;
+      }
+    }
+  }
+  next_ = 0;
+  issued_in_hooks_ = 0;
+  armed_ = true;
+}
+
+void GradientSync::IssueReadyLocked() {
+  while (next_ < buckets_.size() && buckets_[next_].missing == 0) {
+    buckets_[next_].pending = dist_.AllReduceSumAsync(buckets_[next_].flat);
+    ++next_;
+    if (armed_) ++issued_in_hooks_;
+  }
+}
+
+void GradientSync::OnGradient(size_t i, const at::Tensor& grad) {
+  std::lock_guard<std::mutex> lock(mu_);
+  if (!armed_) return;
+  Bucket& b = buckets_[bucket_of_[i]];
+  at::Tensor slot = b.flat.narrow(0, offset_of_[i], params_[i].numel()).view(params_[i].sizes());
+  torch::NoGradGuard no_grad;
+  if (arrived_[i]) {  // a second backward through this parameter before Finish()
+    if (b.pending) {
+      throw std::logic_error("GradientSync: a second gradient of parameter " + std::to_string(i) +
+                             " arrived after its bucket was issued (call Finish() after each backward)");
+    }
+    if (grad.defined()) slot.add_(grad);
+    return;
+  }
+  if (grad.defined()) {
+    slot.copy_(grad);
+  } else {
+    slot.zero_();
+  }
+  arrived_[i] = 1;
+  --b.missing;
+  IssueReadyLocked();
+}
+
+void GradientSync::Finish() {
+  if (!active_) return;
+  torch::NoGradGuard no_grad;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (!armed_) {  // post-backward (or overlap without Arm()): nothing collected yet
+      std::fill(arrived_.begin(), arrived_.end(), 0);
+      for (auto& b : buckets_) b.pending.reset();
+      next_ = 0;
+      issued_in_hooks_ = 0;
+    }
+    armed_ = false;
+    // Open buckets, in order: gradients that did not arrive through a hook come from .grad (post-backward), or
+    // are zeros (a parameter outside this step's graph, or a rank that skipped backward).
+    for (size_t k = next_; k < buckets_.size(); ++k) {
+      Bucket& b = buckets_[k];
+      for (size_t i : b.params) {
+        if (arrived_[i]) continue;
+        at::Tensor slot = b.flat.narrow(0, offset_of_[i], params_[i].numel()).view(params_[i].sizes());
+        const at::Tensor g = params_[i].grad();
+        if (g.defined()) {
+          slot.copy_(g);
+        } else {
+          slot.zero_();
+        }
+        arrived_[i] = 1;
+      }
+      b.missing = 0;
+    }
+    IssueReadyLocked();
+  }
+  const double world = double(dist_.world_size());
+  for (auto& b : buckets_) {
+    b.pending->Wait();
+    b.pending.reset();
+    b.flat.div_(world);
+    for (size_t i : b.params) {
+      at::Tensor p = params_[i];
+      if (!p.grad().defined()) p.mutable_grad() = torch::zeros_like(p);
+      p.mutable_grad().copy_(b.flat.narrow(0, offset_of_[i], p.numel()).view(p.sizes()));
+    }
+  }
+}
+
+void AllReduceGradients(Distributed& dist, const std::vector<at::Tensor>& params, int64_t bucket_bytes) {
+  GradientSync sync(dist, params, bucket_bytes, /*overlap=*/false);
+  sync.Finish();
 }
 
 void BroadcastTensors(Distributed& dist, const std::vector<at::Tensor>& tensors, int root, int64_t bucket_bytes) {
@@ -290,6 +466,27 @@ void BroadcastTensors(Distributed& dist, const std::vector<at::Tensor>& tensors,
   dist.Broadcast(flats, root);
   Unflatten(flats, tensors, buckets);
 }
+
+struct StoreServer::Impl {
+  c10::intrusive_ptr<c10d::TCPStore> store;
+};
+
+StoreServer::StoreServer(int port, double timeout_s) : impl_(std::make_unique<Impl>()) {
+  c10d::TCPStoreOptions so;
+  so.port = uint16_t(port);
+  so.isServer = true;
+  so.waitWorkers = false;
+  so.timeout = std::chrono::milliseconds(int64_t(timeout_s * 1000));
+  try {
+    impl_->store = c10::make_intrusive<c10d::TCPStore>("0.0.0.0", so);
+  } catch (const std::exception& e) {
+    throw std::runtime_error("hosting a TCPStore on port " + std::to_string(port) + " failed: " + e.what());
+  }
+}
+
+StoreServer::~StoreServer() = default;
+
+int StoreServer::port() const { return int(impl_->store->getPort()); }
 
 }  // namespace train
 }  // namespace d3flow

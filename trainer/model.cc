@@ -6,6 +6,7 @@
 #include "common/error.h"
 #include "core/geometry/lie.h"
 #include "core/geometry/projective.h"
+#include "trainer/amp.h"
 #ifdef D3FLOW_TRAINER_HAS_NET
 #include "core/net/d3flow_net.h"
 #endif
@@ -59,21 +60,30 @@ class TinyModel : public Model {
     const int64_t E = c.ii.numel();
     const at::Tensor x = c.images / 255.0 - 0.5;
     // Starts near 0.13 and can reach the small disparities of a unit-baseline scene (floor 0.002).
+    // Under autocast the convolutions return bf16: the geometry below runs in the images' dtype (fp32).
+    const auto gdt = x.scalar_type();
     at::Tensor disps =
-        0.002 + torch::softplus(net_->d2(torch::relu(net_->d1(x.view({B * N, 3, H, W})))) - 2.0);
+        0.002 + torch::softplus(net_->d2(torch::relu(net_->d1(x.view({B * N, 3, H, W})))).to(gdt) - 2.0);
     disps = disps.view({B, N, H, W});
-    at::Tensor poses = batch.init_poses;
+    at::Tensor xi;
     if (N > 2) {
       at::Tensor ref = x.slice(1, 0, 1).expand({B, N - 2, 3, H, W});
       at::Tensor in = torch::cat({ref, x.slice(1, 2, N)}, 2).reshape({B * (N - 2), 6, H, W});
       at::Tensor h = torch::relu(net_->p2(torch::relu(net_->p1(in)))).mean({2, 3});
-      at::Tensor xi = 0.01 * net_->pl(h).view({B, N - 2, 6});
-      poses = torch::cat({batch.init_poses.slice(1, 0, 2),
-                          geo::Retr(geo::Group::kSE3, batch.init_poses.slice(1, 2, N), xi)}, 1);
+      xi = 0.01 * net_->pl(h).view({B, N - 2, 6}).to(gdt);
     }
-    at::Tensor fs = std::get<0>(geo::InducedFlow(poses, disps, c.intrinsics, c.ii, c.jj));  // [B,E,H,W,2]
+    at::Tensor poses = batch.init_poses, fs;
+    {
+      AutocastOffGuard fp32_geometry;  // pose update and induced flow in fp32
+      if (N > 2) {
+        poses = torch::cat({batch.init_poses.slice(1, 0, 2),
+                            geo::Retr(geo::Group::kSE3, batch.init_poses.slice(1, 2, N), xi)}, 1);
+      }
+      fs = std::get<0>(geo::InducedFlow(poses, disps, c.intrinsics, c.ii, c.jj));  // [B,E,H,W,2]
+    }
     at::Tensor pair = torch::cat({x.index_select(1, c.ii), x.index_select(1, c.jj)}, 2).reshape({B * E, 6, H, W});
-    at::Tensor out = net_->f2(torch::relu(net_->f1(pair))).view({B, E, 4, H, W}).permute({0, 1, 3, 4, 2});
+    at::Tensor out =
+        net_->f2(torch::relu(net_->f1(pair))).to(gdt).view({B, E, 4, H, W}).permute({0, 1, 3, 4, 2});
     losses::Estimate e;
     e.poses = poses;
     e.disps = disps;

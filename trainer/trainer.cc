@@ -19,6 +19,7 @@
 #include "common/log.h"
 #include "common/metrics.h"
 #include "common/progress.h"
+#include "trainer/amp.h"
 #include "trainer/checkpoint.h"
 
 namespace d3flow {
@@ -43,6 +44,7 @@ void TrainOptions::Validate() const {
   D3FLOW_CHECK_OPTION(bucket_mb > 0, o, "bucket_mb", std::to_string(bucket_mb));
   D3FLOW_CHECK_OPTION(metrics_port < 65536, o, "metrics_port", std::to_string(metrics_port));
   D3FLOW_CHECK_OPTION(threads >= 0, o, "threads", std::to_string(threads));
+  D3FLOW_CHECK_OPTION(amp == "auto" || amp == "bf16" || amp == "off", o, "amp", amp + " (auto | bf16 | off)");
   D3FLOW_CHECK_OPTION(!(resume.size() && init.size()), o, "init", init + " (give --init or --resume, not both)");
   loss_options.Validate();
   supervised_options.Validate();
@@ -86,31 +88,51 @@ struct Metrics {
   explicit Metrics(metrics::Registry& r) : reg(r) {
     step_seconds = r.GetHistogram("d3flow_train_step_seconds", "Wall time of one training step");
     wait_seconds = r.GetHistogram("d3flow_dataloader_wait_seconds", "Time a step waited for its batch");
-    allreduce_seconds = r.GetHistogram("d3flow_allreduce_seconds", "Time of the gradient all-reduce of a step");
+    allreduce_seconds = r.GetHistogram("d3flow_allreduce_seconds",
+                                       "Time a step blocked on the gradient + control all-reduce after backward");
+    backward_seconds = r.GetHistogram("d3flow_train_backward_seconds",
+                                      "Time of backward (with overlap: including the hooks' all-reduce issues)");
     samples = r.GetCounter("d3flow_train_samples_total", "Clips trained on by this rank");
     steps = r.GetCounter("d3flow_train_steps_total", "Optimiser steps run by this rank (skipped ones included)");
     nonfinite = r.GetCounter("d3flow_train_nonfinite_steps_total", "Steps skipped for a non-finite loss/gradient");
     gpu_memory = r.GetGauge("d3flow_gpu_memory_bytes", "GPU memory allocated by this rank's tensors");
+    gpu_memory_peak =
+        r.GetGauge("d3flow_gpu_memory_peak_bytes", "Peak GPU memory allocated by this rank's tensors since start");
     lr = r.GetGauge("d3flow_train_learning_rate", "Learning rate of the last step");
   }
   metrics::Gauge* Loss(const std::string& term) {
     return reg.GetGauge("d3flow_train_loss", "Loss terms of the last step (rank average)", {{"term", term}});
   }
   metrics::Registry& reg;
-  metrics::Histogram *step_seconds, *wait_seconds, *allreduce_seconds;
+  metrics::Histogram *step_seconds, *wait_seconds, *allreduce_seconds, *backward_seconds;
   metrics::Counter *samples, *steps, *nonfinite;
-  metrics::Gauge *gpu_memory, *lr;
+  metrics::Gauge *gpu_memory, *gpu_memory_peak, *lr;
 };
 
-double GpuMemoryBytes(const c10::Device& d) {
+// CUDA caching allocator's allocated bytes (aggregate pool): {current, peak since start}; zeros on the CPU.
+std::pair<double, double> GpuMemoryBytes(const c10::Device& d) {
 #ifdef D3FLOW_TRAINER_CUDA
   if (d.is_cuda()) {
     auto stats = c10::cuda::CUDACachingAllocator::getDeviceStats(d.index() < 0 ? 0 : d.index());
-    return double(stats.allocated_bytes[0].current);
+    return {double(stats.allocated_bytes[0].current), double(stats.allocated_bytes[0].peak)};
   }
 #endif
   (void)d;
-  return 0.0;
+  return {0.0, 0.0};
+}
+
+// The network's outputs in fp32 for the losses (autocast may leave some in bf16).
+void EstimatesToFloat(std::vector<losses::Estimate>& est) {
+  auto f = [](at::Tensor& t) {
+    if (t.defined() && t.is_floating_point() && t.scalar_type() != at::kFloat && t.scalar_type() != at::kDouble) {
+      t = t.to(at::kFloat);
+    }
+  };
+  for (auto& e : est) f(e.poses), f(e.disps), f(e.optical_flow), f(e.mask_logits);
+}
+
+double Seconds(std::chrono::steady_clock::time_point since) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
 }
 
 Batch ToDevice(Batch b, const c10::Device& d) {
@@ -150,12 +172,23 @@ TrainResult RunTraining(const TrainOptions& o, Distributed* dist_in) {
   const int rank = dist->rank(), world = dist->world_size();
   TrainResult result;
   result.rank = rank, result.world_size = world;
+  result.backend = dist->backend();
+  const c10::ScalarType amp_dtype = ResolveAmp(o.amp, device.type());
+  result.amp = AmpName(amp_dtype);
+  D3FLOW_LOG(kInfo) << "rank " << rank << "/" << world << ": backend " << result.backend << ", device "
+                    << device.str() << ", amp " << result.amp << ", gradient all-reduce "
+                    << (o.overlap_allreduce ? "overlapped with backward" : "after backward");
 
   Metrics m(metrics::DefaultRegistry());
   std::unique_ptr<metrics::MetricsServer> server;
   if (o.metrics_port >= 0) {
     const int port = o.metrics_port == 0 ? 0 : o.metrics_port + dist->local_rank();
     server = std::make_unique<metrics::MetricsServer>(&metrics::DefaultRegistry(), o.metrics_host, port);
+    metrics::DefaultRegistry()
+        .GetGauge("d3flow_train_rank_info", "This process's place in the job (value 1)",
+                  {{"rank", std::to_string(rank)}, {"world_size", std::to_string(world)},
+                   {"backend", result.backend}, {"amp", result.amp}})
+        ->Set(1);
     D3FLOW_LOG(kInfo) << "rank " << rank << ": metrics on http://" << o.metrics_host << ":" << server->port()
                       << "/metrics";
   }
@@ -195,6 +228,8 @@ TrainResult RunTraining(const TrainOptions& o, Distributed* dist_in) {
     BroadcastTensors(*dist, all, 0, bucket_bytes);
   }
 
+  GradientSync grad_sync(*dist, params, bucket_bytes, o.overlap_allreduce);
+
   ClipLoader loader(o.shards, o.clip, seed, o.loss == "supervised");
   const int64_t t0 = st.step, S0 = st.samples_seen, B = o.batch_size;
   auto indices = [=](int64_t t) {
@@ -232,7 +267,12 @@ TrainResult RunTraining(const TrainOptions& o, Distributed* dist_in) {
     try {
       Batch batch = ToDevice(prefetch.Next(&wait), device);
       optimizer.zero_grad();
-      std::vector<losses::Estimate> est = model->Forward(batch);
+      std::vector<losses::Estimate> est;
+      {
+        AutocastGuard autocast(device.type(), amp_dtype);  // the forward only; the DBA solve opts out inside
+        est = model->Forward(batch);
+      }
+      EstimatesToFloat(est);  // losses in fp32
       losses::LossResult r;
       if (o.loss == "self") {
         r = losses::SelfSupervisedLoss(batch.clip, est, o.loss_options);
@@ -246,7 +286,14 @@ TrainResult RunTraining(const TrainOptions& o, Distributed* dist_in) {
       if (t == o.inject_nan_at_step && rank == 0) total = total * std::numeric_limits<double>::quiet_NaN();
       const double local_loss = total.item<double>();
       const bool local_finite = std::isfinite(local_loss);
-      if (local_finite) total.backward();
+      const auto bw_start = std::chrono::steady_clock::now();
+      if (local_finite) {
+        grad_sync.Arm(total);
+        total.backward();
+      }
+      const double bw_s = Seconds(bw_start);
+      m.backward_seconds->Observe(bw_s);
+      result.backward_seconds += bw_s;
       if (term_names.empty())
         for (auto& kv : r.terms) term_names.push_back(kv.first);
       // Control values summed over ranks together with the gradients: loss, non-finite and stop votes, terms.
@@ -254,10 +301,16 @@ TrainResult RunTraining(const TrainOptions& o, Distributed* dist_in) {
       for (auto& kv : r.terms) ctl.push_back(local_finite ? kv.second.item<double>() : 0.0);
       std::vector<at::Tensor> control{torch::tensor(ctl, torch::kFloat64).to(device)};
       const auto ar_start = std::chrono::steady_clock::now();
-      AllReduceGradients(*dist, params, bucket_bytes);
+      grad_sync.Finish();
+      if (t == t0 && grad_sync.num_buckets() > 0) {
+        D3FLOW_LOG(kInfo) << "rank " << rank << ": gradient sync: " << grad_sync.num_buckets() << " bucket(s), "
+                          << grad_sync.issued_during_backward() << " issued during backward"
+                          << (grad_sync.overlap() ? "" : " (overlap off)");
+      }
       dist->AllReduceSum(control);
-      m.allreduce_seconds->Observe(
-          std::chrono::duration<double>(std::chrono::steady_clock::now() - ar_start).count());
+      const double ar_s = Seconds(ar_start);
+      m.allreduce_seconds->Observe(ar_s);
+      result.allreduce_seconds += ar_s;
       const at::Tensor c = control[0].cpu();
       auto ca = c.accessor<double, 1>();
       const bool nonfinite_any = ca[1] > 0;
@@ -304,7 +357,10 @@ TrainResult RunTraining(const TrainOptions& o, Distributed* dist_in) {
     m.samples->Inc(double(B));
     m.wait_seconds->Observe(wait);
     m.lr->Set(lr);
-    m.gpu_memory->Set(GpuMemoryBytes(device));
+    const auto gpu_mem = GpuMemoryBytes(device);
+    m.gpu_memory->Set(gpu_mem.first);
+    m.gpu_memory_peak->Set(gpu_mem.second);
+    result.peak_gpu_memory_bytes = gpu_mem.second;
     const double step_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - step_start).count();
     m.step_seconds->Observe(step_s);
     char suffix[128];

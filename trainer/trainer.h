@@ -42,6 +42,10 @@ struct TrainOptions {
   std::string device = "auto";        // auto | cpu | cuda
   DistributedOptions dist;
   double bucket_mb = 25;              // gradient all-reduce bucket size, > 0
+  bool overlap_allreduce = true;      // all-reduce buckets from gradient hooks during backward (else after it);
+                                      // bit-identical results either way (GradientSync)
+  std::string amp = "auto";           // mixed precision of the forward: auto (bf16 on CUDA, off on CPU) | bf16 |
+                                      // off. Losses and the DBA solve stay fp32; no gradient scaler (bf16)
   int metrics_port = -1;              // < 0: off; else serve /metrics on metrics_port + LOCAL_RANK (0 = any)
   std::string metrics_host = "0.0.0.0";
   bool progress = true;
@@ -61,6 +65,12 @@ struct TrainResult {
   std::string last_checkpoint;
   int world_size = 1, rank = 0;
   std::vector<at::Tensor> final_parameters;  // this rank's parameters at the end (CPU copies, module order)
+  std::string backend = "local";          // distributed backend: local | gloo | nccl
+  std::string amp = "off";                // resolved: bf16 | off
+  double backward_seconds = 0;            // this call's total time in backward() (overlap: hooks included)
+  double allreduce_seconds = 0;           // this call's total time blocked on gradient + control collectives
+                                          // after backward (overlap: only what backward did not hide)
+  double peak_gpu_memory_bytes = 0;       // CUDA caching allocator's peak allocated bytes (0 on CPU)
 };
 
 // OneCycle learning rate (PyTorch's OneCycleLR, cycle_momentum off): from max_lr/25 up to max_lr over

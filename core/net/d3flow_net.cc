@@ -60,14 +60,22 @@ std::vector<IterationOutput> D3FlowNetImpl::Update(const Features& features, con
   TORCH_CHECK(features.fmaps.size(1) == n && features.fmaps.size(3) == h && features.fmaps.size(4) == w,
               "D3FlowNet::Update: disps ", disps_in.sizes(), " do not match the features ", features.fmaps.sizes());
   const auto opt = disps_in.options();
+  // Mixed-precision training runs this under autocast (bf16): the encoders and the update operator may compute in
+  // bf16, but the correlation ops and the geometry -- the DBA's Cholesky/Schur solve, induced flow, upsampling --
+  // stay in the geometry's dtype (disps_in's) with autocast off. Without autocast these casts are no-ops.
+  const auto gdt = disps_in.scalar_type();
 
   std::unique_ptr<ops::CorrPyramid> vol;
   std::unique_ptr<ops::AltCorrPyramid> alt;
-  if (options_.alt_corr) {
-    alt = std::make_unique<ops::AltCorrPyramid>(features.fmaps, options_.corr_levels, options_.corr_radius);
-  } else {
-    vol = std::make_unique<ops::CorrPyramid>(features.fmaps.index_select(1, ii), features.fmaps.index_select(1, jj),
-                                             options_.corr_levels, options_.corr_radius);
+  {
+    c10::impl::ExcludeDispatchKeyGuard no_autocast(c10::autocast_dispatch_keyset);
+    const auto fmaps = features.fmaps.to(gdt);
+    if (options_.alt_corr) {
+      alt = std::make_unique<ops::AltCorrPyramid>(fmaps, options_.corr_levels, options_.corr_radius);
+    } else {
+      vol = std::make_unique<ops::CorrPyramid>(fmaps.index_select(1, ii), fmaps.index_select(1, jj),
+                                               options_.corr_levels, options_.corr_radius);
+    }
   }
   auto net = features.net.index_select(1, ii);
   auto inp = features.inp.index_select(1, ii);
@@ -99,6 +107,10 @@ std::vector<IterationOutput> D3FlowNetImpl::Update(const Features& features, con
     auto dyn = at::cat({static_flow.clamp(-64.0, 64.0), at::sigmoid(mask_logits)}, -1).permute({0, 1, 4, 2, 3});
     auto up = update_->forward(net, inp, corr, motion, dyn, ii);
     net = up.net;
+    c10::impl::ExcludeDispatchKeyGuard no_autocast(c10::autocast_dispatch_keyset);  // fp32 to the iteration's end
+    for (at::Tensor* t : {&up.delta, &up.weight, &up.dyn_flow, &up.mask_delta, &up.agg.eta, &up.agg.upmask}) {
+      if (t->defined()) *t = t->to(gdt);
+    }
 
     IterationOutput o;
     target = coords1 + up.delta;

@@ -1,5 +1,7 @@
 # trainer tests. trainer_test: units, label-free, learning, guard and metrics (one binary, several ctest names);
-# distributed_test: 2 real Gloo processes (the train_worker helper), kill, resume, two network namespaces.
+# distributed_test: 2 real Gloo processes (the train_worker helper), kill, resume, two network namespaces,
+# overlapped vs post-backward all-reduce. nccl_test / amp_cuda_test (label cuda): `d3flow train` on NCCL with
+# bf16 (built everywhere, skipped without a GPU; run with `ctest -L cuda`).
 if(NOT TARGET d3flow_trainer)
   return()
 endif()
@@ -8,7 +10,9 @@ d3flow_add_test(NAME trainer/unit_test TORCH SOURCES trainer_test.cc DEPS d3flow
 add_test(NAME trainer/label_free_test COMMAND trainer_unit_test --gtest_filter=LabelFree.*)
 add_test(NAME trainer/learning_test COMMAND trainer_unit_test --gtest_filter=Learning.*)
 add_test(NAME trainer/metrics_test COMMAND trainer_unit_test --gtest_filter=Metrics.*)
-set_tests_properties(trainer/label_free_test trainer/learning_test trainer/metrics_test PROPERTIES TIMEOUT 120)
+add_test(NAME trainer/amp_test COMMAND trainer_unit_test --gtest_filter=Amp.*)
+set_tests_properties(trainer/label_free_test trainer/learning_test trainer/metrics_test trainer/amp_test
+                     PROPERTIES TIMEOUT 120)
 
 add_executable(trainer_train_worker train_worker.cc)
 target_include_directories(trainer_train_worker PRIVATE ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/generated)
@@ -19,4 +23,12 @@ if(D3FLOW_HAVE_C10D_GLOO)
   d3flow_add_test(NAME trainer/distributed_test TORCH SOURCES distributed_test.cc DEPS d3flow_trainer TIMEOUT 120
                   DEFINES D3FLOW_TRAIN_WORKER="$<TARGET_FILE:trainer_train_worker>")
   add_dependencies(trainer_distributed_test trainer_train_worker)
+endif()
+
+if(TARGET d3flow)
+  d3flow_add_test(NAME trainer/nccl_test TORCH SOURCES gpu_test.cc DEPS d3flow_trainer TIMEOUT 900 LABELS cuda
+                  DEFINES D3FLOW_CLI="$<TARGET_FILE:d3flow>" ARGS --gtest_filter=Nccl.*)
+  add_dependencies(trainer_nccl_test d3flow)
+  add_test(NAME trainer/amp_cuda_test COMMAND trainer_nccl_test --gtest_filter=AmpCuda.*)
+  set_tests_properties(trainer/amp_cuda_test PROPERTIES TIMEOUT 300 LABELS cuda)
 endif()

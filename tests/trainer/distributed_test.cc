@@ -1,23 +1,18 @@
 // Distributed training on the CPU with Gloo: 2 real processes (the train_worker helper with torchrun's
 // environment) end with bit-identical parameters equal to one process with the combined batch; killing a rank
 // fails the job fast with a clear error; resuming continues the loss curve bit-identically; the same 2-rank
-// run across two network namespaces joined by a veth pair ("two hosts").
+// run across two network namespaces joined by a veth pair ("two hosts"); the all-reduce overlapped with backward
+// (gradient hooks) is bit-identical to the post-backward one, also when one rank skips backward.
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
-#include <fcntl.h>
-#include <netinet/in.h>
-#include <signal.h>
-#include <sys/socket.h>
-#include <sys/wait.h>
-#include <unistd.h>
-
 #include <chrono>
 #include <cstdio>
-#include <fstream>
-#include <sstream>
+#include <cstdlib>
+#include <map>
 #include <thread>
 
+#include "tests/trainer/spawn_util.h"
 #include "tests/trainer/train_test_util.h"
 #include "trainer/checkpoint.h"
 
@@ -27,68 +22,16 @@ namespace {
 
 using testing::ScratchDir;
 
-int FreePort() {
-  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in a{};
-  a.sin_family = AF_INET;
-  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  a.sin_port = 0;
-  ::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof(a));
-  socklen_t len = sizeof(a);
-  ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
-  ::close(fd);
-  return ntohs(a.sin_port);
-}
-
-// Spawns argv with extra environment; stdout+stderr to log. Returns the pid.
-pid_t Spawn(const std::vector<std::string>& argv, const std::vector<std::string>& env, const std::string& log) {
-  const pid_t pid = ::fork();
-  if (pid == 0) {
-    const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    ::dup2(fd, 1), ::dup2(fd, 2);
-    for (const auto& e : env) ::putenv(const_cast<char*>(e.c_str()));
-    std::vector<char*> args;
-    for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
-    args.push_back(nullptr);
-    ::execvp(args[0], args.data());
-    std::perror("execvp");
-    ::_exit(127);
-  }
-  return pid;
-}
-
-// Waits up to timeout_s; returns the exit code, or -1 (and kills it) on timeout.
-int WaitFor(pid_t pid, double timeout_s) {
-  const auto t0 = std::chrono::steady_clock::now();
-  for (;;) {
-    int status = 0;
-    const pid_t r = ::waitpid(pid, &status, WNOHANG);
-    if (r == pid) return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-    if (std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() > timeout_s) {
-      ::kill(pid, SIGKILL);
-      ::waitpid(pid, &status, 0);
-      return -1;
-    }
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
-  }
-}
-
-std::string Slurp(const std::string& path) {
-  std::ifstream f(path);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
+using testing::FreePort;
+using testing::Slurp;
+using testing::Spawn;
+using testing::WaitFor;
+using testing::WorldEnv;
 
 std::vector<at::Tensor> LoadParams(const std::string& path) {
   std::vector<at::Tensor> p;
   torch::load(p, path);
   return p;
-}
-
-std::vector<std::string> WorldEnv(int rank, int world, int port, const std::string& addr = "127.0.0.1") {
-  return {"RANK=" + std::to_string(rank), "WORLD_SIZE=" + std::to_string(world), "LOCAL_RANK=" + std::to_string(rank),
-          "MASTER_ADDR=" + addr, "MASTER_PORT=" + std::to_string(port), "OMP_NUM_THREADS=1"};
 }
 
 class Distributed2 : public ::testing::Test {
@@ -207,6 +150,122 @@ TEST_F(Distributed2, ResumeContinuesTheSameLossCurve) {
   EXPECT_EQ(a, b);
   auto pa = LoadParams(full + "_p.rank0"), pb = LoadParams(cut + "_p.rank0");
   for (size_t k = 0; k < pa.size(); ++k) EXPECT_TRUE(torch::equal(pa[k], pb[k])) << "parameter " << k;
+}
+
+// Runs 2 Gloo ranks of the worker with `kv`; returns rank 0's stdout+stderr (asserts both exit 0).
+std::string RunTwoRanks(const std::vector<std::string>& argv_base, const std::string& dir, const std::string& tag,
+                        double timeout_s = 120) {
+  const int port = FreePort();
+  std::vector<pid_t> pids;
+  for (int r = 0; r < 2; ++r) {
+    pids.push_back(Spawn(argv_base, WorldEnv(r, 2, port), dir + "/" + tag + std::to_string(r) + ".log"));
+  }
+  for (int r = 0; r < 2; ++r) {
+    EXPECT_EQ(WaitFor(pids[size_t(r)], timeout_s), 0) << Slurp(dir + "/" + tag + std::to_string(r) + ".log");
+  }
+  return Slurp(dir + "/" + tag + "0.log");
+}
+
+std::string TimingLine(const std::string& log) {
+  const size_t a = log.find("timing:");
+  return a == std::string::npos ? "(no timing line)" : log.substr(a, log.find('\n', a) - a);
+}
+
+TEST_F(Distributed2, OverlappedAllReduceIsBitIdenticalToPostBackward) {
+  // ~4 KB buckets: the tiny model's ~5k parameters make several buckets, so hooks issue some during backward.
+  std::map<std::string, std::string> logs;
+  for (const std::string mode : {"on", "off"}) {
+    const std::string out = dir_.path + "/ov_" + mode;
+    logs[mode] = RunTwoRanks(Worker({"out=" + out, "steps=5", "params=" + out + "_p", "loss_log=" + out + ".csv",
+                                     "overlap=" + mode, "bucket_mb=0.004"}),
+                             dir_.path, "ov_" + mode);
+  }
+  const std::string on = dir_.path + "/ov_on", off = dir_.path + "/ov_off";
+  EXPECT_EQ(Slurp(on + ".csv"), Slurp(off + ".csv"));
+  EXPECT_FALSE(Slurp(on + ".csv").empty());
+  auto a0 = LoadParams(on + "_p.rank0"), a1 = LoadParams(on + "_p.rank1"), b0 = LoadParams(off + "_p.rank0");
+  ASSERT_EQ(a0.size(), b0.size());
+  for (size_t k = 0; k < a0.size(); ++k) {
+    EXPECT_TRUE(torch::equal(a0[k], b0[k])) << "parameter " << k << ": overlap on vs off";
+    EXPECT_TRUE(torch::equal(a0[k], a1[k])) << "parameter " << k << ": rank 0 vs rank 1 (overlap on)";
+  }
+  std::printf("overlap on vs off, 2 Gloo ranks, 5 steps: loss logs and parameters bit-identical\n"
+              "  on:  %s\n  off: %s\n", TimingLine(logs["on"]).c_str(), TimingLine(logs["off"]).c_str());
+  EXPECT_NE(logs["on"].find("issued during backward"), std::string::npos) << logs["on"];
+  EXPECT_EQ(logs["on"].find(", 0 issued during backward"), std::string::npos) << "no overlap:\n" << logs["on"];
+  EXPECT_NE(logs["off"].find(", 0 issued during backward (overlap off)"), std::string::npos) << logs["off"];
+}
+
+TEST_F(Distributed2, OverlapWithOneRankSkippingBackward) {
+  // Rank 0's loss is NaN at step 2: it skips backward (no hooks fire) and issues every bucket from Finish(),
+  // while rank 1 issues them from its hooks; both must agree on the collectives and skip the step.
+  std::map<std::string, std::string> csv;
+  for (const std::string mode : {"on", "off"}) {
+    const std::string out = dir_.path + "/nan_" + mode;
+    RunTwoRanks(Worker({"out=" + out, "steps=4", "params=" + out + "_p", "loss_log=" + out + ".csv",
+                        "overlap=" + mode, "bucket_mb=0.004", "inject_nan=2"}),
+                dir_.path, "nan_" + mode);
+    csv[mode] = Slurp(out + ".csv");
+  }
+  EXPECT_EQ(csv["on"], csv["off"]);
+  EXPECT_NE(csv["on"].find(",1\n"), std::string::npos) << "the NaN step is marked skipped:\n" << csv["on"];
+  auto a0 = LoadParams(dir_.path + "/nan_on_p.rank0"), a1 = LoadParams(dir_.path + "/nan_on_p.rank1");
+  auto b0 = LoadParams(dir_.path + "/nan_off_p.rank0");
+  for (size_t k = 0; k < a0.size(); ++k) {
+    EXPECT_TRUE(torch::equal(a0[k], a1[k])) << "parameter " << k;
+    EXPECT_TRUE(torch::equal(a0[k], b0[k])) << "parameter " << k;
+  }
+}
+
+// GradientSync in-process on a one-rank Gloo group (explicit backend with WORLD_SIZE=1 builds a real group): the
+// hooks issue buckets during backward, and the result equals plain autograd and the post-backward sync.
+TEST(GradientSync, HooksIssueBucketsDuringBackwardOnOneRankGloo) {
+  const std::string port = std::to_string(FreePort());
+  ::setenv("WORLD_SIZE", "1", 1), ::setenv("RANK", "0", 1), ::setenv("LOCAL_RANK", "0", 1);
+  ::setenv("MASTER_ADDR", "127.0.0.1", 1), ::setenv("MASTER_PORT", port.c_str(), 1);
+  DistributedOptions dopt;
+  dopt.backend = "gloo";
+  dopt.timeout_s = 30;
+  std::unique_ptr<Distributed> dist = Distributed::FromEnv(dopt, c10::Device(c10::kCPU));
+  for (const char* v : {"WORLD_SIZE", "RANK", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT"}) ::unsetenv(v);
+  ASSERT_EQ(dist->backend(), "gloo");
+  torch::manual_seed(3);
+  torch::nn::Sequential net(torch::nn::Linear(8, 32), torch::nn::Tanh(), torch::nn::Linear(32, 32),
+                            torch::nn::Tanh(), torch::nn::Linear(32, 4));
+  torch::nn::Linear unused(3, 3);  // never in the graph: its gradient must come out as zeros
+  std::vector<at::Tensor> params = net->parameters();
+  for (auto& p : unused->parameters()) params.push_back(p);
+  const at::Tensor x = torch::randn({5, 8});
+  auto grads = [&](int mode) {  // 0 plain autograd, 1 post-backward sync, 2 overlapped sync
+    for (auto& p : params) p.mutable_grad() = at::Tensor();
+    std::unique_ptr<GradientSync> sync;
+    if (mode > 0) sync = std::make_unique<GradientSync>(*dist, params, /*bucket_bytes=*/1024, mode == 2);
+    const at::Tensor loss = net->forward(x).pow(2).sum();
+    if (sync) sync->Arm(loss);
+    loss.backward();
+    size_t in_hooks = 0;
+    if (sync) {
+      sync->Finish();
+      in_hooks = sync->issued_during_backward();
+      std::printf("mode %d: %zu buckets, %zu issued during backward\n", mode, sync->num_buckets(), in_hooks);
+      EXPECT_GT(sync->num_buckets(), 3u);
+      if (mode == 2) EXPECT_GE(in_hooks, 3u);
+      if (mode == 1) EXPECT_EQ(in_hooks, 0u);
+    }
+    std::vector<at::Tensor> g;
+    for (auto& p : params) g.push_back(p.grad().defined() ? p.grad().clone() : at::Tensor());
+    return g;
+  };
+  const auto plain = grads(0), post = grads(1), over = grads(2);
+  for (size_t k = 0; k < params.size(); ++k) {
+    ASSERT_TRUE(post[k].defined() && over[k].defined()) << "parameter " << k;
+    if (plain[k].defined()) {
+      EXPECT_TRUE(torch::equal(plain[k], post[k])) << "parameter " << k;
+    } else {
+      EXPECT_EQ(post[k].abs().max().item<double>(), 0.0) << "parameter " << k;
+    }
+    EXPECT_TRUE(torch::equal(post[k], over[k])) << "parameter " << k;
+  }
 }
 
 // Two "hosts": network namespaces joined by a veth pair (10.x addresses exist only inside them).

@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "dataloader/shard.h"
@@ -115,6 +116,27 @@ inline TrainOptions FastOptions(const std::string& shard, const std::string& out
   o.threads = 1;
   o.prefetch = 2;
   return o;
+}
+
+// The loss of one training step (step 0: before any update, so only the forward's precision differs) with
+// --amp off and with --amp bf16, same seed and clip, on `device` ("cpu" | "cuda"), model `model` with 2 update
+// iterations. Returns {fp32 loss, bf16 loss}.
+inline std::pair<double, double> OneStepLossFp32VsBf16(const std::string& shard, const std::string& dir,
+                                                       const std::string& device, const std::string& model) {
+  double loss[2] = {0, 0};
+  for (int k = 0; k < 2; ++k) {
+    TrainOptions o = FastOptions(shard, dir + (k ? "/bf16" : "/fp32"));
+    o.device = device;
+    o.model.kind = model;
+    o.model.iters = 2;
+    o.steps = 1;
+    o.threads = 2;
+    o.clip.augment.enabled = false;
+    o.amp = k ? "bf16" : "off";
+    TrainResult r = RunTraining(o, Distributed::Local().get());
+    loss[k] = r.losses.at(0);
+  }
+  return {loss[0], loss[1]};
 }
 
 }  // namespace testing

@@ -2,7 +2,8 @@
 // (torchrun's variables), so the distributed tests can spawn real ranks. Writes this rank's final parameters to
 // <params>.rank<R> and exits 0, or prints the error and exits 1.
 //   train_worker shard=S out=DIR steps=N [batch=B] [seed=S] [stop_after=N] [resume=auto] [params=FILE]
-//                [loss_log=FILE] [timeout=SEC] [frames=F] [make_shard=1]
+//                [loss_log=FILE] [timeout=SEC] [frames=F] [make_shard=1] [overlap=on|off] [amp=auto|bf16|off]
+//                [model=tiny|d3flow] [iters=K] [bucket_mb=MB] [threads=T] [inject_nan=STEP]
 #include <torch/torch.h>
 
 #include <cstdio>
@@ -39,6 +40,13 @@ int main(int argc, char** argv) {
     o.dist.timeout_s = std::stod(get("timeout", "30"));
     o.clip.frames = std::stoi(get("frames", "4"));
     o.checkpoint_every = std::stoll(get("checkpoint_every", "1000"));
+    o.overlap_allreduce = get("overlap", "on") == "on";
+    o.amp = get("amp", "auto");
+    o.model.kind = get("model", "tiny");
+    o.model.iters = std::stoll(get("iters", "1"));
+    o.bucket_mb = std::stod(get("bucket_mb", "25"));
+    o.threads = std::stoi(get("threads", "1"));
+    o.inject_nan_at_step = std::stoll(get("inject_nan", "-1"));
     InstallStopSignalHandlers();
     TrainResult r = RunTraining(o);
     const std::string params = get("params", "");
@@ -46,6 +54,8 @@ int main(int argc, char** argv) {
     std::printf("rank %d/%d: steps %lld..%lld, last loss %.9g%s\n", r.rank, r.world_size,
                 static_cast<long long>(r.start_step), static_cast<long long>(r.end_step),
                 r.losses.empty() ? 0.0 : r.losses.back(), r.stopped ? " (stopped)" : "");
+    std::printf("rank %d timing: backward_s %.6f allreduce_s %.6f steps %lld\n", r.rank, r.backward_seconds,
+                r.allreduce_seconds, static_cast<long long>(r.end_step - r.start_step));
     return 0;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "train_worker: error: %s\n", e.what());

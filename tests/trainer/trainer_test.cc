@@ -8,6 +8,7 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -17,6 +18,7 @@
 #include "common/error.h"
 #include "common/metrics.h"
 #include "tests/trainer/train_test_util.h"
+#include "trainer/amp.h"
 #include "trainer/checkpoint.h"
 
 namespace d3flow {
@@ -240,6 +242,51 @@ TEST(Guard, NonFiniteStepIsSkippedAndCounted) {
   for (auto& p : r.final_parameters) EXPECT_TRUE(torch::isfinite(p).all().item<bool>());
 }
 
+TEST(Amp, ResolveAndValidate) {
+  EXPECT_EQ(ResolveAmp("auto", c10::DeviceType::CUDA), c10::ScalarType::BFloat16);
+  EXPECT_EQ(ResolveAmp("auto", c10::DeviceType::CPU), c10::ScalarType::Undefined);
+  EXPECT_EQ(ResolveAmp("bf16", c10::DeviceType::CPU), c10::ScalarType::BFloat16);
+  EXPECT_EQ(ResolveAmp("off", c10::DeviceType::CUDA), c10::ScalarType::Undefined);
+  EXPECT_THROW(ResolveAmp("fp16", c10::DeviceType::CUDA), InvalidArgument);
+  TrainOptions o = FastOptions("x.h5", "out");
+  o.amp = "fp16";
+  try {
+    o.Validate();
+    ADD_FAILURE() << "amp fp16 accepted";
+  } catch (const InvalidArgument& e) {
+    EXPECT_NE(std::string(e.what()).find("amp"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Amp, AutocastGuardScopesTheForward) {
+  const at::Tensor a = torch::randn({4, 4}), b = torch::randn({4, 4});
+  {
+    AutocastGuard g(c10::DeviceType::CPU, c10::ScalarType::BFloat16);
+    EXPECT_EQ(torch::mm(a, b).scalar_type(), at::kBFloat16);
+    {
+      AutocastGuard off(c10::DeviceType::CPU, c10::ScalarType::Undefined);  // a no-op guard
+      EXPECT_EQ(torch::mm(a, b).scalar_type(), at::kBFloat16);
+    }
+  }
+  EXPECT_EQ(torch::mm(a, b).scalar_type(), at::kFloat);  // restored
+}
+
+// CPU autocast (bf16) exercises the same code path as CUDA's: one step's loss is finite and close to fp32's.
+TEST(Amp, Bf16StepOnCpuIsFiniteAndCloseToFp32) {
+  ScratchDir dir("amp");
+  const std::string shard = dir.path + "/s.h5";
+  WriteSynthShard(shard, {});
+  std::vector<std::string> models{"tiny"};
+  if (HaveD3FlowNet()) models.push_back("d3flow");
+  for (const auto& model : models) {
+    const auto l = testing::OneStepLossFp32VsBf16(shard, dir.path + "/" + model, "cpu", model);
+    std::printf("amp (cpu autocast, %s): step-0 loss fp32 %.6f, bf16 %.6f, rel. diff %.2e\n", model.c_str(), l.first,
+                l.second, std::abs(l.second - l.first) / std::abs(l.first));
+    EXPECT_TRUE(std::isfinite(l.second)) << model;
+    EXPECT_NEAR(l.second, l.first, 0.05 * std::abs(l.first)) << model;
+  }
+}
+
 std::string HttpGet(int port, const std::string& path) {
   const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
   sockaddr_in addr{};
@@ -275,7 +322,9 @@ TEST(Metrics, TrainingMetricsPassPromtool) {
   for (const char* name : {"d3flow_train_loss{term=\"total\"}", "d3flow_train_loss{term=\"geo\"}",
                            "d3flow_train_step_seconds_bucket", "d3flow_train_samples_total",
                            "d3flow_dataloader_wait_seconds_count", "d3flow_allreduce_seconds_sum",
-                           "d3flow_gpu_memory_bytes", "d3flow_train_nonfinite_steps_total"}) {
+                           "d3flow_gpu_memory_bytes", "d3flow_gpu_memory_peak_bytes",
+                           "d3flow_train_backward_seconds_count", "d3flow_train_rank_info{",
+                           "d3flow_train_nonfinite_steps_total"}) {
     EXPECT_NE(text.find(name), std::string::npos) << name << " missing in\n" << text;
   }
   const std::string file = dir.path + "/metrics.txt";
