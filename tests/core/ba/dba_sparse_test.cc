@@ -103,6 +103,20 @@ TEST(SparseBA, BatchEntriesAreIndependent) {
   }
 }
 
+TEST(SparseBA, GaugeEdgeCases) {
+  // Edges only between fixed frames (free poses untouched: no slots at all), and every pose fixed (P = 0).
+  auto p = testing::MakeProblemOnGraph(2, 4, 3, 5, {0, 1, 0}, {1, 0, 1}, 8);
+  for (int64_t fixedp : {2, 3, 4, 7}) {
+    Options opts;
+    opts.fixedp = fixedp;
+    auto ref = DenseBAStepReference(p.target, p.weight, p.eta, p.poses, p.disps, p.intrinsics, p.ii, p.jj, opts);
+    auto sp = DenseBAStep(p.target, p.weight, p.eta, p.poses, p.disps, p.intrinsics, p.ii, p.jj, opts);
+    EXPECT_LT(MaxDiff(ref.first, sp.first), 1e-12) << "fixedp=" << fixedp;
+    EXPECT_LT(MaxDiff(ref.second, sp.second), 1e-12) << "fixedp=" << fixedp;
+    EXPECT_TRUE(sp.first.equal(p.poses)) << "fixedp=" << fixedp;
+  }
+}
+
 TEST(SparseBA, KernelBackendNeedsCudaTensors) {
   Problem p = MakeProblem(1, 3, 3, 4, 1);
   EXPECT_THROW(DenseBAStep(p.target, p.weight, p.eta, p.poses, p.disps, p.intrinsics, p.ii, p.jj, Options{},
