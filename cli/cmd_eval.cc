@@ -63,7 +63,7 @@ struct EvalCommandOptions {
   std::string mode = "mono", preset, device = "cpu", out_dir;
   int64_t height = 0, width = 0, max_frames = 0, stride = 1, max_keyframes = 0;
   double filter_thresh = 0;
-  bool no_baseline = false, quiet = false;
+  bool no_baseline = false, baseline_only = false, quiet = false;
 };
 
 #ifdef D3FLOW_EVALUATOR_SLAM_AVAILABLE
@@ -85,7 +85,12 @@ int RunDatasetEval(const EvalCommandOptions& o) {
   r.max_frames = o.max_frames;
   r.stride = o.stride;
   const eval::ReportFormat fmt = eval::ParseReportFormat(o.output_format);
-  if (!o.oracle && o.weights.empty())
+  if (o.baseline_only && o.no_baseline)
+    throw InvalidArgument("d3flow eval: --baseline-only and --no-baseline exclude each other");
+#ifndef D3FLOW_EVALUATOR_HAS_OPENCV
+  if (o.baseline_only) throw InvalidArgument("d3flow eval: --baseline-only needs the OpenCV build (ORB VO)");
+#endif
+  if (!o.oracle && !o.baseline_only && o.weights.empty())
     std::fprintf(stderr, "d3flow eval: no --weights given: the network runs with random weights\n");
   auto seqs = eval::OpenDataset(o.dataset, o.kind);
   std::signal(SIGINT, [](int) { g_stop = true; });
@@ -94,43 +99,48 @@ int RunDatasetEval(const EvalCommandOptions& o) {
     eval::SlamRunOptions rr = r;
     if (!o.preset.empty() && !o.height && !o.width)
       slam::PresetResolution(slam::ParsePreset(o.preset), seq.height, seq.width, &rr.height, &rr.width);
-    ProgressBar bar(seq.name, o.max_frames > 0 ? std::min<int64_t>(seq.num_frames, o.max_frames) : seq.num_frames,
-                    !o.quiet);
-    auto progress = [&](const slam::SlamProgress& p) {
-      if (p.stage == "track") bar.Update(p.done, std::to_string(p.keyframes) + " kf");
-    };
-    eval::SequenceRun run = eval::RunSequence(seq, rr, progress, &g_stop);
-    bar.Finish(std::to_string(run.result.stats.keyframes) + " kf");
     eval::ReportRow row;
     row.sequence = seq.name;
-    row.method = run.method;
     row.mode = o.mode;
     row.alignment = r.slam.mode == slam::Mode::kMono ? "sim3" : "se3";
-    row.frames = int64_t(run.estimate.size());
-    row.keyframes = run.result.stats.keyframes;
-    row.evaluated = run.evaluated;
-    row.ate_rmse = run.ate_rmse;
-    row.rpe_trans = run.rpe_trans;
-    row.rpe_rot_deg = run.rpe_rot_deg;
-    row.path_length = run.path_length;
-    row.fps = run.fps;
-    row.peak_memory_bytes = run.result.stats.peak_device_bytes;
-    row.note = run.note;
-    rows.push_back(row);
     std::string dir;
     if (!o.out_dir.empty()) {
       dir = o.out_dir + "/" + seq.name;
       std::filesystem::create_directories(dir);
-      eval::WriteTumTrajectory(dir + "/traj_est.tum", run.estimate);
-      if (!run.ground_truth.empty()) eval::WriteTumTrajectory(dir + "/traj_gt.tum", run.ground_truth);
-      if (run.evaluated) eval::WriteTumTrajectory(dir + "/traj_est_aligned.tum", run.report.est_aligned);
-      eval::WritePointCloudPly(dir + "/cloud.ply", run.result);
-#ifdef D3FLOW_EVALUATOR_HAS_OPENCV
-      eval::PlotTrajectories(dir + "/trajectory.png", run.evaluated ? run.report.gt_associated : run.ground_truth,
-                             run.evaluated ? run.report.est_aligned : run.estimate, seq.name + " (" + run.method + ")");
-      eval::WriteKeyframeVisuals(dir + "/keyframes", run.result);
-#endif
     }
+    if (!o.baseline_only) {
+      ProgressBar bar(seq.name, o.max_frames > 0 ? std::min<int64_t>(seq.num_frames, o.max_frames) : seq.num_frames,
+                      !o.quiet);
+      auto progress = [&](const slam::SlamProgress& p) {
+        if (p.stage == "track") bar.Update(p.done, std::to_string(p.keyframes) + " kf");
+      };
+      eval::SequenceRun run = eval::RunSequence(seq, rr, progress, &g_stop);
+      bar.Finish(std::to_string(run.result.stats.keyframes) + " kf");
+      row.method = run.method;
+      row.frames = int64_t(run.estimate.size());
+      row.keyframes = run.result.stats.keyframes;
+      row.evaluated = run.evaluated;
+      row.ate_rmse = run.ate_rmse;
+      row.rpe_trans = run.rpe_trans;
+      row.rpe_rot_deg = run.rpe_rot_deg;
+      row.path_length = run.path_length;
+      row.fps = run.fps;
+      row.peak_memory_bytes = run.result.stats.peak_device_bytes;
+      row.note = run.note;
+      rows.push_back(row);
+      if (!dir.empty()) {
+        eval::WriteTumTrajectory(dir + "/traj_est.tum", run.estimate);
+        if (!run.ground_truth.empty()) eval::WriteTumTrajectory(dir + "/traj_gt.tum", run.ground_truth);
+        if (run.evaluated) eval::WriteTumTrajectory(dir + "/traj_est_aligned.tum", run.report.est_aligned);
+        eval::WritePointCloudPly(dir + "/cloud.ply", run.result);
+#ifdef D3FLOW_EVALUATOR_HAS_OPENCV
+        eval::PlotTrajectories(dir + "/trajectory.png", run.evaluated ? run.report.gt_associated : run.ground_truth,
+                               run.evaluated ? run.report.est_aligned : run.estimate,
+                               seq.name + " (" + run.method + ")");
+        eval::WriteKeyframeVisuals(dir + "/keyframes", run.result);
+#endif
+      }
+    }  // !baseline_only
 #ifdef D3FLOW_EVALUATOR_HAS_OPENCV
     if (!o.no_baseline) {
       eval::BaselineVoOptions bo;
@@ -150,6 +160,7 @@ int RunDatasetEval(const EvalCommandOptions& o) {
       eval::EvaluateRun(&b, r.slam.mode, 1.0);
       eval::ReportRow vr = row;
       vr.method = "orb-vo (baseline)";
+      vr.frames = int64_t(b.estimate.size());
       vr.keyframes = vo.keyframes;
       vr.evaluated = b.evaluated;
       vr.ate_rmse = b.ate_rmse;
@@ -247,6 +258,8 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                 sub->add_option("--out", opts->out_dir,
                                 "Write trajectories (TUM), plots, keyframe visualisations, cloud.ply, report here");
                 sub->add_flag("--no-baseline", opts->no_baseline, "Skip the ORB VO baseline row");
+                sub->add_flag("--baseline-only", opts->baseline_only,
+                              "Only the ORB VO baseline row (no SLAM run; OpenCV builds)");
                 sub->add_flag("--quiet", opts->quiet, "No progress bar");
                 sub->add_option("--format", opts->format,
                                 "File format: tum (default) | kitti | euroc (gt EuRoC csv, estimate TUM) | tartanair");

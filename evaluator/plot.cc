@@ -121,6 +121,60 @@ void PlotTrajectories(const std::string& path, const Trajectory& gt, const Traje
   Write(path, img);
 }
 
+void PlotSeries(const std::string& path, const std::vector<Series>& series, const std::string& title,
+                const std::string& x_label, const std::string& y_label, int smooth) {
+  if (series.empty()) throw InvalidArgument("PlotSeries: no series");
+  std::vector<double> xs, ys;
+  for (const auto& s : series) {
+    if (s.x.empty() || s.x.size() != s.y.size())
+      throw InvalidArgument("PlotSeries: series '" + s.name + "' is empty or has x/y of different lengths");
+    for (size_t k = 0; k < s.x.size(); ++k)
+      if (std::isfinite(s.x[k]) && std::isfinite(s.y[k])) {
+        xs.push_back(s.x[k]);
+        ys.push_back(s.y[k]);
+      }
+  }
+  if (xs.empty()) throw InvalidArgument("PlotSeries: no finite points");
+  cv::Mat img(560, 900, CV_8UC3, cv::Scalar(255, 255, 255));
+  Panel p = MakePanel({70, 50, 800, 450}, xs, ys, false);
+  cv::rectangle(img, p.r, cv::Scalar(200, 200, 200));
+  const cv::Scalar colours[] = {{30, 90, 230}, {40, 160, 40}, {200, 80, 30}, {150, 50, 150}, {20, 150, 200},
+                                {90, 90, 90}};
+  for (size_t i = 0; i < series.size(); ++i) {
+    const auto& s = series[i];
+    const cv::Scalar c = colours[i % 6];
+    std::vector<double> x, y;
+    for (size_t k = 0; k < s.x.size(); ++k)
+      if (std::isfinite(s.x[k]) && std::isfinite(s.y[k])) {
+        x.push_back(s.x[k]);
+        y.push_back(s.y[k]);
+      }
+    if (smooth > 1) {
+      const cv::Scalar faint = 0.35 * c + 0.65 * cv::Scalar(255, 255, 255);
+      for (size_t k = 1; k < x.size(); ++k) cv::line(img, p.Map(x[k - 1], y[k - 1]), p.Map(x[k], y[k]), faint, 1);
+      std::vector<double> m(y.size());
+      for (size_t k = 0; k < y.size(); ++k) {
+        const size_t a = k >= size_t(smooth / 2) ? k - size_t(smooth / 2) : 0, b = std::min(y.size(), k + smooth / 2 + 1);
+        double sum = 0;
+        for (size_t j = a; j < b; ++j) sum += y[j];
+        m[k] = sum / double(b - a);
+      }
+      y = m;
+    }
+    Polyline(img, p, x, y, c);
+    cv::putText(img, s.name, {p.r.x + p.r.width - 220, p.r.y + 20 + 18 * int(i)}, cv::FONT_HERSHEY_SIMPLEX, 0.5, c);
+  }
+  char b[128];
+  std::snprintf(b, sizeof(b), "%s: [%.3g, %.3g]", x_label.c_str(), p.x0, p.x1);
+  cv::putText(img, b, {p.r.x, p.r.y + p.r.height + 25}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0));
+  std::snprintf(b, sizeof(b), "%s: [%.3g, %.3g]", y_label.c_str(), p.y0, p.y1);
+  cv::putText(img, b, {p.r.x, p.r.y - 8}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0));
+  std::string t = title;
+  if (smooth > 1) t += " (lines: moving average over " + std::to_string(smooth) + ")";
+  cv::putText(img, t, {p.r.x, 25}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0));
+  Write(path, img);
+}
+
 void WriteFlowPng(const std::string& path, const at::Tensor& flow, int scale) {
   auto f = flow.to(at::kCPU, at::kFloat).contiguous();
   const int h = int(f.size(0)), w = int(f.size(1));

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <string>
+#include <vector>
 
 #include "core/slam/slam.h"
 #include "evaluator/trajectory.h"
@@ -13,6 +14,16 @@ namespace eval {
 
 // Writes a PNG (about 1200x600). gt may be empty (estimate only). Throws IoError when it cannot be written.
 void PlotTrajectories(const std::string& path, const Trajectory& gt, const Trajectory& est, const std::string& title);
+
+// A line chart of named series (x, y) with a legend, axis ranges and, when `smooth` > 1, each series also drawn as
+// its centred moving average over `smooth` points (raw series faint). Used for training-loss curves. Throws
+// InvalidArgument for no series / an empty series, IoError when the PNG cannot be written.
+struct Series {
+  std::string name;
+  std::vector<double> x, y;
+};
+void PlotSeries(const std::string& path, const std::vector<Series>& series, const std::string& title,
+                const std::string& x_label, const std::string& y_label, int smooth = 1);
 
 // Flow [h, w, 2] (any unit) as the Middlebury colour wheel, scaled by its maximum magnitude, upscaled x`scale`.
 void WriteFlowPng(const std::string& path, const at::Tensor& flow, int scale = 8);

@@ -2,7 +2,9 @@
 # Held-out synthetic evaluation of trained weights (docs/benchmarks.md): four sequences the training shards never
 # saw (seeds 901-904, rooms and streets, with and without moving objects, 64 frames at 256x192, mono), one
 # `d3flow eval` per (weights, sequence), run in parallel, tables concatenated into OUT_DIR/heldout.csv.
-# Usage: scripts/eval_heldout.sh DEVICE OUT_DIR name=weights.pt [name=weights.pt ...]   (name=random: no weights)
+# Usage: scripts/eval_heldout.sh DEVICE OUT_DIR name=weights.pt [name=weights.pt ...]
+#   name=random: the network with random weights; name=baseline: only the ORB-VO baseline (OpenCV builds);
+#   name=oracle: ground-truth correspondences and masks instead of the network (an upper bound, not a result)
 # Env: BIN (default build/bin/d3flow, or build-gpu/bin/d3flow when it exists), FRAMES (64), JOBS (parallel runs),
 #      BASELINE=1 to also print the ORB-VO baseline rows (OpenCV builds only).
 set -uo pipefail
@@ -19,7 +21,7 @@ JOBS="${JOBS:-4}"
 run_one() {  # model weights seqname spec
   local m=$1 w=$2 s=$3 spec=$4 extra=(--no-baseline)
   [ "${BASELINE:-0}" = 1 ] && extra=()
-  [ "$w" != none ] && extra+=(--weights "$w")
+  if [ "$w" = baseline ]; then extra=(--baseline-only); elif [ "$w" = oracle ]; then extra+=(--oracle); elif [ "$w" != none ]; then extra+=(--weights "$w"); fi
   "$BIN" eval "$spec" --device "$DEV" --quiet --output-format csv "${extra[@]}" --out "$OUTD/${m}_$s" \
     > "$OUTD/${m}_$s.csv" 2> "$OUTD/${m}_$s.err"
   echo "$m $s rc=$?"
@@ -39,4 +41,4 @@ wait
     m=${b%%_*}; s=${b#*_}
     tail -n +2 "$f" | sed "s/^/$m,$s,/"
   done; } > "$OUTD/heldout.csv"
-column -s, -t < "$OUTD/heldout.csv" | cut -c1-200
+(column -s, -t 2>/dev/null || cat) < "$OUTD/heldout.csv" | cut -c1-200
