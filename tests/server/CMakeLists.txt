@@ -51,8 +51,12 @@ if(D3FLOW_SANITIZE_TESTS AND TARGET d3flow_server)
                "UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1"
                "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp:print_suppressions=0")
   foreach(_t server/service_test server/concurrency_test)
-    set_tests_properties(${_t} PROPERTIES LABELS sanitize ENVIRONMENT "${_san_env}")
+    set_tests_properties(${_t} PROPERTIES LABELS sanitize ENVIRONMENT "${_san_env}" TIMEOUT 600)
   endforeach()
+  # The test data generator (synthetic rendering) is not what is under test and is slow instrumented: plain -O2.
+  if(TARGET d3flow_dataloader)
+    target_compile_options(d3flow_dataloader PRIVATE -O2 -fno-sanitize=all)
+  endif()
   if(CMAKE_CXX_COMPILER_ID MATCHES "Clang")
     find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
     foreach(_f fuzz_submit fuzz_image)

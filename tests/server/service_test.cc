@@ -187,6 +187,26 @@ TEST(ServiceTest, FailedPreconditionOutOfRangeNotFound) {
   EXPECT_EQ(client.Watch(j.id, false).state, JobState::kSucceeded);
 }
 
+// The size limit is checked on the PNG/JPEG header, before anything is decoded: a 64x48 PNG whose IHDR claims
+// 30000x30000 is refused without the 2.7 GB buffer a decode would allocate; other formats are refused.
+TEST(ServiceTest, OversizeImageHeaderRefusedBeforeDecoding) {
+  TestServer ts(LoopbackOptions());
+  auto stub = RawStub(ts.target());
+  v1::Job job;
+  std::string png = TinyPng();
+  for (size_t at : {size_t(16), size_t(20)}) {  // IHDR width, height (big-endian); the CRC is left stale
+    const uint32_t v = 30000;
+    for (int k = 0; k < 4; ++k) png[at + size_t(k)] = char((v >> (24 - 8 * k)) & 0xff);
+  }
+  ExpectCode(RawSubmit(stub.get(), {Header(1), FrameMsg(0, png)}, &job), grpc::StatusCode::OUT_OF_RANGE,
+             "frame 0 left is 30000x30000, above the server limit 2048x2048");
+  ExpectCode(RawSubmit(stub.get(), {Header(1), FrameMsg(0, "BM" + std::string(64, '\0'))}, &job),
+             grpc::StatusCode::INVALID_ARGUMENT, "frame 0 left: undecodable image (not a PNG/JPEG");
+  EXPECT_EQ(ts.server->jobs().List(100, nullptr).size(), 0u);
+  EvaluationClient client(ts.client_options());  // still serving
+  EXPECT_EQ(client.Watch(client.Submit(SynthSequence(2, 64, 48), SubmitSpec{}).id, false).state, JobState::kSucceeded);
+}
+
 TEST(ServiceTest, MessageSizeLimit) {
   ServerOptions o = LoopbackOptions();
   o.max_message_bytes = 64 * 1024;
