@@ -161,8 +161,10 @@ int RunBenchBa(const BenchBaArgs& a) {
     opts.fixedp = 1;
     const int64_t e = p.ii.size(0), m = std::get<0>(at::_unique2(p.ii)).size(0);
     const double dense_mib = 6.0 * (g.n - 1) * m * h * w * torch::elementSize(dtype) / 1048576.0;
-    std::printf("%s graph: %lld frames, %lld edges, %lld source frames (dense E would be %.1f MiB), inputs %.1f MiB\n",
-                g.name, (long long)g.n, (long long)e, (long long)m, dense_mib, AllocatedMiB(dev));
+    std::printf("%s graph: %lld frames, %lld edges, %lld source frames (the dense E is %.1f MiB)", g.name,
+                (long long)g.n, (long long)e, (long long)m, dense_mib);
+    if (dev.is_cuda()) std::printf(", inputs %.1f MiB allocated", AllocatedMiB(dev));
+    std::printf("\n");
     std::fflush(stdout);
     std::vector<ba::Backend> backends;
     if (!a.skip_dense) backends.push_back(ba::Backend::kDenseReference);
