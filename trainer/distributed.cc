@@ -374,14 +374,19 @@ void GradientSync::Arm(const at::Tensor& loss) {
   }
   next_ = 0;
   issued_in_hooks_ = 0;
+  issue_offsets_.assign(buckets_.size(), -1.0);
+  armed_at_ = std::chrono::steady_clock::now();
   armed_ = true;
 }
 
 void GradientSync::IssueReadyLocked() {
   while (next_ < buckets_.size() && buckets_[next_].missing == 0) {
     buckets_[next_].pending = dist_.AllReduceSumAsync(buckets_[next_].flat);
+    if (armed_) {
+      ++issued_in_hooks_;
+      issue_offsets_[next_] = std::chrono::duration<double>(std::chrono::steady_clock::now() - armed_at_).count();
+    }
     ++next_;
-    if (armed_) ++issued_in_hooks_;
   }
 }
 
@@ -419,6 +424,7 @@ void GradientSync::Finish() {
       for (auto& b : buckets_) b.pending.reset();
       next_ = 0;
       issued_in_hooks_ = 0;
+      issue_offsets_.assign(buckets_.size(), -1.0);
     }
     armed_ = false;
     // Open buckets, in order: gradients that did not arrive through a hook come from .grad (post-backward), or
@@ -451,6 +457,11 @@ void GradientSync::Finish() {
       p.mutable_grad().copy_(b.flat.narrow(0, offset_of_[i], p.numel()).view(p.sizes()));
     }
   }
+}
+
+std::vector<double> GradientSync::issue_offsets_seconds() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return issue_offsets_;
 }
 
 void AllReduceGradients(Distributed& dist, const std::vector<at::Tensor>& params, int64_t bucket_bytes) {

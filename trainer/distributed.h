@@ -13,6 +13,7 @@
 // collectives then run through that backend -- how the one-GPU NCCL test exercises NCCL).
 #pragma once
 
+#include <chrono>
 #include <cstdint>
 #include <memory>
 #include <mutex>
@@ -114,6 +115,8 @@ class GradientSync {
   size_t num_buckets() const { return buckets_.size(); }
   // Buckets issued from the hooks during the last backward (the rest were issued by Finish); for tests and logs.
   size_t issued_during_backward() const { return issued_in_hooks_; }
+  // Seconds from the last Arm() to each bucket's issue (index order); -1 for buckets issued by Finish().
+  std::vector<double> issue_offsets_seconds() const;
 
  private:
   struct Bucket {
@@ -132,9 +135,11 @@ class GradientSync {
   std::vector<int64_t> offset_of_;        // param -> offset in its bucket's flat buffer
   std::vector<char> arrived_;             // param -> gradient copied in this step
   std::vector<std::pair<size_t, unsigned>> hooks_;  // (param, hook handle)
-  std::mutex mu_;
+  mutable std::mutex mu_;
   bool armed_ = false;
   size_t next_ = 0, issued_in_hooks_ = 0;
+  std::chrono::steady_clock::time_point armed_at_;
+  std::vector<double> issue_offsets_;
 };
 
 // The post-backward sync in one call: GradientSync(dist, params, bucket_bytes, false).Finish().

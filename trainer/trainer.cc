@@ -302,10 +302,17 @@ TrainResult RunTraining(const TrainOptions& o, Distributed* dist_in) {
       std::vector<at::Tensor> control{torch::tensor(ctl, torch::kFloat64).to(device)};
       const auto ar_start = std::chrono::steady_clock::now();
       grad_sync.Finish();
-      if (t == t0 && grad_sync.num_buckets() > 0) {
-        D3FLOW_LOG(kInfo) << "rank " << rank << ": gradient sync: " << grad_sync.num_buckets() << " bucket(s), "
-                          << grad_sync.issued_during_backward() << " issued during backward"
-                          << (grad_sync.overlap() ? "" : " (overlap off)");
+      if ((t == t0 || t == t0 + 1) && grad_sync.num_buckets() > 0) {  // step t0 + 1: warmed-up timings
+        std::string when;
+        char buf[32];
+        for (double s : grad_sync.issue_offsets_seconds()) {
+          std::snprintf(buf, sizeof(buf), " %.3f", s);
+          when += s < 0 ? std::string(" after") : std::string(buf);
+        }
+        D3FLOW_LOG(kInfo) << "rank " << rank << " step " << t << ": gradient sync: " << grad_sync.num_buckets()
+                          << " bucket(s), " << grad_sync.issued_during_backward() << " issued during backward"
+                          << (grad_sync.overlap() ? "" : " (overlap off)") << "; backward " << bw_s
+                          << " s, bucket issue times (s after backward start):" << when;
       }
       dist->AllReduceSum(control);
       const double ar_s = Seconds(ar_start);
