@@ -98,7 +98,7 @@ TEST(ConcurrencyTest, SmallQueueAnswersResourceExhausted) {
   RunClients(kClients, [&](int i) {
     EvaluationClient client(ts.client_options());
     SubmitSpec slow;
-    slow.options["throttle_ms"] = "40";  // ~0.2 s per job: the queue stays full while the others upload
+    slow.options["throttle_ms"] = "100";  // ~0.5 s per job: the queue stays full while the others upload
     JobSnapshot job;
     try {
       job = client.Submit(SynthSequence(5, 64, 48, 1, uint64_t(200 + i)), slow);
@@ -120,7 +120,7 @@ TEST(ConcurrencyTest, SmallQueueAnswersResourceExhausted) {
   });
   EXPECT_TRUE(errors.empty()) << errors.size() << " errors, first: " << (errors.empty() ? "" : errors[0]);
   EXPECT_EQ(accepted + refused, kClients);
-  EXPECT_GE(accepted.load(), 3);  // one running + two queued at least
+  EXPECT_GE(accepted.load(), 2);  // the two queue slots at least (three when the worker took one meanwhile)
   EXPECT_GE(refused.load(), 1);
   const std::string body = HttpGet(ts.server->metrics_port(), "/metrics");
   EXPECT_EQ(SeriesValue(body, Series("Submit", "RESOURCE_EXHAUSTED")), refused.load()) << body;

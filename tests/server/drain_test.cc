@@ -107,7 +107,7 @@ TEST(DrainTest, ConcurrentClientsQueuedJobsFinish) {
   ASSERT_FALSE(c.target.empty()) << "child did not start";
   constexpr int kJobs = 4;  // = the default --max-uploads: all upload at once
   SubmitSpec slow;
-  slow.options["throttle_ms"] = "40";
+  slow.options["throttle_ms"] = "80";  // ~0.7 s per job: jobs are still queued when the last upload is in
   const data::Sequence seq = SynthSequence(8, 64, 48);
   std::vector<JobSnapshot> finals(kJobs);
   std::vector<std::thread> clients;
