@@ -157,6 +157,10 @@ at::Tensor SequenceGtSource::Correspondences(int64_t i, int64_t j, bool right, i
         }
       }
       if (!ok || !std::isfinite(tu) || !std::isfinite(tv)) continue;
+      // Out of view in the target image: no correspondence (as Chain for dynamic pixels). A flow network cannot
+      // match such pixels either, and their exact targets (far outside the image for points that come close to
+      // the camera under forward motion) dominate -- and derail -- the first DBA steps of a new long edge.
+      if (tu < -0.5 || tv < -0.5 || tu > seq_.width - 0.5 || tv > seq_.height - 0.5) continue;
       a[y][x][0] = float(tu * sx_ / 8.0);
       a[y][x][1] = float(tv * sy_ / 8.0);
       a[y][x][2] = 1.f;

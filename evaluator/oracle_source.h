@@ -6,6 +6,7 @@
 //   dynamic pixels (mask 0) with GT flow: j > i chains the forward flows i -> j (bilinear); j < i inverts the
 //     chained flow j -> i by nearest-pixel splatting (front-most source by GT depth); unresolved pixels: invalid;
 //   right image (stereo): u_r = u - fx * baseline / z.
+// Targets outside the target image ([-0.5, W - 0.5] x [-0.5, H - 0.5] sequence pixels) are invalid (out of view).
 // Per-frame GT is cached (at most `cache_frames` frames). Thread-compatible (one user at a time).
 #pragma once
 

@@ -46,6 +46,31 @@ TEST(SlamOracle, RgbdStatic) {
   EXPECT_LE(r.ate_rmse, 0.01 * r.path_length);
 }
 
+// Forward motion along the synthetic street (depths ~1.6-70 m): pixels that leave the view (the ground just ahead
+// of the camera) must not get targets; their exact out-of-image targets used to derail the DBA when a new keyframe
+// got long edges (before the fix: stereo 196 % / 2850 % ATE at motion 1.5 / 2, mono 20.8 %).
+data::SynthOptions TinyStreet(int frames, uint64_t seed) {
+  data::SynthOptions o = TinyScene(frames, 0, seed);
+  o.scene = data::SynthOptions::Scene::kStreet;
+  return o;
+}
+
+TEST(SlamOracle, StreetStereo) {
+  for (double m : {1.5, 2.0}) {  // faster camera: more motion between keyframes, longer edges
+    auto so = TinyStreet(24, 902);
+    so.motion_scale = m;
+    auto r = RunScene(so, slam::Mode::kStereo, true, "street-stereo");
+    ASSERT_TRUE(r.evaluated) << r.note;
+    EXPECT_LE(r.ate_rmse, 0.01 * r.path_length);
+  }
+}
+
+TEST(SlamOracle, StreetMono) {
+  auto r = RunScene(TinyStreet(32, 902), slam::Mode::kMono, true, "street-mono");
+  ASSERT_TRUE(r.evaluated) << r.note;
+  EXPECT_LE(r.ate_rmse, 0.01 * r.path_length);
+}
+
 TEST(SlamOracle, DynamicMasksMatter) {
   for (slam::Mode mode : {slam::Mode::kMono, slam::Mode::kStereo}) {
     const auto so = TinyScene(40, 6, 5);
