@@ -255,6 +255,9 @@ TEST(ServiceTest, TooManyConcurrentUploads) {
   v1::Job job1;
   auto w = stub->Submit(&ctx, &job1);
   ASSERT_TRUE(w->Write(Header(1)));
+  // The first stream holds its slot once its handler runs; on a loaded machine that can lag the client's Write.
+  metrics::Gauge* active = ts.registry->GetGauge("d3flow_eval_uploads_active", "Submit streams being received now");
+  ASSERT_TRUE(WaitFor([&] { return active->Value() >= 1; }, 20)) << "the held upload never reached the server";
   v1::Job job2;
   ASSERT_TRUE(WaitFor([&] {
     grpc::Status s = RawSubmit(stub.get(), {Header(1), FrameMsg(0, TinyPng())}, &job2);
