@@ -12,6 +12,7 @@
 #include "common/log.h"
 #include "server/convert.h"
 #include "server/image_codec.h"
+#include "server/status.h"
 #include "server/upload.h"
 
 namespace d3flow {
@@ -50,16 +51,6 @@ const char* GrpcCodeName(grpc::StatusCode c) {
     case grpc::StatusCode::INTERNAL: return "INTERNAL";
     default: return "UNKNOWN";
   }
-}
-
-[[noreturn]] void Bad(const std::string& msg) { throw ServiceError(Code::kInvalidArgument, msg); }
-
-template <typename T>
-std::string Str(const T& v) {
-  std::ostringstream s;
-  s.precision(17);
-  s << v;
-  return s.str();
 }
 
 }  // namespace

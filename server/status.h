@@ -2,6 +2,7 @@
 // job manager and runners need not include grpc++. The gRPC layer maps them 1:1 (service.cc).
 #pragma once
 
+#include <sstream>
 #include <stdexcept>
 #include <string>
 
@@ -32,6 +33,18 @@ class ServiceError : public std::runtime_error {
  private:
   Code code_;
 };
+
+// Throws ServiceError(kInvalidArgument, msg): request validation.
+[[noreturn]] inline void Bad(const std::string& msg) { throw ServiceError(Code::kInvalidArgument, msg); }
+
+// A value in an error message, doubles with full precision.
+template <typename T>
+std::string Str(const T& v) {
+  std::ostringstream s;
+  s.precision(17);
+  s << v;
+  return s.str();
+}
 
 }  // namespace server
 }  // namespace d3flow

@@ -15,16 +15,6 @@ namespace d3flow {
 namespace server {
 namespace {
 
-[[noreturn]] void Bad(const std::string& msg) { throw ServiceError(Code::kInvalidArgument, msg); }
-
-template <typename T>
-std::string Str(const T& v) {
-  std::ostringstream s;
-  s.precision(17);
-  s << v;
-  return s.str();
-}
-
 // Header size (PNG IHDR / JPEG SOF) -> INVALID_ARGUMENT when unreadable, OUT_OF_RANGE above the limits; then a
 // full decode must succeed and give the same size (the frame is decoded again, lazily, by the runner).
 void CheckImage(const std::string& bytes, const std::string& what, const ServerOptions& o, int* w, int* h) {
