@@ -73,7 +73,10 @@ int RunDatasetEval(const EvalCommandOptions& o) {
   eval::SlamRunOptions r;
   r.slam.mode = slam::ParseMode(o.mode);
   if (!o.preset.empty()) slam::ApplyPreset(slam::ParsePreset(o.preset), &r.slam);
-  if (o.filter_thresh > 0) r.slam.filter_thresh = o.filter_thresh;
+  if (o.filter_thresh > 0) {
+    r.slam.filter_thresh = o.filter_thresh;
+    r.weights_filter_thresh = false;
+  }
   if (o.max_keyframes > 0) r.slam.max_keyframes = o.max_keyframes;
   r.slam.device = o.device;
   r.oracle = o.oracle;
@@ -116,6 +119,9 @@ int RunDatasetEval(const EvalCommandOptions& o) {
       };
       eval::SequenceRun run = eval::RunSequence(seq, rr, progress, &g_stop);
       bar.Finish(std::to_string(run.result.stats.keyframes) + " kf");
+      if (run.filter_thresh != rr.slam.filter_thresh && &seq == &seqs.front())
+        std::fprintf(stderr, "d3flow eval: motion-filter threshold %g (stored with the weights; --filter-thresh "
+                     "overrides it)\n", run.filter_thresh);
       row.method = run.method;
       row.frames = int64_t(run.estimate.size());
       row.keyframes = run.result.stats.keyframes;
@@ -253,7 +259,8 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                 sub->add_option("--width", opts->width, "Working width (multiple of 8)");
                 sub->add_option("--max-frames", opts->max_frames, "Use at most this many frames per sequence");
                 sub->add_option("--stride", opts->stride, "Use every N-th frame")->capture_default_str();
-                sub->add_option("--filter-thresh", opts->filter_thresh, "Override the motion-filter threshold");
+                sub->add_option("--filter-thresh", opts->filter_thresh, "Override the motion-filter threshold (default: the one stored with the weights, else the "
+                                "preset's / DROID's 2.4)");
                 sub->add_option("--max-keyframes", opts->max_keyframes, "Override the frame-buffer size");
                 sub->add_option("--out", opts->out_dir,
                                 "Write trajectories (TUM), plots, keyframe visualisations, cloud.ply, report here");

@@ -1,6 +1,7 @@
-// `d3flow export <training checkpoint> --out model.pt`: extract the D3FlowNet weights of a `d3flow train`
-// checkpoint (model + optimizer + schedule) into the plain network checkpoint that `d3flow eval --weights`,
-// `d3flow serve --weights` and models/ use.
+// `d3flow export <training checkpoint> --out model.pt [--filter-thresh t]`: extract the D3FlowNet weights of a
+// `d3flow train` checkpoint (model + optimizer + schedule) into the plain network checkpoint that `d3flow eval
+// --weights`, `d3flow serve --weights` and models/ use, optionally with the motion-filter threshold the weights are
+// calibrated for. `--from-network` rewrites an existing network checkpoint instead (same tensors, new threshold).
 // d3flow-cli-requires: d3flow_trainer d3flow_net
 #include <CLI/CLI.hpp>
 #include <torch/torch.h>
@@ -20,12 +21,14 @@ namespace {
 
 struct ExportArgs {
   std::string input, out, variant = "full";
+  double filter_thresh = 0;
+  bool from_network = false;
 };
 
 int RunExport(const ExportArgs& a) {
   if (a.input.empty()) throw InvalidArgument("export: a training checkpoint (ckpt-*.pt or a folder) is required");
   std::string path = a.input;
-  if (std::filesystem::is_directory(path)) {
+  if (!a.from_network && std::filesystem::is_directory(path)) {
     path = train::LatestCheckpoint(a.input);
     if (path.empty()) throw IoError(a.input, "no complete checkpoint in this folder");
   }
@@ -35,8 +38,20 @@ int RunExport(const ExportArgs& a) {
   net::D3FlowNetOptions no;
   no.dynamic_branch = a.variant != "sf";  // stored in the network checkpoint; eval/serve then run SF weights as SF
   net::D3FlowNet model(no);
+  if (a.from_network) {  // same tensors and dynamic-branch flag (the file's, not --variant), new threshold
+    const net::CheckpointMeta old = net::LoadCheckpoint(model, path);
+    net::CheckpointMeta meta = old;
+    if (a.filter_thresh > 0) meta.filter_thresh = a.filter_thresh;
+    net::SaveCheckpoint(model, a.out, meta);
+    std::printf("export: network checkpoint %s (motion-filter threshold %g) -> %s (%s, threshold %g)\n",
+                path.c_str(), old.filter_thresh, a.out.c_str(), model->options().dynamic_branch ? "dual-flow" : "SF",
+                meta.filter_thresh);
+    return 0;
+  }
   const train::TrainState st = train::LoadCheckpoint(path, *model, nullptr, /*restore_rng=*/false);
-  net::SaveCheckpoint(model, a.out);
+  net::CheckpointMeta meta;
+  meta.filter_thresh = a.filter_thresh;
+  net::SaveCheckpoint(model, a.out, meta);
   std::printf("export: %s (step %lld of %lld, %lld samples, %lld non-finite steps skipped) -> %s (%lld parameters)\n",
               path.c_str(), static_cast<long long>(st.step), static_cast<long long>(st.total_steps),
               static_cast<long long>(st.samples_seen), static_cast<long long>(st.nonfinite_steps), a.out.c_str(),
@@ -51,6 +66,12 @@ Registrar reg{"export", [](CLI::App& app, CommandFn* fn) {
                 sub->add_option("--out", a->out, "Network checkpoint to write (for --weights)")->required();
                 sub->add_option("--variant", a->variant,
                                 "full | df | sf: the --variant the checkpoint was trained with (sf: no dynamic branch)");
+                sub->add_option("--filter-thresh", a->filter_thresh,
+                                "Motion-filter threshold to store with the weights (eval/serve use it; 0 = none)")
+                    ->check(CLI::NonNegativeNumber);
+                sub->add_flag("--from-network", a->from_network,
+                              "The input is a network checkpoint (models/*.pt), not a training one: rewrite it with "
+                              "--filter-thresh");
                 sub->callback([fn, a] { *fn = [a] { return RunExport(*a); }; });
               }};
 

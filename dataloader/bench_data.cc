@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <thread>
 
+#include "common/dir.h"
 #include "common/error.h"
 #include "dataloader/prepare.h"
 #include "dataloader/shard.h"
@@ -93,7 +94,7 @@ DataBenchResult RunDataBenchmark(const DataBenchOptions& o) {
     nb += int64_t(reader.ReadFrames(s, clip).size());
   }
   r.read_batch_fps = double(nb) / secs(t);
-  if (!o.keep) fs::remove_all(o.work_dir);
+  if (!o.keep) RemoveAll(o.work_dir);
   return r;
 }
 

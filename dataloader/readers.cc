@@ -12,6 +12,7 @@
 #include <map>
 #include <sstream>
 
+#include "common/dir.h"
 #include "common/error.h"
 #include "dataloader/file_util.h"
 #include "dataloader/npy.h"
@@ -108,9 +109,8 @@ std::map<std::string, std::string> ReadKeyValues(const std::string& path) {
 
 size_t CountFiles(const std::string& dir, const std::string& suffix) {
   size_t n = 0;
-  std::error_code ec;
-  for (const auto& e : fs::directory_iterator(dir, ec)) {
-    const std::string f = e.path().filename().string();
+  for (const DirEntry& e : ListDir(dir)) {
+    const std::string& f = e.name;
     if (f.size() >= suffix.size() && f.compare(f.size() - suffix.size(), suffix.size(), suffix) == 0) ++n;
   }
   return n;
@@ -296,21 +296,14 @@ std::vector<SequenceDir> FindSequences(DatasetKind kind, const std::string& root
   };
   std::vector<SequenceDir> out;
   if (is_seq(root)) return {{root.string(), DefaultName(root.string())}};
-  std::error_code ec;
-  for (auto it = fs::recursive_directory_iterator(root, ec); it != fs::recursive_directory_iterator(); it.increment(ec)) {
-    if (ec) break;
-    if (!it->is_directory()) continue;
-    if (it.depth() > 4) {
-      it.disable_recursion_pending();
-      continue;
-    }
-    if (is_seq(it->path())) {
-      std::string rel = fs::relative(it->path(), root).string();
-      std::replace(rel.begin(), rel.end(), '/', '_');
-      out.push_back({it->path().string(), rel});
-      it.disable_recursion_pending();
-    }
-  }
+  WalkDirs(root.string(), 5, [&](const std::string& dir, int) {
+    const fs::path p(dir);
+    if (!is_seq(p)) return true;
+    std::string rel = p.lexically_relative(root).string();
+    std::replace(rel.begin(), rel.end(), '/', '_');
+    out.push_back({p.string(), rel});
+    return false;
+  });
   std::sort(out.begin(), out.end(), [](const SequenceDir& a, const SequenceDir& b) { return a.name < b.name; });
   if (out.empty())
     throw IoError(root.string(), "holds no " + DatasetKindName(kind) + " sequence (looked for " +

@@ -77,7 +77,7 @@ slam::FrameInput LoadFrame(const data::Sequence& seq, int64_t i, int64_t h, int6
 }
 
 std::shared_ptr<slam::UpdateOperator> MakeOperator(const data::Sequence& seq, const SlamRunOptions& o, int64_t h,
-                                                   int64_t w) {
+                                                   int64_t w, net::CheckpointMeta* meta) {
   if (o.oracle) {
     slam::OracleOptions oo;
     oo.use_gt_mask = o.oracle_mask && seq.has_dynamic_mask();
@@ -88,10 +88,12 @@ std::shared_ptr<slam::UpdateOperator> MakeOperator(const data::Sequence& seq, co
   no.upsample = false;
   net::D3FlowNet model(no);
   if (!o.weights.empty()) {
-    if (o.droid_weights)
+    if (o.droid_weights) {
       net::LoadDroidStateDict(model, o.weights);
-    else
-      net::LoadCheckpoint(model, o.weights);
+    } else {
+      const net::CheckpointMeta m = net::LoadCheckpoint(model, o.weights);
+      if (meta) *meta = m;
+    }
   }
   return std::make_shared<slam::NetUpdateOperator>(model, o.slam.mode == slam::Mode::kStereo, o.slam.device);
 }
@@ -154,7 +156,10 @@ SequenceRun RunSequence(const data::Sequence& seq, const SlamRunOptions& options
   for (int64_t i = 0; i < n; i += o.stride) ids.push_back(i);
   SequenceRun run;
   run.name = seq.name;
-  auto op = MakeOperator(seq, o, h, w);
+  net::CheckpointMeta meta;
+  auto op = MakeOperator(seq, o, h, w, &meta);
+  if (o.weights_filter_thresh && meta.filter_thresh > 0) o.slam.filter_thresh = meta.filter_thresh;
+  run.filter_thresh = o.slam.filter_thresh;
   run.method = op->name();
   // Frame numbers given to the SLAM are the sequence indices (increasing, not necessarily consecutive).
   slam::FrameProvider provider = [&](int64_t idx) { return LoadFrame(seq, idx, h, w, o.slam.mode); };

@@ -16,6 +16,9 @@
 #include "evaluator/trajectory.h"
 
 namespace d3flow {
+namespace net {
+struct CheckpointMeta;
+}  // namespace net
 namespace eval {
 
 struct SlamRunOptions {
@@ -24,6 +27,8 @@ struct SlamRunOptions {
   bool oracle_mask = true;       // oracle: weight by the GT dynamic mask when the sequence has one
   std::string weights;           // D3FlowNet checkpoint (ours, or a DROID state dict with droid_weights)
   bool droid_weights = false;
+  bool weights_filter_thresh = true;  // use the motion-filter threshold stored with the weights, when they have one
+                                      // (set false when the caller chose slam.filter_thresh explicitly)
   int64_t height = 0, width = 0; // working resolution (multiple of 8); 0 = the sequence's rounded down to 8
   int64_t max_frames = 0;        // 0 = all
   int64_t stride = 1;            // use every stride-th frame, >= 1
@@ -41,6 +46,7 @@ struct SequenceRun {
   bool evaluated = false;
   EvalReport report;             // when evaluated
   double ate_rmse = 0, rpe_trans = 0, rpe_rot_deg = 0, path_length = 0;
+  double filter_thresh = 0;      // the motion-filter threshold the run used
   double seconds = 0, fps = 0;   // SLAM wall time (track + backend + filler) and frames / s
   std::string note;              // e.g. why it was not evaluated
 };
@@ -52,9 +58,10 @@ using RunProgressFn = std::function<void(const slam::SlamProgress&)>;
 SequenceRun RunSequence(const data::Sequence& seq, const SlamRunOptions& options, const RunProgressFn& progress = {},
                         const std::atomic<bool>* stop = nullptr);
 
-// Builds the SLAM's update operator for the options (oracle or network; throws InvalidArgument / IoError).
+// Builds the SLAM's update operator for the options (oracle or network; throws InvalidArgument / IoError). meta
+// (optional) receives what our checkpoint records besides its tensors (left default for the oracle / DROID weights).
 std::shared_ptr<slam::UpdateOperator> MakeOperator(const data::Sequence& seq, const SlamRunOptions& options,
-                                                   int64_t height, int64_t width);
+                                                   int64_t height, int64_t width, net::CheckpointMeta* meta = nullptr);
 
 // The working resolution for a sequence (options.height/width or the sequence's size rounded down to 8).
 void WorkingResolution(const data::Sequence& seq, const SlamRunOptions& options, int64_t* h, int64_t* w);

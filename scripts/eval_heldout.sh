@@ -6,7 +6,8 @@
 #   name=random: the network with random weights; name=baseline: only the ORB-VO baseline (OpenCV builds);
 #   name=oracle: ground-truth correspondences and masks instead of the network (an upper bound, not a result)
 # Env: BIN (default build/bin/d3flow, or build-gpu/bin/d3flow when it exists), FRAMES (64), JOBS (parallel runs),
-#      BASELINE=1 to also print the ORB-VO baseline rows (OpenCV builds only).
+#      BASELINE=1 to also print the ORB-VO baseline rows (OpenCV builds only), EVAL_ARGS (more `d3flow eval` flags
+#      for every run, e.g. "--filter-thresh 0.3").
 set -uo pipefail
 cd "$(dirname "$0")/.."
 DEV="${1:?device}"; OUTD="${2:?output folder}"; shift 2
@@ -21,6 +22,7 @@ JOBS="${JOBS:-4}"
 run_one() {  # model weights seqname spec
   local m=$1 w=$2 s=$3 spec=$4 extra=(--no-baseline)
   [ "${BASELINE:-0}" = 1 ] && extra=()
+  extra+=(${EVAL_ARGS:-})
   if [ "$w" = baseline ]; then extra=(--baseline-only); elif [ "$w" = oracle ]; then extra+=(--oracle); elif [ "$w" != none ]; then extra+=(--weights "$w"); fi
   "$BIN" eval "$spec" --device "$DEV" --quiet --output-format csv "${extra[@]}" --out "$OUTD/${m}_$s" \
     > "$OUTD/${m}_$s.csv" 2> "$OUTD/${m}_$s.err"

@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <vector>
 
+#include "common/dir.h"
 #include "common/error.h"
 #include "common/log.h"
 
@@ -48,11 +49,9 @@ bool ParseStep(const fs::path& p, int64_t* step) {
 
 std::vector<std::pair<int64_t, std::string>> List(const std::string& dir) {
   std::vector<std::pair<int64_t, std::string>> out;
-  std::error_code ec;
-  if (!fs::is_directory(dir, ec)) return out;
-  for (const auto& e : fs::directory_iterator(dir, ec)) {
+  for (const DirEntry& e : ListDir(dir)) {
     int64_t s = 0;
-    if (e.is_regular_file() && ParseStep(e.path(), &s)) out.emplace_back(s, e.path().string());
+    if (e.is_file && ParseStep(fs::path(e.path), &s)) out.emplace_back(s, e.path);
   }
   std::sort(out.begin(), out.end());
   return out;

@@ -1,6 +1,7 @@
 // D3FlowNet checkpoint IO and DROID state-dict import.
 #include "core/net/weights.h"
 
+#include <cmath>
 #include <fstream>
 #include <iterator>
 #include <map>
@@ -17,6 +18,7 @@ namespace {
 constexpr const char* kVersionKey = "__d3flow_checkpoint_version";
 // Optional int64 [1]: 0 = trained as the SF ablation (no dynamic branch); absent = 1 (the dual-flow model).
 constexpr const char* kDynamicBranchKey = "__d3flow_dynamic_branch";
+constexpr const char* kFilterThreshKey = "__d3flow_filter_thresh";
 
 std::map<std::string, at::Tensor> NamedState(D3FlowNet& model) {
   std::map<std::string, at::Tensor> out;
@@ -63,11 +65,16 @@ std::map<std::string, at::Tensor> ReadNamedTensors(const std::string& path) {
 
 }  // namespace
 
-void SaveCheckpoint(D3FlowNet& model, const std::string& path) {
+void SaveCheckpoint(D3FlowNet& model, const std::string& path, const CheckpointMeta& meta) {
+  if (!std::isfinite(meta.filter_thresh) || meta.filter_thresh < 0)
+    throw InvalidArgument(path + ": CheckpointMeta::filter_thresh must be finite and >= 0, got " +
+                          std::to_string(meta.filter_thresh));
   torch::serialize::OutputArchive ar;
   for (const auto& kv : NamedState(model)) ar.write(kv.first, kv.second.detach().cpu(), kv.second.is_floating_point() ? false : true);
   ar.write(kVersionKey, torch::tensor({int64_t{1}}), /*is_buffer=*/true);
   ar.write(kDynamicBranchKey, torch::tensor({int64_t{model->options().dynamic_branch ? 1 : 0}}), /*is_buffer=*/true);
+  if (meta.filter_thresh > 0)
+    ar.write(kFilterThreshKey, torch::tensor({meta.filter_thresh}, torch::kDouble), /*is_buffer=*/true);
   try {
     ar.save_to(path);
   } catch (const c10::Error& e) {
@@ -75,7 +82,7 @@ void SaveCheckpoint(D3FlowNet& model, const std::string& path) {
   }
 }
 
-void LoadCheckpoint(D3FlowNet& model, const std::string& path) {
+CheckpointMeta LoadCheckpoint(D3FlowNet& model, const std::string& path) {
   torch::serialize::InputArchive ar;
   try {
     ar.load_from(path, torch::kCPU);
@@ -86,6 +93,15 @@ void LoadCheckpoint(D3FlowNet& model, const std::string& path) {
   if (!ar.try_read(kVersionKey, version)) throw IoError(path, "not a d3flow checkpoint (no version entry)");
   at::Tensor dynamic_branch;
   model->set_dynamic_branch(!ar.try_read(kDynamicBranchKey, dynamic_branch) || dynamic_branch.item<int64_t>() != 0);
+  CheckpointMeta meta;
+  at::Tensor thresh;
+  if (ar.try_read(kFilterThreshKey, thresh)) {
+    if (thresh.numel() != 1) throw IoError(path, std::string(kFilterThreshKey) + " must hold one value");
+    meta.filter_thresh = thresh.to(at::kDouble).item<double>();
+    if (!std::isfinite(meta.filter_thresh) || meta.filter_thresh < 0)
+      throw IoError(path, std::string(kFilterThreshKey) + " = " + std::to_string(meta.filter_thresh) +
+                              " (must be finite and >= 0)");
+  }
   torch::NoGradGuard ng;
   for (auto& kv : NamedState(model)) {
     at::Tensor t;
@@ -96,6 +112,7 @@ void LoadCheckpoint(D3FlowNet& model, const std::string& path) {
     }
     kv.second.copy_(t);
   }
+  return meta;
 }
 
 DroidLoadReport LoadDroidStateDict(D3FlowNet& model, const std::string& path) {

@@ -3,8 +3,10 @@
 // Our checkpoint (SaveCheckpoint): a torch::serialize archive (TorchScript zip) holding every parameter and buffer
 // under its module path ("fnet.conv1.weight", "update.dyn_flow.2.bias", ...) plus the int64 tensor
 // "__d3flow_checkpoint_version" = [1] and "__d3flow_dynamic_branch" = [0 | 1] (0: SF-ablation weights; LoadCheckpoint
-// sets the model's D3FlowNetOptions::dynamic_branch from it, absent = 1). LoadCheckpoint is strict: every parameter
-// present, shapes equal.
+// sets the model's D3FlowNetOptions::dynamic_branch from it, absent = 1), and optionally the float64 tensor
+// "__d3flow_filter_thresh" = [t]: the motion-filter threshold these weights are calibrated for (CheckpointMeta;
+// `d3flow export --filter-thresh`; the SLAM runner uses it unless the user sets one). LoadCheckpoint is strict:
+// every parameter present, shapes equal.
 //
 // DROID weights (LoadDroidStateDict): either a torch.save'd dict of tensors (droid.pth; torch.save's zip format,
 // read with torch::pickle_load) or a torch::serialize archive of named tensors. Keys lose a leading "module."
@@ -20,11 +22,17 @@
 namespace d3flow {
 namespace net {
 
-// Throws d3flow::IoError when the file cannot be written.
-void SaveCheckpoint(D3FlowNet& model, const std::string& path);
-// Throws d3flow::IoError (unreadable / not a d3flow checkpoint) or d3flow::InvalidArgument (missing parameter or
-// shape mismatch, naming the parameter).
-void LoadCheckpoint(D3FlowNet& model, const std::string& path);
+// What a checkpoint says besides its tensors (the dynamic-branch flag is applied to the model directly).
+struct CheckpointMeta {
+  double filter_thresh = 0;  // motion-filter threshold calibrated for these weights; 0 = none recorded (DROID's)
+};
+
+// Throws d3flow::IoError when the file cannot be written, d3flow::InvalidArgument for a negative or non-finite
+// meta.filter_thresh.
+void SaveCheckpoint(D3FlowNet& model, const std::string& path, const CheckpointMeta& meta = {});
+// Throws d3flow::IoError (unreadable / not a d3flow checkpoint / bad meta entry) or d3flow::InvalidArgument (missing
+// parameter or shape mismatch, naming the parameter).
+CheckpointMeta LoadCheckpoint(D3FlowNet& model, const std::string& path);
 
 struct DroidLoadReport {
   std::vector<std::string> loaded;      // our parameter names set from the file

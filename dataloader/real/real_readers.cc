@@ -14,6 +14,7 @@
 #include <memory>
 #include <sstream>
 
+#include "common/dir.h"
 #include "common/error.h"
 #include "dataloader/file_util.h"
 
@@ -859,19 +860,12 @@ std::vector<SequenceDir> FindRealSequences(RealDatasetKind kind, const std::stri
   };
   if (is_seq(root)) return {{root.string(), name_of(root)}};
   std::vector<SequenceDir> out;
-  std::error_code ec;
-  for (auto it = fs::recursive_directory_iterator(root, ec); it != fs::recursive_directory_iterator(); it.increment(ec)) {
-    if (ec) break;
-    if (!it->is_directory()) continue;
-    if (it.depth() > 5) {
-      it.disable_recursion_pending();
-      continue;
-    }
-    if (is_seq(it->path())) {
-      out.push_back({it->path().string(), name_of(it->path())});
-      it.disable_recursion_pending();
-    }
-  }
+  WalkDirs(root.string(), 6, [&](const std::string& dir, int) {
+    const fs::path p(dir);
+    if (!is_seq(p)) return true;
+    out.push_back({p.string(), name_of(p)});
+    return false;
+  });
   std::sort(out.begin(), out.end(), [](const SequenceDir& a, const SequenceDir& b) { return a.name < b.name; });
   if (out.empty()) throw IoError(root.string(), "holds no " + RealDatasetKindName(kind) + " sequence");
   return out;

@@ -3,6 +3,7 @@
 
 #include <filesystem>
 
+#include "common/dir.h"
 #include "common/error.h"
 #include "dataloader/file_util.h"
 #include "dataloader/synth.h"
@@ -109,9 +110,9 @@ TEST(SynthTest, SameSeedSameBytes) {
     }
     EXPECT_GT(files, 10);
     EXPECT_GT(differ_c, files / 2);  // another seed gives another scene
-    std::filesystem::remove_all(dir.path + "/a");
-    std::filesystem::remove_all(dir.path + "/b");
-    std::filesystem::remove_all(dir.path + "/c");
+    RemoveAll(dir.path + "/a");
+    RemoveAll(dir.path + "/b");
+    RemoveAll(dir.path + "/c");
   }
 }
 

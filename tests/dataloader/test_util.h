@@ -13,6 +13,8 @@
 #include "dataloader/pose.h"
 #include "dataloader/sequence.h"
 
+#include "common/dir.h"
+
 namespace d3flow {
 namespace data {
 namespace testing {
@@ -22,12 +24,14 @@ struct ScratchDir {
   std::string path;
   explicit ScratchDir(const std::string& tag) {
     path = (std::filesystem::temp_directory_path() / ("d3flow_" + tag + "_" + std::to_string(::getpid()))).string();
-    std::filesystem::remove_all(path);
+    RemoveAll(path);
     std::filesystem::create_directories(path);
   }
   ~ScratchDir() {
-    std::error_code ec;
-    std::filesystem::remove_all(path, ec);
+    try {
+      RemoveAll(path);
+    } catch (const std::exception&) {  // a destructor must not throw; a leftover scratch folder is harmless
+    }
   }
 };
 

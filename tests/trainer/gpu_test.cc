@@ -6,8 +6,11 @@
 // two ranks on one GPU, and an explicit backend makes a one-rank job build a real process group (every
 // gradient bucket and control value goes through ProcessGroupNCCL). AmpCuda.*: one bf16 step's loss is finite
 // and close to fp32's.
+#include <execinfo.h>
 #include <gtest/gtest.h>
+#include <signal.h>
 #include <torch/torch.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <cstdio>
@@ -27,6 +30,24 @@ using testing::ScratchDir;
 using testing::Slurp;
 using testing::Spawn;
 using testing::WaitFor;
+
+// A crash of this process (not of a spawned rank) prints its stack to stderr before the default action, so a
+// GPU machine without gdb still says where it happened.
+void PrintStackAndReraise(int sig) {
+  void* frames[64];
+  const int n = ::backtrace(frames, 64);
+  const char msg[] = "\n*** gpu_test: fatal signal, stack:\n";
+  (void)!::write(2, msg, sizeof(msg) - 1);
+  ::backtrace_symbols_fd(frames, n, 2);
+  ::signal(sig, SIG_DFL);
+  ::raise(sig);
+}
+const bool kStackOnCrash = [] {
+  ::signal(SIGSEGV, PrintStackAndReraise);
+  ::signal(SIGABRT, PrintStackAndReraise);
+  ::signal(SIGBUS, PrintStackAndReraise);
+  return true;
+}();
 
 // Total losses (2nd column) of a loss log CSV (step,total,<terms>,lr,nonfinite).
 std::vector<double> Totals(const std::string& csv) {

@@ -14,6 +14,8 @@
 #include "dataloader/synth.h"
 #include "trainer/trainer.h"
 
+#include "common/dir.h"
+
 namespace d3flow {
 namespace train {
 namespace testing {
@@ -23,12 +25,14 @@ struct ScratchDir {
   explicit ScratchDir(const std::string& tag) {
     path = (std::filesystem::temp_directory_path() / ("d3flow_tr_" + tag + "_" + std::to_string(::getpid())))
                .string();
-    std::filesystem::remove_all(path);
+    RemoveAll(path);
     std::filesystem::create_directories(path);
   }
   ~ScratchDir() {
-    std::error_code ec;
-    std::filesystem::remove_all(path, ec);
+    try {
+      RemoveAll(path);
+    } catch (const std::exception&) {  // a destructor must not throw; a leftover scratch folder is harmless
+    }
   }
 };
 

@@ -15,6 +15,7 @@
 #include <numeric>
 #include <set>
 
+#include "common/dir.h"
 #include "common/error.h"
 #include "common/metrics.h"
 #include "tests/trainer/train_test_util.h"
@@ -118,7 +119,7 @@ TEST(Checkpoint, AtomicRoundTripAndLatest) {
   st.step = 9;
   SaveCheckpoint(dir.path, *a, &opt, st, 2);
   std::vector<std::string> names;
-  for (auto& e : std::filesystem::directory_iterator(dir.path)) names.push_back(e.path().filename().string());
+  for (const auto& e : ListDir(dir.path)) names.push_back(e.name);
   std::sort(names.begin(), names.end());
   EXPECT_EQ(names, (std::vector<std::string>{"ckpt-000000008.pt", "ckpt-000000009.pt"}));  // keep 2, no temp
   EXPECT_EQ(LatestCheckpoint(dir.path), CheckpointPath(dir.path, 9));

@@ -4,9 +4,11 @@
 #include <torch/csrc/jit/serialization/pickle.h>
 #include <torch/torch.h>
 
+#include <cmath>
 #include <cstdio>
 #include <fstream>
 
+#include "common/error.h"
 #include "core/geometry/lie.h"
 #include "core/net/d3flow_net.h"
 #include "core/net/upsample.h"
@@ -109,8 +111,17 @@ TEST(D3FlowNet, StaticFlowOnlySwitchesTheDynamicBranchOff) {
   LoadCheckpoint(loaded, path);
   EXPECT_FALSE(loaded->options().dynamic_branch);
   SaveCheckpoint(m2, path);
-  LoadCheckpoint(loaded, path);
+  EXPECT_EQ(LoadCheckpoint(loaded, path).filter_thresh, 0.0);  // none recorded
   EXPECT_TRUE(loaded->options().dynamic_branch);
+  // The calibrated motion-filter threshold travels with the weights too; bad values are refused on save.
+  CheckpointMeta meta;
+  meta.filter_thresh = 0.35;
+  SaveCheckpoint(m2, path, meta);
+  EXPECT_DOUBLE_EQ(LoadCheckpoint(loaded, path).filter_thresh, 0.35);
+  meta.filter_thresh = -1;
+  EXPECT_THROW(SaveCheckpoint(m2, path, meta), InvalidArgument);
+  meta.filter_thresh = std::nan("");
+  EXPECT_THROW(SaveCheckpoint(m2, path, meta), InvalidArgument);
   std::remove(path.c_str());
 }
 

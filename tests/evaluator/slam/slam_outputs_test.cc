@@ -7,7 +7,10 @@
 
 #include <gtest/gtest.h>
 
+#include "common/dir.h"
 #include "common/error.h"
+#include "core/net/d3flow_net.h"
+#include "core/net/weights.h"
 #include "evaluator/ply.h"
 #include "evaluator/report.h"
 #include "tests/evaluator/slam/test_util.h"
@@ -37,7 +40,7 @@ class SlamOutputs : public ::testing::Test {
     fs::create_directories(dir_);
   }
   static void TearDownTestSuite() {
-    fs::remove_all(dir_);
+    RemoveAll(dir_);
     delete run_;
     delete seq_;
   }
@@ -152,6 +155,34 @@ TEST(SynthSpec, ParsesAndNamesBadKeys) {
   ASSERT_EQ(seqs.size(), 1u);
   EXPECT_EQ(seqs[0].num_frames, 5);
   EXPECT_THROW(OpenDataset("/nonexistent/path"), IoError);
+}
+
+// A motion-filter threshold stored with the weights (d3flow export --filter-thresh) is what the run uses, unless
+// the caller set its own: 1e9 lets no frame through the filter (one keyframe), 1e-9 lets every frame through
+// (initialised after warm-up).
+TEST(SlamWeights, StoredFilterThresholdIsUsedUnlessOverridden) {
+  const data::Sequence seq = SynthSequence(testing::TinyScene(8, 0, 5), "filter");
+  const std::string path = (fs::temp_directory_path() / ("d3flow_filter_" + std::to_string(::getpid()) + ".pt")).string();
+  net::D3FlowNet model;
+  SlamRunOptions o = testing::TinyRun(slam::Mode::kMono);
+  o.oracle = false;
+  o.weights = path;
+  o.slam.backend = false;
+  net::CheckpointMeta meta;
+  meta.filter_thresh = 1e9;
+  net::SaveCheckpoint(model, path, meta);
+  const SequenceRun high = RunSequence(seq, o);
+  EXPECT_EQ(high.filter_thresh, 1e9);
+  EXPECT_EQ(high.result.stats.keyframes, 1);
+  meta.filter_thresh = 1e-9;
+  net::SaveCheckpoint(model, path, meta);
+  const SequenceRun low = RunSequence(seq, o);
+  EXPECT_EQ(low.filter_thresh, 1e-9);
+  EXPECT_GE(low.result.stats.keyframes, o.slam.warmup);  // every frame a candidate (keyframe removal may drop some)
+  o.weights_filter_thresh = false;  // `d3flow eval --filter-thresh`
+  const SequenceRun own = RunSequence(seq, o);
+  EXPECT_EQ(own.filter_thresh, o.slam.filter_thresh);
+  std::remove(path.c_str());
 }
 
 }  // namespace
