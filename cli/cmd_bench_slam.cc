@@ -101,6 +101,9 @@ int RunBench(const BenchArgs& a) {
     ro.slam.device = a.device;
     ro.slam.max_keyframes = a.max_keyframes;
     ro.slam.filter_thresh = 2.4;
+    // Forced keyframes are kept (no removal of near-duplicates, which an untrained network's near-zero flow would
+    // trigger every time), so the buffer fills and the oldest keyframes are evicted: the bounded-memory path runs.
+    if (a.keyframe_every > 0) ro.slam.keyframe_thresh = 0;
     auto op = eval::MakeOperator(seq, ro, h, w);
     if (a.keyframe_every > 0) op = std::make_shared<EveryK>(op, a.keyframe_every);
     if (cuda) slam::ResetCudaPeak(dev_index);
@@ -144,7 +147,7 @@ Registrar reg{"bench-slam", [](CLI::App& app, CommandFn* fn) {
                 sub->add_option("--weights", a->weights, "D3FlowNet checkpoint (default: random weights)");
                 sub->add_option("--max-keyframes", a->max_keyframes, "Frame-buffer slots")->capture_default_str();
                 sub->add_option("--keyframe-every", a->keyframe_every,
-                                "Force a keyframe every N frames (0 = the operator's motion filter)")
+                                "Force a keyframe every N frames, kept (0 = the operator's motion filter)")
                     ->capture_default_str();
                 sub->callback([fn, a] { *fn = [a] { return RunBench(*a); }; });
               }};
