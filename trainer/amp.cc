@@ -67,7 +67,9 @@ c10::ScalarType ResolveAmp(const std::string& amp, c10::DeviceType device_type) 
   }
   if (amp == "off") return c10::ScalarType::Undefined;
   if (amp == "bf16") return c10::ScalarType::BFloat16;
-  if (amp == "auto") return device_type == c10::DeviceType::CUDA ? c10::ScalarType::BFloat16 : c10::ScalarType::Undefined;
+  // auto = fp32: on an H200, D3FlowNet at 224x160 / batch 1 / 10 iterations stepped in 0.700 s fp32 vs 0.773 s bf16
+  // (bf16 saves memory: 4527 -> 3796 MiB peak). bf16 stays one flag away for memory-bound runs.
+  if (amp == "auto") return c10::ScalarType::Undefined;
   throw InvalidArgument("--amp '" + amp + "': expected auto | bf16 | off (fp16 is not supported: it needs a "
                         "gradient scaler)");
 }

@@ -16,7 +16,7 @@
 namespace d3flow {
 namespace train {
 
-// "--amp": off | bf16 | auto (bf16 on CUDA, off on CPU). Returns the autocast dtype for `device_type`
+// "--amp": off | bf16 | auto (= off: bf16 was measured slower on an H200 at our training size, see amp.cc). Returns the autocast dtype for `device_type`
 // (kBFloat16), or ScalarType::Undefined when off. bf16 on the CPU is allowed (CPU autocast; slow, for tests).
 // Throws InvalidArgument on any other value or device type.
 c10::ScalarType ResolveAmp(const std::string& amp, c10::DeviceType device_type);

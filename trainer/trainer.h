@@ -44,7 +44,7 @@ struct TrainOptions {
   double bucket_mb = 25;              // gradient all-reduce bucket size, > 0
   bool overlap_allreduce = true;      // all-reduce buckets from gradient hooks during backward (else after it);
                                       // bit-identical results either way (GradientSync)
-  std::string amp = "auto";           // mixed precision of the forward: auto (bf16 on CUDA, off on CPU) | bf16 |
+  std::string amp = "auto";           // mixed precision of the forward: auto (= off; bf16 measured slower) | bf16 |
                                       // off. Losses and the DBA solve stay fp32; no gradient scaler (bf16)
   int metrics_port = -1;              // < 0: off; else serve /metrics on metrics_port + LOCAL_RANK (0 = any)
   std::string metrics_host = "0.0.0.0";

@@ -244,7 +244,7 @@ TEST(Guard, NonFiniteStepIsSkippedAndCounted) {
 }
 
 TEST(Amp, ResolveAndValidate) {
-  EXPECT_EQ(ResolveAmp("auto", c10::DeviceType::CUDA), c10::ScalarType::BFloat16);
+  EXPECT_EQ(ResolveAmp("auto", c10::DeviceType::CUDA), c10::ScalarType::Undefined);  // measured: bf16 is slower
   EXPECT_EQ(ResolveAmp("auto", c10::DeviceType::CPU), c10::ScalarType::Undefined);
   EXPECT_EQ(ResolveAmp("bf16", c10::DeviceType::CPU), c10::ScalarType::BFloat16);
   EXPECT_EQ(ResolveAmp("off", c10::DeviceType::CUDA), c10::ScalarType::Undefined);
