@@ -259,8 +259,9 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                 sub->add_option("--width", opts->width, "Working width (multiple of 8)");
                 sub->add_option("--max-frames", opts->max_frames, "Use at most this many frames per sequence");
                 sub->add_option("--stride", opts->stride, "Use every N-th frame")->capture_default_str();
-                sub->add_option("--filter-thresh", opts->filter_thresh, "Override the motion-filter threshold (default: the one stored with the weights, else the "
-                                "preset's / DROID's 2.4)");
+                sub->add_option("--filter-thresh", opts->filter_thresh,
+                                "Override the motion-filter threshold (default: the one stored with the weights, "
+                                "else the preset's / DROID's 2.4)");
                 sub->add_option("--max-keyframes", opts->max_keyframes, "Override the frame-buffer size");
                 sub->add_option("--out", opts->out_dir,
                                 "Write trajectories (TUM), plots, keyframe visualisations, cloud.ply, report here");

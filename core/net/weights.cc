@@ -63,10 +63,12 @@ std::map<std::string, at::Tensor> ReadNamedTensors(const std::string& path) {
   return out;
 }
 
+bool ValidFilterThresh(double t) { return std::isfinite(t) && t >= 0; }
+
 }  // namespace
 
 void SaveCheckpoint(D3FlowNet& model, const std::string& path, const CheckpointMeta& meta) {
-  if (!std::isfinite(meta.filter_thresh) || meta.filter_thresh < 0)
+  if (!ValidFilterThresh(meta.filter_thresh))
     throw InvalidArgument(path + ": CheckpointMeta::filter_thresh must be finite and >= 0, got " +
                           std::to_string(meta.filter_thresh));
   torch::serialize::OutputArchive ar;
@@ -98,7 +100,7 @@ CheckpointMeta LoadCheckpoint(D3FlowNet& model, const std::string& path) {
   if (ar.try_read(kFilterThreshKey, thresh)) {
     if (thresh.numel() != 1) throw IoError(path, std::string(kFilterThreshKey) + " must hold one value");
     meta.filter_thresh = thresh.to(at::kDouble).item<double>();
-    if (!std::isfinite(meta.filter_thresh) || meta.filter_thresh < 0)
+    if (!ValidFilterThresh(meta.filter_thresh))
       throw IoError(path, std::string(kFilterThreshKey) + " = " + std::to_string(meta.filter_thresh) +
                               " (must be finite and >= 0)");
   }
