@@ -163,5 +163,36 @@ TrainState LoadCheckpoint(const std::string& path, torch::nn::Module& model, tor
   return s;
 }
 
+std::string InitModel(const std::string& path, torch::nn::Module& model) {
+  torch::serialize::InputArchive ar;
+  try {
+    ar.load_from(path, torch::kCPU);
+  } catch (const std::exception& e) {
+    throw IoError(path, std::string("not a readable checkpoint: ") + e.what());
+  }
+  torch::serialize::InputArchive model_ar;
+  if (ar.try_read("model", model_ar)) {
+    LoadCheckpoint(path, model, nullptr, /*restore_rng=*/false);
+    return "training";
+  }
+  at::Tensor version;
+  if (!ar.try_read("__d3flow_checkpoint_version", version)) {
+    throw IoError(path, "neither a training checkpoint (no 'model' entry) nor a network checkpoint from d3flow export "
+                        "(no version entry)");
+  }
+  torch::NoGradGuard ng;
+  auto set = [&](const std::string& name, at::Tensor& dst, bool is_buffer) {
+    at::Tensor t;
+    if (!ar.try_read(name, t, is_buffer)) throw InvalidArgument(path + ": parameter '" + name + "' is missing");
+    if (!t.sizes().equals(dst.sizes())) {
+      throw InvalidArgument(path + ": parameter '" + name + "' has another shape than the model's");
+    }
+    dst.copy_(t);
+  };
+  for (auto& kv : model.named_parameters()) set(kv.key(), kv.value(), false);
+  for (auto& kv : model.named_buffers()) set(kv.key(), kv.value(), true);
+  return "network";
+}
+
 }  // namespace train
 }  // namespace d3flow

@@ -47,5 +47,12 @@ std::string LatestCheckpoint(const std::string& dir);
 TrainState LoadCheckpoint(const std::string& path, torch::nn::Module& model, torch::optim::Optimizer* optimizer,
                           bool restore_rng = true);
 
+// Finetuning start (`d3flow train --init`): sets the model's parameters and buffers from either a training
+// checkpoint (LoadCheckpoint, no optimizer, no RNG) or a network checkpoint written by `d3flow export` (flat module
+// paths plus "__d3flow_checkpoint_version", e.g. models/d3flow_h200_s161.pt). Returns "training" or "network".
+// IoError naming the file when it is neither; InvalidArgument naming the parameter that is missing or has another
+// shape.
+std::string InitModel(const std::string& path, torch::nn::Module& model);
+
 }  // namespace train
 }  // namespace d3flow

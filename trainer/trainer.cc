@@ -215,8 +215,9 @@ TrainResult RunTraining(const TrainOptions& o, Distributed* dist_in) {
                            << "; keeping the checkpoint's";
     }
   } else if (!o.init.empty()) {
-    LoadCheckpoint(o.init, module, nullptr, /*restore_rng=*/false);
-    D3FLOW_LOG(kInfo) << "initialised the model from " << o.init << " (finetuning: fresh optimizer and schedule)";
+    const std::string kind = InitModel(o.init, module);
+    D3FLOW_LOG(kInfo) << "initialised the model from " << o.init << " (" << kind
+                      << " checkpoint; finetuning: fresh optimizer and schedule)";
   }
   st.world_size = world;
   st.total_steps = o.steps;

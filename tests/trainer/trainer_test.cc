@@ -137,6 +137,38 @@ TEST(Checkpoint, AtomicRoundTripAndLatest) {
   EXPECT_THROW(LoadCheckpoint(LatestCheckpoint(dir.path), *c, nullptr), InvalidArgument);
 }
 
+TEST(Checkpoint, InitFromTrainingOrNetworkCheckpoint) {
+  ScratchDir dir("init");
+  torch::manual_seed(1);
+  torch::nn::Linear a(4, 3), b(4, 3), c(5, 3);
+  TrainState st;
+  SaveCheckpoint(dir.path, *a, nullptr, st, 1);
+  EXPECT_EQ(InitModel(LatestCheckpoint(dir.path), *b), "training");
+  EXPECT_TRUE(torch::equal(a->weight, b->weight));
+  // A network checkpoint as `d3flow export` writes it: flat parameter names plus the version entry.
+  const std::string net = dir.path + "/net.pt";
+  {
+    torch::serialize::OutputArchive ar;
+    ar.write("weight", a->weight.detach() * 2);
+    ar.write("bias", a->bias.detach() * 2);
+    ar.write("__d3flow_checkpoint_version", torch::tensor({int64_t{1}}), /*is_buffer=*/true);
+    ar.save_to(net);
+  }
+  EXPECT_EQ(InitModel(net, *b), "network");
+  EXPECT_TRUE(torch::equal(b->weight, a->weight * 2));
+  EXPECT_TRUE(torch::equal(b->bias, a->bias * 2));
+  EXPECT_THROW(InitModel(net, *c), InvalidArgument);  // weight has another shape
+  const std::string other = dir.path + "/other.pt";   // an archive that is neither kind
+  {
+    torch::serialize::OutputArchive ar;
+    ar.write("weight", a->weight.detach());
+    ar.save_to(other);
+  }
+  EXPECT_THROW(InitModel(other, *b), IoError);
+  std::ofstream(dir.path + "/junk.pt") << "not a zip";
+  EXPECT_THROW(InitModel(dir.path + "/junk.pt", *b), IoError);
+}
+
 TEST(Options, ValidateNamesTheField) {
   TrainOptions o = FastOptions("x.h5", "/tmp/x");
   o.clip_grad = 0;
