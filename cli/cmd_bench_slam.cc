@@ -120,6 +120,12 @@ int RunBench(const BenchArgs& a) {
         char b[64];
         std::snprintf(b, sizeof(b), "%s%.0f", rss.empty() ? "" : " / ", slam::CurrentRssBytes() / 1048576.0);
         rss += b;
+        // A line per sample on stderr, so a run cut short by a time limit still shows memory along the way.
+        std::fprintf(stderr, "bench-slam %dx%d: frame %lld/%lld, %.2f fps so far, %lld keyframes (buffer + archive), "
+                             "rss %.0f MB, peak %s %.1f MB\n", h, w, (long long)(i + 1), (long long)a.frames,
+                     (i + 1) / slam_s, (long long)s.num_keyframes(), slam::CurrentRssBytes() / 1048576.0,
+                     cuda ? "CUDA" : "RSS",
+                     (cuda ? double(slam::CudaPeakAllocatedBytes(dev_index)) : double(slam::PeakRssBytes())) / 1048576.0);
       }
     }
     const double track_s = slam_s;
@@ -146,6 +152,9 @@ Registrar reg{"bench-slam", [](CLI::App& app, CommandFn* fn) {
                 sub->add_flag("--oracle", a->oracle, "Ground-truth operator instead of the network");
                 sub->add_option("--weights", a->weights, "D3FlowNet checkpoint (default: random weights)");
                 sub->add_option("--max-keyframes", a->max_keyframes, "Frame-buffer slots")->capture_default_str();
+                sub->add_option("--samples", a->samples, "Memory samples along the run (table and stderr lines)")
+                    ->capture_default_str()
+                    ->check(CLI::Range(int64_t{1}, int64_t{1000}));
                 sub->add_option("--keyframe-every", a->keyframe_every,
                                 "Force a keyframe every N frames, kept (0 = the operator's motion filter)")
                     ->capture_default_str();
