@@ -59,6 +59,7 @@ struct EvalCommandOptions {
   std::string kind = "auto";
   std::string weights;
   bool droid_weights = false;
+  uint64_t init_seed = 0;
   bool oracle = false, oracle_no_mask = false;
   std::string mode = "mono", preset, device = "cpu", out_dir;
   int64_t height = 0, width = 0, max_frames = 0, stride = 1, max_keyframes = 0;
@@ -83,6 +84,7 @@ int RunDatasetEval(const EvalCommandOptions& o) {
   r.oracle_mask = !o.oracle_no_mask;
   r.weights = o.weights;
   r.droid_weights = o.droid_weights;
+  r.init_seed = o.init_seed;
   r.height = o.height;
   r.width = o.width;
   r.max_frames = o.max_frames;
@@ -249,6 +251,9 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                     ->capture_default_str();
                 sub->add_option("--weights", opts->weights, "D3FlowNet checkpoint");
                 sub->add_flag("--droid-weights", opts->droid_weights, "--weights is a DROID-SLAM state dict");
+                sub->add_option("--init-seed", opts->init_seed,
+                                "Seed of the network's initialisation (runs without --weights are reproducible)")
+                    ->capture_default_str();
                 sub->add_flag("--oracle", opts->oracle,
                               "Ground-truth correspondences (and GT dynamic masks) instead of the network");
                 sub->add_flag("--oracle-no-mask", opts->oracle_no_mask, "Oracle without the GT dynamic masks");

@@ -86,6 +86,7 @@ std::shared_ptr<slam::UpdateOperator> MakeOperator(const data::Sequence& seq, co
   net::D3FlowNetOptions no;
   no.alt_corr = true;
   no.upsample = false;
+  torch::manual_seed(o.init_seed);  // random initialisation (no weights, or heads DROID lacks) is reproducible
   net::D3FlowNet model(no);
   if (!o.weights.empty()) {
     if (o.droid_weights) {

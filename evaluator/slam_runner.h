@@ -27,6 +27,8 @@ struct SlamRunOptions {
   bool oracle_mask = true;       // oracle: weight by the GT dynamic mask when the sequence has one
   std::string weights;           // D3FlowNet checkpoint (ours, or a DROID state dict with droid_weights)
   bool droid_weights = false;
+  uint64_t init_seed = 0;        // torch seed for the network's initialisation before weights load: runs without
+                                 // weights (and the D3Flow heads with DROID weights) are reproducible
   bool weights_filter_thresh = true;  // use the motion-filter threshold stored with the weights, when they have one
                                       // (set false when the caller chose slam.filter_thresh explicitly)
   int64_t height = 0, width = 0; // working resolution (multiple of 8); 0 = the sequence's rounded down to 8

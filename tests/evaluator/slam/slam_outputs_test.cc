@@ -185,6 +185,27 @@ TEST(SlamWeights, StoredFilterThresholdIsUsedUnlessOverridden) {
   std::remove(path.c_str());
 }
 
+TEST(SlamWeights, RandomWeightsAreSeeded) {
+  const data::Sequence seq = SynthSequence(testing::TinyScene(6, 0, 5), "seeded");
+  SlamRunOptions o = testing::TinyRun(slam::Mode::kMono);
+  o.oracle = false;
+  o.slam.backend = false;
+  o.slam.warmup = 4;
+  o.slam.filter_thresh = 1e-9;  // every frame a candidate: the poses depend on the network's (random) output
+  auto positions = [&](uint64_t seed) {
+    o.init_seed = seed;
+    const SequenceRun r = RunSequence(seq, o);
+    std::vector<double> p;
+    for (size_t k = 0; k < r.estimate.size(); ++k)
+      for (int c = 0; c < 3; ++c) p.push_back(r.estimate.Position(k)(c));
+    return p;
+  };
+  const std::vector<double> a = positions(3), b = positions(3), c = positions(4);
+  ASSERT_EQ(a.size(), 6u * 3);
+  EXPECT_EQ(a, b);  // same seed: the same run
+  EXPECT_NE(a, c);  // another seed: another network, other poses
+}
+
 }  // namespace
 }  // namespace eval
 }  // namespace d3flow
