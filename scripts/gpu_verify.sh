@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # GPU verification in one budget-guarded call: build, the cuda tests of the DBA kernel and NCCL/AMP, bench-ba,
-# bench-slam (240x320 x 2000 frames with 128 keyframe slots: fps, peak memory, bounded memory; then 240x808) and
+# bench-slam (240x320 x 2000 frames with 64 keyframe slots: fps, peak memory, memory while evicting; then 240x808) and
 # the training step time with --amp off vs bf16. Logs in OUT/call2_logs.tgz.
 # Usage (GPU machine, repo root; .deps/ as in gpu_build.sh): LIMIT=seconds scripts/gpu_verify.sh OUT
 # Env: SHARD_DIR (default .train_data/gpu_shards: static_room_b.h5, dyn_room_b.h5 from models/README.md).
@@ -24,8 +24,11 @@ grep -E "Test +#|tests passed|FAILED|Failure|Expected|Which is|error|\[ +OK|SKIP
 pack
 timeout 20 build-gpu/bin/d3flow bench-ba --device cuda --repeats 5 > $W/bench_ba.txt 2>&1; tail -14 $W/bench_ba.txt; echo "t=$(el)"
 pack
-L=$(( $(left) - 25 )); [ $L -gt 160 ] && L=160; NF=$(( L > 120 ? 2000 : L * 6 ))
-[ $L -gt 15 ] && timeout $L build-gpu/bin/d3flow bench-slam --device cuda --sizes 240x320 --frames $NF --max-keyframes 128 > $W/bench_slam_320.txt 2>&1
+# 2000 frames, a kept keyframe every 8 for 64 slots (eviction runs); a stderr line per 100 frames shows memory
+# even when the time limit cuts the run short.
+L=$(( $(left) - 25 )); [ $L -gt 250 ] && L=250
+[ $L -gt 15 ] && timeout $L build-gpu/bin/d3flow bench-slam --device cuda --sizes 240x320 --frames 2000 --max-keyframes 64 \
+  --keyframe-every 8 --samples 20 > $W/bench_slam_320.txt 2>&1
 tail -12 $W/bench_slam_320.txt; echo "t=$(el)"; pack
 L=$(( $(left) - 3 )); [ $L -gt 50 ] && L=50
 [ $L -gt 12 ] && timeout $L build-gpu/bin/d3flow bench-slam --device cuda --sizes 240x808 --frames $(( L * 3 )) --max-keyframes 128 > $W/bench_slam_808.txt 2>&1
