@@ -118,13 +118,13 @@ int RunBench(const BenchArgs& a) {
       slam_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       if ((i + 1) % std::max<int64_t>(1, a.frames / a.samples) == 0) {
         char b[64];
-        std::snprintf(b, sizeof(b), "%s%.0f", rss.empty() ? "" : " / ", slam::CurrentRssBytes() / 1048576.0);
+        const double rss_mb = slam::CurrentRssBytes() / 1048576.0;
+        std::snprintf(b, sizeof(b), "%s%.0f", rss.empty() ? "" : " / ", rss_mb);
         rss += b;
         // A line per sample on stderr, so a run cut short by a time limit still shows memory along the way.
         std::fprintf(stderr, "bench-slam %dx%d: frame %lld/%lld, %.2f fps so far, %lld keyframes (buffer + archive), "
                              "rss %.0f MB, peak %s %.1f MB\n", h, w, (long long)(i + 1), (long long)a.frames,
-                     (i + 1) / slam_s, (long long)s.num_keyframes(), slam::CurrentRssBytes() / 1048576.0,
-                     cuda ? "CUDA" : "RSS",
+                     (i + 1) / slam_s, (long long)s.num_keyframes(), rss_mb, cuda ? "CUDA" : "RSS",
                      (cuda ? double(slam::CudaPeakAllocatedBytes(dev_index)) : double(slam::PeakRssBytes())) / 1048576.0);
       }
     }

@@ -107,14 +107,19 @@ std::string LatestCheckpoint(const std::string& dir) {
   return all.empty() ? std::string() : all.back().second;
 }
 
-TrainState LoadCheckpoint(const std::string& path, torch::nn::Module& model, torch::optim::Optimizer* optimizer,
-                          bool restore_rng) {
-  torch::serialize::InputArchive ar;
+namespace {
+
+void OpenArchive(const std::string& path, torch::serialize::InputArchive* ar) {
   try {
-    ar.load_from(path);
+    ar->load_from(path);
   } catch (const std::exception& e) {
     throw IoError(path, std::string("not a readable checkpoint: ") + e.what());
   }
+}
+
+// LoadCheckpoint on an archive already read from `path`.
+TrainState LoadFromArchive(torch::serialize::InputArchive& ar, const std::string& path, torch::nn::Module& model,
+                           torch::optim::Optimizer* optimizer, bool restore_rng) {
   // Module::load replaces tensors without checking shapes: compare them ourselves.
   std::vector<std::pair<std::string, std::vector<int64_t>>> shapes;
   for (const auto& kv : model.named_parameters()) shapes.emplace_back(kv.key(), kv.value().sizes().vec());
@@ -163,19 +168,24 @@ TrainState LoadCheckpoint(const std::string& path, torch::nn::Module& model, tor
   return s;
 }
 
+}  // namespace
+
+TrainState LoadCheckpoint(const std::string& path, torch::nn::Module& model, torch::optim::Optimizer* optimizer,
+                          bool restore_rng) {
+  torch::serialize::InputArchive ar;
+  OpenArchive(path, &ar);
+  return LoadFromArchive(ar, path, model, optimizer, restore_rng);
+}
+
 std::string InitModel(const std::string& path, torch::nn::Module& model) {
   torch::serialize::InputArchive ar;
-  try {
-    ar.load_from(path, torch::kCPU);
-  } catch (const std::exception& e) {
-    throw IoError(path, std::string("not a readable checkpoint: ") + e.what());
-  }
+  OpenArchive(path, &ar);
   torch::serialize::InputArchive model_ar;
   if (ar.try_read("model", model_ar)) {
-    LoadCheckpoint(path, model, nullptr, /*restore_rng=*/false);
+    LoadFromArchive(ar, path, model, nullptr, /*restore_rng=*/false);
     return "training";
   }
-  at::Tensor version;
+  at::Tensor version;  // the key core/net/weights.cc writes (kVersionKey); the trainer builds without d3flow_net too
   if (!ar.try_read("__d3flow_checkpoint_version", version)) {
     throw IoError(path, "neither a training checkpoint (no 'model' entry) nor a network checkpoint from d3flow export "
                         "(no version entry)");
