@@ -97,13 +97,23 @@ int RunDatasetEval(const EvalCommandOptions& o) {
 #endif
   if (!o.oracle && !o.baseline_only && o.weights.empty())
     std::fprintf(stderr, "d3flow eval: no --weights given: the network runs with random weights\n");
-  auto seqs = eval::OpenDataset(o.dataset, o.kind);
+  std::string detected;
+  auto seqs = eval::OpenDataset(o.dataset, o.kind, &detected);
+  // A TUM RGB-D or EuRoC folder gets DROID-SLAM's defaults for that dataset unless --preset says otherwise.
+  std::string preset = o.preset;
+  if (preset.empty() && (detected == "tum" || detected == "euroc")) {
+    preset = detected;
+    slam::ApplyPreset(slam::ParsePreset(preset), &r.slam);  // thresholds only: mode, device, buffer size stay
+    if (o.filter_thresh > 0) r.slam.filter_thresh = o.filter_thresh;
+    std::fprintf(stderr, "d3flow eval: %s folder: preset %s (DROID-SLAM's defaults for it; --preset overrides)\n",
+                 detected.c_str(), preset.c_str());
+  }
   std::signal(SIGINT, [](int) { g_stop = true; });
   std::vector<eval::ReportRow> rows;
   for (const auto& seq : seqs) {
     eval::SlamRunOptions rr = r;
-    if (!o.preset.empty() && !o.height && !o.width)
-      slam::PresetResolution(slam::ParsePreset(o.preset), seq.height, seq.width, &rr.height, &rr.width);
+    if (!preset.empty() && !o.height && !o.width)
+      slam::PresetResolution(slam::ParsePreset(preset), seq.height, seq.width, &rr.height, &rr.width);
     eval::ReportRow row;
     row.sequence = seq.name;
     row.mode = o.mode;
@@ -247,7 +257,7 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                                 "Dataset folder (TartanAir / PointOdyssey layout), HDF5 shard, or synth:k=v,...");
                 sub->add_option("--traj", t.est_path, "Estimated trajectory file (files mode)");
                 sub->add_option("--gt", t.gt_path, "Ground-truth trajectory file (files mode)");
-                sub->add_option("--kind", opts->kind, "Dataset kind: auto | tartanair | pointodyssey | shard | synth")
+                sub->add_option("--kind", opts->kind, "Dataset kind: auto | tartanair | pointodyssey | tum | euroc | kitti | vkitti2 | shard | synth")
                     ->capture_default_str();
                 sub->add_option("--weights", opts->weights, "D3FlowNet checkpoint");
                 sub->add_flag("--droid-weights", opts->droid_weights, "--weights is a DROID-SLAM state dict");

@@ -127,8 +127,9 @@ std::vector<data::Sequence> OpenShard(const std::string& path) {
 
 }  // namespace
 
-std::vector<data::Sequence> OpenDataset(const std::string& spec, const std::string& kind) {
+std::vector<data::Sequence> OpenDataset(const std::string& spec, const std::string& kind, std::string* detected) {
   if (kind == "synth" || spec.rfind("synth", 0) == 0) {
+    if (detected) *detected = "synth";
     data::SynthOptions o = ParseSynthSpec(spec);
     std::ostringstream name;
     name << "synth_seed" << o.seed << (o.num_dynamic_objects ? "_dynamic" : "_static");
@@ -137,17 +138,25 @@ std::vector<data::Sequence> OpenDataset(const std::string& spec, const std::stri
   namespace fs = std::filesystem;
   if (!fs::exists(spec)) throw IoError(spec, "no such file or folder");
   const std::string ext = fs::path(spec).extension().string();
-  if (kind == "shard" || (kind == "auto" && (ext == ".h5" || ext == ".hdf5"))) return OpenShard(spec);
+  if (kind == "shard" || (kind == "auto" && (ext == ".h5" || ext == ".hdf5"))) {
+    if (detected) *detected = "shard";
+    return OpenShard(spec);
+  }
 #ifdef D3FLOW_DATALOADER_HAS_OPENCV
   std::vector<data::DatasetKind> kinds;
-  if (kind == "auto") kinds = {data::DatasetKind::kTartanAir, data::DatasetKind::kPointOdyssey};
+  if (kind == "auto")
+    kinds = {data::DatasetKind::kTartanAir, data::DatasetKind::kPointOdyssey, data::DatasetKind::kTum,
+             data::DatasetKind::kEuroc,     data::DatasetKind::kKitti,        data::DatasetKind::kVkitti2};
   else kinds = {data::ParseDatasetKind(kind)};
   std::string errors;
   for (auto k : kinds) {
     try {
       std::vector<data::Sequence> out;
       for (const auto& d : data::FindSequences(k, spec)) out.push_back(data::ReadSequence(k, d.path, d.name));
-      if (!out.empty()) return out;
+      if (!out.empty()) {
+        if (detected) *detected = data::DatasetKindName(k);
+        return out;
+      }
     } catch (const std::exception& e) {
       errors += std::string(" [") + data::DatasetKindName(k) + ": " + e.what() + "]";
     }

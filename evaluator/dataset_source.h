@@ -1,5 +1,5 @@
-// Opens what `d3flow eval <dataset>` accepts as data::Sequences: a dataset folder (TartanAir / PointOdyssey
-// layouts, one or many sequences), an HDF5 shard (ground truth through ShardReader::OpenGroundTruth, the counted
+// Opens what `d3flow eval <dataset>` accepts as data::Sequences: a dataset folder (TartanAir, PointOdyssey, TUM
+// RGB-D, EuRoC MAV, KITTI odometry or Virtual KITTI 2 layout, one or many sequences; dataloader/readers.h), an HDF5 shard (ground truth through ShardReader::OpenGroundTruth, the counted
 // door), or an in-memory synthetic scene "synth:key=value,..." (frames=, width=, height=, dynamic=, static=,
 // seed=, scene=room|street, motion=, mono=0|1).
 #pragma once
@@ -12,9 +12,12 @@
 namespace d3flow {
 namespace eval {
 
-// kind: "auto" | "tartanair" | "pointodyssey" | "shard" | "synth". Throws InvalidArgument (bad spec / kind),
-// IoError (missing path, no sequences).
-std::vector<data::Sequence> OpenDataset(const std::string& spec, const std::string& kind = "auto");
+// kind: "auto" | "tartanair" | "pointodyssey" | "tum" | "euroc" | "kitti" | "vkitti2" | "shard" | "synth". "auto"
+// picks shard / synth from the spec, else tries the folder layouts in that order and takes the first that holds a
+// sequence. `detected` (optional) gets the kind that was opened. Throws InvalidArgument (bad spec / kind), IoError
+// (missing path, no sequences: the message lists what each tried layout looked for).
+std::vector<data::Sequence> OpenDataset(const std::string& spec, const std::string& kind = "auto",
+                                        std::string* detected = nullptr);
 
 // "synth:..." -> options (InvalidArgument naming the key on a bad value).
 data::SynthOptions ParseSynthSpec(const std::string& spec);

@@ -1,6 +1,7 @@
 // Outputs of a SLAM run: the report table (markdown / CSV / JSON), the TUM trajectory (camera -> world), the PLY
 // point cloud, the plots and keyframe pictures, and the classical ORB VO baseline row.
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -156,6 +157,39 @@ TEST(SynthSpec, ParsesAndNamesBadKeys) {
   EXPECT_EQ(seqs[0].num_frames, 5);
   EXPECT_THROW(OpenDataset("/nonexistent/path"), IoError);
 }
+
+#ifdef D3FLOW_DATALOADER_HAS_OPENCV
+// `d3flow eval <folder>` finds the real-dataset layouts by itself: the EuRoC sample of ../shared/data opens as a
+// stereo EuRoC sequence with kind auto, and a folder holding nothing names every layout it looked for.
+TEST(OpenDatasetKinds, AutoFindsRealLayoutsAndNamesWhatItTried) {
+  const char* env = std::getenv("D3FLOW_SHARED_DATA");
+  const std::string euroc =
+      (env ? std::string(env) : std::string(D3FLOW_SOURCE_DIR) + "/../shared/data") + "/euroc_v101_first12";
+  const std::string empty = (fs::temp_directory_path() / ("d3flow_kinds_" + std::to_string(::getpid()))).string();
+  fs::create_directories(empty);
+  std::string detected;
+  try {
+    OpenDataset(empty, "auto", &detected);
+    ADD_FAILURE() << "an empty folder opened as " << detected;
+  } catch (const IoError& e) {
+    const std::string m = e.what();
+    for (const char* k : {"tartanair", "pointodyssey", "tum", "euroc", "kitti", "vkitti2"})
+      EXPECT_NE(m.find(std::string("[") + k + ":"), std::string::npos) << k << " missing from: " << m;
+  }
+  RemoveAll(empty);
+  if (!fs::exists(euroc)) GTEST_SKIP() << euroc << " absent (set D3FLOW_SHARED_DATA)";
+  const auto seqs = OpenDataset(euroc, "auto", &detected);
+  EXPECT_EQ(detected, "euroc");
+  ASSERT_EQ(seqs.size(), 1u);
+  EXPECT_EQ(seqs[0].num_frames, 12);
+  EXPECT_TRUE(bool(seqs[0].load_right));
+  EXPECT_GT(seqs[0].baseline, 0.09);  // EuRoC's stereo baseline is about 0.11 m
+  EXPECT_LT(seqs[0].baseline, 0.13);
+  EXPECT_EQ(seqs[0].load_left(0).height, seqs[0].height);
+  // The same folder named with another kind fails with that kind's message.
+  EXPECT_THROW(OpenDataset(euroc, "tum"), IoError);
+}
+#endif
 
 // A motion-filter threshold stored with the weights (d3flow export --filter-thresh) is what the run uses, unless
 // the caller set its own: 1e9 lets no frame through the filter (one keyframe), 1e-9 lets every frame through
