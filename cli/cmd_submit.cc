@@ -10,7 +10,6 @@
 #include <map>
 #include <memory>
 #include <string>
-#include <sys/stat.h>
 #include <vector>
 
 #include "cli/commands.h"
@@ -34,17 +33,29 @@ struct SubmitArgs {
   bool no_gt = false, quiet = false;
 };
 
-bool Exists(const std::string& p) {
-  struct stat st;
-  return ::stat(p.c_str(), &st) == 0;
-}
-
-data::DatasetKind DetectLayout(const std::string& dir, const std::string& layout) {
-  if (layout != "auto") return data::ParseDatasetKind(layout);
-  if (Exists(dir + "/image_left")) return data::DatasetKind::kTartanAir;
-  if (Exists(dir + "/rgbs")) return data::DatasetKind::kPointOdyssey;
-  throw InvalidArgument(dir + ": neither a TartanAir (image_left/) nor a PointOdyssey (rgbs/) sequence folder; "
-                        "give --layout");
+// The sequence folder to send and its layout: --layout names it, or each layout the dataloader reads is tried
+// (TartanAir, PointOdyssey, TUM RGB-D, EuRoC, KITTI, VKITTI2) and the first that holds exactly one sequence wins.
+std::pair<data::DatasetKind, std::string> DetectLayout(const std::string& dir, const std::string& layout) {
+  using K = data::DatasetKind;
+  std::vector<K> kinds{K::kTartanAir, K::kPointOdyssey, K::kTum, K::kEuroc, K::kKitti, K::kVkitti2};
+  if (layout != "auto") kinds = {data::ParseDatasetKind(layout)};
+  std::string tried;
+  for (K k : kinds) {
+    std::vector<data::SequenceDir> found;
+    try {
+      found = data::FindSequences(k, dir);
+    } catch (const std::exception& e) {
+      tried += std::string(" [") + data::DatasetKindName(k) + ": " + e.what() + "]";
+      continue;
+    }
+    if (found.size() == 1) return {k, found[0].path};
+    std::string names;
+    for (size_t i = 0; i < found.size() && i < 4; ++i) names += (i ? ", " : "") + found[i].name;
+    throw InvalidArgument(dir + ": holds " + std::to_string(found.size()) + " " + data::DatasetKindName(k) +
+                          " sequences (" + names + (found.size() > 4 ? ", ..." : "") + "); submit one folder");
+  }
+  throw InvalidArgument(dir + ": no sequence folder of a layout d3flow reads" + tried +
+                        (layout == "auto" ? "; give --layout" : ""));
 }
 
 int RunSubmit(SubmitArgs a) {
@@ -62,8 +73,8 @@ int RunSubmit(SubmitArgs a) {
     a.spec.options[kv.substr(0, eq)] = kv.substr(eq + 1);
   }
   a.spec.send_ground_truth = !a.no_gt;
-  const data::DatasetKind kind = DetectLayout(a.dataset, a.layout);
-  const data::Sequence seq = data::ReadSequence(kind, a.dataset);
+  const auto [kind, seq_dir] = DetectLayout(a.dataset, a.layout);
+  const data::Sequence seq = data::ReadSequence(kind, seq_dir);
   server::EvaluationClient client(a.client);
 
   const int n = a.spec.max_frames > 0 ? std::min(a.spec.max_frames, seq.num_frames) : seq.num_frames;
@@ -128,12 +139,12 @@ int RunSubmit(SubmitArgs a) {
 Registrar reg{"submit", [](CLI::App& app, CommandFn* fn) {
                 auto a = std::make_shared<SubmitArgs>();
                 auto* sub = app.add_subcommand("submit", "Submit a sequence to a `d3flow serve` and print its ATE");
-                sub->add_option("dataset", a->dataset, "Sequence folder (TartanAir or PointOdyssey layout)")->required();
+                sub->add_option("dataset", a->dataset, "Sequence folder (TartanAir, PointOdyssey, TUM RGB-D, EuRoC, KITTI or VKITTI2 layout)")->required();
                 sub->add_option("--server", a->client.target, "host:port of the service")->required();
                 sub->add_option("--token", a->client.token, "Bearer token");
                 sub->add_option("--ca", a->client.ca_file, "CA certificate (PEM): use TLS");
                 sub->add_option("--tls-name", a->client.tls_server_name, "Name expected in the server certificate");
-                sub->add_option("--layout", a->layout, "auto | tartanair | pointodyssey")->capture_default_str();
+                sub->add_option("--layout", a->layout, "auto | tartanair | pointodyssey | tum | euroc | kitti | vkitti2")->capture_default_str();
                 sub->add_option("--mode", a->mode, "mono | stereo | rgbd")->capture_default_str();
                 sub->add_option("--align", a->spec.alignment, "none | se3 | sim3 | tartanair (default: sim3 mono)");
                 sub->add_option("--rpe-delta", a->spec.rpe_delta, "RPE delta in frames (default 1)");

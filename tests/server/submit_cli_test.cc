@@ -53,6 +53,26 @@ TEST(SubmitCliTest, SynthSubmitPrintsAteAndWritesTrajectory) {
   EXPECT_NE(out.find("UNAUTHENTICATED"), std::string::npos) << out;
 }
 
+// Real-dataset layouts are found without --layout: the EuRoC sample of ../shared/data goes up as a stereo
+// sequence; a folder of no known layout fails before any call, naming each layout it looked for.
+TEST(SubmitCliTest, FindsRealLayoutsAndNamesWhatItTried) {
+  const std::string dir = ::testing::TempDir() + "/d3flow_submit_layouts_" + std::to_string(::getpid());
+  std::string out;
+  ASSERT_EQ(RunCommand("mkdir -p " + dir + "/empty", &out), 0) << out;
+  EXPECT_NE(RunCommand(std::string(D3FLOW_BIN) + " submit " + dir + "/empty --server 127.0.0.1:1 --quiet", &out), 0);
+  for (const char* k : {"tartanair", "pointodyssey", "tum", "euroc", "kitti", "vkitti2"})
+    EXPECT_NE(out.find(std::string("[") + k + ":"), std::string::npos) << k << " missing from: " << out;
+  const char* env = std::getenv("D3FLOW_SHARED_DATA");
+  const std::string euroc =
+      (env ? std::string(env) : std::string(D3FLOW_SOURCE_DIR) + "/../shared/data") + "/euroc_v101_first12";
+  if (!std::ifstream(euroc + "/mav0/cam0/data.csv").good()) GTEST_SKIP() << euroc << " absent";
+  TestServer ts(LoopbackOptions());
+  ASSERT_EQ(RunCommand(std::string(D3FLOW_BIN) + " submit " + euroc + " --mode stereo --frames 6 --server " +
+                           ts.target() + " --out " + dir + "/euroc.txt --quiet", &out), 0) << out;
+  EXPECT_NE(out.find("6 frames"), std::string::npos) << out;
+  EXPECT_EQ(eval::ReadTrajectory(dir + "/euroc.txt", eval::TrajectoryFormat::kTum).size(), 6u);
+}
+
 }  // namespace
 }  // namespace testing
 }  // namespace server
