@@ -255,10 +255,13 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                     "dataset and evaluate it: d3flow eval <folder | shard.h5 | synth:...> [--weights ckpt | --oracle]");
                 auto& t = opts->traj;
                 sub->add_option("dataset", opts->dataset,
-                                "Dataset folder (TartanAir / PointOdyssey layout), HDF5 shard, or synth:k=v,...");
+                                "Dataset folder (TartanAir, PointOdyssey, TUM, EuRoC, KITTI, VKITTI2 layout), HDF5 "
+                                "shard, or synth:k=v,...");
                 sub->add_option("--traj", t.est_path, "Estimated trajectory file (files mode)");
                 sub->add_option("--gt", t.gt_path, "Ground-truth trajectory file (files mode)");
-                sub->add_option("--kind", opts->kind, "Dataset kind: auto | tartanair | pointodyssey | tum | euroc | kitti | vkitti2 | shard | synth")
+                sub->add_option("--kind", opts->kind,
+                                "Dataset kind: auto | tartanair | pointodyssey | tum | euroc | kitti | vkitti2 | "
+                                "shard | synth")
                     ->capture_default_str();
                 sub->add_option("--weights", opts->weights, "D3FlowNet checkpoint");
                 sub->add_flag("--droid-weights", opts->droid_weights, "--weights is a DROID-SLAM state dict");

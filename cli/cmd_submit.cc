@@ -139,12 +139,16 @@ int RunSubmit(SubmitArgs a) {
 Registrar reg{"submit", [](CLI::App& app, CommandFn* fn) {
                 auto a = std::make_shared<SubmitArgs>();
                 auto* sub = app.add_subcommand("submit", "Submit a sequence to a `d3flow serve` and print its ATE");
-                sub->add_option("dataset", a->dataset, "Sequence folder (TartanAir, PointOdyssey, TUM RGB-D, EuRoC, KITTI or VKITTI2 layout)")->required();
+                sub->add_option("dataset", a->dataset,
+                                "Sequence folder (TartanAir, PointOdyssey, TUM RGB-D, EuRoC, KITTI or VKITTI2 layout)")
+                    ->required();
                 sub->add_option("--server", a->client.target, "host:port of the service")->required();
                 sub->add_option("--token", a->client.token, "Bearer token");
                 sub->add_option("--ca", a->client.ca_file, "CA certificate (PEM): use TLS");
                 sub->add_option("--tls-name", a->client.tls_server_name, "Name expected in the server certificate");
-                sub->add_option("--layout", a->layout, "auto | tartanair | pointodyssey | tum | euroc | kitti | vkitti2")->capture_default_str();
+                sub->add_option("--layout", a->layout,
+                                "auto | tartanair | pointodyssey | tum | euroc | kitti | vkitti2")
+                    ->capture_default_str();
                 sub->add_option("--mode", a->mode, "mono | stereo | rgbd")->capture_default_str();
                 sub->add_option("--align", a->spec.alignment, "none | se3 | sim3 | tartanair (default: sim3 mono)");
                 sub->add_option("--rpe-delta", a->spec.rpe_delta, "RPE delta in frames (default 1)");

@@ -1,7 +1,8 @@
 // Opens what `d3flow eval <dataset>` accepts as data::Sequences: a dataset folder (TartanAir, PointOdyssey, TUM
-// RGB-D, EuRoC MAV, KITTI odometry or Virtual KITTI 2 layout, one or many sequences; dataloader/readers.h), an HDF5 shard (ground truth through ShardReader::OpenGroundTruth, the counted
-// door), or an in-memory synthetic scene "synth:key=value,..." (frames=, width=, height=, dynamic=, static=,
-// seed=, scene=room|street, motion=, mono=0|1).
+// RGB-D, EuRoC MAV, KITTI odometry or Virtual KITTI 2 layout, one or many sequences; dataloader/readers.h), an
+// HDF5 shard (ground truth through ShardReader::OpenGroundTruth, the counted door), or an in-memory synthetic
+// scene "synth:key=value,..." (frames=, width=, height=, dynamic=, static=, seed=, scene=room|street, motion=,
+// mono=0|1).
 #pragma once
 
 #include <string>
