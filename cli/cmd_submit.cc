@@ -33,29 +33,15 @@ struct SubmitArgs {
   bool no_gt = false, quiet = false;
 };
 
-// The sequence folder to send and its layout: --layout names it, or each layout the dataloader reads is tried
-// (TartanAir, PointOdyssey, TUM RGB-D, EuRoC, KITTI, VKITTI2) and the first that holds exactly one sequence wins.
+// The sequence folder to send and its layout (data::FindSequencesOfAnyKind): exactly one sequence, else an error
+// naming what was found.
 std::pair<data::DatasetKind, std::string> DetectLayout(const std::string& dir, const std::string& layout) {
-  using K = data::DatasetKind;
-  std::vector<K> kinds{K::kTartanAir, K::kPointOdyssey, K::kTum, K::kEuroc, K::kKitti, K::kVkitti2};
-  if (layout != "auto") kinds = {data::ParseDatasetKind(layout)};
-  std::string tried;
-  for (K k : kinds) {
-    std::vector<data::SequenceDir> found;
-    try {
-      found = data::FindSequences(k, dir);
-    } catch (const std::exception& e) {
-      tried += std::string(" [") + data::DatasetKindName(k) + ": " + e.what() + "]";
-      continue;
-    }
-    if (found.size() == 1) return {k, found[0].path};
-    std::string names;
-    for (size_t i = 0; i < found.size() && i < 4; ++i) names += (i ? ", " : "") + found[i].name;
-    throw InvalidArgument(dir + ": holds " + std::to_string(found.size()) + " " + data::DatasetKindName(k) +
-                          " sequences (" + names + (found.size() > 4 ? ", ..." : "") + "); submit one folder");
-  }
-  throw InvalidArgument(dir + ": no sequence folder of a layout d3flow reads" + tried +
-                        (layout == "auto" ? "; give --layout" : ""));
+  const data::FoundSequences f = data::FindSequencesOfAnyKind(dir, layout);
+  if (f.dirs.size() == 1) return {f.kind, f.dirs[0].path};
+  std::string names;
+  for (size_t i = 0; i < f.dirs.size() && i < 4; ++i) names += (i ? ", " : "") + f.dirs[i].name;
+  throw InvalidArgument(dir + ": holds " + std::to_string(f.dirs.size()) + " " + data::DatasetKindName(f.kind) +
+                        " sequences (" + names + (f.dirs.size() > 4 ? ", ..." : "") + "); submit one folder");
 }
 
 int RunSubmit(SubmitArgs a) {

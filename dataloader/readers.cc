@@ -311,5 +311,22 @@ std::vector<SequenceDir> FindSequences(DatasetKind kind, const std::string& root
   return out;
 }
 
+FoundSequences FindSequencesOfAnyKind(const std::string& root, const std::string& kind) {
+  std::vector<DatasetKind> kinds{DatasetKind::kTartanAir, DatasetKind::kPointOdyssey, DatasetKind::kTum,
+                                 DatasetKind::kEuroc,     DatasetKind::kKitti,        DatasetKind::kVkitti2};
+  if (kind != "auto") kinds = {ParseDatasetKind(kind)};
+  std::string tried;
+  for (DatasetKind k : kinds) {
+    try {
+      FoundSequences f{k, FindSequences(k, root)};
+      if (!f.dirs.empty()) return f;
+    } catch (const IoError& e) {
+      tried += " [" + DatasetKindName(k) + ": " + e.what() + "]";
+    }
+  }
+  const std::string what = kind == "auto" ? std::string("a layout d3flow reads") : kind;
+  throw IoError(root, "no sequence folder of " + what + tried);
+}
+
 }  // namespace data
 }  // namespace d3flow

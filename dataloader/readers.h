@@ -35,5 +35,14 @@ struct SequenceDir {
 };
 std::vector<SequenceDir> FindSequences(DatasetKind kind, const std::string& root);
 
+// The sequences under `root` in the first layout that has any: `kind` names one layout ("tartanair", "tum", ...)
+// or is "auto" (TartanAir, PointOdyssey, TUM RGB-D, EuRoC, KITTI, VKITTI2, in that order). Throws IoError naming
+// what each tried layout looked for when none holds a sequence, InvalidArgument for an unknown kind.
+struct FoundSequences {
+  DatasetKind kind;
+  std::vector<SequenceDir> dirs;
+};
+FoundSequences FindSequencesOfAnyKind(const std::string& root, const std::string& kind = "auto");
+
 }  // namespace data
 }  // namespace d3flow

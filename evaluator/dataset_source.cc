@@ -143,25 +143,11 @@ std::vector<data::Sequence> OpenDataset(const std::string& spec, const std::stri
     return OpenShard(spec);
   }
 #ifdef D3FLOW_DATALOADER_HAS_OPENCV
-  std::vector<data::DatasetKind> kinds;
-  if (kind == "auto")
-    kinds = {data::DatasetKind::kTartanAir, data::DatasetKind::kPointOdyssey, data::DatasetKind::kTum,
-             data::DatasetKind::kEuroc,     data::DatasetKind::kKitti,        data::DatasetKind::kVkitti2};
-  else kinds = {data::ParseDatasetKind(kind)};
-  std::string errors;
-  for (auto k : kinds) {
-    try {
-      std::vector<data::Sequence> out;
-      for (const auto& d : data::FindSequences(k, spec)) out.push_back(data::ReadSequence(k, d.path, d.name));
-      if (!out.empty()) {
-        if (detected) *detected = data::DatasetKindName(k);
-        return out;
-      }
-    } catch (const std::exception& e) {
-      errors += std::string(" [") + data::DatasetKindName(k) + ": " + e.what() + "]";
-    }
-  }
-  throw IoError(spec, "no readable sequence (kind " + kind + ")" + errors);
+  const data::FoundSequences found = data::FindSequencesOfAnyKind(spec, kind);
+  if (detected) *detected = data::DatasetKindName(found.kind);
+  std::vector<data::Sequence> out;
+  for (const auto& d : found.dirs) out.push_back(data::ReadSequence(found.kind, d.path, d.name));
+  return out;
 #else
   throw InvalidArgument("d3flow eval: dataset folders need the OpenCV build (D3FLOW_WITH_OPENCV); use a shard or synth:");
 #endif
