@@ -25,12 +25,15 @@ struct TrainCommandOptions {
   std::string variant = "full";
   std::string crop;  // WxH
   std::string overlap = "on";
+  std::string init_translation = "flow";
 };
 
 int RunTrain(TrainCommandOptions& c) {
   train::TrainOptions& t = c.t;
   for (const auto& s : c.shards) t.shards.push_back(train::ShardSpec::Parse(s));
   t.loss_options.variant = losses::ParseVariant(c.variant);
+  t.clip.init_translation = c.init_translation == "unit" ? train::ClipOptions::InitTranslation::kUnit
+                                                         : train::ClipOptions::InitTranslation::kPairFlow;
   t.overlap_allreduce = c.overlap == "on";
   if (!c.crop.empty()) {
     int w = 0, h = 0;
@@ -75,12 +78,23 @@ Registrar reg{"train", [](CLI::App& app, CommandFn* fn) {
   cmd->add_flag("!--no-augment", t.clip.augment.enabled, "Disable augmentation (colour jitter, grey, scale+crop)");
   cmd->add_option("--steps", t.steps, "Total optimiser steps (OneCycle length)");
   cmd->add_option("--stop-after", t.stop_after, "Stop after this step (0: run to --steps)");
+  cmd->add_option("--max-seconds", t.max_seconds,
+                  "Stop and checkpoint once this much wall time has passed (0: no limit; for fixed GPU budgets)");
   cmd->add_option("--batch", t.batch_size, "Clips per rank per step");
   cmd->add_option("--lr", t.lr, "Max learning rate (OneCycle; finetuning 1e-4)");
   cmd->add_option("--weight-decay", t.weight_decay, "Adam weight decay");
   cmd->add_option("--clip-grad", t.clip_grad, "Gradient norm clip");
   cmd->add_option("--pct-start", t.pct_start, "OneCycle warm-up fraction");
   cmd->add_option("--checkpoint-every", t.checkpoint_every, "Checkpoint period in steps");
+  cmd->add_option("--w-dyn", t.loss_options.w_dyn, "L1 prior on the dynamic flow (not in the paper; 0 = off)");
+  cmd->add_option("--mask-logit-init", t.model.initial_mask_logit, "D3FlowNet: mask logits at iteration 0");
+  cmd->add_flag("!--random-dynamic-heads", t.model.zero_init_dynamic_heads,
+                "Random (not zero) last layers of the F_d / mask heads at initialisation");
+  cmd->add_flag("!--art-from-induced-flow", t.model.art_from_dynamic_flow,
+                "M_art from F_o vs the flow induced by the upsampled depth (before), not from the network's F_d");
+  cmd->add_option("--init-translation", opts->init_translation,
+                  "Frame 1's initial |t|: flow (pair flow / fx, default) | unit (paper text)")
+      ->check(CLI::IsMember({"flow", "unit"}));
   cmd->add_option("--seed", t.seed, "Seed of model init, sampler and augmentation");
   cmd->add_option("--prefetch", t.prefetch, "Batches loaded ahead");
   cmd->add_option("--device", t.device, "auto | cpu | cuda");

@@ -184,7 +184,7 @@ ClipRef ClipLoader::Sample(int64_t global_index) const {
 namespace {
 
 struct ClipTensors {
-  at::Tensor images, prior, intrinsics, depth;  // [N,3,H,W], [N,1,H,W], [N,4], [N,1,H,W] (depth optional)
+  at::Tensor images, prior, intrinsics, depth, dynamic;  // [N,3,H,W], [N,1,H,W], [N,4], [N,1,H,W] x2 (optional)
 };
 
 at::Tensor Grey(const at::Tensor& x) {  // [N,3,H,W] -> [N,1,H,W]
@@ -203,6 +203,7 @@ void Augment(ClipTensors* c, int out_w, int out_h, const AugmentOptions& a, Rng&
     auto nearest = F::InterpolateFuncOptions().size(std::vector<int64_t>{sH, sW}).mode(torch::kNearest);
     c->prior = F::interpolate(c->prior, nearest);
     if (c->depth.defined()) c->depth = F::interpolate(c->depth, nearest);
+    if (c->dynamic.defined()) c->dynamic = F::interpolate(c->dynamic, nearest);
     const double sx = double(sW) / double(W), sy = double(sH) / double(H);
     at::Tensor k = c->intrinsics.clone();
     k.select(1, 0).mul_(sx), k.select(1, 1).mul_(sy);
@@ -215,6 +216,7 @@ void Augment(ClipTensors* c, int out_w, int out_h, const AugmentOptions& a, Rng&
   c->images = crop(c->images);
   c->prior = crop(c->prior);
   if (c->depth.defined()) c->depth = crop(c->depth);
+  if (c->dynamic.defined()) c->dynamic = crop(c->dynamic);
   c->intrinsics = c->intrinsics.clone();
   c->intrinsics.select(1, 2).sub_(double(x0));
   c->intrinsics.select(1, 3).sub_(double(y0));
@@ -238,7 +240,8 @@ void Augment(ClipTensors* c, int out_w, int out_h, const AugmentOptions& a, Rng&
 Batch ClipLoader::Load(const std::vector<int64_t>& global_indices) const {
   TORCH_CHECK(!global_indices.empty(), "ClipLoader::Load: empty batch");
   const int N = options_.frames;
-  std::vector<at::Tensor> images, priors, intr, poses, gt_poses, gt_disps;
+  std::vector<at::Tensor> images, priors, intr, poses, gt_poses, gt_disps, gt_dyn;
+  bool all_dynamic = read_gt_;
   Batch batch;
   for (int64_t g : global_indices) {
     ClipRef ref = Sample(g);
@@ -263,15 +266,23 @@ Batch ClipLoader::Load(const std::vector<int64_t>& global_indices) const {
     if (read_gt_) {
       data::ShardGroundTruth gt = reader.OpenGroundTruth(ref.sequence);
       const std::vector<data::Pose7> all = gt.Poses();
-      std::vector<at::Tensor> dp, pp;
+      std::vector<at::Tensor> dp, pp, mp;
+      const bool has_dyn = gt.has_dynamic_mask();
+      all_dynamic = all_dynamic && has_dyn;
       for (int f : ref.frames) {
         data::ImageF32 d = gt.Depth(f);
         at::Tensor dt = torch::from_blob(d.data.data(), {1, d.height, d.width}, torch::kFloat32).clone();
         dp.push_back(dt);
+        if (has_dyn) {  // stored 1 = static: 1 - mask is "dynamic"
+          data::ImageU8 m = gt.DynamicMask(f);
+          mp.push_back((torch::from_blob(m.data.data(), {1, m.height, m.width}, torch::kUInt8) == 0)
+                           .to(torch::kFloat32));
+        }
         pp.push_back(torch::tensor(std::vector<double>(all[size_t(f)].begin(), all[size_t(f)].end()),
                                    torch::kFloat64));
       }
       c.depth = torch::stack(dp);
+      if (has_dyn) c.dynamic = torch::stack(mp);
       gtp = torch::stack(pp).to(torch::kFloat32);
     }
     Rng rng(HashMix(seed_, HashMix(uint64_t(g), 0xA06)));
@@ -280,7 +291,15 @@ Batch ClipLoader::Load(const std::vector<int64_t>& global_indices) const {
     priors.push_back(c.prior.squeeze(1));
     intr.push_back(c.intrinsics.to(torch::kFloat32));
     const data::Pose7& p = info.pairs.init_pose[size_t(ref.pair)];
-    at::Tensor init = torch::tensor(std::vector<double>(p.begin(), p.end()), torch::kFloat64).to(torch::kFloat32);
+    std::vector<double> pv(p.begin(), p.end());
+    if (options_.init_translation == ClipOptions::InitTranslation::kPairFlow) {
+      // Image evidence only: the pair's mean LK flow and the focal length (no ground truth).
+      const double flow = double(info.pairs.flow[size_t(ref.pair)]);
+      const double fx = frames.front().intrinsics.fx;
+      const double len = flow > 0 && fx > 0 ? flow / fx : 1.0;
+      for (int k = 0; k < 3; ++k) pv[size_t(k)] *= len;
+    }
+    at::Tensor init = torch::tensor(pv, torch::kFloat64).to(torch::kFloat32);
     at::Tensor ident = torch::tensor({0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 1.f});
     at::Tensor pz = torch::stack(std::vector<at::Tensor>(size_t(N), init));
     pz[0].copy_(ident);
@@ -289,6 +308,7 @@ Batch ClipLoader::Load(const std::vector<int64_t>& global_indices) const {
       gt_poses.push_back(gtp);
       gt_disps.push_back(torch::where(c.depth > 0, 1.0 / c.depth.clamp_min(1e-6), torch::zeros_like(c.depth))
                              .squeeze(1));
+      if (c.dynamic.defined()) gt_dyn.push_back(c.dynamic.squeeze(1));
     }
     batch.refs.push_back(std::move(ref));
   }
@@ -301,6 +321,7 @@ Batch ClipLoader::Load(const std::vector<int64_t>& global_indices) const {
   if (read_gt_) {
     batch.gt_poses = torch::stack(gt_poses);
     batch.gt_disps = torch::stack(gt_disps);
+    if (all_dynamic && gt_dyn.size() == global_indices.size()) batch.gt_dynamic = torch::stack(gt_dyn);
   }
   return batch;
 }

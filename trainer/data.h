@@ -71,6 +71,14 @@ struct ClipOptions {
   int height = 0;
   int edge_radius = 2;  // frame graph: edges (i, j), 0 < |i - j| <= edge_radius, both directions, >= 1
   int64_t epoch_size = 0;  // sample slots per epoch (0: all clip starts of all shards)
+  // Length of frame 1's initial translation (the epipolar pose has |t| = 1):
+  //   kPairFlow: |t| = pair_flow / fx (the pair's mean sparse LK flow over the focal length, both in stored px),
+  //              so the initial depth 1 induces about the flow the images show -- the gauge the SLAM uses at
+  //              inference (depth initialised to 1). With |t| = 1 the initial static flow was 5-10x too large
+  //              (`d3flow overfit`: 27 px EPE on a 128x96 clip).
+  //   kUnit:     |t| = 1 (the paper's text; kept for comparison).
+  enum class InitTranslation { kPairFlow, kUnit };
+  InitTranslation init_translation = InitTranslation::kPairFlow;
   AugmentOptions augment;
   void Validate() const;
 };
@@ -83,9 +91,12 @@ struct ClipRef {
 
 struct Batch {
   losses::ClipInputs clip;  // images [B,N,3,H,W] 0..255, prior_mask [B,N,H,W], intrinsics [B,N,4] (H x W), ii, jj
-  at::Tensor init_poses;    // [B, N, 7] T_cw: frame 0 identity, frames >= 1 the epipolar T_f1_from_f0
+  at::Tensor init_poses;    // [B, N, 7] T_cw: frame 0 identity, frames >= 1 the epipolar T_f1_from_f0 (translation
+                            // length per ClipOptions::init_translation)
   at::Tensor gt_poses;      // [B, N, 7] only when the loader reads ground truth (supervised baseline)
   at::Tensor gt_disps;      // [B, N, H, W] 1/depth, 0 invalid (idem)
+  at::Tensor gt_dynamic;    // [B, N, H, W] 1 = dynamic pixel (GT mask), only with ground truth and when every
+                            // clip's shard has gt/dynamic_mask (measurements of `d3flow overfit`)
   std::vector<ClipRef> refs;
   std::vector<int64_t> indices;  // global sample indices
 };

@@ -101,6 +101,8 @@ class TinyModel : public Model {
 net::D3FlowNetOptions NetOptions(const ModelOptions& o) {
   net::D3FlowNetOptions no;
   no.dynamic_branch = !o.static_flow_only;  // SF ablation: F_d = 0 and M_d = 1 inside the update and the DBA
+  no.initial_mask_logit = o.initial_mask_logit;
+  no.zero_init_dynamic_heads = o.zero_init_dynamic_heads;
   return no;
 }
 
@@ -125,6 +127,7 @@ class D3FlowModel : public Model {
       e.disps = it.disps_up;
       e.optical_flow = o_.static_flow_only ? it.static_flow_up : it.optical_flow_up;
       e.mask_logits = it.mask_logits_up;
+      if (!o_.static_flow_only && o_.art_from_dynamic_flow) e.dynamic_flow = it.dynamic_flow_up;
       est.push_back(std::move(e));
     }
     return est;

@@ -18,6 +18,10 @@ struct ModelOptions {
   std::string kind = "d3flow";  // d3flow (D3FlowNet; needs d3flow_net) | tiny
   int64_t iters = 15;           // update iterations per forward, >= 1 (DROID trains with 15)
   bool static_flow_only = false;  // SF ablation: the model's dynamic flow is not used (F_o = F_s)
+  double initial_mask_logit = 0.0;   // D3FlowNet: mask logits at iteration 0 (0: M_d = 0.5)
+  bool zero_init_dynamic_heads = true;  // D3FlowNet: F_d and mask-delta heads start at zero (random init only)
+  bool art_from_dynamic_flow = true;    // D3FlowNet: M_art from the network's F_d (losses::Estimate::dynamic_flow);
+                                        // false: from F_o vs the flow induced by the upsampled depth (before)
   void Validate() const;
 };
 

@@ -32,6 +32,7 @@ void TrainOptions::Validate() const {
   D3FLOW_CHECK_OPTION(loss == "self" || loss == "supervised", o, "loss", loss);
   D3FLOW_CHECK_OPTION(steps >= 1, o, "steps", std::to_string(steps));
   D3FLOW_CHECK_OPTION(stop_after >= 0, o, "stop_after", std::to_string(stop_after));
+  D3FLOW_CHECK_OPTION(max_seconds >= 0, o, "max_seconds", std::to_string(max_seconds));
   D3FLOW_CHECK_OPTION(batch_size >= 1, o, "batch_size", std::to_string(batch_size));
   D3FLOW_CHECK_OPTION(lr > 0, o, "lr", std::to_string(lr));
   D3FLOW_CHECK_OPTION(weight_decay >= 0, o, "weight_decay", std::to_string(weight_decay));
@@ -128,7 +129,7 @@ void EstimatesToFloat(std::vector<losses::Estimate>& est) {
       t = t.to(at::kFloat);
     }
   };
-  for (auto& e : est) f(e.poses), f(e.disps), f(e.optical_flow), f(e.mask_logits);
+  for (auto& e : est) f(e.poses), f(e.disps), f(e.optical_flow), f(e.mask_logits), f(e.dynamic_flow);
 }
 
 double Seconds(std::chrono::steady_clock::time_point since) {
@@ -257,6 +258,7 @@ TrainResult RunTraining(const TrainOptions& o, Distributed* dist_in) {
   }
   ProgressBar bar("train", end - t0, o.progress && rank == 0);
   std::vector<std::string> term_names;
+  const auto run_start = std::chrono::steady_clock::now();
 
   for (int64_t t = t0; t < end; ++t) {
     const auto step_start = std::chrono::steady_clock::now();
@@ -298,7 +300,9 @@ TrainResult RunTraining(const TrainOptions& o, Distributed* dist_in) {
       if (term_names.empty())
         for (auto& kv : r.terms) term_names.push_back(kv.first);
       // Control values summed over ranks together with the gradients: loss, non-finite and stop votes, terms.
-      std::vector<double> ctl{local_finite ? local_loss : 0.0, local_finite ? 0.0 : 1.0, StopFlag() ? 1.0 : 0.0};
+      const bool out_of_time = o.max_seconds > 0 && Seconds(run_start) > o.max_seconds;
+      std::vector<double> ctl{local_finite ? local_loss : 0.0, local_finite ? 0.0 : 1.0,
+                              StopFlag() || out_of_time ? 1.0 : 0.0};
       for (auto& kv : r.terms) ctl.push_back(local_finite ? kv.second.item<double>() : 0.0);
       std::vector<at::Tensor> control{torch::tensor(ctl, torch::kFloat64).to(device)};
       const auto ar_start = std::chrono::steady_clock::now();
@@ -371,6 +375,8 @@ TrainResult RunTraining(const TrainOptions& o, Distributed* dist_in) {
     result.peak_gpu_memory_bytes = gpu_mem.second;
     const double step_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - step_start).count();
     m.step_seconds->Observe(step_s);
+    result.step_seconds.push_back(step_s);
+    result.wait_seconds.push_back(wait);
     char suffix[128];
     std::snprintf(suffix, sizeof(suffix), "loss %.4f lr %.2e %.2f s/step wait %.3f s", loss_avg, lr, step_s, wait);
     bar.Update(st.step - t0, suffix);

@@ -29,6 +29,8 @@ struct TrainOptions {
   ClipOptions clip;
   int64_t steps = 1000;               // schedule length (total optimiser steps), >= 1
   int64_t stop_after = 0;             // stop early after this step (0 = run to `steps`); for tests/preemption
+  double max_seconds = 0;             // > 0: stop (checkpoint, like SIGTERM) once this much wall time has passed
+                                      // since the first step began -- for fixed GPU budgets
   int batch_size = 1;                 // clips per rank per step, >= 1
   double lr = 2.5e-4;                 // OneCycle max lr (finetuning: 1e-4)
   double weight_decay = 1e-5;
@@ -71,6 +73,8 @@ struct TrainResult {
   double allreduce_seconds = 0;           // this call's total time blocked on gradient + control collectives
                                           // after backward (overlap: only what backward did not hide)
   double peak_gpu_memory_bytes = 0;       // CUDA caching allocator's peak allocated bytes (0 on CPU)
+  std::vector<double> step_seconds;       // wall time of each step run (data wait included)
+  std::vector<double> wait_seconds;       // of which waiting for the loader thread
 };
 
 // OneCycle learning rate (PyTorch's OneCycleLR, cycle_momentum off): from max_lr/25 up to max_lr over

@@ -36,6 +36,7 @@ void LossOptions::Validate() const {
   D3FLOW_CHECK_OPTION(w_flow >= 0, o, "w_flow", std::to_string(w_flow));
   D3FLOW_CHECK_OPTION(w_prior >= 0, o, "w_prior", std::to_string(w_prior));
   D3FLOW_CHECK_OPTION(w_art >= 0, o, "w_art", std::to_string(w_art));
+  D3FLOW_CHECK_OPTION(w_dyn >= 0, o, "w_dyn", std::to_string(w_dyn));
   D3FLOW_CHECK_OPTION(gamma > 0 && gamma <= 1, o, "gamma", std::to_string(gamma));
   D3FLOW_CHECK_OPTION(ssim_alpha >= 0 && ssim_alpha <= 1, o, "ssim_alpha", std::to_string(ssim_alpha));
   D3FLOW_CHECK_OPTION(art_threshold_px > 0, o, "art_threshold_px", std::to_string(art_threshold_px));
@@ -129,7 +130,7 @@ LossResult SelfSupervisedLoss(const ClipInputs& clip, const std::vector<Estimate
   const at::Tensor prior_ii = clip.prior_mask.index_select(1, clip.ii.to(clip.prior_mask.device()));  // [B,E,H,W]
 
   at::Tensor geo_sum = torch::zeros({}, clip.images.options()), flow_sum = geo_sum.clone();
-  at::Tensor prior_sum = geo_sum.clone(), art_sum = geo_sum.clone();
+  at::Tensor prior_sum = geo_sum.clone(), art_sum = geo_sum.clone(), dyn_sum = geo_sum.clone();
   for (int64_t k = 0; k < K; ++k) {
     const Estimate& e = estimates[size_t(k)];
     const double w = std::pow(options.gamma, double(K - 1 - k));
@@ -144,23 +145,35 @@ LossResult SelfSupervisedLoss(const ClipInputs& clip, const std::vector<Estimate
                 "SelfSupervisedLoss: dual-flow variants need optical_flow and mask_logits at iteration ", k);
     flow_sum = flow_sum + w * FlowPhotometricLoss(clip, e.optical_flow).mean();
     if (prior) prior_sum = prior_sum + w * MaskBce(e.mask_logits, prior_ii).mean();
-    at::Tensor m_art;
-    {
+    at::Tensor m_art, fd;
+    if (e.dynamic_flow.defined()) {
+      fd = e.dynamic_flow;
+      m_art = ArtificialMask(torch::zeros_like(fd).detach(), fd.detach(), options.art_threshold_px);
+    } else {
       torch::NoGradGuard no_grad;
-      at::Tensor fs = std::get<0>(geo::InducedFlow(e.poses.detach(), e.disps.detach(), clip.intrinsics, clip.ii,
-                                                   clip.jj));
+      at::Tensor fs =
+          std::get<0>(geo::InducedFlow(e.poses.detach(), e.disps.detach(), clip.intrinsics, clip.ii, clip.jj));
       m_art = ArtificialMask(grid + fs, grid + e.optical_flow.detach(), options.art_threshold_px);
+      fd = fs;  // placeholder, replaced below (F_o - F_s with F_s held fixed)
     }
     art_sum = art_sum + w * MaskBce(e.mask_logits, m_art).mean();
+    if (options.w_dyn > 0) {
+      // The gradient reaches the dynamic flow only (F_s held fixed when F_d is not given).
+      if (!e.dynamic_flow.defined()) fd = e.optical_flow - fd;
+      const int64_t B = clip.images.size(0);
+      dyn_sum = dyn_sum + w * fd.abs().sum(-1).reshape({B, -1}).mean(1).mean();
+    }
   }
   LossResult r;
   r.terms["geo"] = geo_sum;
   r.terms["flow"] = flow_sum;
   r.terms["prior_mask"] = prior_sum;
   r.terms["art_mask"] = art_sum;
+  if (dual && options.w_dyn > 0) r.terms["dyn_l1"] = dyn_sum;
   r.total = options.w_geo * geo_sum + options.w_flow * flow_sum;
   if (prior) r.total = r.total + options.w_prior * prior_sum;
   if (dual) r.total = r.total + options.w_art * art_sum;
+  if (dual && options.w_dyn > 0) r.total = r.total + options.w_dyn * dyn_sum;
   return r;
 }
 

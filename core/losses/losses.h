@@ -7,6 +7,7 @@
 //   L_geo_ph   = sum_p pe(I_i, I_j<Pi(G_ij Pi^-1(p, d_i))>) M_i / sum_p M_i,   pe = a/2 (1-SSIM) + (1-a) L1
 //   L_flow_ph  = mean_p |I_i - I_j<p + F_o>|_1
 //   L_dino     = BCE(M_d, M_prior_i),   L_art = BCE(M_d, M_art),   M_art = [|p_cam - p_flow|_2 <= mu]
+// Optional (not in the paper, off by default): + w_dyn L_dyn, L_dyn = mean_p |F_o - F_s| (term "dyn_l1").
 // Every mean is taken per clip and then averaged over the batch, so the gradient of a batch of B clips is the
 // mean of the per-clip gradients -- what the data-parallel trainer's averaged all-reduce needs to match one
 // process with the combined batch. M_i (prior 1 = static background) is multiplied by the validity of the
@@ -38,6 +39,9 @@ struct LossOptions {
   double w_flow = 5.0;           // lambda_2, >= 0
   double w_prior = 0.05;         // lambda_3, >= 0
   double w_art = 0.05;           // lambda_4, >= 0
+  // Not in the paper: an L1 prior on the dynamic flow, w_dyn mean_p |F_o - F_s| (px, F_s held fixed), so that
+  // "everything moves" (F_d explaining the whole flow, M_d = dynamic everywhere) is not free. 0 = off (paper).
+  double w_dyn = 0.0;
   double gamma = 0.9;            // iteration weight gamma^(K-1-k), in (0, 1]
   double ssim_alpha = 0.85;      // alpha of pe(), in [0, 1]
   double art_threshold_px = 0.5; // mu of M_art, pixels at the estimates' resolution, > 0
@@ -59,6 +63,11 @@ struct Estimate {
   at::Tensor disps;         // [B, N, H, W] inverse depth
   at::Tensor optical_flow;  // [B, E, H, W, 2] F_o in pixels (ignored / may be undefined for kStaticFlow)
   at::Tensor mask_logits;   // [B, E, H, W, C] (C = 1 or 2), M_d = sigmoid (ignored / may be undefined for SF)
+  // [B, E, H, W, 2] F_d in pixels, optional. When given, M_art = [|F_d| <= mu] and L_dyn use it: p_cam - p_flow
+  // = F_s - F_o = -F_d in the network's own representation. Without it F_s is recomputed from (poses, disps) --
+  // for D3FlowNet that induced flow of the upsampled depth differs from the convex-upsampled F_s by more than
+  // mu at depth edges, which marked static pixels "dynamic" (measured with `d3flow overfit`).
+  at::Tensor dynamic_flow;
 };
 
 struct LossResult {

@@ -31,6 +31,7 @@ D3FlowNetImpl::D3FlowNetImpl(D3FlowNetOptions options) : options_(options) {
   cnet_ = register_module("cnet", BasicEncoder(256, /*instance_norm=*/false));
   const int64_t rd = 2 * options_.corr_radius + 1;
   update_ = register_module("update", UpdateModule(options_.corr_levels * rd * rd));
+  if (options_.zero_init_dynamic_heads) update_->ZeroDynamicHeads();
 }
 
 Features D3FlowNetImpl::ExtractFeatures(const at::Tensor& images) {

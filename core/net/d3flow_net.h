@@ -36,6 +36,11 @@ struct D3FlowNetOptions {
   // false = the paper's SF ablation: no dynamic branch. F_d stays 0 (F_o = F_s), M_d stays 1 (every pixel static,
   // w_d = sigmoid(w)); the dynamic-flow and mask heads still run (same parameters) but their outputs are unused.
   bool dynamic_branch = true;
+  // Random initialisation with the dynamic-flow and mask heads' last convolutions at zero (F_d = 0, mask logits at
+  // initial_mask_logit): a random F_d of a few pixels makes the artificial mask M_art = [|F_s - F_o| <= 0.5 px]
+  // "dynamic" everywhere, the mask loss then drives M_d to 0, the DBA weights sigmoid(w - 10) vanish and the
+  // geometry never learns (measured with `d3flow overfit`, docs/training.md). Loaded weights overwrite it.
+  bool zero_init_dynamic_heads = true;
   ba::Options ba{/*fixedp=*/2};     // DROID's training forward fixes 2 frames
   // Throws d3flow::InvalidArgument naming the field and the violated constraint.
   void Validate() const;

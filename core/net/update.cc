@@ -103,6 +103,10 @@ UpdateModuleImpl::UpdateModuleImpl(int64_t corr_channels) {
 }
 
 void UpdateModuleImpl::ZeroDynamicEncoderOutput() { ZeroLastConv(dyn_encoder_, 2); }
+void UpdateModuleImpl::ZeroDynamicHeads() {
+  ZeroLastConv(dyn_flow_, 2);
+  ZeroLastConv(mask_, 2);
+}
 
 UpdateOutput UpdateModuleImpl::forward(const at::Tensor& net, const at::Tensor& inp, const at::Tensor& corr,
                                        const at::Tensor& motion, const at::Tensor& dyn, const at::Tensor& ii) {

@@ -80,6 +80,9 @@ class UpdateModuleImpl : public torch::nn::Module {
                        const at::Tensor& motion, const at::Tensor& dyn, const at::Tensor& ii);
   // Zeroes dyn_encoder's last conv: the module then ignores (F_s, M_d) and behaves as DROID's.
   void ZeroDynamicEncoderOutput();
+  // Zeroes the last convolution of the dynamic-flow and mask heads: F_d = 0 and mask_delta = 0 until training moves
+  // them (D3FlowNetOptions::zero_init_dynamic_heads).
+  void ZeroDynamicHeads();
 
  private:
   torch::nn::Sequential corr_encoder_{nullptr}, flow_encoder_{nullptr}, dyn_encoder_{nullptr};

@@ -14,6 +14,9 @@ add_test(NAME trainer/amp_test COMMAND trainer_unit_test --gtest_filter=Amp.*)
 set_tests_properties(trainer/label_free_test trainer/learning_test trainer/metrics_test trainer/amp_test
                      PROPERTIES TIMEOUT 120)
 
+# overfit_test: the learnability probe's GT measurements and a CPU overfit of D3FlowNet on one tiny clip.
+d3flow_add_test(NAME trainer/overfit_test TORCH SOURCES overfit_test.cc DEPS d3flow_trainer TIMEOUT 300)
+
 add_executable(trainer_train_worker train_worker.cc)
 target_include_directories(trainer_train_worker PRIVATE ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/generated)
 target_compile_options(trainer_train_worker PRIVATE ${D3FLOW_WARNINGS})

@@ -4,6 +4,7 @@
 
 #include <unistd.h>
 
+#include <cmath>
 #include <cstdint>
 #include <filesystem>
 #include <string>
@@ -65,8 +66,14 @@ inline void WriteSynthShard(const std::string& path, const ShardFixtureOptions& 
     noise = noise * 6364136223846793005ull + 1442695040888963407ull;
     return double(noise >> 11) / 9007199254740992.0;
   };
+  std::vector<double> mean_flow(size_t(f.frames), 0.0);  // px per frame step, for the pairs' flow below
   for (int t = 0; t < f.frames; ++t) {
     data::SynthFrame fr = scene.Render(t);
+    if (!fr.flow.data.empty()) {
+      double sum = 0;
+      for (size_t k = 0; k + 1 < fr.flow.data.size(); k += 2) sum += std::hypot(fr.flow.data[k], fr.flow.data[k + 1]);
+      mean_flow[size_t(t)] = sum / double(fr.flow.data.size() / 2);
+    }
     data::ImageU8 prior(f.width, f.height, 1, 0);
     for (size_t k = 0; k < prior.data.size(); ++k) prior.data[k] = fr.instance.data[k] == 0 ? 1 : 0;
     if (f.garbage_ground_truth) {
@@ -94,7 +101,9 @@ inline void WriteSynthShard(const std::string& path, const ShardFixtureOptions& 
     for (int d = 1; d <= 2; ++d) {
       if (i + d >= f.frames) continue;
       pairs.pairs.push_back({i, i + d});
-      pairs.flow.push_back(1.0f);
+      double fl = 0;  // what prepare stores: the pair's mean flow (here the GT flow's, summed over the steps)
+      for (int k = i; k < i + d; ++k) fl += mean_flow[size_t(k)];
+      pairs.flow.push_back(float(fl));
       Eigen::Isometry3d T = scene.CameraPose(i + d) * scene.CameraPose(i).inverse();
       const double n = T.translation().norm();
       if (n > 1e-9) T.translation() /= n;

@@ -1,0 +1,104 @@
+// The learnability probe (trainer/overfit.h): its ground-truth measurements against hand-made cases, and the
+// overfit of D3FlowNet's self-supervised objective on one tiny synthetic clip (CPU): the static-flow EPE, the
+// pose error of the DBA output and the loss must go down from the initialisation, and the training loader must
+// never open gt/.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <cmath>
+#include <cstdio>
+
+#include "core/geometry/lie.h"
+#include "tests/trainer/train_test_util.h"
+#include "trainer/overfit.h"
+
+namespace d3flow {
+namespace train {
+namespace {
+
+using testing::ScratchDir;
+using testing::WriteSynthShard;
+
+// A GT clip from the loader (ground truth on), to feed the measurement with known answers.
+Batch GtClip(const std::string& shard, int frames) {
+  ClipOptions co;
+  co.frames = frames;
+  co.augment.enabled = false;
+  ClipLoader l({ShardSpec{shard, 1.0}}, co, 0, /*read_ground_truth=*/true);
+  return l.Load({0});
+}
+
+TEST(OverfitMeasure, GroundTruthScoresZeroAndPerturbationsScore) {
+  ScratchDir dir("ovm");
+  const std::string shard = dir.path + "/s.h5";
+  testing::ShardFixtureOptions f;
+  f.dynamic_objects = 2;
+  WriteSynthShard(shard, f);
+  Batch b = GtClip(shard, 4);
+  ASSERT_TRUE(b.gt_dynamic.defined());
+  ASSERT_GT(b.gt_dynamic.sum().item<double>(), 0) << "the fixture should contain moving pixels";
+  const auto& c = b.clip;
+  // Estimate = ground truth, scaled (mono scale is free): zero error. Logits: +10 static, -10 dynamic (GT).
+  at::Tensor gp = b.gt_poses.clone();
+  at::Tensor scaled = gp.clone();
+  scaled.slice(-1, 0, 3).mul_(0.5);
+  at::Tensor logits = (1.0 - 2.0 * b.gt_dynamic.index_select(1, c.ii)).unsqueeze(-1).mul(10.0);
+  LearnMeasure m = MeasureAgainstGroundTruth(scaled, b.gt_disps * 2.0, logits, c.intrinsics, c.ii, c.jj, gp,
+                                             b.gt_disps, b.gt_dynamic);
+  EXPECT_LT(m.epe_px, 1e-3);
+  EXPECT_LT(m.rot_deg, 1e-3);
+  EXPECT_LT(m.trans_m, 1e-6);
+  EXPECT_NEAR(m.mask_iou, 1.0, 1e-9);
+  EXPECT_GT(m.pixels, 0);
+  // Wrong depth: EPE > 0; all-dynamic logits: IoU = GT share; a rotated frame: its angle.
+  LearnMeasure w = MeasureAgainstGroundTruth(gp, b.gt_disps * 1.5, -logits.abs(), c.intrinsics, c.ii, c.jj, gp,
+                                             b.gt_disps, b.gt_dynamic);
+  EXPECT_GT(w.epe_px, 0.1);
+  EXPECT_NEAR(w.epe8, w.epe_px / 8.0, 1e-12);
+  EXPECT_NEAR(w.mask_iou, b.gt_dynamic.index_select(1, c.ii).mean().item<double>() /
+                              1.0 /* all predicted dynamic: IoU = |GT| / |all| */, 1e-6);
+  at::Tensor rot = gp.clone();
+  const double a = 0.1;  // rad about z, applied to the last frame
+  at::Tensor q = torch::tensor({0.0, 0.0, std::sin(a / 2), std::cos(a / 2)}, torch::kFloat32);
+  at::Tensor dq = torch::cat({torch::zeros({3}), q}).view({1, 7});
+  rot.select(1, 3).copy_(geo::Mul(geo::Group::kSE3, dq, rot.select(1, 3)));
+  LearnMeasure r = MeasureAgainstGroundTruth(rot, b.gt_disps, at::Tensor(), c.intrinsics, c.ii, c.jj, gp, b.gt_disps,
+                                             b.gt_dynamic);
+  EXPECT_NEAR(r.rot_deg, a * 180.0 / M_PI / 3.0, 1e-3);  // one of frames 1..3 off by a
+}
+
+TEST(Overfit, D3FlowNetLearnsOneClipLabelFree) {
+  if (!HaveD3FlowNet()) GTEST_SKIP() << "d3flow_net is not part of this build";
+  ScratchDir dir("overfit");
+  const std::string shard = dir.path + "/s.h5";
+  testing::ShardFixtureOptions f;
+  f.width = 128, f.height = 96, f.frames = 8, f.dynamic_objects = 1;
+  WriteSynthShard(shard, f);
+  OverfitOptions o;
+  o.shards = {ShardSpec{shard, 1.0}};
+  o.clip.frames = 4;
+  o.model.iters = 4;
+  o.steps = 60;
+  o.lr = 5e-4;
+  o.threads = 2;
+  o.progress = false;
+  o.measure_every = 5;
+  o.log_csv = dir.path + "/overfit.csv";
+  OverfitResult r = RunOverfit(o);
+  ASSERT_FALSE(r.records.empty());
+  EXPECT_EQ(r.gt_reads_by_training, 0);
+  const LearnMeasure &i = r.init, &first = r.records.front().m, &last = r.records.back().m;
+  std::printf("overfit (D3FlowNet, 128x96, 4 frames, 4 iters, %lld steps, %.2f s/step): EPE(1/8) init %.3f, step 0 "
+              "%.3f, last %.3f; trans init %.4f m, step 0 %.4f, last %.4f; rot init %.3f, last %.3f deg; loss %.4f "
+              "-> %.4f; IoU %.3f\n",
+              static_cast<long long>(o.steps), r.seconds_per_step, i.epe8, first.epe8, last.epe8, i.trans_m,
+              first.trans_m, last.trans_m, i.rot_deg, last.rot_deg, r.records.front().loss, r.records.back().loss,
+              last.mask_iou);
+  EXPECT_LT(r.records.back().loss, r.records.front().loss);
+  EXPECT_LT(last.epe8, 0.5 * i.epe8);
+  EXPECT_LT(last.trans_m, 0.5 * i.trans_m);
+}
+
+}  // namespace
+}  // namespace train
+}  // namespace d3flow
