@@ -64,7 +64,20 @@ TEST(Sampler, DeterministicAndIndependentOfWorldSize) {
   EXPECT_EQ(batch.clip.ii.numel(), 18);
   EXPECT_FLOAT_EQ(batch.init_poses[0][0][6].item<float>(), 1.0f);
   EXPECT_TRUE(torch::equal(batch.init_poses[0][1], batch.init_poses[0][2]));
-  EXPECT_NEAR(batch.init_poses[0][1].slice(0, 0, 3).norm().item<double>(), 1.0, 1e-5);  // unit baseline
+  {  // |t| of frame 1 = the pair's mean flow / fx (image evidence only); kUnit: the epipolar unit baseline
+    const auto& ref = batch.refs[0];
+    const auto& info = l1.readers()[size_t(ref.shard)]->sequences()[size_t(ref.sequence)];
+    const double fx = l1.readers()[size_t(ref.shard)]->ReadFrame(ref.sequence, ref.frames[0]).intrinsics.fx;
+    const double expect = double(info.pairs.flow[size_t(ref.pair)]) / fx;  // stored px over stored px
+    EXPECT_GT(expect, 0.0);
+    EXPECT_NEAR(batch.init_poses[0][1].slice(0, 0, 3).norm().item<double>(), expect, 1e-5 * (1 + expect));
+    ClipOptions unit = co;
+    unit.init_translation = ClipOptions::InitTranslation::kUnit;
+    ClipLoader lu({{a, 3.0}, {b, 1.0}}, unit, 42);
+    Batch bu = lu.Load({0, 1});
+    EXPECT_NEAR(bu.init_poses[0][1].slice(0, 0, 3).norm().item<double>(), 1.0, 1e-5);  // unit baseline
+    EXPECT_TRUE(torch::equal(bu.clip.images, batch.clip.images));
+  }
   EXPECT_FALSE(batch.gt_poses.defined());
   Batch again = l2.Load({0, 1});
   EXPECT_TRUE(torch::equal(batch.clip.images, again.clip.images));
@@ -241,26 +254,8 @@ TEST(Learning, TotalLossDropsOnSyntheticShard) {
   EXPECT_LT(last10, 0.8 * first);
 }
 
-TEST(Learning, D3FlowNetLossDrops) {
-  if (!HaveD3FlowNet()) GTEST_SKIP() << "d3flow_net is not part of this build";
-  ScratchDir dir("learn_net");
-  const std::string shard = dir.path + "/s.h5";
-  WriteSynthShard(shard, {});
-  TrainOptions o = FastOptions(shard, dir.path + "/run");
-  o.model.kind = "d3flow";
-  o.model.iters = 2;
-  o.steps = 12;
-  o.lr = 1e-3;
-  o.pct_start = 0.1;
-  o.threads = 2;
-  o.clip.augment.enabled = false;
-  TrainResult r = RunTraining(o, Distributed::Local().get());
-  ASSERT_EQ(r.losses.size(), 12u);
-  const double first3 = Mean(r.losses, 0, 3), last3 = Mean(r.losses, 9, 12);
-  std::printf("learning (D3FlowNet, 64x48, 4 frames, 2 iters, 12 steps): mean steps 0-2 %.5f, mean 9-11 %.5f\n",
-              first3, last3);
-  EXPECT_LT(last3, first3);
-}
+// D3FlowNet's learning is measured against ground truth on one clip in tests/trainer/overfit_test.cc (static-flow
+// EPE, pose error); a loss-only check over 12 different clips was noise-dominated and was removed.
 
 TEST(Guard, NonFiniteStepIsSkippedAndCounted) {
   ScratchDir dir("guard");
