@@ -85,6 +85,8 @@ Registrar reg{"overfit", [](CLI::App& app, CommandFn* fn) {
   cmd->add_option("--w-flow", o.loss_options.w_flow, "lambda_2 (flow photometric)");
   cmd->add_option("--w-prior", o.loss_options.w_prior, "lambda_3 (prior mask)");
   cmd->add_option("--w-art", o.loss_options.w_art, "lambda_4 (artificial mask)");
+  cmd->add_option("--art-threshold", o.loss_options.art_threshold_px,
+                  "mu of M_art = [|F_d| <= mu], px of the estimates' (image) resolution");
   cmd->add_option("--w-dyn", o.loss_options.w_dyn, "L1 prior on the dynamic flow (not in the paper; 0 = off)");
   cmd->add_option("--mask-logit-init", o.model.initial_mask_logit, "D3FlowNet: mask logits at iteration 0");
   cmd->add_flag("!--random-dynamic-heads", o.model.zero_init_dynamic_heads,

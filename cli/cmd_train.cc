@@ -86,6 +86,12 @@ Registrar reg{"train", [](CLI::App& app, CommandFn* fn) {
   cmd->add_option("--clip-grad", t.clip_grad, "Gradient norm clip");
   cmd->add_option("--pct-start", t.pct_start, "OneCycle warm-up fraction");
   cmd->add_option("--checkpoint-every", t.checkpoint_every, "Checkpoint period in steps");
+  cmd->add_option("--w-geo", t.loss_options.w_geo, "lambda_1 (geometry photometric)");
+  cmd->add_option("--w-flow", t.loss_options.w_flow, "lambda_2 (flow photometric)");
+  cmd->add_option("--w-prior", t.loss_options.w_prior, "lambda_3 (prior mask)");
+  cmd->add_option("--w-art", t.loss_options.w_art, "lambda_4 (artificial mask)");
+  cmd->add_option("--art-threshold", t.loss_options.art_threshold_px,
+                  "mu of M_art = [|F_d| <= mu], px of the estimates' (image) resolution");
   cmd->add_option("--w-dyn", t.loss_options.w_dyn, "L1 prior on the dynamic flow (not in the paper; 0 = off)");
   cmd->add_option("--mask-logit-init", t.model.initial_mask_logit, "D3FlowNet: mask logits at iteration 0");
   cmd->add_flag("!--random-dynamic-heads", t.model.zero_init_dynamic_heads,

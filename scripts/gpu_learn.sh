@@ -30,7 +30,7 @@ COMMON=(--device cuda --frames 6 --iters "${ITERS:-10}" --crop "${CROP:-224x160}
 if ! skip 2; then
   stamp "overfit (learnability probe): the fixed design and the design before, concurrently"
   OS="${OVERFIT_SHARD:-.train_data/overfit/dyn.h5}"; OST="${OVERFIT_STEPS:-150}"
-  declare -A OV=([new]="" [new_masks]="--w-prior 1 --w-art 1 --w-dyn 0.05"
+  declare -A OV=([new]="" [new_masks]="--w-prior 1 --w-art 1 --w-dyn 0.05 --art-threshold 4"
                  [before]="--init-translation unit --random-dynamic-heads --art-from-induced-flow")
   for k in "${!OV[@]}"; do
     "$BIN" overfit --shard "$OS" "${COMMON[@]}" --steps "$OST" --lr 5e-4 --measure-every 5 --no-progress \
