@@ -2,6 +2,7 @@
 // d3flow-cli-requires: d3flow_server
 #include <CLI/CLI.hpp>
 
+#include <cstdlib>
 #include <map>
 #include <memory>
 #include <string>
@@ -21,10 +22,21 @@ struct ServeArgs {
   std::vector<std::string> runner_settings;  // key=value
   std::string weights, device, preset;
   bool verbose = false;
+  bool memory_only = false;
 };
+
+// $D3FLOW_STATE_DIR, else $XDG_STATE_HOME/d3flow/serve, else ~/.local/state/d3flow/serve (the container sets
+// D3FLOW_STATE_DIR=/var/lib/d3flow, a volume).
+std::string DefaultStateDir() {
+  if (const char* d = std::getenv("D3FLOW_STATE_DIR"); d && *d) return d;
+  if (const char* x = std::getenv("XDG_STATE_HOME"); x && *x) return std::string(x) + "/d3flow/serve";
+  if (const char* h = std::getenv("HOME"); h && *h) return std::string(h) + "/.local/state/d3flow/serve";
+  return "d3flow-state";
+}
 
 int RunServe(ServeArgs a) {
   if (a.verbose) SetLogLevel(LogLevel::kDebug);
+  if (a.memory_only) a.serve.server.state_dir.clear();
   std::map<std::string, std::string> settings;
   for (const std::string& kv : a.runner_settings) {
     const auto eq = kv.find('=');
@@ -68,6 +80,17 @@ Registrar reg{"serve", [](CLI::App& app, CommandFn* fn) {
                 sub->add_option("--result-ttl", o.result_ttl_s, "Keep finished jobs and results this long (s)")
                     ->capture_default_str();
                 sub->add_option("--drain-grace", o.drain_grace_s, "On SIGTERM, let jobs finish this long (s)")
+                    ->capture_default_str();
+                o.state_dir = DefaultStateDir();
+                sub->add_option("--state-dir", o.state_dir,
+                                "Durable job store (jobs, results, pending uploads; SQLite) kept across restarts")
+                    ->capture_default_str();
+                sub->add_flag("--memory-only", a->memory_only, "No job store: jobs are lost when the process ends");
+                sub->add_option("--restart-running", o.restart_running,
+                                "A job running when the server died: requeue | fail")
+                    ->capture_default_str();
+                sub->add_option("--state-max-bytes", o.state_max_bytes,
+                                "Store size cap: the oldest finished jobs are evicted above it")
                     ->capture_default_str();
                 sub->add_option("--token", o.auth_token, "Require 'authorization: Bearer <token>'");
                 sub->add_option("--token-file", o.auth_token_file, "Read the bearer token from this file");

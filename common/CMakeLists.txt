@@ -1,5 +1,5 @@
 # common: errors, logging, progress bars (torch-free by design; a check below keeps it so).
-d3flow_add_library(NAME d3flow_common SOURCES error.cc progress.cc log.cc metrics.cc dir.cc DEPS Threads::Threads)
+d3flow_add_library(NAME d3flow_common SOURCES error.cc progress.cc log.cc metrics.cc process_metrics.cc dir.cc DEPS Threads::Threads)
 
 # common/ must stay torch-free (it is linked by torch-free tools and kept cheap to compile).
 file(GLOB _common_sources ${CMAKE_CURRENT_SOURCE_DIR}/*.h ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)

@@ -177,7 +177,22 @@ Histogram* Registry::GetHistogram(const std::string& name, const std::string& he
   return slot.get();
 }
 
+void Registry::AddCollector(const std::string& key, std::function<void()> fn) {
+  std::lock_guard<std::mutex> l(collectors_mu_);
+  collectors_.emplace(key, std::move(fn));
+}
+
 std::string Registry::Render() const {
+  {
+    std::lock_guard<std::mutex> c(collectors_mu_);
+    for (const auto& kv : collectors_) {
+      try {
+        kv.second();
+      } catch (...) {
+        // a collector that fails leaves its series at their last values
+      }
+    }
+  }
   std::lock_guard<std::mutex> l(mu_);
   std::ostringstream out;
   for (const auto& [name, f] : families_) {

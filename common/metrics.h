@@ -13,6 +13,7 @@
 
 #include <atomic>
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -74,7 +75,12 @@ class Registry {
   Histogram* GetHistogram(const std::string& name, const std::string& help, const Labels& labels = {},
                           const std::vector<double>& buckets = DefaultBuckets());
   // Text exposition format 0.0.4 (families sorted by name; HELP and TYPE lines; escaped label values).
+  // Runs the collectors first.
   std::string Render() const;
+  // A function run at the start of every Render (outside the registry lock) to refresh series it registered
+  // before, e.g. the process_* gauges read from /proc (common/process_metrics.h). `key` names it: adding the
+  // same key again is a no-op (several servers in one process share one registry).
+  void AddCollector(const std::string& key, std::function<void()> fn);
 
  private:
   enum class Type { kCounter, kGauge, kHistogram };
@@ -88,6 +94,8 @@ class Registry {
   Family* GetFamily(const std::string& name, const std::string& help, Type type, const Labels& labels);
   mutable std::mutex mu_;
   std::map<std::string, Family> families_;
+  mutable std::mutex collectors_mu_;  // held while collectors run (one Render refreshes at a time)
+  std::map<std::string, std::function<void()>> collectors_;
 };
 
 // The process-wide registry used by the trainer and the server.

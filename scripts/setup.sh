@@ -11,6 +11,7 @@ PACKAGES=(
   libopencv-dev libopencv-contrib-dev           # decode, features, LK, essential matrix, saliency, plots
   libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
   libcivetweb-dev civetweb                      # HTTP /metrics exposer
+  libsqlite3-dev sqlite3                        # durable job store of d3flow serve (--state-dir)
   libgtest-dev libgmock-dev
   python3-h5py python3-numpy                    # shard cross-check in tests
   prometheus                                    # promtool check metrics

@@ -6,8 +6,9 @@ if(NOT D3FLOW_WITH_GRPC OR NOT D3FLOW_WITH_OPENCV)
 endif()
 add_subdirectory(${PROJECT_SOURCE_DIR}/proto ${CMAKE_BINARY_DIR}/proto)
 find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
+find_package(SQLite3 REQUIRED)  # the durable job store (Debian libsqlite3-dev)
 
-set(_srv_sources options.cc image_codec.cc upload.cc job_manager.cc service.cc server.cc serve.cc client.cc convert.cc trajectory_plot.cc)
+set(_srv_sources options.cc image_codec.cc upload.cc upload_spool.cc job_store.cc job_manager.cc service.cc server.cc serve.cc client.cc convert.cc trajectory_plot.cc)
 # d3flow_proto (and with it gRPC's -pthread) stays PRIVATE: no public server header includes gRPC, and the CLI,
 # which reuses the torch PCH, must not inherit _REENTRANT (the PCH would be rejected).
 set(_srv_deps d3flow_evaluator d3flow_dataloader d3flow_common)
@@ -20,5 +21,5 @@ else()
   list(APPEND _srv_sources no_slam_runner.cc)
 endif()
 d3flow_add_library(NAME d3flow_server SOURCES ${_srv_sources} DEPS ${_srv_deps}
-                   PRIVATE_DEPS d3flow_proto gRPC::grpc++_reflection ${OpenCV_LIBS})
+                   PRIVATE_DEPS d3flow_proto gRPC::grpc++_reflection ${OpenCV_LIBS} SQLite::SQLite3)
 target_include_directories(d3flow_server PRIVATE ${OpenCV_INCLUDE_DIRS})

@@ -1,12 +1,17 @@
 // JobManager: queue, workers, watchdog (deadlines, TTL), states and the d3flow_eval_* job metrics.
 #include "server/job_manager.h"
 
+#include <sys/stat.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
 
 #include "common/error.h"
 #include "common/log.h"
+#include "server/convert.h"
+#include "server/job_store.h"
 
 namespace d3flow {
 namespace server {
@@ -88,8 +93,8 @@ void EvaluateOutcome(const JobSpec& job, JobOutcome* out) {
 }
 
 JobManager::JobManager(const ServerOptions& options, std::shared_ptr<JobRunner> runner,
-                       metrics::Registry* registry)
-    : options_(options), runner_(std::move(runner)) {
+                       metrics::Registry* registry, JobStore* store, SpecLoader spec_loader)
+    : options_(options), runner_(std::move(runner)), store_(store), spec_loader_(std::move(spec_loader)) {
   options_.Validate();
   queue_depth_gauge_ = registry->GetGauge("d3flow_eval_queue_depth", "Jobs waiting for a worker");
   fps_gauge_ = registry->GetGauge("d3flow_slam_fps", "Frames per second of the most recent SLAM progress report");
@@ -100,12 +105,18 @@ JobManager::JobManager(const ServerOptions& options, std::shared_ptr<JobRunner> 
     state_gauges_[s] = registry->GetGauge("d3flow_eval_jobs", "Jobs held by the server, by state",
                                           {{"state", ToString(s)}});
   }
+  store_bytes_gauge_ = registry->GetGauge("d3flow_eval_store_bytes",
+                                          "Bytes the job store accounts for: results of finished jobs + uploads of "
+                                          "unfinished ones (capped by --state-max-bytes)");
+  store_errors_ = registry->GetCounter("d3flow_eval_store_errors_total",
+                                       "Job store writes that failed (the job lives on in memory only)");
+  if (store_) Restore();
   for (int i = 0; i < options_.workers; ++i) workers_.emplace_back([this] { WorkerLoop(); });
   janitor_ = std::thread([this] { JanitorLoop(); });
 }
 
 JobManager::~JobManager() {
-  CancelAll("server shutting down", 10.0);
+  CancelAll("server shutting down", 10.0, store_ != nullptr);
   {
     std::lock_guard<std::mutex> lock(mu_);
     stop_ = true;
@@ -139,7 +150,7 @@ std::string JobManager::FindByIdempotencyKey(const std::string& key) const {
 }
 
 std::string JobManager::Submit(JobSpec spec, const std::string& idempotency_key, double deadline_s,
-                               bool* existing) {
+                               bool* existing, SpooledUpload* upload) {
   std::lock_guard<std::mutex> lock(mu_);
   *existing = false;
   if (!idempotency_key.empty()) {
@@ -150,9 +161,12 @@ std::string JobManager::Submit(JobSpec spec, const std::string& idempotency_key,
     }
   }
   CheckAcceptingLocked();
+  if (store_ && !upload) throw ServiceError(Code::kInternal, "durable store without a spooled upload");
   char id[32];
-  std::snprintf(id, sizeof(id), "job-%06llu", static_cast<unsigned long long>(next_id_++));
+  const uint64_t seq = next_id_;
+  std::snprintf(id, sizeof(id), "job-%06llu", static_cast<unsigned long long>(seq));
   auto rec = std::make_shared<Record>();
+  rec->seq = seq;
   spec.id = id;
   rec->snap.id = id;
   rec->snap.name = spec.sequence.name;
@@ -164,6 +178,31 @@ std::string JobManager::Submit(JobSpec spec, const std::string& idempotency_key,
   rec->idempotency_key = idempotency_key;
   rec->deadline_s = deadline_s;
   rec->spec = std::make_shared<JobSpec>(std::move(spec));
+  if (store_) {
+    StoredJob sj;
+    sj.snap = rec->snap;
+    sj.seq = seq;
+    sj.idempotency_key = idempotency_key;
+    sj.deadline_s = deadline_s;
+    sj.header = upload->header;
+    sj.upload_path = upload->path;
+    sj.upload_bytes = upload->bytes;
+    try {
+      store_->Insert(&sj, seq + 1);  // renames the spool file; on failure it is deleted
+      upload->taken = true;
+    } catch (const std::exception& e) {
+      upload->taken = true;  // Insert removed it
+      store_errors_->Inc();
+      D3FLOW_LOG(kError) << "job store: cannot record a new job: " << e.what();
+      const std::string what = e.what();
+      const bool full = what.find("full") != std::string::npos;
+      throw ServiceError(full ? Code::kResourceExhausted : Code::kUnavailable,
+                         std::string("job store cannot record the job: ") + e.what());
+    }
+    rec->upload_path = sj.upload_path;
+    rec->upload_bytes = sj.upload_bytes;
+  }
+  next_id_ = seq + 1;
   jobs_[id] = rec;
   if (!idempotency_key.empty()) by_key_[idempotency_key] = id;
   queue_.push_back(id);
@@ -184,6 +223,11 @@ void JobManager::UpdateGaugesLocked() {
   for (auto& kv : jobs_) counts[kv.second->snap.state]++;
   for (auto& kv : state_gauges_) kv.second->Set(counts[kv.first]);
   queue_depth_gauge_->Set(double(queue_.size()));
+  if (store_) {
+    int64_t bytes = 0;
+    for (auto& kv : jobs_) bytes += kv.second->result_bytes + kv.second->upload_bytes;
+    store_bytes_gauge_->Set(double(bytes));
+  }
 }
 
 JobSnapshot JobManager::Get(const std::string& id) const {
@@ -230,16 +274,28 @@ std::vector<JobSnapshot> JobManager::List(size_t limit, const JobState* state_fi
   return out;
 }
 
-std::shared_ptr<const JobOutcome> JobManager::Result(const std::string& id, JobSnapshot* snapshot) const {
-  std::lock_guard<std::mutex> lock(mu_);
-  auto it = jobs_.find(id);
-  if (it == jobs_.end()) throw ServiceError(Code::kNotFound, "job '" + id + "' not found (unknown or expired)");
-  *snapshot = it->second->snap;
-  if (snapshot->state != JobState::kSucceeded) {
-    throw ServiceError(Code::kFailedPrecondition,
-                       "job '" + id + "' is " + ToString(snapshot->state) + ", a result exists only when succeeded");
+JobResult JobManager::Result(const std::string& id, JobSnapshot* snapshot) const {
+  JobResult r;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    auto it = jobs_.find(id);
+    if (it == jobs_.end()) throw ServiceError(Code::kNotFound, "job '" + id + "' not found (unknown or expired)");
+    *snapshot = it->second->snap;
+    if (snapshot->state != JobState::kSucceeded) {
+      throw ServiceError(Code::kFailedPrecondition,
+                         "job '" + id + "' is " + ToString(snapshot->state) + ", a result exists only when succeeded");
+    }
+    r.outcome = it->second->outcome;
   }
-  return it->second->outcome;
+  if (r.outcome) return r;
+  if (!store_) throw ServiceError(Code::kInternal, "job '" + id + "' succeeded but holds no result");
+  // With a store the result lives there (one copy; the same bytes before and after a restart).
+  try {
+    r.encoded = std::make_shared<const std::string>(store_->LoadResult(id));
+  } catch (const std::exception& e) {
+    throw ServiceError(Code::kInternal, std::string("cannot read the result from the job store: ") + e.what());
+  }
+  return r;
 }
 
 JobSnapshot JobManager::WaitForChange(const std::string& id, uint64_t after_version, double timeout_s,
@@ -254,8 +310,25 @@ JobSnapshot JobManager::WaitForChange(const std::string& id, uint64_t after_vers
     if (rec->snap.version > after_version || stop_) break;
     if (changed_.wait_until(lock, until) == std::cv_status::timeout) break;
   }
+  const JobSnapshot snap = rec->snap;
   if (poses) *poses = rec->poses;
-  return rec->snap;
+  lock.unlock();
+  // A finished job's poses live in the store's result (not in memory): decode them for the final update.
+  if (poses && store_ && snap.state == JobState::kSucceeded && poses->size() == 0 && snap.frames_total > 0) {
+    try {
+      v1::Result stored;
+      if (stored.ParseFromString(store_->LoadResult(id))) {
+        poses->has_timestamps = true;
+        for (int k = 0; k < stored.trajectory_size(); ++k) {
+          poses->timestamps.push_back(stored.trajectory(k).timestamp());
+          poses->poses.push_back(FromProtoPose(stored.trajectory(k), "stored pose"));
+        }
+      }
+    } catch (const std::exception& e) {
+      D3FLOW_LOG(kWarning) << "job " << id << ": poses not read from the job store: " << e.what();
+    }
+  }
+  return snap;
 }
 
 void JobManager::BeginDrain() {
@@ -269,16 +342,20 @@ bool JobManager::WaitIdle(double timeout_s) const {
                            [this] { return queue_.empty() && running_ == 0; });
 }
 
-void JobManager::CancelAll(const std::string& reason, double timeout_s) {
+void JobManager::CancelAll(const std::string& reason, double timeout_s, bool keep_in_store) {
+  const std::string why = keep_in_store && store_ ? reason + " (the job store keeps the job: it runs again when the "
+                                                             "server restarts)"
+                                                  : reason;
   {
     std::lock_guard<std::mutex> lock(mu_);
-    for (const std::string& id : queue_) Finish(jobs_[id].get(), JobState::kCancelled, "CANCELLED", reason);
+    for (const std::string& id : queue_) Finish(jobs_[id].get(), JobState::kCancelled, "CANCELLED", why, !keep_in_store);
     queue_.clear();
     for (auto& kv : jobs_) {
       Record* rec = kv.second.get();
       if (rec->snap.state == JobState::kRunning && !rec->cancel) {
         rec->cancel_code = Code::kCancelled;
-        rec->cancel_reason = reason;
+        rec->cancel_reason = why;
+        rec->keep_in_store = keep_in_store;
         rec->cancel = true;
       }
     }
@@ -298,12 +375,30 @@ int JobManager::running() const {
   return running_;
 }
 
-void JobManager::Finish(Record* rec, JobState state, const std::string& code, const std::string& message) {
+void JobManager::Finish(Record* rec, JobState state, const std::string& code, const std::string& message,
+                        bool persist, const std::string* result) {
   rec->snap.state = state;
   rec->snap.error_code = code;
   rec->snap.error_message = message;
   rec->snap.finished_unix = NowUnix();
   rec->spec.reset();  // frames are no longer needed
+  if (store_ && persist) {
+    try {
+      store_->Finish(rec->snap, state == JobState::kSucceeded ? result : nullptr);
+      if (!rec->upload_path.empty()) ::unlink(rec->upload_path.c_str());
+      rec->upload_path.clear();
+      rec->upload_bytes = 0;
+      if (result && state == JobState::kSucceeded) {
+        rec->result_bytes = int64_t(result->size());
+        rec->outcome.reset();          // one copy: the store's (GetResult reads it)
+        rec->poses = eval::Trajectory();  // WatchJob decodes them from the store
+      }
+    } catch (const std::exception& e) {
+      store_errors_->Inc();
+      D3FLOW_LOG(kError) << "job store: job " << rec->snap.id << " finished but not recorded (kept in memory): "
+                         << e.what();
+    }
+  }
   D3FLOW_LOG(kInfo) << "job " << rec->snap.id << " " << ToString(state) << (code.empty() ? "" : " (" + code + ")")
                     << (message.empty() ? "" : ": " + message);
   Touch(rec);
@@ -323,6 +418,7 @@ void JobManager::WorkerLoop() {
       rec->snap.stage = "starting";
       rec->started = std::chrono::steady_clock::now();
       ++running_;
+      StoreUpdateLocked(rec->snap);
       Touch(rec.get());
     }
     RunJob(rec);
@@ -338,15 +434,28 @@ void JobManager::WorkerLoop() {
 // Every exception ends here: nothing thrown by a runner crosses the worker thread boundary.
 void JobManager::RunJob(const std::shared_ptr<Record>& rec) {
   std::shared_ptr<JobSpec> spec;
+  std::string upload_path, id;
   {
     std::lock_guard<std::mutex> lock(mu_);
     spec = rec->spec;
+    upload_path = rec->upload_path;
+    id = rec->snap.id;
   }
   JobState state = JobState::kFailed;
   std::string code, message;
   auto outcome = std::make_shared<JobOutcome>();
   const auto t0 = std::chrono::steady_clock::now();
   try {
+    if (!spec) {  // restored from the store: read the frames back
+      if (!spec_loader_ || upload_path.empty()) throw ServiceError(Code::kInternal, "the job's frames are gone");
+      try {
+        spec = std::make_shared<JobSpec>(spec_loader_(upload_path));
+      } catch (const std::exception& e) {
+        throw ServiceError(Code::kInternal, std::string("cannot read the stored upload back: ") + e.what());
+      }
+      spec->id = id;
+      D3FLOW_LOG(kInfo) << "job " << id << ": frames read back from " << upload_path;
+    }
     ProgressFn progress = [this, rec](const JobProgress& p) {
       std::lock_guard<std::mutex> lock(mu_);
       rec->snap.frames_processed = p.frames_processed;
@@ -380,6 +489,12 @@ void JobManager::RunJob(const std::shared_ptr<Record>& rec) {
     message = "unknown exception in the SLAM runner";
   }
   job_seconds_->Observe(SecondsSince(t0));
+  std::string encoded;
+  if (store_ && state == JobState::kSucceeded) {
+    v1::Result r;
+    ToProto(*outcome, &r);
+    encoded = r.SerializeAsString();
+  }
   std::lock_guard<std::mutex> lock(mu_);
   if (state == JobState::kSucceeded) {
     rec->outcome = outcome;
@@ -387,7 +502,9 @@ void JobManager::RunJob(const std::shared_ptr<Record>& rec) {
     rec->snap.stage = "done";
     rec->poses = outcome->trajectory;
   }
-  Finish(rec.get(), state, code, message);
+  const bool persist = state == JobState::kSucceeded || !rec->keep_in_store;
+  Finish(rec.get(), state, code, message, persist, store_ ? &encoded : nullptr);
+  EnforceStoreCapLocked();
 }
 
 void JobManager::JanitorLoop() {
@@ -396,24 +513,141 @@ void JobManager::JanitorLoop() {
     changed_.wait_for(lock, std::chrono::milliseconds(100));
     if (stop_) break;
     const double now = NowUnix();
-    bool removed = false;
-    for (auto it = jobs_.begin(); it != jobs_.end();) {
-      Record* rec = it->second.get();
+    std::vector<std::string> expired;
+    for (auto& kv : jobs_) {
+      Record* rec = kv.second.get();
       if (rec->snap.state == JobState::kRunning && !rec->cancel && SecondsSince(rec->started) > rec->deadline_s) {
         rec->cancel_code = Code::kDeadlineExceeded;
         rec->cancel_reason = "job ran past its deadline of " + std::to_string(rec->deadline_s) + " s";
         rec->cancel = true;
       }
-      if (IsFinal(rec->snap.state) && now - rec->snap.finished_unix > options_.result_ttl_s) {
-        if (!rec->idempotency_key.empty()) by_key_.erase(rec->idempotency_key);
-        it = jobs_.erase(it);
-        removed = true;
-      } else {
-        ++it;
-      }
+      if (IsFinal(rec->snap.state) && now - rec->snap.finished_unix > options_.result_ttl_s) expired.push_back(kv.first);
     }
-    if (removed) UpdateGaugesLocked();
+    if (!expired.empty()) {
+      RemoveLocked(expired);
+      UpdateGaugesLocked();
+    }
   }
+}
+
+void JobManager::StoreUpdateLocked(const JobSnapshot& snap) {
+  if (!store_) return;
+  try {
+    store_->Update(snap);
+  } catch (const std::exception& e) {
+    store_errors_->Inc();
+    D3FLOW_LOG(kError) << "job store: job " << snap.id << ": state not recorded: " << e.what();
+  }
+}
+
+void JobManager::RemoveLocked(const std::vector<std::string>& ids) {
+  for (const std::string& id : ids) {
+    auto it = jobs_.find(id);
+    if (it == jobs_.end()) continue;
+    if (!it->second->idempotency_key.empty()) by_key_.erase(it->second->idempotency_key);
+    if (!it->second->upload_path.empty()) ::unlink(it->second->upload_path.c_str());
+    jobs_.erase(it);
+  }
+  if (!store_) return;
+  try {
+    store_->Remove(ids);
+  } catch (const std::exception& e) {
+    store_errors_->Inc();
+    D3FLOW_LOG(kError) << "job store: expired jobs not removed (they come back after a restart until the next "
+                          "expiry pass): " << e.what();
+  }
+}
+
+void JobManager::EnforceStoreCapLocked() {
+  if (!store_) return;
+  int64_t total = 0;
+  std::vector<std::pair<double, std::string>> finished;  // (finished_unix, id)
+  for (auto& kv : jobs_) {
+    total += kv.second->result_bytes + kv.second->upload_bytes;
+    if (IsFinal(kv.second->snap.state)) finished.emplace_back(kv.second->snap.finished_unix, kv.first);
+  }
+  if (double(total) <= options_.state_max_bytes) return;
+  std::sort(finished.begin(), finished.end());
+  std::vector<std::string> evict;
+  for (const auto& f : finished) {
+    if (double(total) <= options_.state_max_bytes) break;
+    const Record* rec = jobs_[f.second].get();
+    total -= rec->result_bytes + rec->upload_bytes;
+    evict.push_back(f.second);
+  }
+  if (evict.empty()) return;
+  D3FLOW_LOG(kInfo) << "job store: over state_max_bytes (" << options_.state_max_bytes << "): evicting "
+                    << evict.size() << " oldest finished job(s), first " << evict.front();
+  RemoveLocked(evict);
+  UpdateGaugesLocked();
+}
+
+void JobManager::Restore() {
+  std::lock_guard<std::mutex> lock(mu_);
+  uint64_t next_seq = 1;
+  std::vector<StoredJob> stored = store_->LoadAll(&next_seq);  // throws IoError naming the file
+  next_id_ = std::max<uint64_t>(next_id_, next_seq);
+  const double now = NowUnix();
+  std::vector<std::string> expired;
+  std::vector<std::string> keep_uploads;
+  int n_final = 0, n_queued = 0, n_requeued = 0, n_failed = 0;
+  for (StoredJob& j : stored) {
+    if (IsFinal(j.snap.state) && now - j.snap.finished_unix > options_.result_ttl_s) {
+      expired.push_back(j.snap.id);
+      continue;
+    }
+    auto rec = std::make_shared<Record>();
+    rec->snap = j.snap;
+    rec->seq = j.seq;
+    rec->idempotency_key = j.idempotency_key;
+    rec->deadline_s = j.deadline_s > 0 ? j.deadline_s : options_.default_job_deadline_s;
+    rec->upload_path = j.upload_path;
+    rec->upload_bytes = j.upload_bytes;
+    rec->result_bytes = j.result_bytes;
+    rec->snap.version = ++version_;
+    jobs_[j.snap.id] = rec;
+    if (!rec->idempotency_key.empty()) by_key_[rec->idempotency_key] = j.snap.id;
+    if (IsFinal(j.snap.state)) {
+      ++n_final;
+      continue;
+    }
+    struct stat st {};
+    const bool has_upload = !rec->upload_path.empty() && ::stat(rec->upload_path.c_str(), &st) == 0;
+    const bool was_running = j.snap.state == JobState::kRunning;
+    if (!has_upload) {
+      Finish(rec.get(), JobState::kFailed, CodeName(Code::kInternal),
+             "the job's stored upload " + rec->upload_path + " is missing after a server restart");
+      ++n_failed;
+    } else if (was_running && options_.restart_running == "fail") {
+      Finish(rec.get(), JobState::kFailed, CodeName(Code::kUnavailable),
+             "the server restarted while the job was running (restart_running = fail); submit it again");
+      ++n_failed;
+    } else {
+      if (was_running) {
+        D3FLOW_LOG(kInfo) << "job " << j.snap.id << " was running when the server stopped: queued again";
+        ++n_requeued;
+      } else {
+        ++n_queued;
+      }
+      rec->snap.state = JobState::kQueued;
+      rec->snap.started_unix = 0;
+      rec->snap.frames_processed = 0;
+      rec->snap.keyframes = 0;
+      rec->snap.fps = 0;
+      rec->snap.stage = "";
+      if (was_running) StoreUpdateLocked(rec->snap);
+      queue_.push_back(j.snap.id);  // stored in submission order
+      keep_uploads.push_back(rec->upload_path);
+    }
+  }
+  if (!expired.empty()) store_->Remove(expired);
+  const int orphans = store_->RemoveOrphanUploads(keep_uploads);
+  D3FLOW_LOG(kInfo) << "job store " << store_->db_path() << ": " << jobs_.size() << " job(s) restored (" << n_final
+                    << " finished, " << n_queued << " queued, " << n_requeued << " re-queued after running, "
+                    << n_failed << " failed), " << expired.size() << " expired, " << orphans
+                    << " cut-off upload(s) removed; next id " << next_id_;
+  EnforceStoreCapLocked();
+  UpdateGaugesLocked();
 }
 
 }  // namespace server

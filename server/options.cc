@@ -34,6 +34,8 @@ void ServerOptions::Validate() const {
   D3FLOW_SRV_CHECK(max_job_deadline_s >= default_job_deadline_s, max_job_deadline_s);
   D3FLOW_SRV_CHECK(result_ttl_s > 0, result_ttl_s);
   D3FLOW_SRV_CHECK(drain_grace_s >= 0, drain_grace_s);
+  D3FLOW_SRV_CHECK(restart_running == "requeue" || restart_running == "fail", restart_running);
+  D3FLOW_SRV_CHECK(state_max_bytes > 0, state_max_bytes);
   D3FLOW_SRV_CHECK(tls_cert_file.empty() == tls_key_file.empty(), tls_cert_file);
   D3FLOW_SRV_CHECK(auth_token.empty() || auth_token_file.empty(), auth_token_file);
   D3FLOW_SRV_CHECK(auth_token.find_first_of(" \t\r\n") == std::string::npos, auth_token.size());

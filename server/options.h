@@ -26,6 +26,16 @@ struct ServerOptions {
   double result_ttl_s = 3600;      // finished jobs (and their results, idempotency keys) are kept this long
   double drain_grace_s = 30;       // on SIGTERM: running/queued jobs get this long, then they are cancelled
 
+  // Durable job store (server/job_store.h): "" = jobs live in memory only (lost with the process). Otherwise job
+  // records, results and the uploads of unfinished jobs are kept in this directory and restored at start.
+  std::string state_dir;
+  // A job that was running when the server died: "requeue" (runs again from its stored upload) or "fail"
+  // (FAILED, UNAVAILABLE, with the reason).
+  std::string restart_running = "requeue";
+  // Size cap of the store (results of finished jobs + uploads of unfinished ones, in bytes): above it the oldest
+  // finished jobs are evicted (as if their TTL had passed).
+  double state_max_bytes = 4.0 * (1 << 30);
+
   // Bearer token: when non-empty every EvaluationService call needs `authorization: Bearer <token>`
   // (health and reflection stay open for probes). Read from token_file when that is set.
   std::string auth_token;

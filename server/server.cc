@@ -12,8 +12,11 @@
 #include "common/error.h"
 #include "common/log.h"
 #include "d3flow/version.h"
+#include "common/process_metrics.h"
 #include "server/job_manager.h"
+#include "server/job_store.h"
 #include "server/service.h"
+#include "server/upload_spool.h"
 
 namespace d3flow {
 namespace server {
@@ -39,6 +42,7 @@ struct Server::Impl {
   std::shared_ptr<JobRunner> runner;
   metrics::Registry* registry = nullptr;
   std::string token;
+  std::unique_ptr<JobStore> store;  // declared before the manager: destroyed after it
   std::unique_ptr<JobManager> manager;
   std::unique_ptr<EvaluationServiceImpl> service;
   std::unique_ptr<grpc::Server> grpc_server;
@@ -60,7 +64,13 @@ Server::Server(const ServerOptions& options, std::shared_ptr<JobRunner> runner, 
   }
   impl_->registry->GetGauge("d3flow_build_info", "Build of the running server (value 1)", {{"version", D3FLOW_VERSION}})
       ->Set(1);
-  impl_->manager = std::make_unique<JobManager>(options, impl_->runner, impl_->registry);
+  metrics::RegisterProcessMetrics(impl_->registry);
+  SpecLoader loader;
+  if (!options.state_dir.empty()) {
+    impl_->store = JobStore::Open(options.state_dir);  // IoError naming the file: no silent empty state
+    loader = [options](const std::string& path) { return ReplayUpload(path, options).spec; };
+  }
+  impl_->manager = std::make_unique<JobManager>(options, impl_->runner, impl_->registry, impl_->store.get(), loader);
   impl_->service = std::make_unique<EvaluationServiceImpl>(options, impl_->token, impl_->manager.get(), impl_->registry);
 }
 
@@ -97,7 +107,9 @@ void Server::Start() {
     impl_->metrics_server = std::make_unique<metrics::MetricsServer>(impl_->registry, o.metrics_host, o.metrics_port);
   }
   D3FLOW_LOG(kInfo) << "d3flow serve: listening on " << address() << (o.tls_cert_file.empty() ? " (plaintext)" : " (TLS)")
-                    << (impl_->token.empty() ? "" : ", bearer-token auth") << ", runner "
+                    << (impl_->token.empty() ? "" : ", bearer-token auth")
+                    << (impl_->store ? ", job store " + impl_->store->db_path() : std::string(", jobs in memory only"))
+                    << ", runner "
                     << (impl_->runner ? impl_->runner->Name() : std::string("none"))
                     << (impl_->metrics_server ? ", metrics on http://" + o.metrics_host + ":" +
                                                     std::to_string(impl_->metrics_server->port()) + "/metrics"
@@ -119,7 +131,7 @@ bool Server::Drain(double grace_s) {
   const bool idle = impl_->manager->WaitIdle(grace_s);
   if (!idle) {
     D3FLOW_LOG(kWarning) << "drain: grace period of " << grace_s << " s over, cancelling the remaining jobs";
-    impl_->manager->CancelAll("server draining: grace period over", 30.0);
+    impl_->manager->CancelAll("server draining: grace period over", 30.0, impl_->store != nullptr);
   }
   Shutdown();
   return idle;
@@ -129,7 +141,7 @@ void Server::Shutdown() {
   if (impl_->stopped) return;
   impl_->stopped = true;
   impl_->manager->BeginDrain();
-  impl_->manager->CancelAll("server shutting down", 30.0);
+  impl_->manager->CancelAll("server shutting down", 30.0, impl_->store != nullptr);
   if (impl_->grpc_server) {
     impl_->grpc_server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(5));
     impl_->grpc_server->Wait();

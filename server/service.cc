@@ -12,8 +12,10 @@
 #include "common/log.h"
 #include "server/convert.h"
 #include "server/image_codec.h"
+#include "server/job_store.h"
 #include "server/status.h"
 #include "server/upload.h"
+#include "server/upload_spool.h"
 
 namespace d3flow {
 namespace server {
@@ -141,10 +143,30 @@ void EvaluationServiceImpl::DoSubmit(grpc::ServerReader<v1::SubmitRequest>* read
     return;
   }
   manager_->CheckAccepting();  // fail before the frames are sent when draining / queue full
-  while (reader->Read(&msg)) upload.Add(&msg);
+  // Durable store: the stream is spooled to disk as it arrives (a cut-off stream leaves only a tmp file, deleted
+  // by the spool's destructor or at the next start), fsynced before the job is recorded.
+  std::unique_ptr<UploadSpool> spool;
+  if (JobStore* store = manager_->store()) {
+    spool = std::make_unique<UploadSpool>(store->NewUploadPath());
+    spool->Append(msg);
+  }
+  const std::string header_bytes = msg.header().SerializeAsString();
+  while (reader->Read(&msg)) {
+    if (spool) spool->Append(msg);
+    upload.Add(&msg);
+  }
   ParsedHeader ph = upload.Finish();
+  SpooledUpload spooled;
+  if (spool) {
+    spool->Commit();
+    spooled.path = spool->path();
+    spooled.bytes = spool->bytes();
+    spooled.header = header_bytes;
+  }
   bool existing = false;
-  const std::string id = manager_->Submit(std::move(ph.spec), ph.idempotency_key, ph.deadline_s, &existing);
+  const std::string id = manager_->Submit(std::move(ph.spec), ph.idempotency_key, ph.deadline_s, &existing,
+                                          spool ? &spooled : nullptr);
+  if (spool && spooled.taken) spool->Release();
   ToProto(manager_->Get(id), response);
 }
 
@@ -207,9 +229,15 @@ grpc::Status EvaluationServiceImpl::GetResult(grpc::ServerContext* ctx, const v1
                                               v1::Result* response) {
   return Handle("GetResult", ctx, [&] {
     JobSnapshot s;
-    std::shared_ptr<const JobOutcome> o = manager_->Result(req->id(), &s);
+    const JobResult r = manager_->Result(req->id(), &s);
+    if (r.encoded) {
+      if (!response->ParseFromString(*r.encoded)) {
+        throw ServiceError(Code::kInternal, "the stored result of job '" + req->id() + "' does not parse");
+      }
+    } else {
+      ToProto(*r.outcome, response);
+    }
     ToProto(s, response->mutable_job());
-    ToProto(*o, response);
   });
 }
 

@@ -40,6 +40,37 @@ groups:
         labels: {severity: info}
         annotations:
           summary: "Many calls with a missing or wrong token on {{ $labels.instance }}"
+      - alert: D3flowEvalStoreErrors
+        expr: increase(d3flow_eval_store_errors_total[10m]) > 0
+        labels: {severity: warning}
+        annotations:
+          summary: "Job store writes fail on {{ $labels.instance }} (disk full or read-only?): jobs are not durable"
+  - name: d3flow-process
+    rules:
+      # Standard process_* gauges (common/process_metrics.h). Memory growth: RSS up by more than 50 % and more
+      # than 256 MiB over its minimum of the last 6 hours, for 30 minutes (a leak, not a warm-up step).
+      - alert: D3flowMemoryGrowth
+        expr: |
+          process_resident_memory_bytes{job=~"d3flow-.*"}
+            > 1.5 * min_over_time(process_resident_memory_bytes{job=~"d3flow-.*"}[6h])
+          and
+          process_resident_memory_bytes{job=~"d3flow-.*"}
+            - min_over_time(process_resident_memory_bytes{job=~"d3flow-.*"}[6h]) > 256 * 1024 * 1024
+        for: 30m
+        labels: {severity: warning}
+        annotations:
+          summary: "Resident memory of {{ $labels.instance }} ({{ $labels.job }}) keeps growing: {{ $value | humanize1024 }}B"
+      - alert: D3flowFileDescriptorsNearLimit
+        expr: process_open_fds{job=~"d3flow-.*"} / process_max_fds{job=~"d3flow-.*"} > 0.8
+        for: 10m
+        labels: {severity: warning}
+        annotations:
+          summary: "{{ $labels.instance }} uses more than 80% of its file descriptor limit"
+      - alert: D3flowRestarting
+        expr: changes(process_start_time_seconds{job=~"d3flow-.*"}[1h]) > 2
+        labels: {severity: warning}
+        annotations:
+          summary: "{{ $labels.instance }} restarted more than twice in an hour (crash loop or OOM kills?)"
   - name: d3flow-train
     rules:
       - alert: D3flowTrainStalled

@@ -27,6 +27,15 @@ if(TARGET d3flow_server)
   d3flow_add_test(NAME server/drain_test SOURCES drain_test.cc DEPS d3flow_test_vo_runner d3flow_proto TIMEOUT 120
                   DEFINES D3FLOW_TEST_SERVE_BIN="$<TARGET_FILE:server_test_serve>")
   add_dependencies(server_drain_test server_test_serve)
+  # Durable job store: kill -9 / restart of real server processes on one --state-dir (restart_test), and the
+  # short soak (many small jobs from several clients, a kill -9 and restart in the middle; tests/server/soak.sh
+  # runs the long one).
+  d3flow_add_test(NAME server/restart_test SOURCES restart_test.cc DEPS d3flow_test_vo_runner d3flow_proto
+                  TIMEOUT 240 DEFINES D3FLOW_TEST_SERVE_BIN="$<TARGET_FILE:server_test_serve>")
+  add_dependencies(server_restart_test server_test_serve)
+  d3flow_add_test(NAME server/soak_test SOURCES soak_test.cc DEPS d3flow_test_vo_runner d3flow_proto
+                  TIMEOUT 180 DEFINES D3FLOW_TEST_SERVE_BIN="$<TARGET_FILE:server_test_serve>")
+  add_dependencies(server_soak_test server_test_serve)
 
   # Once the SLAM adapter is in d3flow_server (target d3flow_evaluator_slam exists): service == direct run.
   if(TARGET d3flow_evaluator_slam)
@@ -50,7 +59,7 @@ if(D3FLOW_SANITIZE_TESTS AND TARGET d3flow_server)
   set(_san_env "ASAN_OPTIONS=detect_leaks=1:abort_on_error=1:detect_stack_use_after_return=1:strict_string_checks=1"
                "UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1"
                "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp:print_suppressions=0")
-  foreach(_t server/service_test server/concurrency_test)
+  foreach(_t server/service_test server/concurrency_test server/restart_test)
     set_tests_properties(${_t} PROPERTIES LABELS sanitize ENVIRONMENT "${_san_env}" TIMEOUT 600)
   endforeach()
   # The test data generator (synthetic rendering) is not what is under test and is slow instrumented: plain -O2.

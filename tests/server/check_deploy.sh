@@ -6,6 +6,8 @@ set -euo pipefail
 root="$1"; promtool="$2"
 "$promtool" check config "$root/deploy/prometheus/prometheus.yml"
 "$promtool" check rules "$root/deploy/prometheus/alerts.yml"
+# Alert unit tests (memory growth, restarts): the rules fire on the series they are meant for.
+"$promtool" test rules "$root/deploy/prometheus/alerts_test.yml"
 for f in "$root"/deploy/grafana/dashboards/*.json; do
   python3 -c 'import json,sys; d=json.load(open(sys.argv[1])); assert d["panels"], "no panels"; print(sys.argv[1], "ok:", len(d["panels"]), "panels")' "$f"
 done

@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # AddressSanitizer + UndefinedBehaviorSanitizer build of the torch-free part of the server (request validation,
 # upload assembly, image codec, job manager, service, client; test runners) with clang, then its sanitizer tests:
-# server/service_test and server/concurrency_test under ASan/UBSan/LSan, and the libFuzzer targets
-# server/fuzz_submit and server/fuzz_image for D3FLOW_FUZZ_SECONDS each (default 60). Torch is not built (the
-# SLAM adapter is replaced by the no-runner stub, core parts off), so nothing uninstrumented is heavy.
+# server/service_test, server/concurrency_test and server/restart_test (the durable job store) under
+# ASan/UBSan/LSan, and the libFuzzer targets server/fuzz_submit and server/fuzz_image for D3FLOW_FUZZ_SECONDS
+# each (default 60). Torch is not built (the SLAM adapter is replaced by the no-runner stub, core parts off), so
+# nothing uninstrumented is heavy.
 # Usage: tests/server/sanitize.sh [build dir, default build-asan]    Called by scripts/test.sh.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -33,7 +34,8 @@ if [ ! -f "$BUILD_DIR/CMakeCache.txt" ]; then
 else
   cmake "$BUILD_DIR" -DD3FLOW_FUZZ_SECONDS="$FUZZ_SECONDS" >/dev/null
 fi
-cmake --build "$BUILD_DIR" -j "$JOBS" --target server_service_test server_concurrency_test server_fuzz_submit \
+cmake --build "$BUILD_DIR" -j "$JOBS" --target server_service_test server_concurrency_test server_restart_test \
+  server_test_serve server_fuzz_submit \
   server_fuzz_image
 built=$(date +%s)
 echo "sanitize: build finished in $(( built - start )) s ($BUILD_DIR)"
