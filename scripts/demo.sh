@@ -30,7 +30,7 @@ if [ -z "$WEIGHTS" ]; then
   WEIGHTS="$(ls models/*.pt 2>/dev/null | head -n1 || true)"
 fi
 serve_args=(serve --address 127.0.0.1:0 --metrics-host 127.0.0.1 --metrics-port 0 --port-file "$OUT/port"
-            --drain-grace 10)
+            --drain-grace 10 --state-dir "$OUT/state")  # a fresh job store per demo run
 if [ -n "$WEIGHTS" ]; then
   serve_args+=(--weights "$WEIGHTS")
   echo "demo: weights $WEIGHTS"

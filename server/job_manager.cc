@@ -293,6 +293,10 @@ JobResult JobManager::Result(const std::string& id, JobSnapshot* snapshot) const
   try {
     r.encoded = std::make_shared<const std::string>(store_->LoadResult(id));
   } catch (const std::exception& e) {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (!jobs_.count(id)) throw ServiceError(Code::kNotFound, "job '" + id + "' not found (expired or evicted)");
+    }
     throw ServiceError(Code::kInternal, std::string("cannot read the result from the job store: ") + e.what());
   }
   return r;
@@ -348,7 +352,9 @@ void JobManager::CancelAll(const std::string& reason, double timeout_s, bool kee
                                                   : reason;
   {
     std::lock_guard<std::mutex> lock(mu_);
-    for (const std::string& id : queue_) Finish(jobs_[id].get(), JobState::kCancelled, "CANCELLED", why, !keep_in_store);
+    for (const std::string& id : queue_) {
+      Finish(jobs_[id].get(), JobState::kCancelled, "CANCELLED", why, !keep_in_store);
+    }
     queue_.clear();
     for (auto& kv : jobs_) {
       Record* rec = kv.second.get();
@@ -521,7 +527,9 @@ void JobManager::JanitorLoop() {
         rec->cancel_reason = "job ran past its deadline of " + std::to_string(rec->deadline_s) + " s";
         rec->cancel = true;
       }
-      if (IsFinal(rec->snap.state) && now - rec->snap.finished_unix > options_.result_ttl_s) expired.push_back(kv.first);
+      if (IsFinal(rec->snap.state) && now - rec->snap.finished_unix > options_.result_ttl_s) {
+        expired.push_back(kv.first);
+      }
     }
     if (!expired.empty()) {
       RemoveLocked(expired);

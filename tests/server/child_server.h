@@ -12,6 +12,7 @@
 #include <fstream>
 #include <sstream>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "tests/server/test_util.h"
@@ -20,7 +21,31 @@ namespace d3flow {
 namespace server {
 namespace testing {
 
+// Owns the child: the destructor SIGKILLs it when still running (a failed ASSERT leaves no server behind).
 struct ChildServer {
+  ChildServer() = default;
+  ChildServer(const ChildServer&) = delete;
+  ChildServer& operator=(const ChildServer&) = delete;
+  ChildServer(ChildServer&& o) noexcept { *this = std::move(o); }
+  ChildServer& operator=(ChildServer&& o) noexcept {
+    if (this != &o) {
+      Reap();
+      pid = o.pid;
+      target = std::move(o.target);
+      log_path = std::move(o.log_path);
+      o.pid = -1;
+    }
+    return *this;
+  }
+  ~ChildServer() { Reap(); }
+  void Reap() {
+    if (pid > 0) {
+      ::kill(pid, SIGKILL);
+      int status = 0;
+      ::waitpid(pid, &status, 0);
+      pid = -1;
+    }
+  }
   pid_t pid = -1;
   std::string target;    // host:port once serving ("" when it did not start)
   std::string log_path;  // its stdout + stderr
@@ -84,13 +109,7 @@ inline int WaitChild(ChildServer* c, double timeout_s) {
   return WIFEXITED(status) ? WEXITSTATUS(status) : -2;
 }
 
-inline void Kill9(ChildServer* c) {
-  if (c->pid <= 0) return;
-  ::kill(c->pid, SIGKILL);
-  int status = 0;
-  ::waitpid(c->pid, &status, 0);
-  c->pid = -1;
-}
+inline void Kill9(ChildServer* c) { c->Reap(); }
 
 // A fresh scratch directory under the test temp dir.
 inline std::string ScratchDir(const std::string& name) {

@@ -141,6 +141,25 @@ TEST(SoakTest, ManyJobsSeveralClientsRestartInTheMiddle) {
     o.timeout_s = 30;
     return o;
   }());
+  // Every id the clients hold is a SUCCEEDED job on the (restarted) server ...
+  int got_succeeded = 0;
+  for (const std::string& id : ids) {
+    try {
+      const JobSnapshot s = client.Get(id);
+      if (s.state == JobState::kSucceeded) ++got_succeeded;
+    } catch (const std::exception& e) {
+      ADD_FAILURE() << id << " lost: " << e.what();
+    }
+  }
+  EXPECT_EQ(got_succeeded, int(ids.size()));
+  // ... and the server holds no other job (a duplicate would be one more): the per-state gauges add up to it.
+  const std::string scrape = HttpGet(metrics_port, "/metrics");
+  double held = 0;
+  for (const char* st : {"queued", "running", "succeeded", "failed", "cancelled"}) {
+    held += SeriesValue(scrape, std::string("d3flow_eval_jobs{state=\"") + st + "\"}");
+  }
+  EXPECT_EQ(held, double(ids.size())) << "jobs on the server != jobs the clients hold (lost or duplicated)";
+  // ListJobs (one page of at most 1000) agrees when it holds them all.
   const std::vector<JobSnapshot> listed = client.List(1000);
   std::set<std::string> listed_ids;
   int listed_succeeded = 0;
@@ -148,26 +167,28 @@ TEST(SoakTest, ManyJobsSeveralClientsRestartInTheMiddle) {
     listed_ids.insert(s.id);
     if (s.state == JobState::kSucceeded) ++listed_succeeded;
   }
-  EXPECT_LT(listed.size(), 1000u) << "ListJobs page full: the check below would not see every job";
-  EXPECT_EQ(listed_ids, ids) << "jobs on the server != jobs the clients hold (lost or duplicated)";
-  EXPECT_EQ(listed_succeeded, int(listed.size()));
+  if (ids.size() < 1000) {
+    EXPECT_EQ(listed_ids, ids) << "ListJobs != jobs the clients hold";
+    EXPECT_EQ(listed_succeeded, int(listed.size()));
+  }
   // Spot-check results across the restart: the first and the last job.
   if (!ids.empty()) {
     EXPECT_GE(client.Result(*ids.begin()).trajectory.size(), 3u);
     EXPECT_GE(client.Result(*ids.rbegin()).trajectory.size(), 3u);
   }
   EXPECT_EQ(restarts_done, restarts);
+  EXPECT_EQ(int(ids.size()), submitted.load()) << "a key finished without exactly one job";
   EXPECT_GT(submitted.load(), clients * 3) << "too few jobs for a soak";
   double rss_min = 0, rss_max = 0;
   for (double v : rss) {
     rss_min = rss_min == 0 ? v : std::min(rss_min, v);
     rss_max = std::max(rss_max, v);
   }
-  std::printf("soak: %.0f s, %d clients, %d restart(s) (kill -9): %d jobs, %zu listed, %d succeeded, %d client "
-              "retries, 0 lost/duplicated checked; server RSS after warm-up %.1f MB, at the end %.1f MB "
+  std::printf("soak: %.0f s, %d clients, %d restart(s) (kill -9): %d jobs, %zu listed, %d succeeded (GetJob), "
+              "%d client retries, server holds %.0f jobs; server RSS after warm-up %.1f MB, at the end %.1f MB "
               "(min %.1f, max %.1f over %zu samples)\n",
-              elapsed(), clients, restarts_done, submitted.load(), listed.size(), listed_succeeded, retries.load(),
-              rss_after_warmup / 1e6, rss_end / 1e6, rss_min / 1e6, rss_max / 1e6, rss.size());
+              elapsed(), clients, restarts_done, submitted.load(), listed.size(), got_succeeded, retries.load(),
+              held, rss_after_warmup / 1e6, rss_end / 1e6, rss_min / 1e6, rss_max / 1e6, rss.size());
   if (rss_growth_max > 0 && rss_after_warmup > 0) {
     EXPECT_LE(rss_end, rss_after_warmup * (1 + rss_growth_max)) << "server RSS grew after warm-up";
   }
