@@ -106,11 +106,15 @@ TEST(SoakTest, ManyJobsSeveralClientsRestartInTheMiddle) {
   int restarts_done = 0;
   int metrics_port = MetricsPort(server);
   double rss_after_warmup = 0;
+  double last_start = 0;  // elapsed() when the current server process started
   while (elapsed() < seconds) {
     std::this_thread::sleep_for(std::chrono::seconds(1));
     const double v = metrics_port > 0 ? ScrapeValue(metrics_port, "process_resident_memory_bytes") : std::nan("");
     if (std::isfinite(v)) rss.push_back(v);
-    if (rss_after_warmup == 0 && elapsed() > std::min(10.0, seconds * 0.2) && std::isfinite(v)) rss_after_warmup = v;
+    // Warm-up: 10 s (or a fifth of the run) after the server process (re)started.
+    if (rss_after_warmup == 0 && elapsed() - last_start > std::min(10.0, seconds * 0.2) && std::isfinite(v)) {
+      rss_after_warmup = v;
+    }
     if (restarts_done < restarts && elapsed() > seconds * double(restarts_done + 1) / double(restarts + 1)) {
       Kill9(&server);
       server = StartChild(D3FLOW_TEST_SERVE_BIN, dir, flags);
@@ -120,6 +124,7 @@ TEST(SoakTest, ManyJobsSeveralClientsRestartInTheMiddle) {
       }
       metrics_port = MetricsPort(server);
       rss_after_warmup = 0;  // a new process warms up again
+      last_start = elapsed();
       ++restarts_done;
       std::fprintf(stderr, "soak: restart %d after %.1f s\n", restarts_done, elapsed());
     }
