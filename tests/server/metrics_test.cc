@@ -1,9 +1,14 @@
 // /metrics of a real server scraped over HTTP after real calls: the d3flow_eval_* series are there with the right
-// values and `promtool check metrics` accepts the exposition.
+// values and `promtool check metrics` accepts the exposition; the process_* series follow the process.
 #include <gtest/gtest.h>
 
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <chrono>
 #include <cstdlib>
 #include <fstream>
+#include <vector>
 
 #include "tests/server/test_util.h"
 
@@ -42,6 +47,37 @@ TEST(MetricsTest, ScrapedSeriesPassPromtool) {
   std::ifstream out(path + ".out");
   const std::string report((std::istreambuf_iterator<char>(out)), std::istreambuf_iterator<char>());
   EXPECT_EQ(rc, 0) << report << "\n" << body;
+}
+
+// The standard process_* series (common/process_metrics.h) are read from /proc at each scrape: plausible values,
+// and they follow the process (open fds and RSS rise when the process opens files and touches memory).
+TEST(MetricsTest, ProcessSeriesFollowTheProcess) {
+  TestServer ts(LoopbackOptions());
+  const int port = ts.server->metrics_port();
+  ASSERT_GT(port, 0);
+  const std::string before = HttpGet(port, "/metrics");
+  const double now =
+      std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+  const double start = SeriesValue(before, "process_start_time_seconds");
+  EXPECT_GT(start, now - 24 * 3600.0);
+  EXPECT_LE(start, now + 1);
+  EXPECT_GT(SeriesValue(before, "process_cpu_seconds_total"), 0);
+  EXPECT_GT(SeriesValue(before, "process_max_fds"), 0);
+  EXPECT_GT(SeriesValue(before, "process_threads"), 1);  // gRPC, workers, exposer
+  const double rss0 = SeriesValue(before, "process_resident_memory_bytes");
+  const double fds0 = SeriesValue(before, "process_open_fds");
+  EXPECT_GT(rss0, 1e6);
+  EXPECT_GT(fds0, 2);
+  std::vector<int> fds;
+  for (int i = 0; i < 20; ++i) fds.push_back(::open("/dev/null", O_RDONLY));
+  std::vector<char> block(64u << 20, 1);  // 64 MiB, touched
+  const std::string after = HttpGet(port, "/metrics");
+  EXPECT_GE(SeriesValue(after, "process_open_fds"), fds0 + 20);
+  EXPECT_GT(SeriesValue(after, "process_resident_memory_bytes"), rss0 + 48e6);
+  EXPECT_GE(SeriesValue(after, "process_cpu_seconds_total"), SeriesValue(before, "process_cpu_seconds_total"));
+  EXPECT_EQ(SeriesValue(after, "process_start_time_seconds"), start);
+  for (int fd : fds) ::close(fd);
+  EXPECT_EQ(block[12345], 1);
 }
 
 }  // namespace
