@@ -18,6 +18,7 @@
 #include "common/error.h"
 #include "common/log.h"
 #include "common/metrics.h"
+#include "common/process_metrics.h"
 #include "common/progress.h"
 #include "trainer/amp.h"
 #include "trainer/checkpoint.h"
@@ -184,6 +185,7 @@ TrainResult RunTraining(const TrainOptions& o, Distributed* dist_in) {
   std::unique_ptr<metrics::MetricsServer> server;
   if (o.metrics_port >= 0) {
     const int port = o.metrics_port == 0 ? 0 : o.metrics_port + dist->local_rank();
+    metrics::RegisterProcessMetrics(&metrics::DefaultRegistry());  // process_* (CPU, RSS, fds, start time)
     server = std::make_unique<metrics::MetricsServer>(&metrics::DefaultRegistry(), o.metrics_host, port);
     metrics::DefaultRegistry()
         .GetGauge("d3flow_train_rank_info", "This process's place in the job (value 1)",
