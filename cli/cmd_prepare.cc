@@ -61,6 +61,10 @@ Registrar reg{"prepare", [](CLI::App& app, CommandFn* fn) {
                 sub->add_option("--min-inliers", a->o.pairs.min_inliers, "Essential-matrix inliers needed");
                 sub->add_option("--min-parallax", a->o.pairs.min_parallax_deg, "Median parallax needed (deg)");
                 sub->add_option("--jobs", a->o.jobs, "Sequences processed in parallel (0 = all cores)");
+                sub->add_option("--image-codec", a->o.image_codec,
+                                "raw (deflated u8, shard format 1) | jpeg (shard format 2, smaller)");
+                sub->add_option("--jpeg-quality", a->o.jpeg_quality, "JPEG quality 1..100 for --image-codec jpeg");
+                sub->add_option("--deflate", a->o.deflate_level, "Deflate level 0..9 of masks/raw images/gt");
                 sub->add_flag("--no-gt", a->no_gt, "Do not store ground truth under gt/");
                 sub->add_flag("--quiet", a->quiet, "No progress bar");
                 sub->callback([fn, a] { *fn = [a] { return RunPrepareCmd(*a); }; });

@@ -14,18 +14,23 @@ namespace {
 
 int RunShardInfo(const std::string& path) {
   data::ShardReader r(path);
-  std::printf("shard %s\n  format d3flow-shard version %d\n  source %s\n  sequences %zu, frames %lld\n",
+  int64_t image_bytes = 0;
+  for (const auto& s : r.sequences()) image_bytes += s.image_bytes;
+  std::printf("shard %s\n  format d3flow-shard version %d\n  source %s\n  sequences %zu, frames %lld\n"
+              "  image codec %s, images %.2f MiB (%.1f KiB per frame)\n",
               path.c_str(), r.format_version(), r.source().c_str(), r.sequences().size(),
-              (long long)r.total_frames());
+              (long long)r.total_frames(), r.image_codec().c_str(), double(image_bytes) / (1024.0 * 1024.0),
+              r.total_frames() > 0 ? double(image_bytes) / 1024.0 / double(r.total_frames()) : 0.0);
   for (const auto& s : r.sequences()) {
     float lo = 0, hi = 0;
     if (!s.pairs.flow.empty()) {
       lo = *std::min_element(s.pairs.flow.begin(), s.pairs.flow.end());
       hi = *std::max_element(s.pairs.flow.begin(), s.pairs.flow.end());
     }
-    std::printf("  %-32s %5d frames %4dx%-4d %s prior=%-8s pairs=%-6zu flow=[%.1f, %.1f] px gt=%s\n",
-                s.name.c_str(), s.num_frames, s.width, s.height, s.has_right ? "stereo" : "mono  ", s.prior.c_str(),
-                s.pairs.pairs.size(), lo, hi, s.has_ground_truth ? "yes" : "no");
+    std::printf("  %-32s %5d frames %4dx%-4d %s %-4s prior=%-8s pairs=%-6zu flow=[%.1f, %.1f] px gt=%s\n",
+                s.name.c_str(), s.num_frames, s.width, s.height, s.has_right ? "stereo" : "mono  ",
+                s.image_codec.c_str(), s.prior.c_str(), s.pairs.pairs.size(), lo, hi,
+                s.has_ground_truth ? "yes" : "no");
   }
   return 0;
 }

@@ -3,8 +3,16 @@
 # image decode, dataset layouts, pair selection, saliency and prepare need OpenCV.
 find_package(HDF5 REQUIRED COMPONENTS C)
 find_package(ZLIB REQUIRED)
+# stb_image / stb_image_write (header-only JPEG codec of shard format v2): Debian's libstb-dev puts them in
+# /usr/include/stb; machines without it get a copy in .deps/stb (`cp -r /usr/include/stb .deps/stb`).
+find_path(D3FLOW_STB_INCLUDE_DIR stb_image.h
+          PATHS ${PROJECT_SOURCE_DIR}/.deps/stb /usr/include/stb /usr/local/include/stb NO_DEFAULT_PATH)
+if(NOT D3FLOW_STB_INCLUDE_DIR OR NOT EXISTS ${D3FLOW_STB_INCLUDE_DIR}/stb_image_write.h)
+  message(FATAL_ERROR "stb_image.h / stb_image_write.h not found in .deps/stb or /usr/include/stb: "
+                      "apt-get install libstb-dev, or copy /usr/include/stb to .deps/stb")
+endif()
 
-set(_dl_sources file_util.cc npy.cc sequence.cc synth.cc h5_util.cc shard_writer.cc shard_reader.cc priors.cc)
+set(_dl_sources file_util.cc npy.cc sequence.cc synth.cc h5_util.cc shard_writer.cc shard_reader.cc priors.cc jpeg.cc)
 set(_dl_deps d3flow_common Eigen3::Eigen Threads::Threads)
 set(_dl_private ZLIB::ZLIB ${HDF5_C_LIBRARIES})
 if(D3FLOW_WITH_OPENCV)
@@ -23,6 +31,7 @@ endif()
 d3flow_add_library(NAME d3flow_dataloader SOURCES ${_dl_sources} DEPS ${_dl_deps} PRIVATE_DEPS ${_dl_private})
 target_include_directories(d3flow_dataloader PRIVATE ${HDF5_C_INCLUDE_DIRS} ${HDF5_INCLUDE_DIRS})
 target_compile_definitions(d3flow_dataloader PRIVATE ${HDF5_C_DEFINITIONS} ${HDF5_DEFINITIONS})
+target_include_directories(d3flow_dataloader SYSTEM PRIVATE ${D3FLOW_STB_INCLUDE_DIR})
 if(D3FLOW_WITH_OPENCV)
   target_include_directories(d3flow_dataloader PRIVATE ${OpenCV_INCLUDE_DIRS})
   # Users (cli, tests) see which parts exist.

@@ -38,6 +38,8 @@ void PrepareOptions::Validate() const {
                       std::to_string(width) + "x" + std::to_string(height));
   D3FLOW_CHECK_OPTION(jobs >= 0 && jobs <= 256, o, "jobs", std::to_string(jobs));
   D3FLOW_CHECK_OPTION(deflate_level >= 0 && deflate_level <= 9, o, "deflate_level", std::to_string(deflate_level));
+  ParseShardImageCodec(image_codec);
+  D3FLOW_CHECK_OPTION(jpeg_quality >= 1 && jpeg_quality <= 100, o, "jpeg_quality", std::to_string(jpeg_quality));
   pairs.Validate();
   MakePriorProvider(prior);  // unknown / unavailable kind -> InvalidArgument naming it
 }
@@ -156,7 +158,11 @@ PrepareStats RunPrepare(const PrepareOptions& o, const std::atomic<bool>* stop) 
   for (const auto& d : FindSequences(o.kind, o.input)) jobs.push_back({d, ReadSequence(o.kind, d.path, d.name)});
   int64_t total = 0;
   for (const auto& j : jobs) total += j.seq.num_frames;
-  ShardWriter writer(o.output, DatasetKindName(o.kind) + ":" + o.input, o.deflate_level);
+  ShardWriterOptions wo;
+  wo.deflate_level = o.deflate_level;
+  wo.image_codec = ParseShardImageCodec(o.image_codec);
+  wo.jpeg_quality = o.jpeg_quality;
+  ShardWriter writer(o.output, DatasetKindName(o.kind) + ":" + o.input, wo);
   ProgressBar bar("prepare", total, o.progress);
   std::atomic<size_t> next{0};
   std::atomic<bool> failed{false};

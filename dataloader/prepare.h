@@ -23,6 +23,8 @@ struct PrepareOptions {
   int jobs = 0;                // worker threads over sequences; 0 = hardware concurrency
   bool write_ground_truth = true;
   int deflate_level = 3;
+  std::string image_codec = "raw";  // "raw" (format version 1) | "jpeg" (version 2)
+  int jpeg_quality = 90;
   bool progress = true;        // progress bar on stderr
   // Throws InvalidArgument naming the field and the violated constraint.
   void Validate() const;

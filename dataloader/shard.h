@@ -22,7 +22,22 @@ namespace d3flow {
 namespace data {
 
 constexpr const char* kShardFormat = "d3flow-shard";
-constexpr int kShardFormatVersion = 1;
+// Highest version this build reads and writes. Shards with raw (deflated u8) images are still written as version 1
+// (byte-for-byte the old files); JPEG images make a version-2 shard (docs/shard_format.md).
+constexpr int kShardFormatVersion = 2;
+constexpr int kShardFormatVersionRaw = 1;
+
+// How the RGB images (left and right) are stored. Prior masks and ground truth are always deflated u8/f32.
+enum class ShardImageCodec { kRaw, kJpeg };
+std::string ShardImageCodecName(ShardImageCodec c);  // "raw" | "jpeg"
+ShardImageCodec ParseShardImageCodec(const std::string& s);  // InvalidArgument naming the value otherwise
+
+struct ShardWriterOptions {
+  int deflate_level = 3;                           // prior masks, raw images, ground truth (0..9)
+  ShardImageCodec image_codec = ShardImageCodec::kRaw;
+  int jpeg_quality = 90;                           // 1..100 (kJpeg)
+  void Validate() const;
+};
 
 // Frame pairs of one sequence (from pair selection). pairs[m] = (i, j), i < j.
 struct ShardPairs {
@@ -57,6 +72,8 @@ struct ShardGtFrame {
 class ShardWriter {
  public:
   ShardWriter(const std::string& path, const std::string& source, int deflate_level = 3);
+  // kJpeg: images JPEG-encoded on the calling thread (stb_image_write), format_version 2.
+  ShardWriter(const std::string& path, const std::string& source, const ShardWriterOptions& options);
   ~ShardWriter();
   ShardWriter(const ShardWriter&) = delete;
   ShardWriter& operator=(const ShardWriter&) = delete;
@@ -87,6 +104,8 @@ struct ShardSequenceInfo {
   std::vector<double> timestamps;      // [N]
   ShardPairs pairs;
   bool has_ground_truth = false;       // gt/ exists (known from the group listing; gt/ is not opened)
+  std::string image_codec = "raw";     // "raw" (deflated u8 chunks) | "jpeg" (version 2)
+  int64_t image_bytes = 0;             // stored size of images (+ images_right), bytes
 };
 
 struct ShardFrame {
@@ -117,11 +136,14 @@ class ShardReader {
   const std::string& path() const;
   int format_version() const;
   const std::string& source() const;
+  // "raw", "jpeg", or "mixed" when sequences differ (the codec of each is in ShardSequenceInfo::image_codec).
+  std::string image_codec() const;
   const std::vector<ShardSequenceInfo>& sequences() const;
   int FindSequence(const std::string& name) const;  // InvalidArgument when absent
   int64_t total_frames() const;
 
-  // Random access. The future throws IoError on a corrupt chunk; InvalidArgument on bad indices (at once).
+  // Random access. The future throws IoError on a corrupt chunk (deflate, JPEG or CRC-32 mismatch, naming the file,
+  // sequence and frame); InvalidArgument on bad indices (at once). JPEG images decode on the worker threads.
   std::future<ShardFrame> ReadFrameAsync(int seq, int frame);
   ShardFrame ReadFrame(int seq, int frame);
   std::vector<ShardFrame> ReadFrames(int seq, const std::vector<int>& frames);

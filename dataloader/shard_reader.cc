@@ -11,6 +11,7 @@
 #include "common/error.h"
 #include "common/log.h"
 #include "dataloader/h5_util.h"
+#include "dataloader/jpeg.h"
 #include "dataloader/shard.h"
 
 namespace d3flow {
@@ -31,6 +32,8 @@ struct ShardReader::Impl {
   struct Part {
     std::vector<uint8_t> bytes;
     bool compressed = false;
+    bool jpeg = false;
+    uint32_t crc = 0;
     size_t raw_size = 0;
   };
   struct Stream {
@@ -38,6 +41,8 @@ struct ShardReader::Impl {
     bool raw_chunks = false;  // chunk (1, ...) with only the deflate filter (or none): read chunks directly
     bool deflated = false;
     int channels = 1;
+    bool jpeg = false;                           // version 2: 1-D byte array + index
+    std::vector<std::array<int64_t, 3>> index;   // [N] (offset, length, CRC-32)
   };
   struct SeqH {
     Stream images, right, prior;
@@ -88,6 +93,36 @@ struct ShardReader::Impl {
       if (w.joinable()) w.join();
   }
 
+  // Version 2 JPEG stream: `name` (u8 [B]) + `name`_index (i64 [N,3]); index checked against B at open.
+  Stream OpenJpegStream(hid_t group, const std::string& name, const ShardSequenceInfo& s) {
+    Stream st;
+    const std::string where = "/sequences/" + s.name + "/" + name;
+    st.dset = h5::OpenDataset(group, name, path, where);
+    st.channels = 3;
+    st.jpeg = true;
+    const auto dims = h5::Dims(st.dset);
+    if (dims.size() != 1) throw IoError(path, where + ": a JPEG image stream must be a 1-D uint8 byte array");
+    h5::Id type(H5Dget_type(st.dset));
+    if (H5Tget_class(type) != H5T_INTEGER || H5Tget_size(type) != 1) throw IoError(path, where + ": dtype must be uint8");
+    const std::string iname = name + "_index";
+    h5::Id di = h5::OpenDataset(group, iname, path, where + "_index");
+    const auto idims = h5::Dims(di);
+    if (idims.size() != 2 || idims[0] != hsize_t(s.num_frames) || idims[1] != 3)
+      throw IoError(path, where + "_index: shape must be [num_frames, 3]");
+    std::vector<int64_t> raw(size_t(s.num_frames) * 3);
+    h5::ReadAll(di, H5T_NATIVE_INT64, raw.data(), raw.size(), path, where + "_index");
+    const int64_t B = int64_t(dims[0]);
+    for (int i = 0; i < s.num_frames; ++i) {
+      const int64_t off = raw[size_t(i) * 3], len = raw[size_t(i) * 3 + 1], crc = raw[size_t(i) * 3 + 2];
+      if (off < 0 || len <= 0 || off + len > B || crc < 0 || crc > int64_t(0xffffffffu))
+        throw IoError(path, where + "_index: frame " + std::to_string(i) + " has a bad entry (offset " +
+                                std::to_string(off) + ", length " + std::to_string(len) + ", " +
+                                std::to_string(B) + " bytes stored)");
+      st.index.push_back({off, len, crc});
+    }
+    return st;
+  }
+
   Stream OpenStream(hid_t group, const std::string& name, const ShardSequenceInfo& s, int channels) {
     Stream st;
     const std::string where = "/sequences/" + s.name + "/" + name;
@@ -127,6 +162,19 @@ struct ShardReader::Impl {
     Part p;
     p.raw_size = size_t(s.width) * size_t(s.height) * size_t(st.channels);
     const std::string where = "/sequences/" + s.name + "/" + what + " frame " + std::to_string(frame);
+    if (st.jpeg) {
+      const auto& e = st.index[size_t(frame)];
+      p.jpeg = true;
+      p.crc = uint32_t(e[2]);
+      p.bytes.resize(size_t(e[1]));
+      h5::Id fspace(H5Dget_space(st.dset));
+      hsize_t start[1] = {hsize_t(e[0])}, count[1] = {hsize_t(e[1])};
+      H5Sselect_hyperslab(fspace, H5S_SELECT_SET, start, nullptr, count, nullptr);
+      h5::Id mspace(H5Screate_simple(1, count, nullptr));
+      if (H5Dread(st.dset, H5T_NATIVE_UINT8, mspace, fspace, H5P_DEFAULT, p.bytes.data()) < 0)
+        throw IoError(path, where + ": cannot read JPEG bytes (truncated or corrupt shard): " + h5::LastError());
+      return p;
+    }
     if (st.raw_chunks) {
       hsize_t off[4] = {hsize_t(frame), 0, 0, 0};
       hsize_t nbytes = 0;
@@ -186,6 +234,17 @@ struct ShardReader::Impl {
   }
 
   void Decode(const Part& p, int w, int h, int c, ImageU8* out, const std::string& where) {
+    if (p.jpeg) {
+      if (uint32_t(crc32(0L, p.bytes.data(), uInt(p.bytes.size()))) != p.crc)
+        throw IoError(path, where + ": corrupt JPEG chunk (CRC-32 mismatch: the stored bytes changed)");
+      std::string err;
+      if (!DecodeJpeg(p.bytes.data(), p.bytes.size(), c, out, &err))
+        throw IoError(path, where + ": corrupt JPEG chunk: " + err);
+      if (out->width != w || out->height != h)
+        throw IoError(path, where + ": JPEG is " + std::to_string(out->width) + "x" + std::to_string(out->height) +
+                                ", expected " + std::to_string(w) + "x" + std::to_string(h));
+      return;
+    }
     *out = ImageU8(w, h, c);
     if (!p.compressed) {
       if (p.bytes.size() != p.raw_size) throw IoError(path, where + ": chunk has the wrong size");
@@ -301,8 +360,19 @@ ShardReader::ShardReader(const std::string& path, const ShardReaderOptions& opti
       s.has_right = h5::Exists(g, "images_right");
       s.has_ground_truth = h5::Exists(g, "gt");  // a link lookup: gt/ itself is not opened
       Impl::SeqH h;
-      h.images = I.OpenStream(g, "images", s, 3);
-      if (s.has_right) h.right = I.OpenStream(g, "images_right", s, 3);
+      s.image_codec = h5::HasAttr(g, "image_codec") ? h5::ReadAttrString(g, "image_codec", path, where) : "raw";
+      if (s.image_codec == "jpeg") {
+        if (I.version < 2) throw IoError(path, where + ": JPEG images need format_version >= 2");
+        h.images = I.OpenJpegStream(g, "images", s);
+        if (s.has_right) h.right = I.OpenJpegStream(g, "images_right", s);
+      } else if (s.image_codec == "raw") {
+        h.images = I.OpenStream(g, "images", s, 3);
+        if (s.has_right) h.right = I.OpenStream(g, "images_right", s, 3);
+      } else {
+        throw IoError(path, where + ": unknown image_codec '" + s.image_codec + "' (this build reads raw, jpeg)");
+      }
+      s.image_bytes = int64_t(H5Dget_storage_size(h.images.dset));
+      if (s.has_right) s.image_bytes += int64_t(H5Dget_storage_size(h.right.dset));
       h.prior = I.OpenStream(g, "prior_mask", s, 1);
       s.prior = h5::ReadAttrString(h.prior.dset, "prior", path, where + "/prior_mask");
       const size_t N = size_t(s.num_frames);
@@ -354,6 +424,14 @@ ShardReader::~ShardReader() { impl_->Stop(); }
 const std::string& ShardReader::path() const { return impl_->path; }
 int ShardReader::format_version() const { return impl_->version; }
 const std::string& ShardReader::source() const { return impl_->source; }
+std::string ShardReader::image_codec() const {
+  std::string c;
+  for (const auto& s : impl_->infos) {
+    if (c.empty()) c = s.image_codec;
+    else if (c != s.image_codec) return "mixed";
+  }
+  return c.empty() ? "raw" : c;
+}
 const std::vector<ShardSequenceInfo>& ShardReader::sequences() const { return impl_->infos; }
 
 int ShardReader::FindSequence(const std::string& name) const {

@@ -15,6 +15,7 @@
 #include "common/error.h"
 #include "d3flow/version.h"
 #include "dataloader/h5_util.h"
+#include "dataloader/jpeg.h"
 #include "dataloader/shard.h"
 
 namespace d3flow {
@@ -46,15 +47,33 @@ void FsyncPath(const std::string& p, bool dir) {
 
 }  // namespace
 
+std::string ShardImageCodecName(ShardImageCodec c) { return c == ShardImageCodec::kJpeg ? "jpeg" : "raw"; }
+
+ShardImageCodec ParseShardImageCodec(const std::string& s) {
+  if (s == "raw") return ShardImageCodec::kRaw;
+  if (s == "jpeg") return ShardImageCodec::kJpeg;
+  throw InvalidArgument(OptionError("shard", "image_codec", s, "raw | jpeg"));
+}
+
+void ShardWriterOptions::Validate() const {
+  const std::string o = "ShardWriterOptions";
+  D3FLOW_CHECK_OPTION(deflate_level >= 0 && deflate_level <= 9, o, "deflate_level", std::to_string(deflate_level));
+  D3FLOW_CHECK_OPTION(jpeg_quality >= 1 && jpeg_quality <= 100, o, "jpeg_quality", std::to_string(jpeg_quality));
+}
+
 struct ShardWriter::Impl {
   struct Seq {
     ShardSequenceMeta meta;
     h5::Id group, gt, images, right, prior, depth, dyn, obj, flow;
     std::vector<uint8_t> written;  // per frame
+    // JPEG (version 2): encoded frames kept until EndSequence, then written as one byte array + index.
+    std::vector<std::vector<uint8_t>> jpeg_left, jpeg_right;
     bool ended = false;
   };
   std::string path, temp, source;
   int level = 3;
+  ShardImageCodec codec = ShardImageCodec::kRaw;
+  int jpeg_quality = 90;
   h5::Id file, sequences;
   std::map<std::string, int> names;
   std::vector<std::unique_ptr<Seq>> seqs;
@@ -72,9 +91,22 @@ struct ShardWriter::Impl {
 };
 
 ShardWriter::ShardWriter(const std::string& path, const std::string& source, int deflate_level)
+    : ShardWriter(path, source, [deflate_level] {
+        if (deflate_level < 0 || deflate_level > 9)
+          throw InvalidArgument(
+              OptionError("ShardWriter", "deflate_level", std::to_string(deflate_level), "0 <= level <= 9"));
+        ShardWriterOptions o;
+        o.deflate_level = deflate_level;
+        return o;
+      }()) {}
+
+ShardWriter::ShardWriter(const std::string& path, const std::string& source, const ShardWriterOptions& options)
     : impl_(new Impl), path_(path) {
-  if (deflate_level < 0 || deflate_level > 9)
-    throw InvalidArgument(OptionError("ShardWriter", "deflate_level", std::to_string(deflate_level), "0 <= level <= 9"));
+  options.Validate();
+  const int deflate_level = options.deflate_level;
+  impl_->codec = options.image_codec;
+  impl_->jpeg_quality = options.jpeg_quality;
+  const bool jpeg = options.image_codec == ShardImageCodec::kJpeg;
   const fs::path p = fs::absolute(fs::path(path));
   const fs::path dir = p.parent_path();
   std::error_code ec;
@@ -96,9 +128,13 @@ ShardWriter::ShardWriter(const std::string& path, const std::string& source, int
     throw IoError(path, "cannot create shard (folder not writable?): " + h5::LastError());
   try {
     h5::WriteAttr(impl_->file, "format", std::string(kShardFormat));
-    h5::WriteAttr(impl_->file, "format_version", int64_t(kShardFormatVersion));
+    h5::WriteAttr(impl_->file, "format_version", int64_t(jpeg ? kShardFormatVersion : kShardFormatVersionRaw));
     h5::WriteAttr(impl_->file, "source", source);
     h5::WriteAttr(impl_->file, "created_by", std::string("d3flow ") + D3FLOW_VERSION);
+    if (jpeg) {
+      h5::WriteAttr(impl_->file, "image_codec", std::string("jpeg"));
+      h5::WriteAttr(impl_->file, "jpeg_quality", int64_t(options.jpeg_quality));
+    }
     impl_->sequences = h5::Id(H5Gcreate2(impl_->file, "sequences", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT));
     if (!impl_->sequences.valid()) throw IoError(path, "cannot create /sequences: " + h5::LastError());
   } catch (...) {
@@ -144,9 +180,17 @@ int ShardWriter::BeginSequence(const ShardSequenceMeta& m) {
   h5::WriteAttr(s->group, "width", int64_t(m.width));
   h5::WriteAttr(s->group, "baseline", m.stereo ? m.baseline : 0.0);
   h5::WriteAttr(s->group, "source_path", m.source_path);
-  s->images = h5::CreateDataset(s->group, "images", H5T_STD_U8LE, {N, H, W, 3}, {1, H, W, 3}, impl_->level, f);
-  if (m.stereo)
-    s->right = h5::CreateDataset(s->group, "images_right", H5T_STD_U8LE, {N, H, W, 3}, {1, H, W, 3}, impl_->level, f);
+  if (impl_->codec == ShardImageCodec::kJpeg) {
+    // images / images_right and their indexes are created at EndSequence, when their sizes are known.
+    h5::WriteAttr(s->group, "image_codec", std::string("jpeg"));
+    s->jpeg_left.resize(size_t(m.num_frames));
+    if (m.stereo) s->jpeg_right.resize(size_t(m.num_frames));
+  } else {
+    s->images = h5::CreateDataset(s->group, "images", H5T_STD_U8LE, {N, H, W, 3}, {1, H, W, 3}, impl_->level, f);
+    if (m.stereo)
+      s->right =
+          h5::CreateDataset(s->group, "images_right", H5T_STD_U8LE, {N, H, W, 3}, {1, H, W, 3}, impl_->level, f);
+  }
   s->prior = h5::CreateDataset(s->group, "prior_mask", H5T_STD_U8LE, {N, H, W}, {1, H, W}, impl_->level, f);
   h5::WriteAttr(s->prior, "prior", m.prior);
   h5::WriteAttr(s->prior, "convention", std::string("1 = static background, 0 = foreground / potentially dynamic"));
@@ -187,11 +231,20 @@ void ShardWriter::WriteFrame(int seq, int frame, const ImageU8& left, const Imag
   const int W = m.width, H = m.height;
   check(left.width, left.height, left.channels, W, H, 3, "image");
   check(prior.width, prior.height, prior.channels, W, H, 1, "prior_mask");
-  impl_->WriteChunk(s->images, frame, 4, left.data.data(), left.size(), "images");
   if (m.stereo) {
     if (!right) throw InvalidArgument("ShardWriter: " + where + ": stereo sequence needs a right image");
     check(right->width, right->height, right->channels, W, H, 3, "right image");
-    impl_->WriteChunk(s->right, frame, 4, right->data.data(), right->size(), "images_right");
+  }
+  if (impl_->codec == ShardImageCodec::kJpeg) {
+    auto jl = EncodeJpeg(left, impl_->jpeg_quality);
+    std::vector<uint8_t> jr;
+    if (m.stereo) jr = EncodeJpeg(*right, impl_->jpeg_quality);
+    std::lock_guard<std::mutex> lock(h5::Mutex());
+    s->jpeg_left[size_t(frame)] = std::move(jl);
+    if (m.stereo) s->jpeg_right[size_t(frame)] = std::move(jr);
+  } else {
+    impl_->WriteChunk(s->images, frame, 4, left.data.data(), left.size(), "images");
+    if (m.stereo) impl_->WriteChunk(s->right, frame, 4, right->data.data(), right->size(), "images_right");
   }
   impl_->WriteChunk(s->prior, frame, 3, prior.data.data(), prior.size(), "prior_mask");
   if (m.gt_depth && gt.depth) {
@@ -232,6 +285,34 @@ void ShardWriter::EndSequence(int seq, const std::vector<Intrinsics>& K, const s
   const size_t M = pairs.pairs.size();
   if (pairs.flow.size() != M || pairs.init_pose.size() != M)
     throw InvalidArgument("ShardWriter: sequence '" + m.name + "': pairs, flow, init_pose sizes differ");
+  if (impl_->codec == ShardImageCodec::kJpeg) {
+    // One u8 byte array per image stream + index [N,3] = (offset, length, CRC-32 of the bytes).
+    auto write_jpeg = [&](std::vector<std::vector<uint8_t>>& frames, const char* name, const std::string& index) {
+      std::vector<int64_t> idx;
+      size_t total = 0;
+      for (const auto& b : frames) total += b.size();
+      std::vector<uint8_t> all;
+      all.reserve(total);
+      for (const auto& b : frames) {
+        idx.push_back(int64_t(all.size()));
+        idx.push_back(int64_t(b.size()));
+        idx.push_back(int64_t(crc32(0L, b.data(), uInt(b.size()))));
+        all.insert(all.end(), b.begin(), b.end());
+      }
+      auto d = h5::CreateDataset(s.group, name, H5T_STD_U8LE, {hsize_t(all.size())}, {}, -1, f);
+      h5::WriteAll(d, H5T_NATIVE_UINT8, all.data(), f, name);
+      h5::WriteAttr(d, "codec", std::string("jpeg"));
+      h5::WriteAttr(d, "jpeg_quality", int64_t(impl_->jpeg_quality));
+      h5::WriteAttr(d, "channels", int64_t(3));
+      auto di = h5::CreateDataset(s.group, index, H5T_STD_I64LE, {N, 3}, {}, -1, f);
+      h5::WriteAll(di, H5T_NATIVE_INT64, idx.data(), f, index);
+      h5::WriteAttr(di, "columns", std::string("byte offset, byte length, CRC-32 (zlib) of the JPEG bytes"));
+      frames.clear();
+      frames.shrink_to_fit();
+    };
+    write_jpeg(s.jpeg_left, "images", "images_index");
+    if (m.stereo) write_jpeg(s.jpeg_right, "images_right", "images_right_index");
+  }
   std::vector<float> k4;
   for (const auto& k : K) k4.insert(k4.end(), {float(k.fx), float(k.fy), float(k.cx), float(k.cy)});
   auto d = h5::CreateDataset(s.group, "intrinsics", H5T_IEEE_F32LE, {N, 4}, {}, -1, f);

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Configure and build on the GPU machine (PyTorch's LibTorch + CUDA; no OpenCV, no gRPC, no Debian gtest).
 # googletest and CLI11 sources travel in .deps/ (copied from this machine's Debian packages:
-#   mkdir -p .deps/cli11/include && cp -r /usr/src/googletest .deps/ && cp -r /usr/include/CLI .deps/cli11/include/).
+#   mkdir -p .deps/cli11/include && cp -r /usr/src/googletest .deps/ && cp -r /usr/include/CLI .deps/cli11/include/
+#   && cp -r /usr/include/stb .deps/stb   -- stb_image(_write).h from libstb-dev: the JPEG codec of shard format v2).
 # Usage: scripts/gpu_build.sh [build-dir]      then: cd build-gpu && ctest -L cuda
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -8,6 +8,7 @@ PACKAGES=(
   build-essential cmake ccache pkg-config git
   libtorch-dev libgloo-dev                      # LibTorch 1.13 (CPU) + Gloo headers for c10d
   libeigen3-dev libhdf5-dev zlib1g-dev libcli11-dev nlohmann-json3-dev
+  libstb-dev                                    # stb_image(_write).h: JPEG codec of shard format v2
   libopencv-dev libopencv-contrib-dev           # decode, features, LK, essential matrix, saliency, plots
   libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
   libcivetweb-dev civetweb                      # HTTP /metrics exposer

@@ -145,6 +145,56 @@ TEST(PrepareTest, PointOdysseyToShardMatchesReaderAndH5py) {
   }
 }
 
+// --image-codec jpeg: the same pipeline writes shard format v2; frames decode within JPEG tolerance of the raw
+// shard's, priors, pairs and intrinsics are identical; --no-gt leaves no gt/.
+TEST(PrepareTest, JpegShardVersion2MatchesRawShard) {
+  testing::ScratchDir dir("prep_v2");
+  MakeDataset(dir.path + "/ta", DatasetKind::kTartanAir, 2, 0);
+  PrepareOptions raw = Opts(DatasetKind::kTartanAir, dir.path + "/ta", dir.path + "/raw.h5", "object");
+  PrepareOptions jp = raw;
+  jp.output = dir.path + "/jpeg.h5";
+  jp.image_codec = "jpeg";
+  jp.jpeg_quality = 90;
+  jp.write_ground_truth = false;
+  RunPrepare(raw);
+  RunPrepare(jp);
+  ShardReader a(raw.output), b(jp.output);
+  EXPECT_EQ(a.format_version(), 1);
+  EXPECT_EQ(b.format_version(), 2);
+  EXPECT_EQ(b.image_codec(), "jpeg");
+  ASSERT_EQ(a.sequences().size(), b.sequences().size());
+  double worst = 0;
+  for (size_t s = 0; s < a.sequences().size(); ++s) {
+    const auto &ia = a.sequences()[s], &ib = b.sequences()[s];
+    EXPECT_TRUE(ia.has_ground_truth);
+    EXPECT_FALSE(ib.has_ground_truth);
+    EXPECT_EQ(ia.pairs.pairs, ib.pairs.pairs);  // pair selection runs on the decoded source, not the JPEG
+    EXPECT_EQ(ia.pairs.flow, ib.pairs.flow);
+    for (int i = 0; i < ia.num_frames; ++i) {
+      const ShardFrame fa = a.ReadFrame(int(s), i), fb = b.ReadFrame(int(s), i);
+      EXPECT_EQ(fa.prior_mask.data, fb.prior_mask.data);
+      EXPECT_EQ(fa.intrinsics.fx, fb.intrinsics.fx);
+      double e = 0;
+      for (size_t k = 0; k < fa.image.size(); ++k) e += std::abs(int(fa.image.data[k]) - int(fb.image.data[k]));
+      worst = std::max(worst, e / double(fa.image.size()));
+    }
+    std::printf("%s: raw images %lld bytes, JPEG %lld bytes\n", ia.name.c_str(), (long long)ia.image_bytes,
+                (long long)ib.image_bytes);
+    EXPECT_LT(ib.image_bytes * 3, ia.image_bytes);
+  }
+  std::printf("prepare v2 q90: worst per-frame mean abs error vs raw %.2f levels; files %lld vs %lld bytes\n", worst,
+              (long long)std::filesystem::file_size(raw.output), (long long)std::filesystem::file_size(jp.output));
+  // 128x96 area-downsampled generator textures are dense (shard_v2_test bounds q90 at 3.25 on 128x96 renders).
+  EXPECT_LT(worst, 4.0);
+  EXPECT_GT(worst, 0.0);
+  PrepareOptions bad = jp;
+  bad.image_codec = "webp";
+  EXPECT_THROW(bad.Validate(), InvalidArgument);
+  bad.image_codec = "jpeg";
+  bad.jpeg_quality = 0;
+  EXPECT_THROW(bad.Validate(), InvalidArgument);
+}
+
 TEST(PrepareTest, TartanAirSaliencyPriorIoU) {
   testing::ScratchDir dir("prep_ta");
   MakeDataset(dir.path + "/ta", DatasetKind::kTartanAir, 1, 0);

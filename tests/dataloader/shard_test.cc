@@ -85,7 +85,7 @@ TEST(ShardTest, RoundTripRandomAccessAndGroundTruthDoor) {
     ++observed;
   });
   ShardReader r(path);
-  EXPECT_EQ(r.format_version(), kShardFormatVersion);
+  EXPECT_EQ(r.format_version(), kShardFormatVersionRaw);  // raw images: still version 1
   ASSERT_EQ(r.sequences().size(), 2u);
   const int a = r.FindSequence("a"), b = r.FindSequence("b");
   EXPECT_TRUE(r.sequences()[size_t(a)].has_right);
