@@ -168,6 +168,10 @@ Sequence ReadTartanAir(const std::string& dir_in, const std::string& name) {
   for (int i = 0; i < s.num_frames; ++i) s.timestamps.push_back(i / 10.0);
   s.load_left = [d, W, H](int i) { return DecodeRgb(d + Fmt("image_left/%06d_left.png", i), W, H); };
   const auto meta = ReadKeyValues(d + "d3flow_synth.txt");
+  // Our generator records its intrinsics (they differ from TartanAir's rule with `--focal-scale`).
+  if (meta.count("fx") && meta.count("fy") && meta.count("cx") && meta.count("cy"))
+    s.intrinsics.assign(size_t(s.num_frames), Intrinsics{std::stod(meta.at("fx")), std::stod(meta.at("fy")),
+                                                         std::stod(meta.at("cx")), std::stod(meta.at("cy"))});
   if (IsDir(d + "image_right") && CountFiles(d + "image_right", "_right.png") == size_t(s.num_frames)) {
     s.baseline = meta.count("baseline") ? std::stod(meta.at("baseline")) : 0.25;
     s.load_right = [d, W, H](int i) { return DecodeRgb(d + Fmt("image_right/%06d_right.png", i), W, H); };
@@ -271,7 +275,48 @@ Sequence ReadPointOdyssey(const std::string& dir_in, const std::string& name) {
 }
 
 namespace {
-bool IsReal(DatasetKind k) { return k != DatasetKind::kTartanAir && k != DatasetKind::kPointOdyssey; }
+std::vector<std::string> ListImages(const std::string& dir) {
+  std::vector<std::string> out;
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(dir, ec)) {
+    if (!e.is_regular_file()) continue;
+    std::string ext = e.path().extension().string();
+    std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+    if (ext == ".jpg" || ext == ".jpeg" || ext == ".png") out.push_back(e.path().filename().string());
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+}  // namespace
+
+Sequence ReadImageFolder(const std::string& dir_in, const std::string& name, const ImageFolderOptions& o) {
+  const std::string dir = fs::path(dir_in).lexically_normal().string();
+  if (!IsDir(dir)) throw IoError(dir, "no such directory");
+  if (!(o.focal_factor > 0) || !(o.fps > 0))
+    throw InvalidArgument("ImageFolderOptions: focal_factor and fps must be > 0");
+  const auto files = ListImages(dir);
+  if (files.size() < 2) throw IoError(dir, "holds fewer than 2 images (*.jpg, *.jpeg, *.png)");
+  const std::string d = dir + "/";
+  Sequence s;
+  s.name = name.empty() ? DefaultName(dir) : name;
+  s.source_path = dir;
+  s.num_frames = int(files.size());
+  const ImageU8 first = DecodeRgb(d + files[0], 0, 0);
+  const int W = first.width, H = first.height;
+  s.width = W;
+  s.height = H;
+  // Unknown camera: a guess (docs/data.md).
+  s.intrinsics.assign(files.size(), Intrinsics{o.focal_factor * W, o.focal_factor * W, (W - 1) / 2.0, (H - 1) / 2.0});
+  for (int i = 0; i < s.num_frames; ++i) s.timestamps.push_back(i / o.fps);
+  s.load_left = [d, files, W, H](int i) { return DecodeRgb(d + files[size_t(i)], W, H); };
+  s.Validate();
+  return s;
+}
+
+namespace {
+bool IsReal(DatasetKind k) {
+  return k != DatasetKind::kTartanAir && k != DatasetKind::kPointOdyssey && k != DatasetKind::kImageFolder;
+}
 RealDatasetKind ToReal(DatasetKind k) {
   switch (k) {
     case DatasetKind::kTum: return RealDatasetKind::kTum;
@@ -284,6 +329,7 @@ RealDatasetKind ToReal(DatasetKind k) {
 
 Sequence ReadSequence(DatasetKind kind, const std::string& dir, const std::string& name) {
   if (IsReal(kind)) return ReadRealSequence(ToReal(kind), dir, name);
+  if (kind == DatasetKind::kImageFolder) return ReadImageFolder(dir, name);
   return kind == DatasetKind::kTartanAir ? ReadTartanAir(dir, name) : ReadPointOdyssey(dir, name);
 }
 
@@ -292,6 +338,7 @@ std::vector<SequenceDir> FindSequences(DatasetKind kind, const std::string& root
   const fs::path root = fs::path(root_in).lexically_normal();
   if (!IsDir(root.string())) throw IoError(root.string(), "no such directory");
   auto is_seq = [&](const fs::path& p) {
+    if (kind == DatasetKind::kImageFolder) return ListImages(p.string()).size() >= 2;
     return kind == DatasetKind::kTartanAir ? IsDir((p / "image_left").string()) : IsDir((p / "rgbs").string());
   };
   std::vector<SequenceDir> out;
@@ -307,7 +354,10 @@ std::vector<SequenceDir> FindSequences(DatasetKind kind, const std::string& root
   std::sort(out.begin(), out.end(), [](const SequenceDir& a, const SequenceDir& b) { return a.name < b.name; });
   if (out.empty())
     throw IoError(root.string(), "holds no " + DatasetKindName(kind) + " sequence (looked for " +
-                                     (kind == DatasetKind::kTartanAir ? "image_left/" : "rgbs/") + " folders)");
+                                     (kind == DatasetKind::kTartanAir     ? "image_left/ folders"
+                                      : kind == DatasetKind::kImageFolder ? "folders with >= 2 *.jpg / *.png images"
+                                                                          : "rgbs/ folders") +
+                                     ")");
   return out;
 }
 

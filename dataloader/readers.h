@@ -25,9 +25,20 @@ Sequence ReadTartanAir(const std::string& dir, const std::string& name = "");
 // generator: flows/, dynamics/, rgbs_right/ + d3flow_synth.txt (baseline).
 Sequence ReadPointOdyssey(const std::string& dir, const std::string& name = "");
 
+// Plain image folder (e.g. a DAVIS video, JPEGImages/480p/<video>/): every *.jpg / *.jpeg / *.png directly in
+// `dir`, sorted by file name, all of one size; no poses, no depth. Intrinsics are a guess (unknown camera):
+// fx = fy = focal_factor * W, principal point at the image centre ((W-1)/2, (H-1)/2 in pixel-centre coordinates);
+// timestamps t / fps. Self-supervised training only needs a rough K; do not evaluate poses with it.
+struct ImageFolderOptions {
+  double focal_factor = 0.9;
+  double fps = 30.0;
+};
+Sequence ReadImageFolder(const std::string& dir, const std::string& name = "", const ImageFolderOptions& options = {});
+
 Sequence ReadSequence(DatasetKind kind, const std::string& dir, const std::string& name = "");
 
 // Sequence folders under `root` (root itself if it is one), sorted; names are the relative paths with '/' -> '_'.
+// kImageFolder: folders holding >= 2 images directly.
 // Throws IoError when root does not exist or holds no sequence.
 struct SequenceDir {
   std::string path;

@@ -87,16 +87,88 @@ void SynthOptions::Validate() const {
   D3FLOW_CHECK_OPTION(motion_scale > 0 && motion_scale <= 20, o, "motion_scale", std::to_string(motion_scale));
   D3FLOW_CHECK_OPTION(fps > 0, o, "fps", std::to_string(fps));
   D3FLOW_CHECK_OPTION(threads >= 1 && threads <= 256, o, "threads", std::to_string(threads));
+  D3FLOW_CHECK_OPTION(focal_scale >= 0.2 && focal_scale <= 5, o, "focal_scale", std::to_string(focal_scale));
+  D3FLOW_CHECK_OPTION(exposure_amp >= 0 && exposure_amp < 1, o, "exposure_amp", std::to_string(exposure_amp));
+  D3FLOW_CHECK_OPTION(std::abs(exposure_drift) <= 4, o, "exposure_drift", std::to_string(exposure_drift));
+  D3FLOW_CHECK_OPTION(blur_samples >= 1 && blur_samples <= 15 && blur_samples % 2 == 1, o, "blur_samples",
+                      std::to_string(blur_samples));
+  D3FLOW_CHECK_OPTION(shutter > 0 && shutter <= 1, o, "shutter", std::to_string(shutter));
+  D3FLOW_CHECK_OPTION(mover_size_lo > 0 && mover_size_lo <= mover_size_hi && mover_size_hi <= 5, o,
+                      "mover_size_lo/hi", std::to_string(mover_size_lo) + ".." + std::to_string(mover_size_hi));
+  D3FLOW_CHECK_OPTION(mover_speed_lo > 0 && mover_speed_lo <= mover_speed_hi && mover_speed_hi <= 10, o,
+                      "mover_speed_lo/hi", std::to_string(mover_speed_lo) + ".." + std::to_string(mover_speed_hi));
+}
+
+std::string SynthSceneName(SynthOptions::Scene s) {
+  switch (s) {
+    case SynthOptions::Scene::kRoom: return "room";
+    case SynthOptions::Scene::kStreet: return "street";
+    default: return "outdoor";
+  }
+}
+std::string SynthMotionName(SynthOptions::Motion m) {
+  switch (m) {
+    case SynthOptions::Motion::kDefault: return "default";
+    case SynthOptions::Motion::kForward: return "forward";
+    case SynthOptions::Motion::kHandheld: return "handheld";
+    default: return "rotation";
+  }
+}
+SynthOptions::Scene ParseSynthScene(const std::string& s) {
+  if (s == "room") return SynthOptions::Scene::kRoom;
+  if (s == "street") return SynthOptions::Scene::kStreet;
+  if (s == "outdoor") return SynthOptions::Scene::kOutdoor;
+  throw InvalidArgument(OptionError("synth", "scene", s, "room | street | outdoor"));
+}
+SynthOptions::Motion ParseSynthMotion(const std::string& s) {
+  if (s == "default") return SynthOptions::Motion::kDefault;
+  if (s == "forward") return SynthOptions::Motion::kForward;
+  if (s == "handheld") return SynthOptions::Motion::kHandheld;
+  if (s == "rotation") return SynthOptions::Motion::kRotation;
+  throw InvalidArgument(OptionError("synth", "motion", s, "default | forward | handheld | rotation"));
+}
+
+SynthOptions RandomizeSynthOptions(const SynthOptions& base, uint64_t seed) {
+  SynthOptions o = base;
+  o.seed = seed;
+  Rng r(seed, 0xd17e);
+  const double u = r.Uniform(0, 1);
+  o.scene = u < 0.45 ? SynthOptions::Scene::kRoom : u < 0.8 ? SynthOptions::Scene::kStreet : SynthOptions::Scene::kOutdoor;
+  const double m = r.Uniform(0, 1);
+  o.motion = m < 0.25   ? SynthOptions::Motion::kDefault
+             : m < 0.5  ? SynthOptions::Motion::kForward
+             : m < 0.75 ? SynthOptions::Motion::kHandheld
+                        : SynthOptions::Motion::kRotation;
+  o.focal_scale = std::exp(r.Uniform(std::log(0.7), std::log(1.6)));
+  o.motion_scale = r.Uniform(0.7, 1.5);
+  o.exposure_amp = r.Uniform(0, 1) < 0.5 ? r.Uniform(0.05, 0.35) : 0.0;
+  o.exposure_drift = r.Uniform(0, 1) < 0.5 ? r.Uniform(-1.0, 1.0) : 0.0;
+  o.moving_light = r.Uniform(0, 1) < 0.3;
+  if (r.Uniform(0, 1) < 0.3) {
+    o.blur_samples = r.Uniform(0, 1) < 0.5 ? 3 : 5;
+    o.shutter = r.Uniform(0.3, 0.9);
+  }
+  // Half the sequences static, the other half 1-6 movers.
+  o.num_dynamic_objects = r.Uniform(0, 1) < 0.5 ? 0 : 1 + std::min(5, int(r.Uniform(0, 6)));
+  o.num_static_objects = o.scene == SynthOptions::Scene::kOutdoor ? 6 + int(r.Uniform(0, 9)) : 2 + int(r.Uniform(0, 7));
+  o.mover_size_lo = r.Uniform(0.5, 1.0);
+  o.mover_size_hi = r.Uniform(1.2, 2.5);
+  o.mover_speed_lo = r.Uniform(0.4, 1.0);
+  o.mover_speed_hi = r.Uniform(1.2, 3.0);
+  o.texture_variety = r.Uniform(0, 1) < 0.75;
+  o.Validate();
+  return o;
 }
 
 SynthScene::SynthScene(const SynthOptions& options) : opt_(options) {
   opt_.Validate();
-  K_.fx = 320.0 * opt_.width / 640.0;
-  K_.fy = 320.0 * opt_.height / 480.0;
+  K_.fx = 320.0 * opt_.width / 640.0 * opt_.focal_scale;
+  K_.fy = 320.0 * opt_.height / 480.0 * opt_.focal_scale;
   K_.cx = opt_.width / 2.0;
   K_.cy = opt_.height / 2.0;
   Rng rng(opt_.seed, 1);
-  const bool street = opt_.scene == SynthOptions::Scene::kStreet;
+  const bool outdoor = opt_.scene == SynthOptions::Scene::kOutdoor;
+  const bool street = opt_.scene == SynthOptions::Scene::kStreet || outdoor;
   const double ms = opt_.motion_scale;
   const int N = opt_.num_frames;
   auto period = [&](double lo, double hi) { return 2 * kPi / rng.Uniform(lo, hi) * ms; };
@@ -127,6 +199,78 @@ SynthScene::SynthScene(const SynthOptions& options) : opt_(options) {
   c_phase_ = {rng.Uniform(0, 2 * kPi), rng.Uniform(0, 2 * kPi), rng.Uniform(0, 2 * kPi)};
   r_phase_ = {rng.Uniform(0, 2 * kPi), rng.Uniform(0, 2 * kPi), rng.Uniform(0, 2 * kPi)};
   env_seed_ = Hash3(opt_.seed, 2, 0);
+  // Diversity: drawn from their own streams, so the default options keep every draw above (and their bytes).
+  if (outdoor) {  // open ground with far sky: a much wider, taller box
+    Rng ro(opt_.seed, 7);
+    env_lo_ = {-ro.Uniform(30, 45), -ro.Uniform(18, 30), -20};
+    env_hi_.x() = ro.Uniform(30, 45);
+    env_hi_.z() += 40;
+    c_amp_.x() = ro.Uniform(0.5, 2.0);
+  }
+  if (opt_.motion != SynthOptions::Motion::kDefault) {
+    Rng rm(opt_.seed, 5);
+    auto per = [&](double lo, double hi) { return 2 * kPi / rm.Uniform(lo, hi) * ms; };
+    j_amp_ = jr_amp_ = Eigen::Vector3d::Zero();
+    j_freq_ = jr_freq_ = j_phase_ = jr_phase_ = Eigen::Vector3d::Zero();
+    switch (opt_.motion) {
+      case SynthOptions::Motion::kForward: {
+        if (!street) {  // walk straight through the room along the view direction
+          const Eigen::Vector3d heading(std::sin(yaw0_), 0, std::cos(yaw0_));
+          const double room = std::min(env_hi_.x(), env_hi_.z());
+          const double speed = std::min(0.06 * ms, 1.2 * room / N);
+          c_vel_ = heading * speed;
+          c0_ = -heading * (speed * N / 2) + Eigen::Vector3d(0, rm.Uniform(-0.2, 0.2), 0);
+        } else {
+          c_vel_ = {0, 0, rm.Uniform(0.2, 0.35) * ms};
+          env_hi_.z() = std::max(env_hi_.z(), c_vel_.z() * N + 60);
+        }
+        c_amp_ = {rm.Uniform(0.05, 0.3), rm.Uniform(0.02, 0.06), street ? 0.0 : rm.Uniform(0.05, 0.2)};
+        r_amp_ = {rm.Uniform(0.01, 0.04), rm.Uniform(0.03, 0.12), rm.Uniform(0.005, 0.03)};
+        break;
+      }
+      case SynthOptions::Motion::kHandheld: {
+        c_amp_ *= rm.Uniform(0.25, 0.5);
+        r_amp_ *= rm.Uniform(0.3, 0.6);
+        c_vel_ *= 0.4;
+        shake_ = true;
+        for (int i = 0; i < 3; ++i) {
+          j_amp_[i] = rm.Uniform(0.004, 0.015);
+          j_freq_[i] = per(3, 7);
+          j_phase_[i] = rm.Uniform(0, 2 * kPi);
+          jr_amp_[i] = rm.Uniform(0.3, 1.2) * kPi / 180;
+          jr_freq_[i] = per(3, 8);
+          jr_phase_[i] = rm.Uniform(0, 2 * kPi);
+        }
+        break;
+      }
+      default: {  // rotation-heavy
+        c_amp_ *= rm.Uniform(0.03, 0.08);
+        c_vel_ *= 0.1;
+        r_amp_ = {rm.Uniform(0.15, 0.4), rm.Uniform(0.6, 1.3), rm.Uniform(0.05, 0.15)};
+        r_freq_ = {per(50, 90), per(60, 120), per(40, 80)};
+        yaw_rate_ = (rm.Uniform(0, 1) < 0.5 ? -1 : 1) * rm.Uniform(0.0, 1.2) * kPi / 180 * ms;
+        break;
+      }
+    }
+  }
+  if (opt_.exposure_amp > 0 || opt_.exposure_drift != 0 || opt_.moving_light) {
+    lighting_ = true;
+    Rng rl(opt_.seed, 8);
+    exp_period_ = rl.Uniform(20, 60);
+    exp_phase_ = rl.Uniform(0, 2 * kPi);
+    const Eigen::Vector3d span = env_hi_ - env_lo_;
+    Eigen::Vector3d a, b;
+    for (int i = 0; i < 3; ++i) {
+      const double lo = i == 2 && street ? 0.0 : env_lo_[i] + 0.2 * span[i];
+      const double hi = i == 2 && street ? std::min(env_hi_[i], 0.3 * N + 10) : env_hi_[i] - 0.2 * span[i];
+      a[i] = rl.Uniform(lo, hi);
+      b[i] = rl.Uniform(lo, hi);
+    }
+    if (!street) a.y() = b.y() = env_lo_.y() + 0.4;  // under the ceiling
+    light_p0_ = a;
+    light_v_ = (b - a) / std::max(1, N - 1);
+    light_r_ = street ? rl.Uniform(4, 8) : rl.Uniform(2, 4);
+  }
 
   // Minimum distance from a point to the camera centres along the trajectory.
   std::vector<Eigen::Vector3d> centres;
@@ -146,6 +290,11 @@ SynthScene::SynthScene(const SynthOptions& options) : opt_(options) {
       } else {
         const double side = rng.Uniform(0, 1) < 0.5 ? -1 : 1;
         b.p0 = {side * rng.Uniform(2.5, 4.5), env_hi_.y() - b.half.y(), rng.Uniform(0, env_hi_.z() - 40)};
+        if (outdoor) {  // buildings / trees scattered over the open ground
+          b.half *= 1.0 + 3.0 * ToUnit(Hash3(opt_.seed, 9, uint64_t(k * 64 + tries)));
+          b.p0.x() = side * (3.0 + 17.0 * ToUnit(Hash3(opt_.seed, 10, uint64_t(k * 64 + tries))));
+          b.p0.y() = env_hi_.y() - b.half.y();
+        }
       }
       if (clearance(b.p0) > b.half.norm() + 0.8) break;
     }
@@ -155,19 +304,27 @@ SynthScene::SynthScene(const SynthOptions& options) : opt_(options) {
     b.tex_seed = Hash3(opt_.seed, 3, uint64_t(k));
     objects_.push_back(b);
   }
+  Rng rv(opt_.seed, 6);
   for (int k = 0; k < opt_.num_dynamic_objects; ++k) {
     Box b;
     b.dynamic = true;
+    const double size_f = opt_.mover_size_lo == opt_.mover_size_hi ? opt_.mover_size_lo
+                                                                   : rv.Uniform(opt_.mover_size_lo, opt_.mover_size_hi);
+    const double speed_f = opt_.mover_speed_lo == opt_.mover_speed_hi
+                               ? opt_.mover_speed_lo
+                               : rv.Uniform(opt_.mover_speed_lo, opt_.mover_speed_hi);
     const int tm = N / 2;
     const Eigen::Isometry3d T_wc = CameraPose(tm).inverse();
     for (int tries = 0; tries < 60; ++tries) {
       b.half = {rng.Uniform(0.2, 0.45), rng.Uniform(0.2, 0.45), rng.Uniform(0.2, 0.45)};
+      if (size_f != 1.0) b.half *= size_f;  // (Eigen folds chained scalar products: keep the original expression)
       const Eigen::Vector3d p_c(rng.Uniform(-1.0, 1.0), rng.Uniform(-0.4, 0.4), rng.Uniform(2.0, 3.5));
       const Eigen::Vector3d p = T_wc * p_c;
       b.v = rng.UnitVector() * rng.Uniform(0.02, 0.05) * ms;
+      if (speed_f != 1.0) b.v *= speed_f;
       b.v.y() *= 0.3;
       b.a = Eigen::Vector3d(rng.Uniform(-0.2, 0.2), rng.Uniform(-0.1, 0.1), rng.Uniform(-0.2, 0.2));
-      b.f = 2 * kPi / rng.Uniform(40, 80) * ms;
+      b.f = 2 * kPi / rng.Uniform(40, 80) * ms * speed_f;
       b.p0 = p - b.v * tm - b.a * std::sin(b.f * tm);
       double worst = std::numeric_limits<double>::max();
       for (int t = 0; t < N; ++t) {
@@ -178,19 +335,27 @@ SynthScene::SynthScene(const SynthOptions& options) : opt_(options) {
     }
     b.R0 = AxisAngle(rng.UnitVector(), rng.Uniform(-kPi, kPi));
     b.axis = rng.UnitVector();
-    b.w = rng.Uniform(1.0, 3.0) * kPi / 180 * ms;
+    b.w = rng.Uniform(1.0, 3.0) * kPi / 180 * ms * speed_f;
     b.tex_seed = Hash3(opt_.seed, 4, uint64_t(k));
     objects_.push_back(b);
   }
 }
 
-Eigen::Isometry3d SynthScene::CameraPose(int t) const {
-  const double tt = t;
+Eigen::Isometry3d SynthScene::CameraPose(int t) const { return CameraPoseAt(double(t)); }
+
+Eigen::Isometry3d SynthScene::CameraPoseAt(double tt) const {
   Eigen::Vector3d c;
   for (int i = 0; i < 3; ++i) c[i] = c0_[i] + c_amp_[i] * std::sin(c_freq_[i] * tt + c_phase_[i]) + c_vel_[i] * tt;
-  const double pitch = r_amp_.x() * std::sin(r_freq_.x() * tt + r_phase_.x());
-  const double yaw = yaw0_ + r_amp_.y() * std::sin(r_freq_.y() * tt + r_phase_.y());
-  const double roll = r_amp_.z() * std::sin(r_freq_.z() * tt + r_phase_.z());
+  double pitch = r_amp_.x() * std::sin(r_freq_.x() * tt + r_phase_.x());
+  double yaw = yaw0_ + r_amp_.y() * std::sin(r_freq_.y() * tt + r_phase_.y());
+  double roll = r_amp_.z() * std::sin(r_freq_.z() * tt + r_phase_.z());
+  if (yaw_rate_ != 0) yaw += yaw_rate_ * tt;
+  if (shake_) {
+    for (int i = 0; i < 3; ++i) c[i] += j_amp_[i] * std::sin(j_freq_[i] * tt + j_phase_[i]);
+    pitch += jr_amp_.x() * std::sin(jr_freq_.x() * tt + jr_phase_.x());
+    yaw += jr_amp_.y() * std::sin(jr_freq_.y() * tt + jr_phase_.y());
+    roll += jr_amp_.z() * std::sin(jr_freq_.z() * tt + jr_phase_.z());
+  }
   const Eigen::Matrix3d R_wc =
       AxisAngle({0, 1, 0}, yaw) * AxisAngle({1, 0, 0}, pitch) * AxisAngle({0, 0, 1}, roll);
   Eigen::Isometry3d T_wc = Eigen::Isometry3d::Identity();
@@ -205,7 +370,21 @@ Eigen::Isometry3d SynthScene::RightCameraPose(int t) const {
   return T_rl * CameraPose(t);
 }
 
-Eigen::Isometry3d SynthScene::ObjectPose(int k, int t) const {
+Eigen::Isometry3d SynthScene::ObjectPose(int k, int t) const { return ObjectPoseAt(k, double(t)); }
+
+double SynthScene::LightGain(double t, const Eigen::Vector3d& X) const {
+  if (!lighting_) return 1.0;
+  const int N = opt_.num_frames;
+  double g = std::exp(opt_.exposure_drift * (t / std::max(1, N - 1) - 0.5)) *
+             (1 + opt_.exposure_amp * std::sin(2 * kPi * t / exp_period_ + exp_phase_));
+  if (opt_.moving_light) {
+    const Eigen::Vector3d L = light_p0_ + light_v_ * t;
+    g *= 0.45 + 1.1 / (1 + (X - L).squaredNorm() / (light_r_ * light_r_));
+  }
+  return g;
+}
+
+Eigen::Isometry3d SynthScene::ObjectPoseAt(int k, double t) const {
   const Box& b = objects_[size_t(k)];
   Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
   if (!b.dynamic) {
@@ -255,11 +434,22 @@ SynthScene::Hit SynthScene::Cast(const Eigen::Vector3d& o, const Eigen::Vector3d
   return best;
 }
 
-void SynthScene::Shade(const Hit& h, double footprint, uint8_t* rgb) const {
+void SynthScene::Shade(const Hit& h, double footprint, uint8_t* rgb, double gain) const {
+  const Eigen::Vector3d col = ShadeColor(h, footprint);
+  for (int i = 0; i < 3; ++i) rgb[i] = uint8_t(std::clamp(std::lround(col[i] * gain * 255.0), 0l, 255l));
+}
+
+Eigen::Vector3d SynthScene::ShadeColor(const Hit& h, double footprint) const {
   const uint64_t obj_seed = h.object < 0 ? env_seed_ : objects_[size_t(h.object)].tex_seed;
   const uint64_t seed = Hash3(obj_seed, uint64_t(h.face), 7);
   const int a = h.face / 2, b = (a + 1) % 3, c = (a + 2) % 3;
-  const double u = h.p_local[b], v = h.p_local[c];
+  double u = h.p_local[b], v = h.p_local[c];
+  // Texture styles (texture_variety): 0 = noise + tiles (the original), 1 = stripes, 2 = checker, 3 = weak
+  // texture (low contrast, no joints), 4 = fine grain (small tiles, strong noise).
+  const int style = opt_.texture_variety ? int(Mix(seed + 5) % 5) : 0;
+  double noise_gain = 1.0, tile_scale = 1.0;
+  if (style == 3) noise_gain = 0.3, tile_scale = 0;
+  if (style == 4) noise_gain = 1.5, tile_scale = 0.35;
   const double hue = ToUnit(Mix(seed)), sat = 0.25 + 0.5 * ToUnit(Mix(seed + 1)), val = 0.45 + 0.4 * ToUnit(Mix(seed + 2));
   const Eigen::Vector3d base = HsvToRgb(hue, sat, val), alt = HsvToRgb(hue + 0.45, sat, val);
   // Multi-scale value noise: periods 1.6 m .. 5 cm; an octave fades out when it gets below ~3 pixels.
@@ -270,23 +460,32 @@ void SynthScene::Shade(const Hit& h, double footprint, uint8_t* rgb) const {
     if (att <= 0) break;
     n += amp * att * (ValueNoise(seed + 11 + uint64_t(o), u / period, v / period) - 0.5);
   }
-  const double mixc = 0.5 * ValueNoise(seed + 97, u / 0.9, v / 0.9);
+  double mixc = 0.5 * ValueNoise(seed + 97, u / 0.9, v / 0.9);
+  if (style == 1 || style == 2) {
+    // Stripes / checker between the two colours, anti-aliased by the footprint.
+    const double per = 0.15 + 0.5 * ToUnit(Mix(seed + 6));
+    const double att = std::clamp(per / (footprint * 4.0) - 0.5, 0.0, 1.0);
+    const double su = std::sin(2 * kPi * u / per);
+    const double sq = style == 1 ? su : su * std::sin(2 * kPi * v / per);
+    mixc = 0.5 + att * 0.5 * std::clamp(3.0 * sq, -1.0, 1.0) * 0.9 + (1 - att) * (mixc - 0.5) * 0.2;
+  }
+  if (noise_gain != 1.0) n *= noise_gain;
   // Tiles with dark joints: corners for the feature detectors.
-  const double tile = 0.3 + 0.6 * ToUnit(Mix(seed + 3));
+  double tile = 0.3 + 0.6 * ToUnit(Mix(seed + 3));
+  if (tile_scale != 1.0 && tile_scale > 0) tile *= tile_scale;
   const double fu = u / tile - std::floor(u / tile), fv = v / tile - std::floor(v / tile);
   const double joint = 0.07;
   const double line_att = std::clamp(tile * joint / footprint - 0.5, 0.0, 1.0);
-  const double line = (fu < joint || fv < joint) ? 1.0 - 0.5 * line_att : 1.0;
+  const double line = tile_scale > 0 && (fu < joint || fv < joint) ? 1.0 - 0.5 * line_att : 1.0;
   const double face_light = 0.8 + 0.05 * double((h.face * 37) % 5);
   const double g = std::clamp(0.8 + 1.0 * n, 0.1, 1.8) * line * face_light;
-  for (int i = 0; i < 3; ++i) {
-    const double col = ((1 - mixc) * base[i] + mixc * alt[i]) * g;
-    rgb[i] = uint8_t(std::clamp(std::lround(col * 255.0), 0l, 255l));
-  }
+  Eigen::Vector3d col;
+  for (int i = 0; i < 3; ++i) col[i] = ((1 - mixc) * base[i] + mixc * alt[i]) * g;
+  return col;
 }
 
 void SynthScene::RenderRgb(const Eigen::Isometry3d& T_cw, const std::vector<Eigen::Isometry3d>& T_ow, ImageU8* out,
-                           SynthFrame* full, int t) const {
+                           SynthFrame* full, int t, double time, std::vector<double>* accum) const {
   const int W = opt_.width, H = opt_.height;
   const Eigen::Isometry3d T_wc = T_cw.inverse();
   const Eigen::Vector3d o = T_wc.translation();
@@ -305,7 +504,15 @@ void SynthScene::RenderRgb(const Eigen::Isometry3d& T_cw, const std::vector<Eige
         const Eigen::Vector3d dc((x - K_.cx) / K_.fx, (y - K_.cy) / K_.fy, 1.0);
         const Eigen::Vector3d dw = R_wc * dc;
         const Hit h = Cast(o, dw, T_ow);
-        Shade(h, h.s / K_.fx, &out->at(y, x, 0));
+        if (accum) {
+          const Eigen::Vector3d col = ShadeColor(h, h.s / K_.fx) * (LightGain(time, o + h.s * dw) * 255.0);
+          double* a = &(*accum)[(size_t(y) * W + x) * 3];
+          for (int i = 0; i < 3; ++i) a[i] += col[i];
+        } else if (lighting_) {
+          Shade(h, h.s / K_.fx, &out->at(y, x, 0), LightGain(time, o + h.s * dw));
+        } else {
+          Shade(h, h.s / K_.fx, &out->at(y, x, 0));
+        }
         if (!full) continue;
         full->depth.at(y, x) = float(h.s);
         full->instance.at(y, x) = uint8_t(h.object + 1);
@@ -349,11 +556,33 @@ SynthFrame SynthScene::Render(int t) const {
   if (t + 1 < opt_.num_frames) f.flow = ImageF32(W, H, 2);
   std::vector<Eigen::Isometry3d> T_ow;
   for (int k = 0; k < num_objects(); ++k) T_ow.push_back(ObjectPose(k, t).inverse());
-  RenderRgb(CameraPose(t), T_ow, &f.left, &f, t);
-  if (opt_.stereo) {
-    f.right = ImageU8(W, H, 3);
-    RenderRgb(RightCameraPose(t), T_ow, &f.right, nullptr, t);
+  if (opt_.stereo) f.right = ImageU8(W, H, 3);
+  const int S = opt_.blur_samples;
+  if (S <= 1) {
+    RenderRgb(CameraPose(t), T_ow, &f.left, &f, t, double(t), nullptr);
+    if (opt_.stereo) RenderRgb(RightCameraPose(t), T_ow, &f.right, nullptr, t, double(t), nullptr);
+    return f;
   }
+  // Motion blur: mean of S sub-frame renders over the shutter; the centre one (k = S/2, time t) also writes the
+  // ground truth, so depth / flow / masks are those of time t exactly.
+  Eigen::Isometry3d T_rl = Eigen::Isometry3d::Identity();
+  T_rl.translation() = Eigen::Vector3d(-opt_.baseline, 0, 0);
+  std::vector<double> acc_l(size_t(W) * H * 3, 0.0), acc_r(opt_.stereo ? acc_l.size() : 0, 0.0);
+  for (int k = 0; k < S; ++k) {
+    const bool centre = k == S / 2;
+    const double tk = centre ? double(t) : t + (double(k) / (S - 1) - 0.5) * opt_.shutter;
+    std::vector<Eigen::Isometry3d> T_owk;
+    for (int j = 0; j < num_objects(); ++j) T_owk.push_back(ObjectPoseAt(j, tk).inverse());
+    const Eigen::Isometry3d T_cw = CameraPoseAt(tk);
+    RenderRgb(T_cw, T_owk, &f.left, centre ? &f : nullptr, t, tk, &acc_l);
+    if (opt_.stereo) RenderRgb(T_rl * T_cw, T_owk, &f.right, nullptr, t, tk, &acc_r);
+  }
+  auto finish = [S](const std::vector<double>& acc, ImageU8* im) {
+    for (size_t i = 0; i < acc.size(); ++i)
+      im->data[i] = uint8_t(std::clamp(std::lround(acc[i] / S), 0l, 255l));
+  };
+  finish(acc_l, &f.left);
+  if (opt_.stereo) finish(acc_r, &f.right);
   return f;
 }
 

@@ -22,7 +22,11 @@ namespace d3flow {
 namespace data {
 
 struct SynthOptions {
-  enum class Scene { kRoom, kStreet };
+  enum class Scene { kRoom, kStreet, kOutdoor };
+  // Camera path: kDefault = today's smooth 6-DoF sinusoids (forward drive in streets); kForward = driving/walking
+  // straight ahead with little rotation; kHandheld = slow drift plus high-frequency shake; kRotation = mostly
+  // rotation (large yaw/pitch sweeps, a few cm of translation).
+  enum class Motion { kDefault, kForward, kHandheld, kRotation };
   Scene scene = Scene::kRoom;
   int width = 320;
   int height = 240;
@@ -35,9 +39,35 @@ struct SynthOptions {
   double motion_scale = 1.0;    // scales camera speed (translation and rotation per frame)
   double fps = 10.0;            // timestamps = t / fps
   int threads = 1;              // rendering threads (results do not depend on it)
+  // ---- diversity (the defaults reproduce the generator's original bytes exactly; tested) ----
+  Motion motion = Motion::kDefault;
+  double focal_scale = 1.0;     // fx, fy = TartanAir's rule times this (cx, cy stay at the centre)
+  // Lighting over the sequence (images only; ground truth is geometry): global gain
+  // g(t) = exp(exposure_drift (t/(N-1) - 1/2)) (1 + exposure_amp sin(2 pi t / P + phi)), P drawn in [20, 60] frames,
+  // times a moving point light (ambient + 1/(1 + d^2/r^2) falloff) when moving_light.
+  double exposure_amp = 0;
+  double exposure_drift = 0;
+  bool moving_light = false;
+  // Motion blur: images = mean of blur_samples renders at times t + (k/(S-1) - 1/2) shutter, k = 0..S-1
+  // (S odd; 1 = off). Ground truth (depth, flow, masks, poses) stays that of the frame's centre time t.
+  int blur_samples = 1;
+  double shutter = 0.5;         // fraction of the frame interval the shutter is open
+  // Per-mover size and speed factors, drawn uniformly in [lo, hi] for each dynamic box.
+  double mover_size_lo = 1, mover_size_hi = 1;
+  double mover_speed_lo = 1, mover_speed_hi = 1;
+  bool texture_variety = false;  // per-surface texture style: noise+tiles, stripes, checker, weak, fine grain
   // Throws InvalidArgument naming the field and the violated constraint.
   void Validate() const;
 };
+
+// `--preset diverse`: every diversity option (scene, motion type, focal length, lighting, blur, 0-6 movers of
+// varied size and speed, textures, speed) drawn from `seed`, deterministically; size, frames, stereo, threads and
+// the seed itself come from `base`.
+SynthOptions RandomizeSynthOptions(const SynthOptions& base, uint64_t seed);
+std::string SynthSceneName(SynthOptions::Scene s);      // "room" | "street" | "outdoor"
+std::string SynthMotionName(SynthOptions::Motion m);    // "default" | "forward" | "handheld" | "rotation"
+SynthOptions::Scene ParseSynthScene(const std::string& s);    // InvalidArgument otherwise
+SynthOptions::Motion ParseSynthMotion(const std::string& s);  // InvalidArgument otherwise
 
 // One rendered frame. flow is empty for the last frame.
 struct SynthFrame {
@@ -58,9 +88,13 @@ class SynthScene {
   Intrinsics intrinsics() const { return K_; }
   Eigen::Isometry3d CameraPose(int t) const;       // T_cw of the left camera
   Eigen::Isometry3d RightCameraPose(int t) const;  // T_cw of the right camera (x shifted by baseline)
+  Eigen::Isometry3d CameraPoseAt(double t) const;  // at a fractional frame time (motion blur sub-frames)
+  // Global lighting gain of frame time t at world point X (1 without lighting options).
+  double LightGain(double t, const Eigen::Vector3d& X_w) const;
   int num_objects() const { return int(objects_.size()); }
   bool ObjectIsDynamic(int k) const { return objects_[size_t(k)].dynamic; }
   Eigen::Isometry3d ObjectPose(int k, int t) const;  // T_wo: object -> world at frame t
+  Eigen::Isometry3d ObjectPoseAt(int k, double t) const;
 
   SynthFrame Render(int t) const;
   // All frames as a Sequence (renders on demand, caches nothing).
@@ -85,9 +119,12 @@ class SynthScene {
   };
   Hit Cast(const Eigen::Vector3d& o_w, const Eigen::Vector3d& d_w, const std::vector<Eigen::Isometry3d>& T_ow,
            const Eigen::Vector3d* excl = nullptr) const;
-  void Shade(const Hit& h, double footprint, uint8_t* rgb) const;
+  Eigen::Vector3d ShadeColor(const Hit& h, double footprint) const;
+  void Shade(const Hit& h, double footprint, uint8_t* rgb, double gain = 1.0) const;
+  // Shades every pixel into `out` (or adds colour x 255 into `accum`, [H*W*3]) at frame time `time`; `full`
+  // (centre time t only) receives depth, instance, dynamic mask and flow.
   void RenderRgb(const Eigen::Isometry3d& T_cw, const std::vector<Eigen::Isometry3d>& T_ow, ImageU8* out,
-                 SynthFrame* full, int t) const;
+                 SynthFrame* full, int t, double time, std::vector<double>* accum) const;
 
   SynthOptions opt_;
   Intrinsics K_;
@@ -98,6 +135,14 @@ class SynthScene {
   Eigen::Vector3d c0_, c_amp_, c_freq_, c_phase_, c_vel_;
   Eigen::Vector3d r_amp_, r_freq_, r_phase_;
   double yaw0_ = 0;
+  // Diversity extras (zero / off for the default options, which then take the original code paths).
+  bool shake_ = false;                                     // handheld jitter terms
+  Eigen::Vector3d j_amp_, j_freq_, j_phase_, jr_amp_, jr_freq_, jr_phase_;
+  double yaw_rate_ = 0;                                    // rad per frame (rotation-heavy paths)
+  bool lighting_ = false;
+  double exp_period_ = 40, exp_phase_ = 0;
+  Eigen::Vector3d light_p0_, light_v_;
+  double light_r_ = 3;
 };
 
 }  // namespace data

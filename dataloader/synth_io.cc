@@ -22,7 +22,9 @@ DatasetKind ParseDatasetKind(const std::string& s) {
   if (s == "euroc") return DatasetKind::kEuroc;
   if (s == "kitti") return DatasetKind::kKitti;
   if (s == "vkitti2") return DatasetKind::kVkitti2;
-  throw InvalidArgument("dataset kind '" + s + "': expected tartanair, pointodyssey, tum, euroc, kitti or vkitti2");
+  if (s == "images") return DatasetKind::kImageFolder;
+  throw InvalidArgument("dataset kind '" + s +
+                        "': expected tartanair, pointodyssey, tum, euroc, kitti, vkitti2 or images");
 }
 std::string DatasetKindName(DatasetKind k) {
   switch (k) {
@@ -32,6 +34,7 @@ std::string DatasetKindName(DatasetKind k) {
     case DatasetKind::kEuroc: return "euroc";
     case DatasetKind::kKitti: return "kitti";
     case DatasetKind::kVkitti2: return "vkitti2";
+    case DatasetKind::kImageFolder: return "images";
   }
   return "unknown";
 }
@@ -73,7 +76,7 @@ std::string Metadata(const SynthScene& scene, DatasetKind layout) {
   std::ostringstream s;
   s.precision(17);
   s << "generator=d3flow synth\nlayout=" << DatasetKindName(layout) << "\nseed=" << o.seed
-    << "\nscene=" << (o.scene == SynthOptions::Scene::kRoom ? "room" : "street") << "\nwidth=" << o.width
+    << "\nscene=" << SynthSceneName(o.scene) << "\nwidth=" << o.width
     << "\nheight=" << o.height << "\nnum_frames=" << o.num_frames << "\nfx=" << K.fx << "\nfy=" << K.fy
     << "\ncx=" << K.cx << "\ncy=" << K.cy << "\nfps=" << o.fps << "\nstereo=" << (o.stereo ? 1 : 0)
     << "\nbaseline=" << (o.stereo ? o.baseline : 0.0) << "\nnum_objects=" << scene.num_objects() << "\ndynamic_ids=";
@@ -84,6 +87,20 @@ std::string Metadata(const SynthScene& scene, DatasetKind layout) {
       first = false;
     }
   s << "\n";
+  // Diversity options, only when not at their defaults (default metadata keeps its bytes).
+  const SynthOptions d;
+  if (o.motion != d.motion) s << "motion=" << SynthMotionName(o.motion) << "\n";
+  if (o.focal_scale != d.focal_scale) s << "focal_scale=" << o.focal_scale << "\n";
+  if (o.exposure_amp != d.exposure_amp) s << "exposure_amp=" << o.exposure_amp << "\n";
+  if (o.exposure_drift != d.exposure_drift) s << "exposure_drift=" << o.exposure_drift << "\n";
+  if (o.moving_light) s << "moving_light=1\n";
+  if (o.blur_samples != d.blur_samples) s << "blur_samples=" << o.blur_samples << "\nshutter=" << o.shutter << "\n";
+  if (o.mover_size_lo != d.mover_size_lo || o.mover_size_hi != d.mover_size_hi)
+    s << "mover_size=" << o.mover_size_lo << "," << o.mover_size_hi << "\n";
+  if (o.mover_speed_lo != d.mover_speed_lo || o.mover_speed_hi != d.mover_speed_hi)
+    s << "mover_speed=" << o.mover_speed_lo << "," << o.mover_speed_hi << "\n";
+  if (o.texture_variety) s << "texture_variety=1\n";
+  if (o.motion_scale != d.motion_scale) s << "motion_scale=" << o.motion_scale << "\n";
   return s.str();
 }
 

@@ -10,8 +10,8 @@
 namespace d3flow {
 namespace data {
 
-enum class DatasetKind { kTartanAir, kPointOdyssey, kTum, kEuroc, kKitti, kVkitti2 };
-// "tartanair" | "pointodyssey" (InvalidArgument otherwise).
+enum class DatasetKind { kTartanAir, kPointOdyssey, kTum, kEuroc, kKitti, kVkitti2, kImageFolder };
+// "tartanair" | "pointodyssey" | "tum" | "euroc" | "kitti" | "vkitti2" | "images" (InvalidArgument otherwise).
 DatasetKind ParseDatasetKind(const std::string& s);
 std::string DatasetKindName(DatasetKind k);
 

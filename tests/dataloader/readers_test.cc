@@ -2,7 +2,11 @@
 // direction, intrinsics); layout errors name the file.
 #include <gtest/gtest.h>
 
+#include <cstdio>
+#include <filesystem>
+
 #include "common/error.h"
+#include "dataloader/file_util.h"
 #include "dataloader/readers.h"
 #include "dataloader/synth_io.h"
 #include "tests/dataloader/test_util.h"
@@ -96,6 +100,52 @@ TEST(ReadersTest, FindSequencesAndErrors) {
   EXPECT_EQ(seqs[0].name, "env_Easy_P000");
   EXPECT_THROW(FindSequences(DatasetKind::kPointOdyssey, dir.path), IoError);
   EXPECT_THROW(ReadTartanAir(dir.path + "/nope"), IoError);
+}
+
+// Image folders (DAVIS-like): sorted *.jpg / *.png, guessed intrinsics; the focal scale of our generator reaches
+// the TartanAir reader through d3flow_synth.txt.
+TEST(ReadersTest, ImageFolderAndSynthIntrinsics) {
+  testing::ScratchDir dir("imgdir");
+  SynthOptions o;
+  o.width = 64;
+  o.height = 48;
+  o.num_frames = 3;
+  o.stereo = false;
+  o.focal_scale = 1.3;
+  SynthWriteOptions w;
+  WriteSynthDataset(SynthScene(o), dir.path + "/ta", w);
+  const Sequence ta = ReadTartanAir(dir.path + "/ta");
+  EXPECT_DOUBLE_EQ(ta.intrinsics[0].fx, SynthScene(o).intrinsics().fx);
+  EXPECT_DOUBLE_EQ(ta.intrinsics[0].fx, 320.0 * 64 / 640 * 1.3);
+  // Two "videos": the PNG frames of the TartanAir folder copied as 00000.png.. and as .jpg.
+  namespace fs = std::filesystem;
+  fs::create_directories(dir.path + "/videos/a");
+  fs::create_directories(dir.path + "/videos/b");
+  for (int i = 0; i < 3; ++i) {
+    char src[64], dst[64];
+    std::snprintf(src, sizeof(src), "/ta/image_left/%06d_left.png", i);
+    std::snprintf(dst, sizeof(dst), "/videos/a/%05d.png", 2 - i);  // names sort in reverse frame order
+    fs::copy_file(dir.path + src, dir.path + dst);
+  }
+  fs::copy_file(dir.path + "/ta/image_left/000000_left.png", dir.path + "/videos/b/x1.png");
+  fs::copy_file(dir.path + "/ta/image_left/000001_left.png", dir.path + "/videos/b/x2.PNG");
+  WriteTextFile(dir.path + "/videos/b/notes.txt", "not an image");
+  const auto seqs = FindSequences(DatasetKind::kImageFolder, dir.path + "/videos");
+  ASSERT_EQ(seqs.size(), 2u);
+  EXPECT_EQ(seqs[0].name, "a");
+  const Sequence a = ReadSequence(DatasetKind::kImageFolder, seqs[0].path, seqs[0].name);
+  EXPECT_EQ(a.num_frames, 3);
+  EXPECT_EQ(a.width, 64);
+  EXPECT_DOUBLE_EQ(a.intrinsics[1].fx, 0.9 * 64);
+  EXPECT_DOUBLE_EQ(a.intrinsics[1].fy, 0.9 * 64);
+  EXPECT_DOUBLE_EQ(a.intrinsics[1].cx, 31.5);
+  EXPECT_DOUBLE_EQ(a.intrinsics[1].cy, 23.5);
+  EXPECT_FALSE(a.has_gt_poses());
+  EXPECT_EQ(a.Left(0).data, ta.Left(2).data);  // 00000.png is frame 2
+  EXPECT_EQ(ReadImageFolder(seqs[1].path).num_frames, 2);
+  EXPECT_EQ(ParseDatasetKind("images"), DatasetKind::kImageFolder);
+  EXPECT_THROW(ReadImageFolder(dir.path + "/ta"), IoError);  // no images directly inside
+  EXPECT_THROW(FindSequences(DatasetKind::kImageFolder, dir.path + "/ta/depth_left"), IoError);
 }
 
 }  // namespace
