@@ -204,8 +204,10 @@ SynthScene::SynthScene(const SynthOptions& options) : opt_(options) {
     Rng ro(opt_.seed, 7);
     env_lo_ = {-ro.Uniform(30, 45), -ro.Uniform(18, 30), -20};
     env_hi_.x() = ro.Uniform(30, 45);
-    env_hi_.z() += 40;
     c_amp_.x() = ro.Uniform(0.5, 2.0);
+    // Driving speed (the street's 0.15 m/frame gives ~2 px of flow against 10-30 m far scenery).
+    c_vel_.z() = ro.Uniform(0.3, 0.5) * ms;
+    env_hi_.z() = c_vel_.z() * N + 100;
   }
   if (opt_.motion != SynthOptions::Motion::kDefault) {
     Rng rm(opt_.seed, 5);
@@ -214,24 +216,35 @@ SynthScene::SynthScene(const SynthOptions& options) : opt_(options) {
     j_freq_ = jr_freq_ = j_phase_ = jr_phase_ = Eigen::Vector3d::Zero();
     switch (opt_.motion) {
       case SynthOptions::Motion::kForward: {
-        if (!street) {  // walk straight through the room along the view direction
-          const Eigen::Vector3d heading(std::sin(yaw0_), 0, std::cos(yaw0_));
-          const double room = std::min(env_hi_.x(), env_hi_.z());
-          const double speed = std::min(0.06 * ms, 1.2 * room / N);
-          c_vel_ = heading * speed;
-          c0_ = -heading * (speed * N / 2) + Eigen::Vector3d(0, rm.Uniform(-0.2, 0.2), 0);
+        if (!street) {
+          // Walk forward around the room on a circle of radius r (a straight walk across a 7-10 m room at a
+          // speed that gives usable flow would hit the wall within 100 frames): position on the circle, the view
+          // along its tangent, i.e. forward motion plus a steady turn of speed / r per frame.
+          const double r = std::max(1.5, std::min(env_hi_.x(), env_hi_.z()) - rm.Uniform(0.8, 1.4));
+          const double speed = rm.Uniform(0.07, 0.11) * ms;
+          const double w = (rm.Uniform(0, 1) < 0.5 ? -1 : 1) * speed / r;
+          c0_ = {rm.Uniform(-0.2, 0.2), rm.Uniform(-0.2, 0.2), rm.Uniform(-0.2, 0.2)};
+          c_vel_ = Eigen::Vector3d::Zero();
+          // x = -r cos(w t + yaw0), z = r sin(w t + yaw0): velocity r w (sin, 0, cos)(yaw) = forward for w > 0
+          // (for w < 0 the circle is walked the other way round, still forward).
+          const double sgn = w > 0 ? 1 : -1;
+          c_amp_ = {sgn * r, rm.Uniform(0.02, 0.06), sgn * r};
+          c_freq_ = {w, c_freq_.y(), w};
+          c_phase_ = {yaw0_ - kPi / 2, c_phase_.y(), yaw0_};
+          yaw_rate_ = w;
+          r_amp_ = {rm.Uniform(0.01, 0.04), rm.Uniform(0.02, 0.06), rm.Uniform(0.005, 0.03)};
         } else {
-          c_vel_ = {0, 0, rm.Uniform(0.2, 0.35) * ms};
+          c_vel_ = {0, 0, rm.Uniform(0.35, 0.7) * ms};
           env_hi_.z() = std::max(env_hi_.z(), c_vel_.z() * N + 60);
+          c_amp_ = {rm.Uniform(0.05, 0.3), rm.Uniform(0.02, 0.06), 0.0};
+          r_amp_ = {rm.Uniform(0.01, 0.04), rm.Uniform(0.03, 0.12), rm.Uniform(0.005, 0.03)};
         }
-        c_amp_ = {rm.Uniform(0.05, 0.3), rm.Uniform(0.02, 0.06), street ? 0.0 : rm.Uniform(0.05, 0.2)};
-        r_amp_ = {rm.Uniform(0.01, 0.04), rm.Uniform(0.03, 0.12), rm.Uniform(0.005, 0.03)};
         break;
       }
       case SynthOptions::Motion::kHandheld: {
-        c_amp_ *= rm.Uniform(0.25, 0.5);
+        c_amp_ *= rm.Uniform(0.35, 0.6);
         r_amp_ *= rm.Uniform(0.3, 0.6);
-        c_vel_ *= 0.4;
+        c_vel_ *= 0.8;
         shake_ = true;
         for (int i = 0; i < 3; ++i) {
           j_amp_[i] = rm.Uniform(0.004, 0.015);
@@ -244,8 +257,9 @@ SynthScene::SynthScene(const SynthOptions& options) : opt_(options) {
         break;
       }
       default: {  // rotation-heavy
-        c_amp_ *= rm.Uniform(0.03, 0.08);
-        c_vel_ *= 0.1;
+        // A little translation (1-3 cm/frame in rooms) keeps the epipolar pair test (parallax >= 0.5 deg) passable.
+        c_amp_ *= rm.Uniform(0.15, 0.3);
+        c_vel_ *= 0.2;
         r_amp_ = {rm.Uniform(0.15, 0.4), rm.Uniform(0.6, 1.3), rm.Uniform(0.05, 0.15)};
         r_freq_ = {per(50, 90), per(60, 120), per(40, 80)};
         yaw_rate_ = (rm.Uniform(0, 1) < 0.5 ? -1 : 1) * rm.Uniform(0.0, 1.2) * kPi / 180 * ms;
