@@ -76,6 +76,37 @@ TEST_F(BadInputTest, PristineDatasetWorks) {
   std::printf("%s", info.output.c_str());
 }
 
+// Shard v2 through the CLI: `synth --preset diverse` + `prepare --image-codec jpeg` + `shard info` naming the codec;
+// bad codec / quality / preset values exit 2 naming the option.
+TEST_F(BadInputTest, JpegShardThroughTheCli) {
+  const std::string c = Case("jpeg");
+  const Result s = RunCli("synth " + c + "/div --preset diverse --sequences 2 --seed 7 --frames 6 --width 64 "
+                          "--height 48 --mono --layout tartanair --quiet --verbose");
+  EXPECT_EQ(s.code, 0) << s.output;
+  EXPECT_NE(s.output.find("preset diverse"), std::string::npos) << s.output;
+  EXPECT_NE(s.output.find("seq_001: seed 8 scene="), std::string::npos) << s.output;
+  const Result r = RunCli("prepare tartanair " + c + "/div --out " + c + "/out/v2.h5 --quiet --no-gt --flow-lo 0.5 "
+                          "--image-codec jpeg --jpeg-quality 85");
+  EXPECT_EQ(r.code, 0) << r.output;
+  const Result info = RunCli("shard info " + c + "/out/v2.h5");
+  EXPECT_EQ(info.code, 0) << info.output;
+  std::printf("%s", info.output.c_str());
+  EXPECT_NE(info.output.find("version 2"), std::string::npos) << info.output;
+  EXPECT_NE(info.output.find("image codec jpeg"), std::string::npos) << info.output;
+  EXPECT_NE(info.output.find("gt=no"), std::string::npos) << info.output;
+  const Result bad = RunCli("prepare tartanair " + c + "/data --out " + c + "/out/x.h5 --quiet --image-codec png");
+  EXPECT_EQ(bad.code, 2) << bad.output;
+  EXPECT_NE(bad.output.find("image_codec"), std::string::npos) << bad.output;
+  const Result badq = RunCli("prepare tartanair " + c + "/data --out " + c + "/out/x.h5 --quiet --image-codec jpeg "
+                             "--jpeg-quality 0");
+  EXPECT_EQ(badq.code, 2) << badq.output;
+  EXPECT_NE(badq.output.find("jpeg_quality"), std::string::npos) << badq.output;
+  EXPECT_FALSE(fs::exists(c + "/out/x.h5"));
+  const Result badp = RunCli("synth " + c + "/y --preset wild --quiet");
+  EXPECT_EQ(badp.code, 2) << badp.output;
+  EXPECT_NE(badp.output.find("--preset"), std::string::npos) << badp.output;
+}
+
 TEST_F(BadInputTest, MissingImage) {
   const std::string c = Case("missing");
   fs::remove(c + "/data/image_left/000002_left.png");
