@@ -12,6 +12,7 @@
 #        REAL_DIR (../shared/data/real next to the repository).
 # Pair selection (OpenCV) runs here, on the CPU machine; the GPU machine only reads the shards.
 # Seeds SEED0.. are far from the held-out synthetic seeds (901-904) and from the earlier training seeds.
+# OUT_DIR/manifest.txt gets each sequence's drawn options (scene, motion, focal, movers, blur, lighting, textures).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT_DIR=${1:?usage: scripts/make_train_data.sh OUT_DIR [FRAMES]}
@@ -35,8 +36,8 @@ H=${SIZE#*x}
 NSEQ=$(( (FRAMES + SEQ_FRAMES - 1) / SEQ_FRAMES ))
 NSHARD=$(( (NSEQ + SEQS_PER_SHARD - 1) / SEQS_PER_SHARD ))
 mkdir -p "$OUT_DIR"
-TMP="$OUT_DIR/.tmp_synth"
-trap 'rm -rf "$TMP"' EXIT
+TMP="$OUT_DIR/.tmp_synth.$$"   # per process: two runs on one OUT_DIR must not share (or delete) it
+trap 'rm -rf "$TMP" "$TMP.log"' EXIT
 t0=$(date +%s)
 echo "make_train_data: $NSEQ sequences x $SEQ_FRAMES frames at ${W}x${H} -> $NSHARD synthetic shards in $OUT_DIR"
 for ((g = 0; g < NSHARD; ++g)); do
@@ -46,8 +47,14 @@ for ((g = 0; g < NSHARD; ++g)); do
   if [[ -f "$shard" ]]; then echo "  $shard exists, kept"; continue; fi
   rm -rf "$TMP"
   # Lossless PNG intermediates (TartanAir layout); mono; the preset draws everything else from each seed.
-  "$D3FLOW_BIN" synth "$TMP" --preset diverse --sequences "$n" --seed "$seed" --frames "$SEQ_FRAMES" \
-    --width "$W" --height "$H" --mono --layout tartanair --threads "$JOBS" --quiet > /dev/null
+  if ! "$D3FLOW_BIN" synth "$TMP" --preset diverse --sequences "$n" --seed "$seed" --frames "$SEQ_FRAMES" \
+      --width "$W" --height "$H" --mono --layout tartanair --threads "$JOBS" --quiet --verbose \
+      > /dev/null 2> "$TMP.log"; then
+    cat "$TMP.log" >&2
+    exit 1
+  fi
+  grep '^synth seq_' "$TMP.log" | sed "s|^synth |$(basename "$shard") |" >> "$OUT_DIR/manifest.txt"
+  rm -f "$TMP.log"
   # --prior object: the generator's object mask (all boxes) as the static-background prior; --no-gt: training
   # shards carry no ground truth at all.
   "$D3FLOW_BIN" prepare tartanair "$TMP" --out "$shard" --no-gt --image-codec jpeg --jpeg-quality "$QUALITY" \
@@ -66,8 +73,8 @@ if [[ "$REAL" == 1 ]]; then
         --image-codec jpeg --jpeg-quality "$QUALITY" --prior "$PRIOR" --resize 320x240 --window "$WINDOW" --jobs "$JOBS" --quiet | sed 's/^/  /'
     # KITTI excerpt: staged as a KITTI odometry folder (image_0/1 links, calib.txt with P0/P1, times.txt at 10 Hz).
     if [[ ! -f "$OUT_DIR/real_kitti_seq1.h5" ]]; then
-      K="$OUT_DIR/.tmp_kitti/sequences/kitti_seq1"
-      rm -rf "$OUT_DIR/.tmp_kitti"
+      K="$OUT_DIR/.tmp_kitti.$$/sequences/kitti_seq1"
+      rm -rf "$OUT_DIR/.tmp_kitti.$$"
       mkdir -p "$K"
       ln -s "$REAL_DIR/kitti_seq1/image_l_kitti" "$K/image_0"
       ln -s "$REAL_DIR/kitti_seq1/image_r_kitti" "$K/image_1"
@@ -76,7 +83,7 @@ if [[ "$REAL" == 1 ]]; then
       awk -v n="$n" 'BEGIN { for (i = 0; i < n; ++i) printf "%.6e\n", i * 0.1 }' > "$K/times.txt"
       "$D3FLOW_BIN" prepare kitti "$K" --out "$OUT_DIR/real_kitti_seq1.h5" --no-gt --image-codec jpeg \
         --jpeg-quality "$QUALITY" --prior "$PRIOR" --resize 528x160 --window "$WINDOW" --jobs "$JOBS" --quiet | sed 's/^/  /'
-      rm -rf "$OUT_DIR/.tmp_kitti"
+      rm -rf "$OUT_DIR/.tmp_kitti.$$"
     fi
     # DAVIS 2016 videos: plain image folders, guessed intrinsics (fx = fy = 0.9 W, centre principal point).
     [[ -f "$OUT_DIR/real_davis.h5" ]] || \
