@@ -65,6 +65,7 @@ if ! skip 5; then
   stamp "validation (synthetic sequences never trained on; both weights side by side)"
   V=("val_room=synth:scene=room,dynamic=0,frames=32,width=256,height=192,seed=950,mono=1"
      "val_street=synth:scene=street,dynamic=3,frames=32,width=256,height=192,seed=951,mono=1")
+  for f in ${VAL_DIR:-.train_data/val}/*.h5; do [ -f "$f" ] && V+=("$(basename "$f" .h5)=$f"); done
   mkdir -p "$OUTD/ev"
   for w in ${VAL_WEIGHTS:-$INIT $OUTD/new_raw.pt}; do
     [ -f "$w" ] || continue
