@@ -32,12 +32,13 @@ if ! skip 2; then
   OS="${OVERFIT_SHARD:-.train_data/overfit/dyn.h5}"; OST="${OVERFIT_STEPS:-150}"
   declare -A OV=([new]="" [new_masks]="--w-prior 1 --w-art 1 --w-dyn 0.05 --art-threshold 4"
                  [before]="--init-translation unit --random-dynamic-heads --art-from-induced-flow")
-  for k in "${!OV[@]}"; do
+  KEYS=(${OVERFIT_VARIANTS:-${!OV[@]}})
+  for k in "${KEYS[@]}"; do
     "$BIN" overfit --shard "$OS" "${COMMON[@]}" --steps "$OST" --lr 5e-4 --measure-every 5 --no-progress \
       --log "$OUTD/overfit_$k.csv" ${OV[$k]} > "$OUTD/overfit_$k.txt" 2>&1 &
   done
   wait
-  for k in "${!OV[@]}"; do echo "-- overfit $k: ${OV[$k]}"; grep -E "^(overfit|init|first|last|best|loss)" "$OUTD/overfit_$k.txt"; done
+  for k in "${KEYS[@]}"; do echo "-- overfit $k: ${OV[$k]}"; grep -E "^(overfit|init|first|last|best|loss)" "$OUTD/overfit_$k.txt"; done
 fi
 
 S="${SHARD_DIR:-.train_data/shards}"
@@ -49,12 +50,20 @@ if ! skip 3; then
 fi
 
 if ! skip 4; then
-  stamp "train ${TRAIN_S:-240} s from $INIT"
+  # Inside a fixed call limit (LIMIT s for the whole script, 0 = none), training gets what is left after the
+  # validation's share (VAL_S).
+  TRAIN_S="${TRAIN_S:-240}"
+  if [ "${LIMIT:-0}" -gt 0 ]; then
+    left=$(( LIMIT - ($(date +%s) - t_start) - ${VAL_S:-130} ))
+    [ "$left" -lt "$TRAIN_S" ] && TRAIN_S=$left
+    [ "$TRAIN_S" -lt 30 ] && TRAIN_S=30
+  fi
+  stamp "train $TRAIN_S s from ${INIT:-random initialisation}"
   # --steps: the OneCycle length; the run stops at --max-seconds (checkpoint) -- the schedule is sized from the
   # step time so that it ends about when the time does.
   INITARG=(); [ -n "$INIT" ] && INITARG=(--init "$INIT")
   "$BIN" train "${SHARDS[@]}" "${COMMON[@]}" --batch "${BATCH:-4}" "${INITARG[@]}" --lr "${LR:-2.5e-4}" \
-    --steps "${STEPS:-400}" --pct-start 0.05 --max-seconds "${TRAIN_S:-240}" --checkpoint-every 100000 \
+    --steps "${STEPS:-400}" --pct-start 0.05 --max-seconds "$TRAIN_S" --checkpoint-every 100000 \
     --prefetch 4 --output "$OUTD/ckpt" --loss-log "$OUTD/loss.csv" --no-progress ${EXTRA:-} > "$OUTD/train.log" 2>&1
   echo "train rc=$?"; tail -4 "$OUTD/train.log"
   "$BIN" export "$OUTD/ckpt" --variant full --out "$OUTD/new_raw.pt" 2>&1 | tail -1
