@@ -46,6 +46,7 @@ TEST(D3FlowNet, ShapesAndGradientsReachEveryParameter) {
   torch::manual_seed(0);
   D3FlowNetOptions opt;
   opt.ba.fixedp = 1;
+  opt.zero_init_dynamic_heads = false;  // zero last layers block the heads' gradients at step 0 (by design)
   D3FlowNet model(opt);
   Clip c = TinyClip(2, 32, 48);
   auto outs = model->forward(c.images, c.poses, c.disps, c.intrinsics, c.ii, c.jj, 2);
@@ -83,6 +84,7 @@ TEST(D3FlowNet, StaticFlowOnlySwitchesTheDynamicBranchOff) {
   D3FlowNetOptions opt;
   opt.ba.fixedp = 1;
   opt.dynamic_branch = false;
+  opt.zero_init_dynamic_heads = false;  // random heads, so the dual model below has a non-zero F_d
   D3FlowNet model(opt);
   Clip c = TinyClip(2, 32, 48);
   auto outs = model->forward(c.images, c.poses, c.disps, c.intrinsics, c.ii, c.jj, 2);
@@ -202,6 +204,33 @@ TEST(Weights, LoadsDroidStateDictIntoSharedNames) {
   std::remove(path.c_str());
 }
 
+}  // namespace
+}  // namespace net
+}  // namespace d3flow
+
+namespace d3flow {
+namespace net {
+namespace {
+// The default random initialisation starts the dynamic branch at rest: F_d = 0 and the mask logits at their
+// initial value, every iteration, until training moves the heads' last layers.
+TEST(D3FlowNet, ZeroInitialisedDynamicHeadsStartAtRest) {
+  torch::manual_seed(5);
+  D3FlowNetOptions opt;
+  opt.ba.fixedp = 1;
+  D3FlowNet model(opt);
+  Clip c = TinyClip(2, 32, 48);
+  torch::NoGradGuard ng;
+  auto outs = model->forward(c.images, c.poses, c.disps, c.intrinsics, c.ii, c.jj, 2);
+  for (const auto& o : outs) {
+    EXPECT_EQ(o.dynamic_flow.abs().max().item<double>(), 0.0);
+    EXPECT_EQ((o.mask_logits - opt.initial_mask_logit).abs().max().item<double>(), 0.0);
+  }
+  D3FlowNetOptions random = opt;
+  random.zero_init_dynamic_heads = false;
+  D3FlowNet m2(random);
+  auto o2 = m2->forward(c.images, c.poses, c.disps, c.intrinsics, c.ii, c.jj, 1);
+  EXPECT_GT(o2.back().dynamic_flow.abs().max().item<double>(), 0.0);
+}
 }  // namespace
 }  // namespace net
 }  // namespace d3flow
