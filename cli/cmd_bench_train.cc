@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "cli/commands.h"
+#include "cli/train_flags.h"
 #include "common/dir.h"
 #include "common/error.h"
 #include "trainer/trainer.h"
@@ -53,10 +54,7 @@ int RunBenchTrain(BenchTrainOptions& c) {
   for (const auto& s : c.shards) base.shards.push_back(train::ShardSpec::Parse(s));
   base.loss_options.variant = losses::ParseVariant(c.variant);
   int w = 0, h = 0;
-  char x = 0;
-  if (std::sscanf(c.crop.c_str(), "%d%c%d", &w, &x, &h) != 3 || x != 'x') {
-    throw InvalidArgument("--crop '" + c.crop + "': expected WxH, e.g. 224x160");
-  }
+  ParseCrop("--crop", c.crop, &w, &h);
   base.clip.width = w, base.clip.height = h;
   if (c.steps <= c.warmup) throw InvalidArgument("--steps must exceed --warmup");
   const std::string scratch =

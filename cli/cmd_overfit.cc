@@ -11,6 +11,7 @@
 #include <string>
 
 #include "cli/commands.h"
+#include "cli/train_flags.h"
 #include "common/error.h"
 #include "trainer/overfit.h"
 
@@ -34,16 +35,8 @@ int RunOverfitCommand(OverfitCommandOptions& c) {
   train::OverfitOptions& o = c.o;
   o.shards = {train::ShardSpec::Parse(c.shard)};
   o.loss_options.variant = losses::ParseVariant(c.variant);
-  o.clip.init_translation = c.init_translation == "unit" ? train::ClipOptions::InitTranslation::kUnit
-                                                         : train::ClipOptions::InitTranslation::kPairFlow;
-  if (!c.crop.empty()) {
-    int w = 0, h = 0;
-    char x = 0;
-    if (std::sscanf(c.crop.c_str(), "%d%c%d", &w, &x, &h) != 3 || x != 'x') {
-      throw InvalidArgument("--crop '" + c.crop + "': expected WxH, e.g. 224x160");
-    }
-    o.clip.width = w, o.clip.height = h;
-  }
+  o.clip.init_translation = ParseInitTranslation(c.init_translation);
+  if (!c.crop.empty()) ParseCrop("--crop", c.crop, &o.clip.width, &o.clip.height);
   train::OverfitResult r = train::RunOverfit(o);
   std::printf("overfit on %s, device %s, %.3f s/step, ground-truth reads by the training loader: %lld\n",
               c.shard.c_str(), r.device.c_str(), r.seconds_per_step, static_cast<long long>(r.gt_reads_by_training));
@@ -81,21 +74,7 @@ Registrar reg{"overfit", [](CLI::App& app, CommandFn* fn) {
   cmd->add_option("--clip-grad", o.clip_grad, "Gradient norm clip");
   cmd->add_option("--measure-every", o.measure_every, "Measure every k steps");
   cmd->add_option("--init", o.init, "Start from a checkpoint (training or network checkpoint)");
-  cmd->add_option("--w-geo", o.loss_options.w_geo, "lambda_1 (geometry photometric)");
-  cmd->add_option("--w-flow", o.loss_options.w_flow, "lambda_2 (flow photometric)");
-  cmd->add_option("--w-prior", o.loss_options.w_prior, "lambda_3 (prior mask)");
-  cmd->add_option("--w-art", o.loss_options.w_art, "lambda_4 (artificial mask)");
-  cmd->add_option("--art-threshold", o.loss_options.art_threshold_px,
-                  "mu of M_art = [|F_d| <= mu], px of the estimates' (image) resolution");
-  cmd->add_option("--w-dyn", o.loss_options.w_dyn, "L1 prior on the dynamic flow (not in the paper; 0 = off)");
-  cmd->add_option("--mask-logit-init", o.model.initial_mask_logit, "D3FlowNet: mask logits at iteration 0");
-  cmd->add_flag("!--random-dynamic-heads", o.model.zero_init_dynamic_heads,
-                "Random (not zero) last layers of the F_d / mask heads at initialisation");
-  cmd->add_flag("!--art-from-induced-flow", o.model.art_from_dynamic_flow,
-                "M_art from F_o vs the flow induced by the upsampled depth (before), not from the network's F_d");
-  cmd->add_option("--init-translation", opts->init_translation,
-                  "Frame 1's initial |t|: flow (pair flow / fx, default) | unit (paper text)")
-      ->check(CLI::IsMember({"flow", "unit"}));
+  AddObjectiveFlags(cmd, &o.loss_options, &o.model, &opts->init_translation);
   cmd->add_option("--device", o.device, "auto | cpu | cuda");
   cmd->add_option("--seed", o.seed, "Model init seed");
   cmd->add_option("--threads", o.threads, "Torch intra-op threads (0 = default)");

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "cli/commands.h"
+#include "cli/train_flags.h"
 #include "common/error.h"
 #include "trainer/trainer.h"
 
@@ -32,17 +33,9 @@ int RunTrain(TrainCommandOptions& c) {
   train::TrainOptions& t = c.t;
   for (const auto& s : c.shards) t.shards.push_back(train::ShardSpec::Parse(s));
   t.loss_options.variant = losses::ParseVariant(c.variant);
-  t.clip.init_translation = c.init_translation == "unit" ? train::ClipOptions::InitTranslation::kUnit
-                                                         : train::ClipOptions::InitTranslation::kPairFlow;
+  t.clip.init_translation = ParseInitTranslation(c.init_translation);
   t.overlap_allreduce = c.overlap == "on";
-  if (!c.crop.empty()) {
-    int w = 0, h = 0;
-    char x = 0;
-    if (std::sscanf(c.crop.c_str(), "%d%c%d", &w, &x, &h) != 3 || x != 'x') {
-      throw InvalidArgument("--crop '" + c.crop + "': expected WxH, e.g. 512x384");
-    }
-    t.clip.width = w, t.clip.height = h;
-  }
+  if (!c.crop.empty()) ParseCrop("--crop", c.crop, &t.clip.width, &t.clip.height);
   train::InstallStopSignalHandlers();
   train::TrainResult r = train::RunTraining(t);
   if (r.rank == 0) {
@@ -86,21 +79,7 @@ Registrar reg{"train", [](CLI::App& app, CommandFn* fn) {
   cmd->add_option("--clip-grad", t.clip_grad, "Gradient norm clip");
   cmd->add_option("--pct-start", t.pct_start, "OneCycle warm-up fraction");
   cmd->add_option("--checkpoint-every", t.checkpoint_every, "Checkpoint period in steps");
-  cmd->add_option("--w-geo", t.loss_options.w_geo, "lambda_1 (geometry photometric)");
-  cmd->add_option("--w-flow", t.loss_options.w_flow, "lambda_2 (flow photometric)");
-  cmd->add_option("--w-prior", t.loss_options.w_prior, "lambda_3 (prior mask)");
-  cmd->add_option("--w-art", t.loss_options.w_art, "lambda_4 (artificial mask)");
-  cmd->add_option("--art-threshold", t.loss_options.art_threshold_px,
-                  "mu of M_art = [|F_d| <= mu], px of the estimates' (image) resolution");
-  cmd->add_option("--w-dyn", t.loss_options.w_dyn, "L1 prior on the dynamic flow (not in the paper; 0 = off)");
-  cmd->add_option("--mask-logit-init", t.model.initial_mask_logit, "D3FlowNet: mask logits at iteration 0");
-  cmd->add_flag("!--random-dynamic-heads", t.model.zero_init_dynamic_heads,
-                "Random (not zero) last layers of the F_d / mask heads at initialisation");
-  cmd->add_flag("!--art-from-induced-flow", t.model.art_from_dynamic_flow,
-                "M_art from F_o vs the flow induced by the upsampled depth (before), not from the network's F_d");
-  cmd->add_option("--init-translation", opts->init_translation,
-                  "Frame 1's initial |t|: flow (pair flow / fx, default) | unit (paper text)")
-      ->check(CLI::IsMember({"flow", "unit"}));
+  AddObjectiveFlags(cmd, &t.loss_options, &t.model, &opts->init_translation);
   cmd->add_option("--seed", t.seed, "Seed of model init, sampler and augmentation");
   cmd->add_option("--prefetch", t.prefetch, "Batches loaded ahead");
   cmd->add_option("--device", t.device, "auto | cpu | cuda");
