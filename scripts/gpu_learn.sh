@@ -56,8 +56,12 @@ if ! skip 4; then
   if [ "${LIMIT:-0}" -gt 0 ]; then
     left=$(( LIMIT - ($(date +%s) - t_start) - ${VAL_S:-130} ))
     [ "$left" -lt "$TRAIN_S" ] && TRAIN_S=$left
-    [ "$TRAIN_S" -lt 30 ] && TRAIN_S=30
+    if [ "$TRAIN_S" -lt 45 ]; then
+      stamp "only $TRAIN_S s left for training: training and validation skipped"; SKIP="$SKIP 5 "; TRAIN_S=0
+    fi
   fi
+fi
+if ! skip 4 && [ "$TRAIN_S" -gt 0 ]; then
   stamp "train $TRAIN_S s from ${INIT:-random initialisation}"
   # --steps: the OneCycle length; the run stops at --max-seconds (checkpoint) -- the schedule is sized from the
   # step time so that it ends about when the time does.

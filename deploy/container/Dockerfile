@@ -22,7 +22,10 @@ RUN cmake -S . -B /build -DCMAKE_BUILD_TYPE=Release -DD3FLOW_BUILD_TESTS=OFF && 
 FROM deps AS runtime
 COPY --from=build /opt/d3flow /opt/d3flow
 ENV LD_LIBRARY_PATH=/opt/d3flow/lib PATH=/opt/d3flow/bin:$PATH
-RUN useradd --uid 10001 --create-home d3flow
+RUN useradd --uid 10001 --create-home d3flow && mkdir -p /var/lib/d3flow/state && chown 10001 /var/lib/d3flow/state
+# The durable job store (SQLite jobs.db + kept uploads); mount a volume here so jobs outlive the container.
+ENV D3FLOW_STATE_DIR=/var/lib/d3flow/state
+VOLUME /var/lib/d3flow/state
 USER 10001
 EXPOSE 50051 9464
 ENTRYPOINT ["d3flow"]

@@ -1,19 +1,23 @@
 # d3flow evaluation service: one pod per GPU node pool replica; gRPC on 50051, Prometheus /metrics on 9464.
+# A StatefulSet: each replica owns its durable job store (--state-dir on its own PersistentVolumeClaim), so a pod
+# that is killed or rescheduled comes back with its queued, running and finished jobs (docs/service.md); two
+# replicas must never share one state dir (the second would refuse to start on the store's lock).
 # Probes use Kubernetes' native gRPC probe (>= 1.24) against grpc.health.v1.Health: liveness asks the server ("")
 # which stays SERVING while the process is healthy; readiness asks d3flow.v1.EvaluationService, which goes
 # NOT_SERVING when the runner has no model or the server drains (SIGTERM), so the Service stops routing to it.
 apiVersion: apps/v1
-kind: Deployment
+kind: StatefulSet
 metadata:
   name: d3flow-eval
   labels: {app.kubernetes.io/name: d3flow-eval, app.kubernetes.io/component: evaluation-service}
 spec:
   replicas: 2
+  serviceName: d3flow-eval
+  podManagementPolicy: Parallel
   selector:
     matchLabels: {app.kubernetes.io/name: d3flow-eval}
-  strategy:
+  updateStrategy:
     type: RollingUpdate
-    rollingUpdate: {maxUnavailable: 0, maxSurge: 1}
   template:
     metadata:
       labels: {app.kubernetes.io/name: d3flow-eval, app.kubernetes.io/component: evaluation-service}
@@ -36,6 +40,7 @@ spec:
             - --tls-cert=/etc/d3flow/tls/tls.crt
             - --tls-key=/etc/d3flow/tls/tls.key
             - --weights=/opt/d3flow/models/d3flow.pt
+            - --state-dir=/var/lib/d3flow/state
           ports:
             - {name: grpc, containerPort: 50051, protocol: TCP}
             - {name: metrics, containerPort: 9464, protocol: TCP}
@@ -54,8 +59,16 @@ spec:
           volumeMounts:
             - {name: token, mountPath: /etc/d3flow/token, readOnly: true}
             - {name: tls, mountPath: /etc/d3flow/tls, readOnly: true}
+            - {name: state, mountPath: /var/lib/d3flow/state}
       volumes:
         - name: token
           secret: {secretName: d3flow-eval-token}
         - name: tls
           secret: {secretName: d3flow-eval-tls}
+  volumeClaimTemplates:
+    - metadata:
+        name: state
+      spec:
+        accessModes: [ReadWriteOnce]
+        resources:
+          requests: {storage: 20Gi}
