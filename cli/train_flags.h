@@ -41,6 +41,9 @@ inline void AddObjectiveFlags(CLI::App* cmd, losses::LossOptions* l, train::Mode
                 "Random (not zero) last layers of the F_d / mask heads at initialisation");
   cmd->add_flag("!--art-from-induced-flow", m->art_from_dynamic_flow,
                 "M_art from F_o vs the flow induced by the upsampled depth (before), not from the network's F_d");
+  cmd->add_option("--ba-fixed-frames", m->ba_fixed_frames,
+                  "Leading frames the training DBA holds fixed (2: DROID; 1: frame 1 leaves its epipolar init)")
+      ->check(CLI::PositiveNumber);
   cmd->add_option("--init-translation", *init_translation,
                   "Frame 1's initial |t|: flow (pair flow / fx, default) | unit (paper text)")
       ->check(CLI::IsMember({"flow", "unit"}));

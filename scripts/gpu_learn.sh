@@ -31,7 +31,8 @@ if ! skip 2; then
   stamp "overfit (learnability probe): the fixed design and the design before, concurrently"
   OS="${OVERFIT_SHARD:-.train_data/overfit/dyn.h5}"; OST="${OVERFIT_STEPS:-150}"
   declare -A OV=([new]="" [new_masks]="--w-prior 1 --w-art 1 --w-dyn 0.05 --art-threshold 4"
-                 [before]="--init-translation unit --random-dynamic-heads --art-from-induced-flow")
+                 [before]="--init-translation unit --random-dynamic-heads --art-from-induced-flow"
+                 [fixed1]="--ba-fixed-frames 1")
   KEYS=(${OVERFIT_VARIANTS:-${!OV[@]}})
   for k in "${KEYS[@]}"; do
     "$BIN" overfit --shard "$OS" "${COMMON[@]}" --steps "$OST" --lr 5e-4 --measure-every 5 --no-progress \

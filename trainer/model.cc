@@ -19,6 +19,7 @@ namespace nn = torch::nn;
 void ModelOptions::Validate() const {
   D3FLOW_CHECK_OPTION(kind == "d3flow" || kind == "tiny", "ModelOptions", "kind", kind);
   D3FLOW_CHECK_OPTION(iters >= 1, "ModelOptions", "iters", std::to_string(iters));
+  D3FLOW_CHECK_OPTION(ba_fixed_frames >= 1, "ModelOptions", "ba_fixed_frames", std::to_string(ba_fixed_frames));
 }
 
 bool HaveD3FlowNet() {
@@ -103,6 +104,7 @@ net::D3FlowNetOptions NetOptions(const ModelOptions& o) {
   no.dynamic_branch = !o.static_flow_only;  // SF ablation: F_d = 0 and M_d = 1 inside the update and the DBA
   no.initial_mask_logit = o.initial_mask_logit;
   no.zero_init_dynamic_heads = o.zero_init_dynamic_heads;
+  no.ba.fixedp = o.ba_fixed_frames;
   return no;
 }
 

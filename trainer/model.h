@@ -22,6 +22,8 @@ struct ModelOptions {
   bool zero_init_dynamic_heads = true;  // D3FlowNet: F_d and mask-delta heads start at zero (random init only)
   bool art_from_dynamic_flow = true;    // D3FlowNet: M_art from the network's F_d (losses::Estimate::dynamic_flow);
                                         // false: from F_o vs the flow induced by the upsampled depth (before)
+  int64_t ba_fixed_frames = 2;  // D3FlowNet: leading frames whose poses the training DBA holds (DROID: 2; 1 lets
+                                // frame 1 leave its epipolar init -- the photometric objective is scale-free)
   void Validate() const;
 };
 
