@@ -12,12 +12,10 @@
 #include <vector>
 
 #include <torch/torch.h>
-#ifdef D3FLOW_HAVE_CUDA
-#include <c10/cuda/CUDACachingAllocator.h>
-#endif
 
 #include "cli/commands.h"
 #include "common/error.h"
+#include "core/ops/device_memory.h"
 #include "core/ba/ba_assembly.h"
 #include "core/ba/dba.h"
 #include "core/geometry/lie.h"
@@ -38,41 +36,9 @@ struct BenchBaArgs {
 
 // Peak memory since ResetPeak: CUDA allocator peak (allocated bytes) on GPU, process peak RSS on CPU (VmHWM,
 // reset through /proc/self/clear_refs, so it includes everything resident, not only this step).
-void ResetPeak(const torch::Device& dev) {
-#ifdef D3FLOW_HAVE_CUDA
-  if (dev.is_cuda()) {
-    c10::cuda::CUDACachingAllocator::resetPeakStats(dev.index());
-    return;
-  }
-#endif
-  (void)dev;
-  std::ofstream f("/proc/self/clear_refs");
-  f << "5";
-}
-double PeakMiB(const torch::Device& dev) {
-#ifdef D3FLOW_HAVE_CUDA
-  if (dev.is_cuda()) {
-    auto st = c10::cuda::CUDACachingAllocator::getDeviceStats(dev.index());
-    return st.allocated_bytes[0].peak / 1048576.0;  // StatType::AGGREGATE
-  }
-#endif
-  (void)dev;
-  std::ifstream f("/proc/self/status");
-  std::string line;
-  while (std::getline(f, line))
-    if (line.rfind("VmHWM:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;  // kB
-  return -1;
-}
-double AllocatedMiB(const torch::Device& dev) {
-#ifdef D3FLOW_HAVE_CUDA
-  if (dev.is_cuda()) {
-    auto st = c10::cuda::CUDACachingAllocator::getDeviceStats(dev.index());
-    return st.allocated_bytes[0].current / 1048576.0;
-  }
-#endif
-  (void)dev;
-  return 0;
-}
+void ResetPeak(const torch::Device& dev) { ops::ResetPeakMemory(dev); }
+double PeakMiB(const torch::Device& dev) { return ops::PeakMemoryMiB(dev); }
+double AllocatedMiB(const torch::Device& dev) { return dev.is_cuda() ? ops::CurrentMemoryBytes(dev) / 1048576.0 : 0.0; }
 void Sync(const torch::Device& dev) {
   if (dev.is_cuda()) torch::cuda::synchronize();
 }

@@ -12,14 +12,12 @@
 #include <vector>
 
 #include <torch/torch.h>
-#ifdef D3FLOW_HAVE_CUDA
-#include <c10/cuda/CUDACachingAllocator.h>
-#endif
 
 #include "cli/commands.h"
 #include "common/error.h"
 #include "core/geometry/lie.h"
 #include "core/net/d3flow_net.h"
+#include "core/ops/device_memory.h"
 
 namespace d3flow {
 namespace cli {
@@ -35,27 +33,8 @@ struct BenchNetArgs {
 };
 
 // Peak memory since the last reset: CUDA allocator peak on GPU, process peak RSS (VmHWM) on CPU.
-void ResetPeak(const torch::Device& dev) {
-#ifdef D3FLOW_HAVE_CUDA
-  if (dev.is_cuda()) c10::cuda::CUDACachingAllocator::resetPeakStats(dev.index());
-#else
-  (void)dev;
-#endif
-}
-double PeakMiB(const torch::Device& dev) {
-#ifdef D3FLOW_HAVE_CUDA
-  if (dev.is_cuda()) {
-    auto st = c10::cuda::CUDACachingAllocator::getDeviceStats(dev.index());
-    return st.allocated_bytes[0].peak / 1048576.0;  // StatType::AGGREGATE
-  }
-#endif
-  (void)dev;
-  std::ifstream f("/proc/self/status");
-  std::string line;
-  while (std::getline(f, line))
-    if (line.rfind("VmHWM:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;  // kB
-  return -1;
-}
+void ResetPeak(const torch::Device& dev) { ops::ResetPeakMemory(dev); }
+double PeakMiB(const torch::Device& dev) { return ops::PeakMemoryMiB(dev); }
 void Sync(const torch::Device& dev) {
   if (dev.is_cuda()) torch::cuda::synchronize();
 }

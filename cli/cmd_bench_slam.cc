@@ -14,6 +14,7 @@
 #include "cli/commands.h"
 #include "common/error.h"
 #include "core/net/weights.h"
+#include "core/ops/device_memory.h"
 #include "core/slam/net_operator.h"
 #include "core/slam/slam.h"
 #include "dataloader/synth.h"
@@ -106,7 +107,7 @@ int RunBench(const BenchArgs& a) {
     if (a.keyframe_every > 0) ro.slam.keyframe_thresh = 0;
     auto op = eval::MakeOperator(seq, ro, h, w);
     if (a.keyframe_every > 0) op = std::make_shared<EveryK>(op, a.keyframe_every);
-    if (cuda) slam::ResetCudaPeak(dev_index);
+    if (cuda) ops::ResetCudaPeak(dev_index);
     slam::Slam s(ro.slam, op);
     double slam_s = 0;
     std::string rss;
@@ -118,14 +119,14 @@ int RunBench(const BenchArgs& a) {
       slam_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       if ((i + 1) % std::max<int64_t>(1, a.frames / a.samples) == 0) {
         char b[64];
-        const double rss_mb = slam::CurrentRssBytes() / 1048576.0;
+        const double rss_mb = ops::CurrentMemoryBytes(c10::Device(c10::kCPU)) / 1048576.0;
         std::snprintf(b, sizeof(b), "%s%.0f", rss.empty() ? "" : " / ", rss_mb);
         rss += b;
         // A line per sample on stderr, so a run cut short by a time limit still shows memory along the way.
         std::fprintf(stderr, "bench-slam %dx%d: frame %lld/%lld, %.2f fps so far, %lld keyframes (buffer + archive), "
                              "rss %.0f MB, peak %s %.1f MB\n", h, w, (long long)(i + 1), (long long)a.frames,
                      (i + 1) / slam_s, (long long)s.num_keyframes(), rss_mb, cuda ? "CUDA" : "RSS",
-                     (cuda ? double(slam::CudaPeakAllocatedBytes(dev_index)) : double(slam::PeakRssBytes())) / 1048576.0);
+                     double(ops::PeakMemoryBytes(cuda ? c10::Device(c10::kCUDA, c10::DeviceIndex(dev_index)) : c10::Device(c10::kCPU))) / 1048576.0);
       }
     }
     const double track_s = slam_s;
@@ -133,7 +134,7 @@ int RunBench(const BenchArgs& a) {
     auto r = s.Finish([&](int64_t i) { return eval::LoadFrame(seq, i, h, w, slam::Mode::kMono); });
     Sync(a.device);
     slam_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    const double peak = cuda ? double(slam::CudaPeakAllocatedBytes(dev_index)) : double(slam::PeakRssBytes());
+    const double peak = double(ops::PeakMemoryBytes(cuda ? c10::Device(c10::kCUDA, c10::DeviceIndex(dev_index)) : c10::Device(c10::kCPU)));
     std::printf("| %dx%d | %lld | %lld | %lld | %.2f | %.2f | %.1f | %.1f | %.1f | %.1f | %s |\n", h, w,
                 (long long)a.frames, (long long)r.stats.keyframes, (long long)r.stats.evicted, a.frames / slam_s,
                 a.frames / track_s, r.stats.seconds_backend, r.stats.seconds_filler, r.stats.buffer_bytes / 1048576.0,

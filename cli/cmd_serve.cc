@@ -11,6 +11,8 @@
 #include "cli/commands.h"
 #include "common/error.h"
 #include "common/log.h"
+#include "common/metrics.h"
+#include "core/ops/device_memory.h"
 #include "server/serve.h"
 
 namespace d3flow {
@@ -51,6 +53,15 @@ int RunServe(ServeArgs a) {
   std::shared_ptr<server::JobRunner> runner = server::MakeSlamJobRunner(settings, &why);
   if (!runner) {
     D3FLOW_LOG(kWarning) << "d3flow serve: no job runner: " << why << " -- Submit answers UNAVAILABLE";
+  }
+  // On a CUDA device: d3flow_gpu_memory_* and d3flow_gpu_info beside the process_* series on /metrics.
+  const std::string dev = settings.count("device") ? settings["device"] : "";
+  if (dev.rfind("cuda", 0) == 0) {
+    const int index = dev.size() > 5 && dev[4] == ':' ? std::stoi(dev.substr(5)) : 0;
+    if (!ops::RegisterGpuMetrics(&metrics::DefaultRegistry(), index)) {
+      D3FLOW_LOG(kWarning) << "d3flow serve: --device " << dev << ": no such CUDA device in this build/machine; "
+                           << "no d3flow_gpu_* metrics";
+    }
   }
   return server::RunServeUntilSignal(a.serve, runner);
 }

@@ -49,8 +49,5 @@ if(_nccl)
     set_property(SOURCE distributed.cc APPEND PROPERTY INCLUDE_DIRECTORIES ${D3FLOW_NCCL_INCLUDE_DIR})
   endif()
 endif()
-if(D3FLOW_WITH_CUDA)
-  target_compile_definitions(d3flow_trainer PRIVATE D3FLOW_TRAINER_CUDA=1)
-endif()
 # distributed.cc does not use the PCH: its c10d headers need USE_C10D_* defined before any torch header.
 set_source_files_properties(distributed.cc PROPERTIES SKIP_PRECOMPILE_HEADERS ON)

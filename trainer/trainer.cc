@@ -11,11 +11,9 @@
 #include <limits>
 #include <memory>
 
-#ifdef D3FLOW_TRAINER_CUDA
-#include <c10/cuda/CUDACachingAllocator.h>
-#endif
 
 #include "common/error.h"
+#include "core/ops/device_memory.h"
 #include "common/log.h"
 #include "common/metrics.h"
 #include "common/process_metrics.h"
@@ -113,14 +111,9 @@ struct Metrics {
 
 // CUDA caching allocator's allocated bytes (aggregate pool): {current, peak since start}; zeros on the CPU.
 std::pair<double, double> GpuMemoryBytes(const c10::Device& d) {
-#ifdef D3FLOW_TRAINER_CUDA
-  if (d.is_cuda()) {
-    auto stats = c10::cuda::CUDACachingAllocator::getDeviceStats(d.index() < 0 ? 0 : d.index());
-    return {double(stats.allocated_bytes[0].current), double(stats.allocated_bytes[0].peak)};
-  }
-#endif
-  (void)d;
-  return {0.0, 0.0};
+  if (!d.is_cuda()) return {0.0, 0.0};
+  const ops::CudaMemoryStats s = ops::CudaMemory(d.has_index() ? d.index() : 0);
+  return {double(s.allocated), double(s.allocated_peak)};
 }
 
 // The network's outputs in fp32 for the losses (autocast may leave some in bf16).
@@ -186,6 +179,7 @@ TrainResult RunTraining(const TrainOptions& o, Distributed* dist_in) {
   if (o.metrics_port >= 0) {
     const int port = o.metrics_port == 0 ? 0 : o.metrics_port + dist->local_rank();
     metrics::RegisterProcessMetrics(&metrics::DefaultRegistry());  // process_* (CPU, RSS, fds, start time)
+    if (device.is_cuda()) ops::RegisterGpuMetrics(&metrics::DefaultRegistry(), device.index());  // d3flow_gpu_*
     server = std::make_unique<metrics::MetricsServer>(&metrics::DefaultRegistry(), o.metrics_host, port);
     metrics::DefaultRegistry()
         .GetGauge("d3flow_train_rank_info", "This process's place in the job (value 1)",

@@ -3,8 +3,9 @@
 # The library is SHARED: every object file's static TORCH_LIBRARY registration runs when it is loaded, and the
 # users reference ops::EnsureOpsRegistered() (or any wrapper) so --as-needed never drops it.
 d3flow_add_library(NAME d3flow_ops TORCH
-    SOURCES correlation.cc corr_pyramid.cc cpu/correlation_kernel.cc autograd/correlation_autograd.cc
-    CUDA_SOURCES cuda/correlation_kernel.cu)
+    SOURCES correlation.cc corr_pyramid.cc cpu/correlation_kernel.cc autograd/correlation_autograd.cc device_memory.cc
+    CUDA_SOURCES cuda/correlation_kernel.cu
+    DEPS d3flow_common)
 if(D3FLOW_WITH_CUDA)
   # The torch PCH is a C++ one; nvcc compiles the kernel file on its own.
   set_source_files_properties(cuda/correlation_kernel.cu PROPERTIES SKIP_PRECOMPILE_HEADERS ON)

@@ -10,12 +10,9 @@
 
 #include <torch/torch.h>
 
-#ifdef D3FLOW_HAVE_CUDA
-#include <c10/cuda/CUDACachingAllocator.h>
-#endif
-
 #include "common/error.h"
 #include "core/geometry/lie.h"
+#include "core/ops/device_memory.h"
 #include "core/slam/factor_graph.h"
 #include "core/slam/frame_buffer.h"
 
@@ -354,7 +351,7 @@ SlamResult Slam::Finish(const FrameProvider& provider) {
   stats_.keyframes = int64_t(r.keyframes.size());
   stats_.buffer_bytes = buf_->MemoryBytes();
   const torch::Device dev(opt_.device);
-  stats_.peak_device_bytes = dev.is_cuda() ? CudaPeakAllocatedBytes(dev.has_index() ? dev.index() : 0) : PeakRssBytes();
+  stats_.peak_device_bytes = ops::PeakMemoryBytes(dev.is_cuda() ? dev : c10::Device(c10::kCPU));
   r.stats = stats_;
   if (progress_) progress_({"done", int64_t(frames_.size()), int64_t(frames_.size()), stats_.keyframes});
   return r;
@@ -370,42 +367,6 @@ SlamResult RunSlam(const SlamOptions& options, std::shared_ptr<UpdateOperator> o
     if (progress) progress({"track", i + 1, num_frames, slam.num_keyframes()});
   }
   return slam.Finish(provider);
-}
-
-namespace {
-int64_t ProcStatusKb(const std::string& key) {
-  std::ifstream f("/proc/self/status");
-  std::string line;
-  while (std::getline(f, line))
-    if (line.rfind(key, 0) == 0) {
-      std::istringstream s(line.substr(key.size()));
-      int64_t kb = 0;
-      s >> kb;
-      return kb;
-    }
-  return 0;
-}
-}  // namespace
-
-int64_t CurrentRssBytes() { return ProcStatusKb("VmRSS:") * 1024; }
-int64_t PeakRssBytes() { return ProcStatusKb("VmHWM:") * 1024; }
-
-int64_t CudaPeakAllocatedBytes(int device) {
-#ifdef D3FLOW_HAVE_CUDA
-  auto st = c10::cuda::CUDACachingAllocator::getDeviceStats(device);
-  return st.allocated_bytes[0].peak;  // index 0 = StatType::AGGREGATE
-#else
-  (void)device;
-  return 0;
-#endif
-}
-
-void ResetCudaPeak(int device) {
-#ifdef D3FLOW_HAVE_CUDA
-  c10::cuda::CUDACachingAllocator::resetPeakStats(device);
-#else
-  (void)device;
-#endif
 }
 
 }  // namespace slam

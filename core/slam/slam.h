@@ -128,12 +128,5 @@ SlamResult RunSlam(const SlamOptions& options, std::shared_ptr<UpdateOperator> o
                    const FrameProvider& provider, const ProgressFn& progress = nullptr,
                    const std::atomic<bool>* stop = nullptr);
 
-// Memory probes: resident set size now and its peak (bytes, from /proc/self/status; 0 if unavailable), and the
-// CUDA caching allocator's peak allocated bytes on `device` (0 on CPU builds) with its reset.
-int64_t CurrentRssBytes();
-int64_t PeakRssBytes();
-int64_t CudaPeakAllocatedBytes(int device);
-void ResetCudaPeak(int device);
-
 }  // namespace slam
 }  // namespace d3flow

@@ -1,0 +1,128 @@
+// CUDA allocator statistics through c10 (the same calls in LibTorch 1.13 and 2.x), /proc for the CPU side.
+#include "core/ops/device_memory.h"
+
+#include <fstream>
+#include <sstream>
+
+#include "common/metrics.h"
+
+#ifdef D3FLOW_HAVE_CUDA
+#include <ATen/cuda/CUDAContext.h>
+#include <c10/cuda/CUDACachingAllocator.h>
+#include <c10/cuda/CUDAFunctions.h>
+#endif
+
+namespace d3flow {
+namespace ops {
+namespace {
+
+int64_t ProcStatusKb(const std::string& key) {
+  std::ifstream f("/proc/self/status");
+  std::string line;
+  while (std::getline(f, line)) {
+    if (line.rfind(key, 0) == 0) {
+      std::istringstream s(line.substr(key.size()));
+      int64_t kb = 0;
+      s >> kb;
+      return kb;
+    }
+  }
+  return 0;
+}
+
+int Index(const c10::Device& d) { return d.has_index() ? d.index() : 0; }
+
+bool DeviceVisible(int device) {
+#ifdef D3FLOW_HAVE_CUDA
+  return device >= 0 && device < int(c10::cuda::device_count());
+#else
+  (void)device;
+  return false;
+#endif
+}
+
+}  // namespace
+
+bool CudaMemoryStatsBuilt() {
+#ifdef D3FLOW_HAVE_CUDA
+  return true;
+#else
+  return false;
+#endif
+}
+
+CudaMemoryStats CudaMemory(int device) {
+  CudaMemoryStats s;
+#ifdef D3FLOW_HAVE_CUDA
+  if (!DeviceVisible(device)) return s;
+  const auto st = c10::cuda::CUDACachingAllocator::getDeviceStats(device);
+  constexpr size_t kAggregate = 0;  // StatType::AGGREGATE
+  s.allocated = st.allocated_bytes[kAggregate].current;
+  s.allocated_peak = st.allocated_bytes[kAggregate].peak;
+  s.reserved = st.reserved_bytes[kAggregate].current;
+  s.reserved_peak = st.reserved_bytes[kAggregate].peak;
+#else
+  (void)device;
+#endif
+  return s;
+}
+
+void ResetCudaPeak(int device) {
+#ifdef D3FLOW_HAVE_CUDA
+  if (DeviceVisible(device)) c10::cuda::CUDACachingAllocator::resetPeakStats(device);
+#else
+  (void)device;
+#endif
+}
+
+std::string CudaDeviceName(int device) {
+#ifdef D3FLOW_HAVE_CUDA
+  if (DeviceVisible(device)) return at::cuda::getDeviceProperties(device)->name;
+#else
+  (void)device;
+#endif
+  return "";
+}
+
+void ResetPeakMemory(const c10::Device& device) {
+  if (device.is_cuda()) {
+    ResetCudaPeak(Index(device));
+    return;
+  }
+  std::ofstream f("/proc/self/clear_refs");  // "5": reset the peak resident set (VmHWM) to the current one
+  f << "5";
+}
+
+int64_t PeakMemoryBytes(const c10::Device& device) {
+  if (device.is_cuda()) return CudaMemory(Index(device)).allocated_peak;
+  return ProcStatusKb("VmHWM:") * 1024;
+}
+
+int64_t CurrentMemoryBytes(const c10::Device& device) {
+  if (device.is_cuda()) return CudaMemory(Index(device)).allocated;
+  return ProcStatusKb("VmRSS:") * 1024;
+}
+
+bool RegisterGpuMetrics(metrics::Registry* registry, int device) {
+  if (registry == nullptr || !DeviceVisible(device)) return false;
+  const metrics::Labels dev{{"device", std::to_string(device)}};
+  metrics::Gauge* alloc = registry->GetGauge("d3flow_gpu_memory_allocated_bytes",
+                                             "GPU memory held by tensors (CUDA caching allocator)", dev);
+  metrics::Gauge* peak = registry->GetGauge("d3flow_gpu_memory_allocated_peak_bytes",
+                                            "Peak GPU memory held by tensors since start or the last reset", dev);
+  metrics::Gauge* reserved = registry->GetGauge("d3flow_gpu_memory_reserved_bytes",
+                                                "GPU memory reserved by the CUDA caching allocator", dev);
+  registry->GetGauge("d3flow_gpu_info", "The GPU this process uses (value 1)",
+                     {{"device", std::to_string(device)}, {"name", CudaDeviceName(device)}})
+      ->Set(1);
+  registry->AddCollector("d3flow_gpu_memory/" + std::to_string(device), [=] {
+    const CudaMemoryStats s = CudaMemory(device);
+    alloc->Set(double(s.allocated));
+    peak->Set(double(s.allocated_peak));
+    reserved->Set(double(s.reserved));
+  });
+  return true;
+}
+
+}  // namespace ops
+}  // namespace d3flow
