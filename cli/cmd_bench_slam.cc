@@ -1,9 +1,11 @@
 // `d3flow bench-slam`: SLAM throughput (frames/s) and peak memory at given resolutions on procedurally generated
 // synthetic frames (rendered on the fly, not timed), with the memory sampled along the run to show it stays
-// bounded (frame buffer of --max-keyframes slots; the oldest keyframes are evicted).
+// bounded (frame buffer of --max-keyframes slots; the oldest keyframes are evicted). --profile adds, per size, a
+// synchronised run with the milliseconds per frame of every SLAM stage (core/slam/profile.h).
 // d3flow-cli-requires: d3flow_evaluator_slam
 #include <CLI/CLI.hpp>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <sstream>
@@ -16,6 +18,7 @@
 #include "core/net/weights.h"
 #include "core/ops/device_memory.h"
 #include "core/slam/net_operator.h"
+#include "core/slam/profile.h"
 #include "core/slam/slam.h"
 #include "dataloader/synth.h"
 #include "evaluator/dataset_source.h"
@@ -35,7 +38,30 @@ struct BenchArgs {
   int64_t max_keyframes = 64;
   int64_t keyframe_every = 4;
   int64_t samples = 4;
+  bool profile = false;          // a second, synchronised run per size with the stage breakdown
+  int64_t profile_frames = 300;  // frames of that run (at most --frames)
+  double filter_thresh = 2.4;    // motion filter (mean flow, px at 1/8) when --keyframe-every 0
 };
+
+// The stage breakdown of a profiled run (core/slam/profile.h): inclusive ms per frame of every stage, its calls,
+// and its share of the run's wall time. Stages nest ("track/frontend/update/operator/net").
+void PrintProfile(int h, int w, int64_t frames, int64_t keyframes, double wall_s,
+                  const std::vector<slam::profile::StageTime>& stages) {
+  std::printf("\nprofile %dx%d: %lld frames, %lld keyframes, %.2f fps with a device synchronisation at every stage "
+              "boundary (inclusive times; children indented)\n",
+              h, w, (long long)frames, (long long)keyframes, frames / wall_s);
+  std::printf("| stage | calls | ms / frame | ms / call | share of wall |\n|---|---|---|---|---|\n");
+  std::vector<slam::profile::StageTime> sorted = stages;
+  std::stable_sort(sorted.begin(), sorted.end(),
+                   [](const auto& x, const auto& y) { return x.stage < y.stage; });  // parents before children
+  for (const auto& st : sorted) {
+    const size_t depth = size_t(std::count(st.stage.begin(), st.stage.end(), '/'));
+    const std::string leaf = st.stage.substr(st.stage.rfind('/') == std::string::npos ? 0 : st.stage.rfind('/') + 1);
+    std::printf("| %s%s | %lld | %.2f | %.3f | %.1f %% |\n", std::string(depth * 4, ' ').c_str(), leaf.c_str(),
+                (long long)st.calls, 1e3 * st.seconds / double(frames), 1e3 * st.seconds / double(std::max<int64_t>(1, st.calls)),
+                100.0 * st.seconds / wall_s);
+  }
+}
 
 // Makes every k-th frame a keyframe candidate (a random-weight or untrained network has no meaningful motion
 // filter; benchmarks should not depend on it). Everything else is forwarded.
@@ -75,6 +101,7 @@ int RunBench(const BenchArgs& a) {
     throw InvalidArgument(OptionError("bench-slam", "--keyframe-every", std::to_string(a.keyframe_every), ">= 0"));
   const bool cuda = a.device.rfind("cuda", 0) == 0;
   const int dev_index = cuda && a.device.size() > 5 ? std::stoi(a.device.substr(5)) : 0;
+  const c10::Device dev = cuda ? c10::Device(c10::kCUDA, c10::DeviceIndex(dev_index)) : c10::Device(c10::kCPU);
   std::printf("bench-slam: %lld frames, device %s, %s, max_keyframes %lld, keyframe every %lld frames, torch %s\n",
               (long long)a.frames, a.device.c_str(), a.oracle ? "oracle" : "d3flow-net", (long long)a.max_keyframes,
               (long long)a.keyframe_every, TORCH_VERSION);
@@ -101,44 +128,59 @@ int RunBench(const BenchArgs& a) {
     ro.weights = a.weights;
     ro.slam.device = a.device;
     ro.slam.max_keyframes = a.max_keyframes;
-    ro.slam.filter_thresh = 2.4;
+    ro.slam.filter_thresh = a.filter_thresh;
     // Forced keyframes are kept (no removal of near-duplicates, which an untrained network's near-zero flow would
     // trigger every time), so the buffer fills and the oldest keyframes are evicted: the bounded-memory path runs.
     if (a.keyframe_every > 0) ro.slam.keyframe_thresh = 0;
-    auto op = eval::MakeOperator(seq, ro, h, w);
-    if (a.keyframe_every > 0) op = std::make_shared<EveryK>(op, a.keyframe_every);
-    if (cuda) ops::ResetCudaPeak(dev_index);
-    slam::Slam s(ro.slam, op);
-    double slam_s = 0;
-    std::string rss;
-    for (int64_t i = 0; i < a.frames; ++i) {
-      auto f = eval::LoadFrame(seq, i, h, w, slam::Mode::kMono);
+    // One run over n frames: the table row (profiled = false) or the stage breakdown (profiled = true).
+    auto run = [&](int64_t n, bool profiled) {
+      auto op = eval::MakeOperator(seq, ro, h, w);
+      if (a.keyframe_every > 0) op = std::make_shared<EveryK>(op, a.keyframe_every);
+      if (cuda) ops::ResetCudaPeak(dev_index);
+      if (profiled) {
+        slam::profile::Reset();
+        slam::profile::Enable(cuda);
+      }
+      slam::Slam s(ro.slam, op);
+      double slam_s = 0;
+      std::string rss;
+      for (int64_t i = 0; i < n; ++i) {
+        auto f = eval::LoadFrame(seq, i, h, w, slam::Mode::kMono);
+        const auto t0 = std::chrono::steady_clock::now();
+        s.Track(f);
+        Sync(a.device);
+        slam_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+        if (!profiled && (i + 1) % std::max<int64_t>(1, n / a.samples) == 0) {
+          char b[64];
+          const double rss_mb = ops::CurrentMemoryBytes(c10::Device(c10::kCPU)) / 1048576.0;
+          std::snprintf(b, sizeof(b), "%s%.0f", rss.empty() ? "" : " / ", rss_mb);
+          rss += b;
+          // A line per sample on stderr, so a run cut short by a time limit still shows memory along the way.
+          std::fprintf(stderr, "bench-slam %dx%d: frame %lld/%lld, %.2f fps so far, %lld keyframes (buffer + archive), "
+                               "rss %.0f MB, peak %s %.1f MB\n", h, w, (long long)(i + 1), (long long)n,
+                       (i + 1) / slam_s, (long long)s.num_keyframes(), rss_mb, cuda ? "CUDA" : "RSS",
+                       double(ops::PeakMemoryBytes(dev)) / 1048576.0);
+        }
+      }
+      const double track_s = slam_s;
       const auto t0 = std::chrono::steady_clock::now();
-      s.Track(f);
+      auto r = s.Finish([&](int64_t i) { return eval::LoadFrame(seq, i, h, w, slam::Mode::kMono); });
       Sync(a.device);
       slam_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-      if ((i + 1) % std::max<int64_t>(1, a.frames / a.samples) == 0) {
-        char b[64];
-        const double rss_mb = ops::CurrentMemoryBytes(c10::Device(c10::kCPU)) / 1048576.0;
-        std::snprintf(b, sizeof(b), "%s%.0f", rss.empty() ? "" : " / ", rss_mb);
-        rss += b;
-        // A line per sample on stderr, so a run cut short by a time limit still shows memory along the way.
-        std::fprintf(stderr, "bench-slam %dx%d: frame %lld/%lld, %.2f fps so far, %lld keyframes (buffer + archive), "
-                             "rss %.0f MB, peak %s %.1f MB\n", h, w, (long long)(i + 1), (long long)a.frames,
-                     (i + 1) / slam_s, (long long)s.num_keyframes(), rss_mb, cuda ? "CUDA" : "RSS",
-                     double(ops::PeakMemoryBytes(cuda ? c10::Device(c10::kCUDA, c10::DeviceIndex(dev_index)) : c10::Device(c10::kCPU))) / 1048576.0);
+      if (profiled) {
+        slam::profile::Disable();
+        PrintProfile(h, w, n, r.stats.keyframes, slam_s, slam::profile::Snapshot());
+        return;
       }
-    }
-    const double track_s = slam_s;
-    const auto t0 = std::chrono::steady_clock::now();
-    auto r = s.Finish([&](int64_t i) { return eval::LoadFrame(seq, i, h, w, slam::Mode::kMono); });
-    Sync(a.device);
-    slam_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    const double peak = double(ops::PeakMemoryBytes(cuda ? c10::Device(c10::kCUDA, c10::DeviceIndex(dev_index)) : c10::Device(c10::kCPU)));
-    std::printf("| %dx%d | %lld | %lld | %lld | %.2f | %.2f | %.1f | %.1f | %.1f | %.1f | %s |\n", h, w,
-                (long long)a.frames, (long long)r.stats.keyframes, (long long)r.stats.evicted, a.frames / slam_s,
-                a.frames / track_s, r.stats.seconds_backend, r.stats.seconds_filler, r.stats.buffer_bytes / 1048576.0,
-                peak / 1048576.0, rss.c_str());
+      const double peak = double(ops::PeakMemoryBytes(dev));
+      std::printf("| %dx%d | %lld | %lld | %lld | %.2f | %.2f | %.1f | %.1f | %.1f | %.1f | %s |\n", h, w,
+                  (long long)n, (long long)r.stats.keyframes, (long long)r.stats.evicted, n / slam_s,
+                  n / track_s, r.stats.seconds_backend, r.stats.seconds_filler, r.stats.buffer_bytes / 1048576.0,
+                  peak / 1048576.0, rss.c_str());
+    };
+    run(a.frames, false);
+    std::fflush(stdout);
+    if (a.profile) run(std::min(a.frames, a.profile_frames), true);
     std::fflush(stdout);
   }
   return 0;
@@ -159,6 +201,15 @@ Registrar reg{"bench-slam", [](CLI::App& app, CommandFn* fn) {
                 sub->add_option("--keyframe-every", a->keyframe_every,
                                 "Force a keyframe every N frames, kept (0 = the operator's motion filter)")
                     ->capture_default_str();
+                sub->add_option("--filter-thresh", a->filter_thresh,
+                                "Motion filter threshold (mean flow, px at 1/8) used with --keyframe-every 0")
+                    ->capture_default_str();
+                sub->add_flag("--profile", a->profile,
+                              "After each size's row, a second run with a device synchronisation at every stage "
+                              "boundary and the ms per frame of every stage");
+                sub->add_option("--profile-frames", a->profile_frames, "Frames of the profiled run (<= --frames)")
+                    ->capture_default_str()
+                    ->check(CLI::PositiveNumber);
                 sub->callback([fn, a] { *fn = [a] { return RunBench(*a); }; });
               }};
 

@@ -1,10 +1,12 @@
 // FactorGraph: edges, proximity selection with NMS, inactive factors, keyframe removal, and the windowed DBA.
 #include "core/slam/factor_graph.h"
+#include "core/slam/profile.h"
 
 #include <algorithm>
 #include <cmath>
 #include <limits>
 #include <numeric>
+#include <optional>
 #include <set>
 
 #include <torch/torch.h>
@@ -233,6 +235,7 @@ void FactorGraph::AddNeighborhood(int64_t t0, int64_t t1, int64_t r) {
 
 void FactorGraph::AddProximity(int64_t t0, int64_t t1, int64_t rad, int64_t nms, double thresh, double beta,
                                bool remove) {
+  D3FLOW_PROFILE("add_edges");
   const int64_t t = buf_->size();
   t0 = std::max<int64_t>(0, t0);
   t1 = std::max<int64_t>(0, t1);
@@ -344,10 +347,16 @@ void FactorGraph::OperatorPass(const std::vector<int64_t>& sel) {
     sj.push_back(jj_[size_t(k)]);
   }
   auto tsel = ToTensor(sel);
+  std::optional<profile::Scope> prep(std::in_place, "induced_coords");
   auto coords1 = InducedCoords(si, sj);
   EdgeState st = SelectEdges(state_, tsel);
   auto prev = Rows(target_, sel);
-  UpdateResult r = op_->Update(*buf_, ToTensor(si), ToTensor(sj), coords1, prev, st);
+  prep.reset();
+  UpdateResult r = [&] {
+    D3FLOW_PROFILE("operator");
+    return op_->Update(*buf_, ToTensor(si), ToTensor(sj), coords1, prev, st);
+  }();
+  D3FLOW_PROFILE("graph_bookkeeping");
   const auto dev = target_.device();
   auto tdev = tsel.to(dev);
   target_.index_copy_(0, tdev, r.target.to(target_.dtype()));
@@ -369,6 +378,7 @@ void FactorGraph::OperatorPass(const std::vector<int64_t>& sel) {
 void FactorGraph::Update(int64_t t0, int64_t t1, bool use_inactive, bool motion_only, double lm, double ep,
                          int64_t ba_steps) {
   if (ii_.empty()) return;
+  D3FLOW_PROFILE("update");
   std::vector<int64_t> all(ii_.size());
   std::iota(all.begin(), all.end(), 0);
   OperatorPass(all);
@@ -414,6 +424,7 @@ void FactorGraph::UpdateLowMem(int64_t steps, int64_t chunk, double lm, double e
 void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const std::vector<int64_t>& ii,
                      const std::vector<int64_t>& jj, int64_t t0, int64_t t1, bool motion_only, double lm,
                      double ep, int64_t steps) {
+  D3FLOW_PROFILE("dba");
   const auto o = buf_->options();
   const auto dev = o.device();
   const int64_t h = buf_->ht(), w = buf_->wd();

@@ -2,6 +2,7 @@
 #include "core/slam/net_operator.h"
 
 #include <map>
+#include <optional>
 
 #include <torch/torch.h>
 
@@ -9,6 +10,7 @@
 #include "core/geometry/projective.h"
 #include "core/ops/corr_pyramid.h"
 #include "core/slam/frame_buffer.h"
+#include "core/slam/profile.h"
 
 namespace d3flow {
 namespace slam {
@@ -97,6 +99,7 @@ UpdateResult NetUpdateOperator::Update(const FrameBuffer& buffer, const at::Tens
   for (auto& v : lj)
     if (v < 0) v = nl + (-1 - v);
   auto idx = [&](const std::vector<int64_t>& v) { return torch::tensor(v, torch::kLong).to(dev); };
+  std::optional<profile::Scope> corr_scope(std::in_place, "corr");
   std::vector<at::Tensor> fm{buffer.Feature("fmap").index_select(0, idx(order_l))};
   if (!order_r.empty()) fm.push_back(buffer.Feature("fmap_right").index_select(0, idx(order_r)));
   auto fmaps = at::cat(fm, 0).to(at::kFloat).unsqueeze(0);
@@ -112,6 +115,8 @@ UpdateResult NetUpdateOperator::Update(const FrameBuffer& buffer, const at::Tens
   auto corr = alt.Lookup((coords0 + optical_flow).unsqueeze(0), idx(li), idx(lj));
   auto motion = at::cat({optical_flow, prev_target.to(o.dtype()) - c1}, -1).permute({0, 3, 1, 2}).clamp(-64.0, 64.0);
   auto dyn = at::cat({static_flow.clamp(-64.0, 64.0), at::sigmoid(mask_logits)}, -1).permute({0, 3, 1, 2});
+  corr_scope.reset();
+  D3FLOW_PROFILE("net");
   auto ii_dev = ii.to(dev);
   auto inp = buffer.Feature("inp").index_select(0, ii_dev).to(at::kFloat);
   auto up = net_->update()->forward(net.unsqueeze(0), inp.unsqueeze(0), corr, motion.unsqueeze(0), dyn.unsqueeze(0),

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <fstream>
 #include <map>
+#include <optional>
 #include <sstream>
 
 #include <torch/torch.h>
@@ -14,6 +15,7 @@
 #include "core/geometry/lie.h"
 #include "core/ops/device_memory.h"
 #include "core/slam/factor_graph.h"
+#include "core/slam/profile.h"
 #include "core/slam/frame_buffer.h"
 
 namespace d3flow {
@@ -113,14 +115,22 @@ bool Slam::Track(const FrameInput& f) {
   if (!buf_) Setup(f);
   torch::NoGradGuard ng;
   const auto t0 = Clock::now();
-  EncodedFrame enc = op_->Encode(f);
+  D3FLOW_PROFILE("track");
+  EncodedFrame enc = [&] {
+    D3FLOW_PROFILE("encode");
+    return op_->Encode(f);
+  }();
   bool kf = buf_->size() == 0;
-  if (!kf) kf = op_->MotionMagnitude(*buf_, buf_->size() - 1, enc) > opt_.filter_thresh;
+  if (!kf) {
+    D3FLOW_PROFILE("motion_filter");
+    kf = op_->MotionMagnitude(*buf_, buf_->size() - 1, enc) > opt_.filter_thresh;
+  }
   last_index_ = f.index;
   last_time_ = f.timestamp;
   frames_.push_back(f.index);
   times_.push_back(f.timestamp);
   if (kf) {
+    std::optional<profile::Scope> store(std::in_place, "keyframe_store");
     if (buf_->size() >= opt_.max_keyframes) EvictOldest();
     const int64_t k = buf_->Append(f.index, f.timestamp);
     op_->Store(enc, *buf_, k);
@@ -138,9 +148,14 @@ bool Slam::Track(const FrameInput& f) {
       buf_->disps_sens[k].copy_(inv);
       buf_->disps[k].copy_(at::where(inv > 0, inv, buf_->disps[k]));
     }
+    store.reset();
     if (!initialized_) {
-      if (buf_->size() >= opt_.warmup) Initialize();
+      if (buf_->size() >= opt_.warmup) {
+        D3FLOW_PROFILE("initialize");
+        Initialize();
+      }
     } else {
+      D3FLOW_PROFILE("frontend");
       FrontendStep();
     }
   }
@@ -195,6 +210,7 @@ void Slam::FrontendStep() {
     graph_->Update(-1, -1, true, false, opt_.frontend_lm, opt_.frontend_ep, opt_.ba_steps);
   bool removed = false;
   if (t1 >= 4) {
+    D3FLOW_PROFILE("keyframe_check");
     const double d = graph_->Distance({t1 - 3}, {t1 - 2}, opt_.beta, true)[0];
     if (d < opt_.keyframe_thresh) {
       graph_->RemoveKeyframe(t1 - 2);
@@ -336,12 +352,16 @@ SlamResult Slam::Finish(const FrameProvider& provider) {
         }
       }
     }
+    D3FLOW_PROFILE("backend");
     Backend(opt_.backend_steps1);
     Backend(opt_.backend_steps2);
   }
   stats_.seconds_backend = Since(t0);
   t0 = Clock::now();
-  Fill(provider, &r);
+  {
+    D3FLOW_PROFILE("filler");
+    Fill(provider, &r);
+  }
   stats_.seconds_filler = Since(t0);
   r.keyframes = archive_;
   for (int64_t s = 0; s < buf_->size(); ++s) r.keyframes.push_back(Snapshot(s));

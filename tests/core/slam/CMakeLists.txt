@@ -2,4 +2,5 @@
 # network operator on random weights.
 if(TARGET d3flow_slam)
   d3flow_add_test(NAME core/slam/slam_test TORCH SOURCES slam_test.cc DEPS d3flow_slam TIMEOUT 300)
+  d3flow_add_test(NAME core/slam/profile_test TORCH SOURCES profile_test.cc DEPS d3flow_slam TIMEOUT 60)
 endif()

@@ -1,0 +1,51 @@
+// Stage timers of the SLAM for `d3flow bench-slam --profile` (issue: where a frame's milliseconds go).
+//
+// Off by default: a Scope then costs one relaxed atomic load. On, every Scope waits for the CUDA device at entry
+// and at exit (torch::cuda::synchronize), so GPU work is charged to the stage that queued it; the synchronisations
+// slow the run down, which is why the profiled run is reported beside an unprofiled one. Stages nest: a Scope
+// opened inside another is named "outer/inner" (per thread), and the report gives inclusive times.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace d3flow {
+namespace slam {
+namespace profile {
+
+// sync_cuda: synchronise the CUDA device at every scope boundary (turn on when the SLAM runs on a GPU).
+void Enable(bool sync_cuda);
+void Disable();
+bool Enabled();
+
+struct StageTime {
+  std::string stage;  // "track/frontend/update/net"
+  double seconds = 0;
+  int64_t calls = 0;
+};
+// The stages so far, in order of first use; Reset clears them.
+std::vector<StageTime> Snapshot();
+void Reset();
+
+class Scope {
+ public:
+  explicit Scope(const char* stage);
+  ~Scope();
+  Scope(const Scope&) = delete;
+  Scope& operator=(const Scope&) = delete;
+
+ private:
+  bool on_ = false;
+  double t0_ = 0;
+  size_t depth_ = 0;
+};
+
+}  // namespace profile
+}  // namespace slam
+}  // namespace d3flow
+
+#define D3FLOW_PROFILE_CAT2(a, b) a##b
+#define D3FLOW_PROFILE_CAT(a, b) D3FLOW_PROFILE_CAT2(a, b)
+// D3FLOW_PROFILE("encode"); -- times the rest of the enclosing block as stage "encode".
+#define D3FLOW_PROFILE(stage) ::d3flow::slam::profile::Scope D3FLOW_PROFILE_CAT(d3flow_profile_scope_, __LINE__)(stage)
