@@ -9,7 +9,8 @@
 # Usage (GPU machine): scripts/gpu_learn.sh OUT
 # Env: TRAIN_S (default 240), BATCH (4), ITERS (10), CROP (224x160), LR (2.5e-4), INIT (models/d3flow_h200_s161.pt),
 #      SHARD_DIR (.train_data/shards), OVERFIT_SHARD (.train_data/overfit/dyn.h5), OVERFIT_STEPS (150),
-#      BENCH_BATCHES (1,4,8), SKIP (space-separated step numbers to skip), EXTRA (more train flags)
+#      BENCH_BATCHES (1,4,8), SKIP (space-separated step numbers to skip), EXTRA (more train flags),
+#      PROFILE_SLAM (weights or "random": step 6, bench-slam --profile; PROFILE_SIZES, PROFILE_FRAMES, PROFILE_S)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUTD="${1:?output folder}"; mkdir -p "$OUTD"
@@ -93,5 +94,13 @@ if ! skip 5; then
   for f in "$OUTD"/ev/*.csv; do echo "$(basename "$f" .csv): $(tail -n 1 "$f" | cut -d, -f1-12)"; done | tee "$OUTD/val.txt"
   head -n 1 "$(ls "$OUTD"/ev/*.csv | head -1)" 2>/dev/null
   rm -rf "$OUTD/ev"
+fi
+if [ -n "${PROFILE_SLAM:-}" ] && ! skip 6; then
+  # 6. SLAM speed and its stage profile (issue 18): $PROFILE_SLAM = the weights (or "random").
+  stamp "bench-slam --profile with ${PROFILE_SLAM}"
+  W=(); [ "$PROFILE_SLAM" != random ] && W=(--weights "$PROFILE_SLAM")
+  timeout "${PROFILE_S:-150}" "$BIN" bench-slam --device cuda --sizes "${PROFILE_SIZES:-240x320,240x808}" \
+    --frames "${PROFILE_FRAMES:-300}" --profile --profile-frames "${PROFILE_FRAMES:-300}" --keyframe-every 8 \
+    --max-keyframes 64 "${W[@]}" 2>/dev/null | tee "$OUTD/bench_slam_profile.txt"
 fi
 stamp "done"
