@@ -27,11 +27,13 @@ struct TrainCommandOptions {
   std::string crop;  // WxH
   std::string overlap = "on";
   std::string init_translation = "flow";
+  std::string loss = "self";
 };
 
 int RunTrain(TrainCommandOptions& c) {
   train::TrainOptions& t = c.t;
   for (const auto& s : c.shards) t.shards.push_back(train::ShardSpec::Parse(s));
+  t.objective = train::ParseObjective(c.loss);
   t.loss_options.variant = losses::ParseVariant(c.variant);
   t.clip.init_translation = ParseInitTranslation(c.init_translation);
   t.overlap_allreduce = c.overlap == "on";
@@ -62,7 +64,8 @@ Registrar reg{"train", [](CLI::App& app, CommandFn* fn) {
   cmd->add_option("--output", t.output_dir, "Checkpoint folder")->required();
   cmd->add_option("--resume", t.resume, "auto (newest checkpoint in --output, if any) or a checkpoint file");
   cmd->add_option("--init", t.init, "Initialise the model from a checkpoint (finetuning; fresh optimizer)");
-  cmd->add_option("--loss", t.loss, "self (paper) | supervised (DROID baseline, reads gt/)");
+  cmd->add_option("--loss", opts->loss, "self (paper) | supervised (DROID baseline, reads gt/)")
+      ->check(CLI::IsMember({"self", "supervised"}));
   cmd->add_option("--variant", opts->variant, "Loss ablation: sf | df | full");
   cmd->add_option("--model", t.model.kind, "d3flow | tiny (a small stand-in for tests)");
   cmd->add_option("--iters", t.model.iters, "Update iterations per forward");

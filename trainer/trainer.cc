@@ -10,14 +10,14 @@
 #include <fstream>
 #include <limits>
 #include <memory>
-
+#include <stdexcept>
 
 #include "common/error.h"
-#include "core/ops/device_memory.h"
 #include "common/log.h"
 #include "common/metrics.h"
 #include "common/process_metrics.h"
 #include "common/progress.h"
+#include "core/ops/device_memory.h"
 #include "trainer/amp.h"
 #include "trainer/checkpoint.h"
 
@@ -28,7 +28,6 @@ void TrainOptions::Validate() const {
   const char* o = "TrainOptions";
   D3FLOW_CHECK_OPTION(!shards.empty(), o, "shards", "(none)");
   D3FLOW_CHECK_OPTION(!output_dir.empty(), o, "output_dir", "(empty)");
-  D3FLOW_CHECK_OPTION(loss == "self" || loss == "supervised", o, "loss", loss);
   D3FLOW_CHECK_OPTION(steps >= 1, o, "steps", std::to_string(steps));
   D3FLOW_CHECK_OPTION(stop_after >= 0, o, "stop_after", std::to_string(stop_after));
   D3FLOW_CHECK_OPTION(max_seconds >= 0, o, "max_seconds", std::to_string(max_seconds));
@@ -151,62 +150,108 @@ void OptimizerStateTo(torch::optim::Adam& opt, const c10::Device& d) {
 
 }  // namespace
 
-TrainResult RunTraining(const TrainOptions& o, Distributed* dist_in) {
-  o.Validate();
+Objective ParseObjective(const std::string& s) {
+  if (s == "self") return Objective::kSelfSupervised;
+  if (s == "supervised") return Objective::kSupervised;
+  throw InvalidArgument("--loss '" + s + "': expected self (the paper's self-supervised objective) | supervised "
+                        "(DROID's, reads gt/)");
+}
+
+const char* ObjectiveName(Objective o) { return o == Objective::kSupervised ? "supervised" : "self"; }
+
+// Everything a run holds between steps; Trainer's setup fills it, Step and Checkpoint use it.
+struct Trainer::Impl {
+  TrainOptions o;
+  c10::Device device{c10::kCPU};
+  std::unique_ptr<Distributed> owned;
+  Distributed* dist = nullptr;
+  int rank = 0, world = 1;
+  c10::ScalarType amp_dtype = c10::ScalarType::Undefined;
+  TrainResult result;
+  std::unique_ptr<Metrics> m;
+  std::unique_ptr<metrics::MetricsServer> server;
+  std::unique_ptr<Model> model;
+  std::vector<at::Tensor> params;
+  std::unique_ptr<torch::optim::Adam> optimizer;
+  TrainState st;
+  std::string resume;
+  int64_t bucket_bytes = 0;
+  std::unique_ptr<GradientSync> grad_sync;
+  std::unique_ptr<ClipLoader> loader;
+  std::unique_ptr<Prefetcher> prefetch;
+  int64_t t0 = 0, S0 = 0, end = 0;
+  std::ofstream csv;
+  std::unique_ptr<ProgressBar> bar;
+  std::vector<std::string> term_names;
+  std::chrono::steady_clock::time_point run_start;
+
+  void SetupDevice(Distributed* dist_in);
+  void SetupMetrics();
+  void SetupModel();
+  void SetupData();
+  losses::LossResult Loss(const Batch& batch, const std::vector<losses::Estimate>& est) const;
+  bool Step();  // one optimiser step at st.step; true when any rank asked to stop
+  void Checkpoint();
+  void FinalParameters() {
+    for (const auto& p : model->module().parameters()) result.final_parameters.push_back(p.detach().cpu().clone());
+  }
+};
+
+void Trainer::Impl::SetupDevice(Distributed* dist_in) {
   if (o.threads > 0) torch::set_num_threads(o.threads);
   const bool cuda = o.device == "cuda" || (o.device == "auto" && torch::cuda::is_available());
   if (o.device == "cuda" && !torch::cuda::is_available()) throw InvalidArgument("--device cuda: no CUDA device");
-  std::unique_ptr<Distributed> owned;
-  Distributed* dist = dist_in;
   const WorldInfo env = WorldInfo::FromEnv();
-  const c10::Device device = cuda ? c10::Device(c10::kCUDA, c10::DeviceIndex(env.local_rank)) : c10::Device(c10::kCPU);
+  device = cuda ? c10::Device(c10::kCUDA, c10::DeviceIndex(env.local_rank)) : c10::Device(c10::kCPU);
+  dist = dist_in;
   if (!dist) {
     owned = Distributed::FromEnv(o.dist, device);
     dist = owned.get();
   }
-  const int rank = dist->rank(), world = dist->world_size();
-  TrainResult result;
+  rank = dist->rank(), world = dist->world_size();
   result.rank = rank, result.world_size = world;
   result.backend = dist->backend();
-  const c10::ScalarType amp_dtype = ResolveAmp(o.amp, device.type());
+  amp_dtype = ResolveAmp(o.amp, device.type());
   result.amp = AmpName(amp_dtype);
   D3FLOW_LOG(kInfo) << "rank " << rank << "/" << world << ": backend " << result.backend << ", device "
-                    << device.str() << ", amp " << result.amp << ", gradient all-reduce "
-                    << (o.overlap_allreduce ? "overlapped with backward" : "after backward");
+                    << device.str() << ", amp " << result.amp << ", objective " << ObjectiveName(o.objective)
+                    << ", gradient all-reduce " << (o.overlap_allreduce ? "overlapped with backward" : "after backward");
+}
 
-  Metrics m(metrics::DefaultRegistry());
-  std::unique_ptr<metrics::MetricsServer> server;
-  if (o.metrics_port >= 0) {
-    const int port = o.metrics_port == 0 ? 0 : o.metrics_port + dist->local_rank();
-    metrics::RegisterProcessMetrics(&metrics::DefaultRegistry());  // process_* (CPU, RSS, fds, start time)
-    if (device.is_cuda()) ops::RegisterGpuMetrics(&metrics::DefaultRegistry(), device.index());  // d3flow_gpu_*
-    server = std::make_unique<metrics::MetricsServer>(&metrics::DefaultRegistry(), o.metrics_host, port);
-    metrics::DefaultRegistry()
-        .GetGauge("d3flow_train_rank_info", "This process's place in the job (value 1)",
-                  {{"rank", std::to_string(rank)}, {"world_size", std::to_string(world)},
-                   {"backend", result.backend}, {"amp", result.amp}})
-        ->Set(1);
-    D3FLOW_LOG(kInfo) << "rank " << rank << ": metrics on http://" << o.metrics_host << ":" << server->port()
-                      << "/metrics";
-  }
+void Trainer::Impl::SetupMetrics() {
+  m = std::make_unique<Metrics>(metrics::DefaultRegistry());
+  if (o.metrics_port < 0) return;
+  const int port = o.metrics_port == 0 ? 0 : o.metrics_port + dist->local_rank();
+  metrics::RegisterProcessMetrics(&metrics::DefaultRegistry());  // process_* (CPU, RSS, fds, start time)
+  if (device.is_cuda()) ops::RegisterGpuMetrics(&metrics::DefaultRegistry(), device.index());  // d3flow_gpu_*
+  server = std::make_unique<metrics::MetricsServer>(&metrics::DefaultRegistry(), o.metrics_host, port);
+  metrics::DefaultRegistry()
+      .GetGauge("d3flow_train_rank_info", "This process's place in the job (value 1)",
+                {{"rank", std::to_string(rank)}, {"world_size", std::to_string(world)},
+                 {"backend", result.backend}, {"amp", result.amp}})
+      ->Set(1);
+  D3FLOW_LOG(kInfo) << "rank " << rank << ": metrics on http://" << o.metrics_host << ":" << server->port()
+                    << "/metrics";
+}
 
-  // Model and optimiser. Every rank builds from the same seed; rank 0's values are broadcast anyway.
+// Model and optimiser. Every rank builds from the same seed; rank 0's values are broadcast anyway.
+void Trainer::Impl::SetupModel() {
   torch::manual_seed(o.seed);
   ModelOptions mo = o.model;
-  mo.static_flow_only = o.loss == "self" && o.loss_options.variant == losses::Variant::kStaticFlow;
-  std::unique_ptr<Model> model = MakeModel(mo);
+  mo.static_flow_only =
+      o.objective == Objective::kSelfSupervised && o.loss_options.variant == losses::Variant::kStaticFlow;
+  model = MakeModel(mo);
   torch::nn::Module& module = model->module();
   module.to(device);
   module.train();
-  std::vector<at::Tensor> params = module.parameters();
-  torch::optim::Adam optimizer(params, torch::optim::AdamOptions(o.lr).weight_decay(o.weight_decay));
+  params = module.parameters();
+  optimizer = std::make_unique<torch::optim::Adam>(params, torch::optim::AdamOptions(o.lr).weight_decay(o.weight_decay));
 
-  TrainState st;
   st.seed = int64_t(o.seed);
-  const std::string resume = o.resume == "auto" ? LatestCheckpoint(o.output_dir) : o.resume;
+  resume = o.resume == "auto" ? LatestCheckpoint(o.output_dir) : o.resume;
   if (!resume.empty()) {
-    st = LoadCheckpoint(resume, module, &optimizer);
-    OptimizerStateTo(optimizer, device);
+    st = LoadCheckpoint(resume, module, optimizer.get());
+    OptimizerStateTo(*optimizer, device);
     if (uint64_t(st.seed) != o.seed) {
       D3FLOW_LOG(kWarning) << "resume: checkpoint seed " << st.seed << " differs from --seed " << o.seed
                            << "; keeping the checkpoint's";
@@ -218,182 +263,216 @@ TrainResult RunTraining(const TrainOptions& o, Distributed* dist_in) {
   }
   st.world_size = world;
   st.total_steps = o.steps;
-  const uint64_t seed = uint64_t(st.seed);
-  const int64_t bucket_bytes = int64_t(o.bucket_mb * 1024 * 1024);
+  bucket_bytes = int64_t(o.bucket_mb * 1024 * 1024);
   {
     std::vector<at::Tensor> all = module.parameters();
     for (auto& b : module.buffers()) all.push_back(b);
     BroadcastTensors(*dist, all, 0, bucket_bytes);
   }
+  grad_sync = std::make_unique<GradientSync>(*dist, params, bucket_bytes, o.overlap_allreduce);
+}
 
-  GradientSync grad_sync(*dist, params, bucket_bytes, o.overlap_allreduce);
-
-  ClipLoader loader(o.shards, o.clip, seed, o.loss == "supervised");
-  const int64_t t0 = st.step, S0 = st.samples_seen, B = o.batch_size;
-  auto indices = [=](int64_t t) {
-    std::vector<int64_t> ix;
-    for (int64_t i = 0; i < B; ++i) ix.push_back(S0 + (t - t0) * world * B + rank * B + i);
-    return ix;
-  };
-  const int64_t end = o.stop_after > 0 ? std::min(o.steps, o.stop_after) : o.steps;
+void Trainer::Impl::SetupData() {
+  loader = std::make_unique<ClipLoader>(o.shards, o.clip, uint64_t(st.seed), o.objective == Objective::kSupervised);
+  t0 = st.step, S0 = st.samples_seen;
+  end = o.stop_after > 0 ? std::min(o.steps, o.stop_after) : o.steps;
   result.start_step = t0;
   result.end_step = t0;
   result.nonfinite_steps = st.nonfinite_steps;
   result.samples_seen = S0;
-  if (t0 >= end) {
-    for (const auto& p : module.parameters()) result.final_parameters.push_back(p.detach().cpu().clone());
-    return result;
-  }
-  Prefetcher prefetch(&loader, indices, t0, o.prefetch);
-
-  std::ofstream csv;
+  if (t0 >= end) return;
+  const int64_t B = o.batch_size, t_first = t0, s_first = S0;
+  const int w = world, r = rank;
+  auto indices = [=](int64_t t) {
+    std::vector<int64_t> ix;
+    for (int64_t i = 0; i < B; ++i) ix.push_back(s_first + (t - t_first) * w * B + r * B + i);
+    return ix;
+  };
+  prefetch = std::make_unique<Prefetcher>(loader.get(), indices, t0, o.prefetch);
   if (rank == 0 && !o.loss_log.empty()) {
     csv.open(o.loss_log, resume.empty() ? std::ios::trunc : std::ios::app);
     csv.precision(17);
     if (!csv) throw IoError(o.loss_log, "cannot write the loss log");
   }
-  ProgressBar bar("train", end - t0, o.progress && rank == 0);
-  std::vector<std::string> term_names;
-  const auto run_start = std::chrono::steady_clock::now();
+  bar = std::make_unique<ProgressBar>("train", end - t0, o.progress && rank == 0);
+  run_start = std::chrono::steady_clock::now();
+}
 
-  for (int64_t t = t0; t < end; ++t) {
-    const auto step_start = std::chrono::steady_clock::now();
-    const double lr = OneCycleLr(t, o.steps, o.lr, o.pct_start, o.anneal == "cos");
-    for (auto& g : optimizer.param_groups()) static_cast<torch::optim::AdamOptions&>(g.options()).lr(lr);
-    double wait = 0;
-    bool stop_all = false, skipped = false;
-    double loss_avg = 0;
-    try {
-      Batch batch = ToDevice(prefetch.Next(&wait), device);
-      optimizer.zero_grad();
-      std::vector<losses::Estimate> est;
-      {
-        AutocastGuard autocast(device.type(), amp_dtype);  // the forward only; the DBA solve opts out inside
-        est = model->Forward(batch);
-      }
-      EstimatesToFloat(est);  // losses in fp32
-      losses::LossResult r;
-      if (o.loss == "self") {
-        r = losses::SelfSupervisedLoss(batch.clip, est, o.loss_options);
-      } else {
-        losses::GroundTruth gt{batch.gt_poses, batch.gt_disps, batch.clip.intrinsics};
-        std::vector<losses::SupervisedEstimate> se;
-        for (auto& e : est) se.push_back({e.poses, e.disps, at::Tensor()});
-        r = losses::SupervisedLoss(gt, se, batch.clip.ii, batch.clip.jj, o.supervised_options);
-      }
-      at::Tensor total = r.total;
-      if (t == o.inject_nan_at_step && rank == 0) total = total * std::numeric_limits<double>::quiet_NaN();
-      const double local_loss = total.item<double>();
-      const bool local_finite = std::isfinite(local_loss);
-      const auto bw_start = std::chrono::steady_clock::now();
-      if (local_finite) {
-        grad_sync.Arm(total);
-        total.backward();
-      }
-      const double bw_s = Seconds(bw_start);
-      m.backward_seconds->Observe(bw_s);
-      result.backward_seconds += bw_s;
-      if (term_names.empty())
-        for (auto& kv : r.terms) term_names.push_back(kv.first);
-      // Control values summed over ranks together with the gradients: loss, non-finite and stop votes, terms.
-      const bool out_of_time = o.max_seconds > 0 && Seconds(run_start) > o.max_seconds;
-      std::vector<double> ctl{local_finite ? local_loss : 0.0, local_finite ? 0.0 : 1.0,
-                              StopFlag() || out_of_time ? 1.0 : 0.0};
-      for (auto& kv : r.terms) ctl.push_back(local_finite ? kv.second.item<double>() : 0.0);
-      std::vector<at::Tensor> control{torch::tensor(ctl, torch::kFloat64).to(device)};
-      const auto ar_start = std::chrono::steady_clock::now();
-      grad_sync.Finish();
-      if ((t == t0 || t == t0 + 1) && grad_sync.num_buckets() > 0) {  // step t0 + 1: warmed-up timings
-        std::string when;
-        char buf[32];
-        for (double s : grad_sync.issue_offsets_seconds()) {
-          std::snprintf(buf, sizeof(buf), " %.3f", s);
-          when += s < 0 ? std::string(" after") : std::string(buf);
-        }
-        D3FLOW_LOG(kInfo) << "rank " << rank << " step " << t << ": gradient sync: " << grad_sync.num_buckets()
-                          << " bucket(s), " << grad_sync.issued_during_backward() << " issued during backward"
-                          << (grad_sync.overlap() ? "" : " (overlap off)") << "; backward " << bw_s
-                          << " s, bucket issue times (s after backward start):" << when;
-      }
-      dist->AllReduceSum(control);
-      const double ar_s = Seconds(ar_start);
-      m.allreduce_seconds->Observe(ar_s);
-      result.allreduce_seconds += ar_s;
-      const at::Tensor c = control[0].cpu();
-      auto ca = c.accessor<double, 1>();
-      const bool nonfinite_any = ca[1] > 0;
-      stop_all = ca[2] > 0;
-      const double gnorm = torch::nn::utils::clip_grad_norm_(params, o.clip_grad);
-      skipped = nonfinite_any || !std::isfinite(gnorm);
-      if (skipped) {
-        if (!o.skip_nonfinite) throw std::runtime_error("non-finite loss or gradient (guard disabled)");
-        optimizer.zero_grad();
-        ++st.nonfinite_steps;
-        m.nonfinite->Inc();
-        D3FLOW_LOG(kWarning) << "step " << t << ": non-finite loss/gradient, step skipped (" << st.nonfinite_steps
-                             << " so far)";
-      } else {
-        optimizer.step();
-      }
-      loss_avg = skipped ? std::numeric_limits<double>::quiet_NaN() : ca[0] / world;
-      m.Loss("total")->Set(loss_avg);
-      for (size_t k = 0; k < term_names.size(); ++k) m.Loss(term_names[k])->Set(ca[3 + int64_t(k)] / world);
-      if (csv.is_open()) {
-        csv << t << "," << loss_avg;
-        for (size_t k = 0; k < term_names.size(); ++k) csv << "," << ca[3 + int64_t(k)] / world;
-        csv << "," << lr << "," << (skipped ? 1 : 0) << "\n";
-        csv.flush();
-      }
-    } catch (const InvalidArgument&) {
-      throw;
-    } catch (const IoError&) {
-      throw;
-    } catch (const c10::Error& e) {
-      throw std::runtime_error("training step " + std::to_string(t) + " failed on rank " + std::to_string(rank) +
-                               " of " + std::to_string(world) + ": " + e.what_without_backtrace());
-    } catch (const std::exception& e) {
-      throw std::runtime_error("training step " + std::to_string(t) + " failed on rank " + std::to_string(rank) +
-                               " of " + std::to_string(world) + ": " + e.what());
+losses::LossResult Trainer::Impl::Loss(const Batch& batch, const std::vector<losses::Estimate>& est) const {
+  switch (o.objective) {
+    case Objective::kSelfSupervised:
+      return losses::SelfSupervisedLoss(batch.clip, est, o.loss_options);
+    case Objective::kSupervised: {
+      losses::GroundTruth gt{batch.gt_poses, batch.gt_disps, batch.clip.intrinsics};
+      std::vector<losses::SupervisedEstimate> se;
+      for (auto& e : est) se.push_back({e.poses, e.disps, at::Tensor()});
+      return losses::SupervisedLoss(gt, se, batch.clip.ii, batch.clip.jj, o.supervised_options);
     }
-    st.step = t + 1;
-    st.samples_seen = S0 + (t + 1 - t0) * world * B;
-    result.end_step = st.step;
-    result.samples_seen = st.samples_seen;
-    result.nonfinite_steps = st.nonfinite_steps;
-    result.losses.push_back(loss_avg);
-    m.steps->Inc();
-    m.samples->Inc(double(B));
-    m.wait_seconds->Observe(wait);
-    m.lr->Set(lr);
-    const auto gpu_mem = GpuMemoryBytes(device);
-    m.gpu_memory->Set(gpu_mem.first);
-    m.gpu_memory_peak->Set(gpu_mem.second);
-    result.peak_gpu_memory_bytes = gpu_mem.second;
-    const double step_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - step_start).count();
-    m.step_seconds->Observe(step_s);
-    result.step_seconds.push_back(step_s);
-    result.wait_seconds.push_back(wait);
-    char suffix[128];
-    std::snprintf(suffix, sizeof(suffix), "loss %.4f lr %.2e %.2f s/step wait %.3f s", loss_avg, lr, step_s, wait);
-    bar.Update(st.step - t0, suffix);
-    const bool last = st.step == end;
-    if (st.step % o.checkpoint_every == 0 || stop_all || last) {
-      if (rank == 0) {
-        SaveCheckpoint(o.output_dir, module, &optimizer, st, o.keep_checkpoints);
-        result.last_checkpoint = CheckpointPath(o.output_dir, st.step);
-      }
+  }
+  throw std::logic_error("Trainer: unknown objective");
+}
+
+bool Trainer::Impl::Step() {
+  const int64_t t = st.step;
+  const auto step_start = std::chrono::steady_clock::now();
+  const double lr = OneCycleLr(t, o.steps, o.lr, o.pct_start, o.anneal == "cos");
+  for (auto& g : optimizer->param_groups()) static_cast<torch::optim::AdamOptions&>(g.options()).lr(lr);
+  double wait = 0;
+  bool stop_all = false, skipped = false;
+  double loss_avg = 0;
+  try {
+    Batch batch = ToDevice(prefetch->Next(&wait), device);
+    optimizer->zero_grad();
+    std::vector<losses::Estimate> est;
+    {
+      AutocastGuard autocast(device.type(), amp_dtype);  // the forward only; the DBA solve opts out inside
+      est = model->Forward(batch);
     }
+    EstimatesToFloat(est);  // losses in fp32
+    const losses::LossResult r = Loss(batch, est);
+    at::Tensor total = r.total;
+    if (t == o.inject_nan_at_step && rank == 0) total = total * std::numeric_limits<double>::quiet_NaN();
+    const double local_loss = total.item<double>();
+    const bool local_finite = std::isfinite(local_loss);
+    const auto bw_start = std::chrono::steady_clock::now();
+    if (local_finite) {
+      grad_sync->Arm(total);
+      total.backward();
+    }
+    const double bw_s = Seconds(bw_start);
+    m->backward_seconds->Observe(bw_s);
+    result.backward_seconds += bw_s;
+    if (term_names.empty())
+      for (auto& kv : r.terms) term_names.push_back(kv.first);
+    // Control values summed over ranks together with the gradients: loss, non-finite and stop votes, terms.
+    const bool out_of_time = o.max_seconds > 0 && Seconds(run_start) > o.max_seconds;
+    std::vector<double> ctl{local_finite ? local_loss : 0.0, local_finite ? 0.0 : 1.0,
+                            StopFlag() || out_of_time ? 1.0 : 0.0};
+    for (auto& kv : r.terms) ctl.push_back(local_finite ? kv.second.item<double>() : 0.0);
+    std::vector<at::Tensor> control{torch::tensor(ctl, torch::kFloat64).to(device)};
+    const auto ar_start = std::chrono::steady_clock::now();
+    grad_sync->Finish();
+    if ((t == t0 || t == t0 + 1) && grad_sync->num_buckets() > 0) {  // step t0 + 1: warmed-up timings
+      std::string when;
+      char buf[32];
+      for (double s : grad_sync->issue_offsets_seconds()) {
+        std::snprintf(buf, sizeof(buf), " %.3f", s);
+        when += s < 0 ? std::string(" after") : std::string(buf);
+      }
+      D3FLOW_LOG(kInfo) << "rank " << rank << " step " << t << ": gradient sync: " << grad_sync->num_buckets()
+                        << " bucket(s), " << grad_sync->issued_during_backward() << " issued during backward"
+                        << (grad_sync->overlap() ? "" : " (overlap off)") << "; backward " << bw_s
+                        << " s, bucket issue times (s after backward start):" << when;
+    }
+    dist->AllReduceSum(control);
+    const double ar_s = Seconds(ar_start);
+    m->allreduce_seconds->Observe(ar_s);
+    result.allreduce_seconds += ar_s;
+    const at::Tensor c = control[0].cpu();
+    auto ca = c.accessor<double, 1>();
+    const bool nonfinite_any = ca[1] > 0;
+    stop_all = ca[2] > 0;
+    const double gnorm = torch::nn::utils::clip_grad_norm_(params, o.clip_grad);
+    skipped = nonfinite_any || !std::isfinite(gnorm);
+    if (skipped) {
+      if (!o.skip_nonfinite) throw std::runtime_error("non-finite loss or gradient (guard disabled)");
+      optimizer->zero_grad();
+      ++st.nonfinite_steps;
+      m->nonfinite->Inc();
+      D3FLOW_LOG(kWarning) << "step " << t << ": non-finite loss/gradient, step skipped (" << st.nonfinite_steps
+                           << " so far)";
+    } else {
+      optimizer->step();
+    }
+    loss_avg = skipped ? std::numeric_limits<double>::quiet_NaN() : ca[0] / world;
+    m->Loss("total")->Set(loss_avg);
+    for (size_t k = 0; k < term_names.size(); ++k) m->Loss(term_names[k])->Set(ca[3 + int64_t(k)] / world);
+    if (csv.is_open()) {
+      csv << t << "," << loss_avg;
+      for (size_t k = 0; k < term_names.size(); ++k) csv << "," << ca[3 + int64_t(k)] / world;
+      csv << "," << lr << "," << (skipped ? 1 : 0) << "\n";
+      csv.flush();
+    }
+  } catch (const InvalidArgument&) {
+    throw;
+  } catch (const IoError&) {
+    throw;
+  } catch (const c10::Error& e) {
+    throw std::runtime_error("training step " + std::to_string(t) + " failed on rank " + std::to_string(rank) +
+                             " of " + std::to_string(world) + ": " + e.what_without_backtrace());
+  } catch (const std::exception& e) {
+    throw std::runtime_error("training step " + std::to_string(t) + " failed on rank " + std::to_string(rank) +
+                             " of " + std::to_string(world) + ": " + e.what());
+  }
+  const int64_t B = o.batch_size;
+  st.step = t + 1;
+  st.samples_seen = S0 + (t + 1 - t0) * world * B;
+  result.end_step = st.step;
+  result.samples_seen = st.samples_seen;
+  result.nonfinite_steps = st.nonfinite_steps;
+  result.losses.push_back(loss_avg);
+  m->steps->Inc();
+  m->samples->Inc(double(B));
+  m->wait_seconds->Observe(wait);
+  m->lr->Set(lr);
+  const auto gpu_mem = GpuMemoryBytes(device);
+  m->gpu_memory->Set(gpu_mem.first);
+  m->gpu_memory_peak->Set(gpu_mem.second);
+  result.peak_gpu_memory_bytes = gpu_mem.second;
+  const double step_s = Seconds(step_start);
+  m->step_seconds->Observe(step_s);
+  result.step_seconds.push_back(step_s);
+  result.wait_seconds.push_back(wait);
+  char suffix[128];
+  std::snprintf(suffix, sizeof(suffix), "loss %.4f lr %.2e %.2f s/step wait %.3f s", loss_avg, lr, step_s, wait);
+  bar->Update(st.step - t0, suffix);
+  return stop_all;
+}
+
+void Trainer::Impl::Checkpoint() {
+  if (rank != 0) return;
+  SaveCheckpoint(o.output_dir, model->module(), optimizer.get(), st, o.keep_checkpoints);
+  result.last_checkpoint = CheckpointPath(o.output_dir, st.step);
+}
+
+Trainer::Trainer(const TrainOptions& options, Distributed* dist) : impl_(std::make_unique<Impl>()) {
+  options.Validate();
+  impl_->o = options;
+  impl_->SetupDevice(dist);
+  impl_->SetupMetrics();
+  impl_->SetupModel();
+  impl_->SetupData();
+}
+
+Trainer::~Trainer() = default;
+
+bool Trainer::Done() const { return impl_->st.step >= impl_->end; }
+int64_t Trainer::step() const { return impl_->st.step; }
+bool Trainer::Step() { return impl_->Step(); }
+void Trainer::Checkpoint() { impl_->Checkpoint(); }
+
+TrainResult Trainer::Run() {
+  Impl& s = *impl_;
+  if (Done()) {
+    s.FinalParameters();
+    return s.result;
+  }
+  while (!Done()) {
+    const bool stop_all = Step();
+    if (s.st.step % s.o.checkpoint_every == 0 || stop_all || Done()) Checkpoint();
     if (stop_all) {
-      result.stopped = true;
-      D3FLOW_LOG(kInfo) << "rank " << rank << ": stop requested; checkpointed at step " << st.step;
+      s.result.stopped = true;
+      D3FLOW_LOG(kInfo) << "rank " << s.rank << ": stop requested; checkpointed at step " << s.st.step;
       break;
     }
   }
-  bar.Finish();
-  dist->Barrier();  // nobody leaves before rank 0's last checkpoint is on disk
-  for (const auto& p : module.parameters()) result.final_parameters.push_back(p.detach().cpu().clone());
-  return result;
+  s.bar->Finish();
+  s.dist->Barrier();  // nobody leaves before rank 0's last checkpoint is on disk
+  s.FinalParameters();
+  return s.result;
 }
+
+TrainResult RunTraining(const TrainOptions& o, Distributed* dist) { return Trainer(o, dist).Run(); }
 
 }  // namespace train
 }  // namespace d3flow

@@ -5,6 +5,7 @@
 
 #include <atomic>
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -17,12 +18,21 @@
 namespace d3flow {
 namespace train {
 
+// What a step minimises, chosen once per run (not a string compared every step).
+enum class Objective {
+  kSelfSupervised,  // the paper's label-free objective (losses::SelfSupervisedLoss); reads no ground truth
+  kSupervised,      // DROID's supervised losses (a baseline row): the loader reads gt/
+};
+// "self" | "supervised" (the --loss flag); InvalidArgument naming the flag otherwise.
+Objective ParseObjective(const std::string& s);
+const char* ObjectiveName(Objective o);
+
 struct TrainOptions {
   std::vector<ShardSpec> shards;      // weighted mix (ShardSpec::Parse "path[:weight]")
   std::string output_dir;             // checkpoints (rank 0 writes); required
   std::string resume;                 // "" (fresh) | "auto" (newest in output_dir, fresh when none) | a file
   std::string init;                   // finetuning: model weights from this checkpoint (optimizer not restored)
-  std::string loss = "self";          // self | supervised (DROID's losses: reads gt/, baseline only)
+  Objective objective = Objective::kSelfSupervised;
   losses::LossOptions loss_options;
   losses::SupervisedOptions supervised_options;
   ModelOptions model;
@@ -86,7 +96,27 @@ double OneCycleLr(int64_t step, int64_t total, double max_lr, double pct_start, 
 void InstallStopSignalHandlers();
 std::atomic<bool>& StopFlag();
 
-// Runs training. `dist` may be null: it is then created from the environment (torchrun variables).
+// The training controller: setup in the constructor (device and ranks, metrics, model and optimiser with
+// resume / init and the broadcast, the loader), then Step() / Checkpoint() until Done(), or Run() for the whole
+// schedule with checkpoints every checkpoint_every steps, on a stop request and at the end.
+class Trainer {
+ public:
+  Trainer(const TrainOptions& options, Distributed* dist = nullptr);  // throws like RunTraining
+  ~Trainer();
+  Trainer(const Trainer&) = delete;
+  Trainer& operator=(const Trainer&) = delete;
+  bool Done() const;     // the schedule (or stop_after) is complete
+  int64_t step() const;  // the next step to run
+  bool Step();           // one optimiser step; true when any rank asked to stop (SIGTERM, max_seconds)
+  void Checkpoint();     // rank 0 writes the checkpoint of the current step
+  TrainResult Run();
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// Runs training (Trainer(options, dist).Run()). `dist` may be null: it is then created from the environment (torchrun variables).
 // Throws InvalidArgument / IoError for bad options or data, std::runtime_error when a collective fails (a
 // rank died or timed out: the message names the step and the rank).
 TrainResult RunTraining(const TrainOptions& options, Distributed* dist = nullptr);

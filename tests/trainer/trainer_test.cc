@@ -224,7 +224,7 @@ TEST(LabelFree, GroundTruthNeverOpenedAndIrrelevant) {
               static_cast<long long>(data::ShardReader::GroundTruthAccessCount() - before));
   // Positive control: the supervised baseline goes through the door (so the counter does see accesses).
   TrainOptions s = a;
-  s.loss = "supervised";
+  s.objective = train::Objective::kSupervised;
   s.steps = 1;
   s.output_dir = dir.path + "/run_sup";
   RunTraining(s, Distributed::Local().get());
