@@ -2,7 +2,7 @@
 // exposition format 0.0.4, and an HTTP exposer serving GET /metrics (civetweb when available, else a small
 // built-in single-threaded HTTP/1.0 server). Thread-safe; torch-free.
 //
-// Naming (ARCHITECTURE §9): prefix d3flow_, base units (seconds, bytes), counters end in _total, no per-job
+// Naming (docs/architecture.md §9): prefix d3flow_, base units (seconds, bytes), counters end in _total, no per-job
 // labels. Register once, keep the returned pointer (owned by the registry, valid for its lifetime):
 //   auto* steps = registry.GetCounter("d3flow_train_steps_total", "Optimiser steps taken");
 //   steps->Inc();

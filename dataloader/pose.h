@@ -1,5 +1,5 @@
 // Pose helpers: the 7-vector storage tx ty tz qx qy qz qw (Hamilton, w last) <-> Eigen rigid transforms.
-// Internal convention (ARCHITECTURE §3): T_cw = world -> camera, OpenCV camera axes (x right, y down, z fwd).
+// Internal convention (docs/architecture.md §3): T_cw = world -> camera, OpenCV camera axes (x right, y down, z fwd).
 #pragma once
 
 #include <algorithm>

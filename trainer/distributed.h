@@ -1,7 +1,7 @@
 // Data-parallel collectives behind a small interface, so that all c10d usage (whose headers and API changed
 // between LibTorch 1.13 and 2.x) stays in trainer/distributed.cc.
 //
-// Rendezvous from torchrun's environment (ARCHITECTURE §10): MASTER_ADDR, MASTER_PORT, RANK, WORLD_SIZE,
+// Rendezvous from torchrun's environment (docs/architecture.md §10): MASTER_ADDR, MASTER_PORT, RANK, WORLD_SIZE,
 // LOCAL_RANK. Rank 0 hosts the TCPStore and the other ranks connect as clients -- except with
 // TORCHELASTIC_USE_AGENT_STORE=True (torchrun's agent already hosts it), where every rank is a client and keys
 // live under PrefixStore("/worker/attempt_<TORCHELASTIC_RESTART_COUNT>"). Backend: NCCL for CUDA tensors,

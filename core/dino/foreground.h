@@ -2,7 +2,7 @@
 // Dense Visual Descriptors"): last-block attention keys of DINO ViT-S/8 are clustered with k-means over the
 // frames of a sequence; a cluster is foreground when its patches are salient (mean CLS attention, min-max
 // normalised per frame, above a threshold) in enough of the frames it appears in; the patch decision is
-// upsampled to the image. Output convention (ARCHITECTURE §3): 1 = static background, 0 = foreground.
+// upsampled to the image. Output convention (docs/architecture.md §3): 1 = static background, 0 = foreground.
 // Differences to Amir et al.'s co-segmentation: no log-binning of descriptors, no GrabCut refinement; the
 // online mode clusters a sliding window of frames (the prior interface hands frames one at a time).
 #pragma once

@@ -1,4 +1,4 @@
-// Self-supervised losses of D3FlowSLAM (paper §3.4; ARCHITECTURE §5): geometry photometric, flow photometric,
+// Self-supervised losses of D3FlowSLAM (paper §3.4; docs/architecture.md §5): geometry photometric, flow photometric,
 // prior-mask BCE and artificial-mask BCE, summed over update iterations with weights gamma^(K-1-k).
 // Nothing here reads ground truth: the inputs are images, prior masks, intrinsics, the frame graph and the
 // network's estimates. (DROID's supervised losses live in core/losses/supervised.h, a baseline only.)

@@ -1,4 +1,4 @@
-// Options of the SLAM system and the per-dataset presets (DROID-SLAM's public defaults, ARCHITECTURE §6).
+// Options of the SLAM system and the per-dataset presets (DROID-SLAM's public defaults, docs/architecture.md §6).
 //
 // Units: every threshold is a mean flow magnitude in pixels of the 1/8-resolution grid (as in DROID, whose
 // motion filter and frame distance work on the 1/8 feature maps); windows and radii count keyframes.

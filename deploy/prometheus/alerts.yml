@@ -1,4 +1,4 @@
-# Alert rules for the d3flow evaluation service and training (metric names: ARCHITECTURE §9, docs/service.md).
+# Alert rules for the d3flow evaluation service and training (metric names: docs/architecture.md §9, docs/service.md).
 groups:
   - name: d3flow-eval
     rules:

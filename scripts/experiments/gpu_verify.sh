@@ -2,10 +2,10 @@
 # GPU verification in one budget-guarded call: build, the cuda tests of the DBA kernel and NCCL/AMP, bench-ba,
 # bench-slam (240x320 x 2000 frames with 64 keyframe slots: fps, peak memory, memory while evicting; then 240x808) and
 # the training step time with --amp off vs bf16. Logs in OUT/call2_logs.tgz.
-# Usage (GPU machine, repo root; .deps/ as in gpu_build.sh): LIMIT=seconds scripts/gpu_verify.sh OUT
+# Usage (GPU machine, repo root; .deps/ as in scripts/gpu_build.sh): LIMIT=seconds scripts/experiments/gpu_verify.sh OUT
 # Env: SHARD_DIR (default .train_data/gpu_shards: static_room_b.h5, dyn_room_b.h5 from models/README.md).
 set -uo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/../.."
 OUT=$1; W=/tmp/w2; mkdir -p $W
 LIMIT=${LIMIT:-430}
 T0=$(date +%s); el() { echo $(( $(date +%s) - T0 )); }

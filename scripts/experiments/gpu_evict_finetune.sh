@@ -5,12 +5,12 @@
 # (b) finetuning of the bundled model (`d3flow train --init`, a fresh OneCycle sized to the time left); then the
 # finetuned weights on the validation sequences (seeds 950/951, motion-filter sweep) and the held-out sequences
 # (seeds 901-904) at thresholds 0.3 and 0.6, all evals at once. Outputs in OUT (logs.tgz, ev/*.csv, ft.pt).
-# Usage (GPU machine, repo root; .deps/ as in gpu_build.sh): LIMIT=seconds scripts/gpu_evict_finetune.sh /abs/OUT
+# Usage (GPU machine, repo root; .deps/ as in scripts/gpu_build.sh): LIMIT=seconds scripts/experiments/gpu_evict_finetune.sh /abs/OUT
 # Env: LIMIT (585), BUILD (/tmp/d3f-build), INIT (default: a previous call's export /tmp/d3f-ft/last.pt, else
 #      models/d3flow_h200_s161.pt), SHARD_DIR (.train_data/gpu_shards), EVAL_S (115 s kept for the evals),
 #      STEP_CS (95: the assumed centiseconds per training step), SEED (5), BENCH (1; 0 skips the bench).
 set -uo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/../.."
 OUT=$1; T0=$(date +%s); el() { echo $(( $(date +%s) - T0 )); }
 LIMIT=${LIMIT:-585}; B=${BUILD:-/tmp/d3f-build}; BIN=$B/bin/d3flow; FT=/tmp/d3f-ft; mkdir -p $FT
 pack() { tar czf $OUT/logs.tgz -C $OUT --exclude=logs.tgz --exclude='*.pt' --exclude='*.ply' --exclude='*.png' . 2>/dev/null; }
