@@ -65,7 +65,8 @@ AlignmentMethod ParseAlignmentMethod(const std::string& name) {
   if (name == "se3") return AlignmentMethod::kSE3;
   if (name == "sim3") return AlignmentMethod::kSim3;
   if (name == "tartanair") return AlignmentMethod::kTartanAir;
-  throw InvalidArgument("unknown alignment '" + name + "'; expected one of none, se3, sim3, tartanair");
+  if (name == "posyaw") return AlignmentMethod::kPosYaw;
+  throw InvalidArgument("unknown alignment '" + name + "'; expected one of none, se3, sim3, tartanair, posyaw");
 }
 
 std::string ToString(AlignmentMethod method) {
@@ -74,6 +75,7 @@ std::string ToString(AlignmentMethod method) {
     case AlignmentMethod::kSE3: return "se3";
     case AlignmentMethod::kSim3: return "sim3";
     case AlignmentMethod::kTartanAir: return "tartanair";
+    case AlignmentMethod::kPosYaw: return "posyaw";
   }
   return "?";
 }
@@ -84,6 +86,7 @@ std::string AlignmentDescription(AlignmentMethod method) {
     case AlignmentMethod::kSE3: return "with SE(3) Umeyama alignment";
     case AlignmentMethod::kSim3: return "with Sim(3) Umeyama alignment";
     case AlignmentMethod::kTartanAir: return "with TartanAir scale alignment";
+    case AlignmentMethod::kPosYaw: return "with 4-DoF position + yaw (rpg posyaw) alignment";
   }
   return "?";
 }
@@ -95,6 +98,7 @@ geo::Sim3Alignment ComputeAlignment(const Trajectory& ref, const Trajectory& est
     case AlignmentMethod::kSE3: return geo::UmeyamaAlignment(est.Positions(), ref.Positions(), false);
     case AlignmentMethod::kSim3: return geo::UmeyamaAlignment(est.Positions(), ref.Positions(), true);
     case AlignmentMethod::kTartanAir: return TartanAirAlignment(ref.Positions(), est.Positions());
+    case AlignmentMethod::kPosYaw: return geo::PosYawAlignment(est.Positions(), ref.Positions());
   }
   return geo::Sim3Alignment{};
 }

@@ -34,15 +34,16 @@ enum class AlignmentMethod {
   kNone,
   kSE3,       // Umeyama, s = 1 (evo -a)
   kSim3,      // Umeyama with scale (evo -a -s), for monocular estimates
-  kTartanAir  // TartanAir tools' evaluate_ate_scale.align: R, t from gt -> est, s = sum|g~|^2 / sum(e~ . R g~)
+  kTartanAir, // TartanAir tools' evaluate_ate_scale.align: R, t from gt -> est, s = sum|g~|^2 / sum(e~ . R g~)
+  kPosYaw     // rpg_trajectory_evaluation's posyaw: yaw about world z + translation, s = 1 (4 DoF; VIO estimates)
 };
-AlignmentMethod ParseAlignmentMethod(const std::string& name);  // none | se3 | sim3 | tartanair
+AlignmentMethod ParseAlignmentMethod(const std::string& name);  // none | se3 | sim3 | tartanair | posyaw
 std::string ToString(AlignmentMethod method);
 // evo's wording, e.g. "with Sim(3) Umeyama alignment".
 std::string AlignmentDescription(AlignmentMethod method);
 
 // The similarity that maps the estimate into the reference frame (identity for kNone). ref and est must be
-// associated (same size). Throws InvalidArgument for < 3 pairs or degenerate positions.
+// associated (same size). Throws InvalidArgument for < 3 pairs (posyaw: < 2) or degenerate positions.
 geo::Sim3Alignment ComputeAlignment(const Trajectory& ref, const Trajectory& est, AlignmentMethod method);
 
 // Applies p -> s R p + t to every position and R to every rotation (evo: scale(s), then transform(se3(R, t))).

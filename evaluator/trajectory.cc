@@ -124,6 +124,58 @@ Eigen::Matrix4d OpenCvToNed(const Eigen::Matrix4d& pose_cv) {
   return p.transpose() * pose_cv * p;
 }
 
+TrajectoryFormat DetectTrajectoryFormat(const std::string& path, std::string* why) {
+  std::ifstream in(path);
+  if (!in) throw IoError(path, "cannot open trajectory file");
+  std::string line, bad, layout;
+  std::vector<double> v;
+  TrajectoryFormat format = TrajectoryFormat::kTum;
+  int line_no = 0, seen = 0;
+  const std::string hint = " (give the format with --gt-format / --est-format: tum, kitti, euroc, tartanair)";
+  while (seen < 20 && std::getline(in, line)) {
+    ++line_no;
+    if (IsBlankOrComment(line)) continue;
+    const bool commas = line.find(',') != std::string::npos;
+    if (!ParseNumbers(line, true, &v, &bad)) {
+      throw InvalidArgument(Where(path, line_no) + ": cannot tell the trajectory format: '" + bad +
+                            "' is not a number" + hint);
+    }
+    TrajectoryFormat f;
+    std::string l;
+    // EuRoC csv: the first field is an integer nanosecond timestamp (19 digits for EuRoC's 2014 recordings).
+    std::string first = line.substr(line.find_first_not_of(" \t"));
+    first = first.substr(0, first.find_first_of(", \t"));
+    const bool ns = first.size() >= 16 && first.find_first_not_of("0123456789") == std::string::npos;
+    if (commas && v.size() >= 8 && ns) {
+      f = TrajectoryFormat::kEuroc;
+      l = "comma-separated, nanosecond timestamps";
+    } else if (v.size() == 8) {
+      f = TrajectoryFormat::kTum;
+      l = "8 numbers per line (timestamp tx ty tz qx qy qz qw)";
+    } else if (v.size() == 12) {
+      f = TrajectoryFormat::kKitti;
+      l = "12 numbers per line (3x4 [R|t])";
+    } else if (v.size() == 7) {
+      f = TrajectoryFormat::kTartanAir;
+      l = "7 numbers per line (tx ty tz qx qy qz qw)";
+    } else {
+      throw InvalidArgument(Where(path, line_no) + ": cannot tell the trajectory format: " + std::to_string(v.size()) +
+                            " numbers" + (commas ? " (comma-separated)" : "") +
+                            "; TUM has 8, KITTI 12, TartanAir 7, EuRoC csv >= 8 with ns timestamps" + hint);
+    }
+    if (seen > 0 && f != format) {
+      throw InvalidArgument(Where(path, line_no) + ": cannot tell the trajectory format: this line looks like " +
+                            ToString(f) + " but the first data line like " + ToString(format) + hint);
+    }
+    format = f;
+    layout = l;
+    ++seen;
+  }
+  if (seen == 0) throw InvalidArgument(path + ": no poses found (cannot tell the trajectory format)");
+  if (why) *why = layout;
+  return format;
+}
+
 Trajectory ReadTrajectory(const std::string& path, TrajectoryFormat format) {
   std::ifstream in(path);
   if (!in) throw IoError(path, "cannot open trajectory file");

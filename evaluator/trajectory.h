@@ -51,6 +51,17 @@ Eigen::Matrix4d PoseFromTranslationQuaternion(const Eigen::Vector3d& t, double q
 // The unit quaternion (x, y, z, w), w >= 0, of the rotation part of a pose (orthonormalised first).
 Eigen::Vector4d QuaternionXyzwFromPose(const Eigen::Matrix4d& pose);
 
+// The format of a trajectory file, told by its content (as evo users expect `--gt groundtruth.csv` to work):
+// the first data lines (after '#' comments and blank lines) must agree on one layout:
+//   comma-separated, >= 8 numbers, the first an integer of >= 16 digits (nanoseconds)  -> kEuroc
+//   whitespace- (or comma-) separated, 8 numbers                                     -> kTum
+//   12 numbers                                                                       -> kKitti
+//   7 numbers                                                                        -> kTartanAir
+// `why` (optional) gets a short reason, e.g. "12 numbers per line". Throws IoError when the file cannot be opened,
+// InvalidArgument naming the file when it has no data lines, lines of different layouts, or a layout none of the
+// formats has (the message suggests --gt-format / --est-format).
+TrajectoryFormat DetectTrajectoryFormat(const std::string& path, std::string* why = nullptr);
+
 // Reads a trajectory file. Throws IoError when the file cannot be opened, InvalidArgument (with file:line)
 // on a malformed line, a non-finite value, or an empty file.
 Trajectory ReadTrajectory(const std::string& path, TrajectoryFormat format);

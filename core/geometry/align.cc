@@ -64,5 +64,35 @@ Sim3Alignment UmeyamaAlignment(const Eigen::Matrix3Xd& src, const Eigen::Matrix3
   return a;
 }
 
+Sim3Alignment PosYawAlignment(const Eigen::Matrix3Xd& src, const Eigen::Matrix3Xd& dst) {
+  const Eigen::Index n = src.cols();
+  if (dst.cols() != n) {
+    throw InvalidArgument("PosYawAlignment: src has " + std::to_string(n) + " points but dst has " +
+                          std::to_string(dst.cols()) + "; they must correspond one to one");
+  }
+  if (n < 2) {
+    throw InvalidArgument("PosYawAlignment: " + std::to_string(n) +
+                          " point pairs given; at least 2 are needed to determine a yaw");
+  }
+  if (!src.allFinite() || !dst.allFinite()) {
+    throw InvalidArgument("PosYawAlignment: the points contain NaN or infinite values");
+  }
+  const Eigen::Vector3d mean_src = src.rowwise().mean();
+  const Eigen::Vector3d mean_dst = dst.rowwise().mean();
+  const Eigen::Matrix3d c = (src.colwise() - mean_src) * (dst.colwise() - mean_dst).transpose();
+  const double a = c(0, 1) - c(1, 0), b = c(0, 0) + c(1, 1);
+  const double scale = std::sqrt((src.colwise() - mean_src).topRows<2>().squaredNorm() *
+                                 (dst.colwise() - mean_dst).topRows<2>().squaredNorm());
+  if (!(std::hypot(a, b) > 1e-12 * scale) || !(scale > 0.0)) {
+    throw InvalidArgument("PosYawAlignment: degenerate input, the points have no horizontal (x-y) spread, so the "
+                          "yaw is not determined");
+  }
+  const double theta = std::atan2(a, b);
+  Sim3Alignment out;
+  out.R << std::cos(theta), -std::sin(theta), 0, std::sin(theta), std::cos(theta), 0, 0, 0, 1;
+  out.t = mean_dst - out.R * mean_src;
+  return out;
+}
+
 }  // namespace geo
 }  // namespace d3flow

@@ -34,5 +34,17 @@ struct Sim3Alignment {
 // or collinear, so the rotation is not determined), and when with_scale and src has zero spread.
 Sim3Alignment UmeyamaAlignment(const Eigen::Matrix3Xd& src, const Eigen::Matrix3Xd& dst, bool with_scale);
 
+// rpg_trajectory_evaluation's `posyaw` alignment (Zhang & Scaramuzza 2018) for visual-inertial estimates, whose
+// roll and pitch are observable from gravity: a rotation about the z axis (the gravity axis of the world frame,
+// z up as in EuRoC / VIO worlds) and a translation, no scale (4 DoF),
+//   (theta, t) = argmin sum_i | dst_i - (Rz(theta) src_i + t) |^2,
+// in closed form over all points (rpg's align_umeyama(model = dst, data = src, known_scale, yaw_only) with
+// align_num_frames = -1): with C = sum_i (src_i - mu_src)(dst_i - mu_dst)^T,
+//   theta = atan2(C01 - C10, C00 + C11)   (rpg's get_best_yaw: pi/2 - atan2(B, A), the same angle),
+//   t = mu_dst - Rz(theta) mu_src,  s = 1.
+// src, dst: 3xN, N >= 2. Throws d3flow::InvalidArgument when the sizes differ, N < 2, a value is not finite, or
+// the points have no horizontal (x-y) spread, so the yaw is not determined.
+Sim3Alignment PosYawAlignment(const Eigen::Matrix3Xd& src, const Eigen::Matrix3Xd& dst);
+
 }  // namespace geo
 }  // namespace d3flow

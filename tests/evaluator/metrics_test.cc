@@ -149,6 +149,33 @@ TEST(Alignment, TartanAirScaleDiffersFromUmeyamaOnNoisyData) {
   EXPECT_GT(std::abs(s_umeyama - s_tartan), 1e-6);
 }
 
+TEST(Alignment, PosYawUndoesAYawAndTranslationOnly) {
+  // A visual-inertial estimate: roll and pitch right (gravity), yaw and position off. posyaw undoes it exactly;
+  // a tilt is left alone (unlike SE(3)), so it shows in the APE.
+  const Trajectory gt = Wiggle(80, 4);
+  const Eigen::Matrix3d yaw = Eigen::AngleAxisd(2.2, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  const Eigen::Vector3d t(-3, 7, 0.25);
+  Trajectory est = gt;
+  for (auto& p : est.poses) p = Pose(yaw * p.block<3, 3>(0, 0), yaw * p.block<3, 1>(0, 3) + t);
+  EXPECT_EQ(ParseAlignmentMethod("posyaw"), AlignmentMethod::kPosYaw);
+  EXPECT_EQ(ToString(AlignmentMethod::kPosYaw), "posyaw");
+  const geo::Sim3Alignment a = ComputeAlignment(gt, est, AlignmentMethod::kPosYaw);
+  EXPECT_EQ(a.s, 1.0);
+  EXPECT_NEAR((a.R - yaw.transpose()).norm(), 0.0, 1e-12);
+  const Trajectory aligned = ApplyAlignment(est, a);
+  EXPECT_LT(ComputeStatistics(ApeTranslationErrors(gt, aligned)).max, 1e-9);
+  EXPECT_LT((aligned.poses[9].block<3, 3>(0, 0) - gt.poses[9].block<3, 3>(0, 0)).norm(), 1e-12);
+  const Eigen::Matrix3d tilt = Eigen::AngleAxisd(0.2, Eigen::Vector3d::UnitX()).toRotationMatrix();
+  Trajectory tilted = gt;
+  for (auto& p : tilted.poses) p = Pose(tilt * p.block<3, 3>(0, 0), tilt * p.block<3, 1>(0, 3));
+  const double ape_posyaw =
+      ComputeStatistics(ApeTranslationErrors(gt, ApplyAlignment(tilted, ComputeAlignment(gt, tilted, AlignmentMethod::kPosYaw)))).rmse;
+  const double ape_se3 =
+      ComputeStatistics(ApeTranslationErrors(gt, ApplyAlignment(tilted, ComputeAlignment(gt, tilted, AlignmentMethod::kSE3)))).rmse;
+  EXPECT_LT(ape_se3, 1e-9);
+  EXPECT_GT(ape_posyaw, 0.05);
+}
+
 }  // namespace
 }  // namespace eval
 }  // namespace d3flow

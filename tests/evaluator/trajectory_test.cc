@@ -6,7 +6,10 @@
 #include <Eigen/Geometry>
 
 #include <cmath>
+#include <fstream>
+#include <sstream>
 #include <string>
+#include <utility>
 
 #include "common/error.h"
 #include "tests/evaluator/test_data.h"
@@ -135,6 +138,84 @@ TEST(TrajectoryIo, ReadsTheSharedEvoFiles) {
   EXPECT_EQ(ReadTrajectory(dir + "/KITTI_00_gt.txt", TrajectoryFormat::kKitti).size(), 4541u);
   EXPECT_EQ(ReadTrajectory(dir + "/freiburg1_xyz-rgbdslam.txt", TrajectoryFormat::kTum).size(), 788u);
   EXPECT_EQ(ReadTrajectory(dir + "/fr2_desk_groundtruth.txt", TrajectoryFormat::kTum).size(), 20957u);
+}
+
+TEST(TrajectoryFormatDetection, TellsTheSharedRealFilesByContent) {
+  const std::string data = testing::SharedDataDir(), evo = testing::TrajectoriesDir();
+  const std::pair<std::string, TrajectoryFormat> cases[] = {
+      {evo + "/KITTI_00_gt.txt", TrajectoryFormat::kKitti},
+      {evo + "/KITTI_00_ORB.txt", TrajectoryFormat::kKitti},
+      {evo + "/KITTI_00_SPTAM.txt", TrajectoryFormat::kKitti},
+      {evo + "/fr2_desk_groundtruth.txt", TrajectoryFormat::kTum},      // '#' header lines
+      {evo + "/fr2_desk_ORB.txt", TrajectoryFormat::kTum},
+      {evo + "/freiburg1_xyz-groundtruth.txt", TrajectoryFormat::kTum},
+      {evo + "/freiburg1_xyz-rgbdslam.txt", TrajectoryFormat::kTum},
+      {data + "/kitti00_first6/KITTI_00_gt_first6_from_evo.txt", TrajectoryFormat::kKitti},
+      {data + "/real/kitti_seq1/poses.txt", TrajectoryFormat::kKitti},
+      {data + "/real/tum_fr1_rpy/groundtruth.txt", TrajectoryFormat::kTum},
+      {data + "/euroc_v101_first12/groundtruth_body_tum.txt", TrajectoryFormat::kTum},
+  };
+  for (const auto& [path, want] : cases) {
+    std::string why;
+    EXPECT_EQ(DetectTrajectoryFormat(path, &why), want) << path;
+    EXPECT_FALSE(why.empty());
+    EXPECT_GT(ReadTrajectory(path, DetectTrajectoryFormat(path)).size(), 0u) << path;
+  }
+  // EuRoC's image list (timestamp, file name) is not a trajectory: the error names the file and line.
+  const std::string cam = data + "/euroc_v101_first12/mav0/cam0/data.csv";
+  try {
+    DetectTrajectoryFormat(cam);
+    ADD_FAILURE() << "image list accepted as a trajectory";
+  } catch (const InvalidArgument& e) {
+    EXPECT_NE(std::string(e.what()).find(cam + ":2"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("--gt-format"), std::string::npos) << e.what();
+  }
+}
+
+TEST(TrajectoryFormatDetection, EurocGroundTruthCsvAndTartanAirPoseFiles) {
+  // The EuRoC V1_01 body poses of the shared sample, written the way the dataset's
+  // mav0/state_groundtruth_estimate0/data.csv is: its header, ns timestamps, p, q (w first), then velocity and
+  // biases (17 columns). Built here field by field from the TUM file, not with WriteTrajectory.
+  const std::string tum = testing::SharedDataDir() + "/euroc_v101_first12/groundtruth_body_tum.txt";
+  const Trajectory body = ReadTrajectory(tum, TrajectoryFormat::kTum);
+  std::ifstream in(tum);
+  std::string csv =
+      "#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], "
+      "v_RS_R_x [m s^-1], v_RS_R_y [m s^-1], v_RS_R_z [m s^-1], b_w_RS_S_x [rad s^-1], b_w_RS_S_y [rad s^-1], "
+      "b_w_RS_S_z [rad s^-1], b_a_RS_S_x [m s^-2], b_a_RS_S_y [m s^-2], b_a_RS_S_z [m s^-2]\n";
+  for (std::string line; std::getline(in, line);) {
+    if (line.empty() || line[0] == '#') continue;
+    std::istringstream f(line);
+    std::string t, x, y, z, qx, qy, qz, qw;
+    f >> t >> x >> y >> z >> qx >> qy >> qz >> qw;
+    const std::string ns = t.substr(0, t.find('.')) + (t.substr(t.find('.') + 1) + "000000000").substr(0, 9);
+    csv += ns + "," + x + "," + y + "," + z + "," + qw + "," + qx + "," + qy + "," + qz +
+           ",0.01,-0.02,0.0,-0.002,0.021,0.076,-0.012,0.1,0.09\n";
+  }
+  const std::string path = WriteTempFile("state_groundtruth_estimate0.csv", csv);
+  std::string why;
+  ASSERT_EQ(DetectTrajectoryFormat(path, &why), TrajectoryFormat::kEuroc) << why;
+  const Trajectory e = ReadTrajectory(path, TrajectoryFormat::kEuroc);
+  ExpectSamePoses(e, body, 1e-12);
+  for (size_t i = 0; i < e.size(); ++i) EXPECT_NEAR(e.timestamps[i], body.timestamps[i], 1e-6);
+  // TartanAir pose_left.txt (7 numbers, NED) and our own writers' output are told apart from TUM and KITTI.
+  const Trajectory t = MakeTrajectory(6);
+  const std::string ta = WriteTempFile("pose_left.txt", ""), tu = WriteTempFile("w.tum", ""),
+                    ki = WriteTempFile("w.kitti", ""), eu = WriteTempFile("w.csv", "");
+  WriteTrajectory(ta, t, TrajectoryFormat::kTartanAir);
+  WriteTrajectory(tu, t, TrajectoryFormat::kTum);
+  WriteTrajectory(ki, t, TrajectoryFormat::kKitti);
+  WriteTrajectory(eu, t, TrajectoryFormat::kEuroc);
+  EXPECT_EQ(DetectTrajectoryFormat(ta), TrajectoryFormat::kTartanAir);
+  EXPECT_EQ(DetectTrajectoryFormat(tu), TrajectoryFormat::kTum);
+  EXPECT_EQ(DetectTrajectoryFormat(ki), TrajectoryFormat::kKitti);
+  EXPECT_EQ(DetectTrajectoryFormat(eu), TrajectoryFormat::kEuroc);
+  // Mixed or unknown layouts, empty files and missing files.
+  EXPECT_THROW(DetectTrajectoryFormat(WriteTempFile("mixed.txt", "1 0 0 0 0 0 0 1\n0 0 0 0 0 0 1\n")),
+               InvalidArgument);
+  EXPECT_THROW(DetectTrajectoryFormat(WriteTempFile("five.txt", "1 2 3 4 5\n")), InvalidArgument);
+  EXPECT_THROW(DetectTrajectoryFormat(WriteTempFile("none.txt", "# only a comment\n")), InvalidArgument);
+  EXPECT_THROW(DetectTrajectoryFormat("/nonexistent/d3flow/traj.txt"), IoError);
 }
 
 }  // namespace

@@ -1,4 +1,5 @@
-// Tests of the Umeyama alignment: synthetic Sim(3) recovery, reflection case, errors, and evo's KITTI 00 numbers.
+// Tests of the Umeyama alignment: synthetic Sim(3) recovery, reflection case, errors, and evo's KITTI 00 numbers;
+// rpg's posyaw (4-DoF) alignment against a known yaw + translation and a brute-force search over the yaw.
 #include "core/geometry/align.h"
 
 #include <gtest/gtest.h>
@@ -8,6 +9,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <fstream>
+#include <limits>
 #include <random>
 #include <sstream>
 #include <string>
@@ -144,6 +146,97 @@ TEST(UmeyamaAlignment, RejectsTooFewAndDegeneratePoints) {
 }
 
 // REFERENCE_VALUES.txt: evo_ape kitti KITTI_00_gt.txt KITTI_00_ORB.txt -a (-s). Associated by index.
+Eigen::Matrix3d Rz(double theta) { return Eigen::AngleAxisd(theta, Eigen::Vector3d::UnitZ()).toRotationMatrix(); }
+
+// A non-planar 3-D path (n points).
+Eigen::Matrix3Xd Path(int n, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> g(0.0, 1.0);
+  Eigen::Matrix3Xd p(3, n);
+  Eigen::Vector3d cur(0, 0, 0);
+  for (int i = 0; i < n; ++i) {
+    cur += Eigen::Vector3d(0.3 + 0.1 * g(rng), 0.2 * std::sin(0.1 * i) + 0.1 * g(rng), 0.05 * g(rng));
+    p.col(i) = cur;
+  }
+  return p;
+}
+
+// sum |dst - (Rz(theta) src + t)|^2 with the best t for this theta (mu_dst - Rz mu_src).
+double YawCost(const Eigen::Matrix3Xd& src, const Eigen::Matrix3Xd& dst, double theta) {
+  const Eigen::Matrix3d r = Rz(theta);
+  const Eigen::Vector3d t = dst.rowwise().mean() - r * src.rowwise().mean();
+  return ((dst - r * src).colwise() - t).squaredNorm();
+}
+
+TEST(PosYawAlignment, RecoversAKnownYawAndTranslation) {
+  const Eigen::Matrix3Xd src = Path(200, 3);
+  for (double theta : {0.7, -2.9, 3.1, 0.0}) {
+    const Eigen::Vector3d t(1.5, -2.0, 0.4);
+    const Eigen::Matrix3Xd dst = (Rz(theta) * src).colwise() + t;
+    const Sim3Alignment a = PosYawAlignment(src, dst);
+    EXPECT_NEAR((a.R - Rz(theta)).norm(), 0.0, 1e-12) << theta;
+    EXPECT_NEAR((a.t - t).norm(), 0.0, 1e-11) << theta;
+    EXPECT_EQ(a.s, 1.0);
+    EXPECT_NEAR((a.Apply(src) - dst).norm(), 0.0, 1e-10);
+    // Only yaw: the z row and column of R stay the axis.
+    EXPECT_DOUBLE_EQ(a.R(2, 2), 1.0);
+    EXPECT_DOUBLE_EQ(a.R(0, 2), 0.0);
+  }
+}
+
+TEST(PosYawAlignment, MatchesABruteForceSearchWhenTheModelIsNotExact) {
+  // The estimate is off by yaw + translation plus a roll/pitch tilt, a scale error and noise, which 4 DoF cannot
+  // undo: the closed form must still be the yaw of least squares (brute force over the angle, t optimal per angle).
+  std::mt19937 rng(11);
+  std::normal_distribution<double> g(0.0, 0.05);
+  const Eigen::Matrix3Xd src = Path(300, 5);
+  const Eigen::Matrix3d tilt = (Eigen::AngleAxisd(0.03, Eigen::Vector3d::UnitX()) *
+                                Eigen::AngleAxisd(-0.02, Eigen::Vector3d::UnitY())).toRotationMatrix();
+  Eigen::Matrix3Xd dst = ((1.03 * Rz(-1.2) * tilt) * src).colwise() + Eigen::Vector3d(4, 1, -0.3);
+  for (Eigen::Index i = 0; i < dst.cols(); ++i) dst.col(i) += Eigen::Vector3d(g(rng), g(rng), g(rng));
+  const Sim3Alignment a = PosYawAlignment(src, dst);
+  const double theta = std::atan2(a.R(1, 0), a.R(0, 0));
+  double best = 0, best_cost = std::numeric_limits<double>::infinity();
+  const int n = 200000;
+  for (int k = 0; k < n; ++k) {
+    const double th = -M_PI + 2 * M_PI * k / n;
+    const double c = YawCost(src, dst, th);
+    if (c < best_cost) {
+      best_cost = c;
+      best = th;
+    }
+  }
+  for (double h = 2 * M_PI / n; h > 1e-13; h *= 0.5) {  // refine around the grid minimum
+    for (double th : {best - h, best + h}) {
+      const double c = YawCost(src, dst, th);
+      if (c < best_cost) {
+        best_cost = c;
+        best = th;
+      }
+    }
+  }
+  EXPECT_NEAR(theta, best, 1e-7);
+  EXPECT_LE(YawCost(src, dst, theta), best_cost * (1 + 1e-12));
+  EXPECT_NEAR((a.t - (dst.rowwise().mean() - a.R * src.rowwise().mean())).norm(), 0.0, 1e-12);
+  // rpg's get_best_yaw writes the same angle as pi/2 - atan2(B, A).
+  const Eigen::Matrix3d c = (src.colwise() - src.rowwise().mean()) * (dst.colwise() - dst.rowwise().mean()).transpose();
+  const double rpg = M_PI / 2 - std::atan2(c(0, 0) + c(1, 1), c(0, 1) - c(1, 0));
+  EXPECT_NEAR((Rz(rpg) - a.R).norm(), 0.0, 1e-12);
+}
+
+TEST(PosYawAlignment, RejectsTooFewAndDegeneratePoints) {
+  Eigen::Matrix3Xd one(3, 1);
+  one << 1, 2, 3;
+  EXPECT_THROW(PosYawAlignment(one, one), InvalidArgument);
+  Eigen::Matrix3Xd vertical(3, 4);  // a purely vertical path: the yaw is not determined
+  vertical << 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 2, 3;
+  EXPECT_THROW(PosYawAlignment(vertical, vertical), InvalidArgument);
+  EXPECT_THROW(PosYawAlignment(Path(5, 1), Path(6, 1)), InvalidArgument);
+  Eigen::Matrix3Xd nan = Path(5, 1);
+  nan(0, 2) = std::nan("");
+  EXPECT_THROW(PosYawAlignment(nan, Path(5, 1)), InvalidArgument);
+}
+
 TEST(UmeyamaAlignment, ReproducesEvoOnKitti00Orb) {
   const std::string dir = SharedDataDir() + "/trajectories_evo/";
   const Eigen::Matrix3Xd gt = ReadKittiPositions(dir + "KITTI_00_gt.txt");
