@@ -44,7 +44,7 @@ namespace {
 struct EvalCommandOptions {
   // Trajectory-file evaluation.
   eval::TrajectoryEvalOptions traj;
-  std::string format;      // both files: tum | kitti | euroc (gt euroc csv, estimate tum) | tartanair
+  std::string format;      // both files: tum | kitti | euroc (gt euroc csv, estimate tum) | tartanair; "" = detect
   std::string gt_format;   // overrides for one side
   std::string est_format;
   std::string align = "none";
@@ -153,10 +153,13 @@ int RunDatasetEval(const EvalCommandOptions& o) {
         if (run.evaluated) eval::WriteTumTrajectory(dir + "/traj_est_aligned.tum", run.report.est_aligned);
         eval::WritePointCloudPly(dir + "/cloud.ply", run.result);
 #ifdef D3FLOW_EVALUATOR_HAS_OPENCV
+        // Units: the aligned estimate is in the ground truth's metres; an unaligned monocular one (and its
+        // depths) in the SLAM's own scale.
+        const bool metric_slam = r.slam.mode != slam::Mode::kMono;
         eval::PlotTrajectories(dir + "/trajectory.png", run.evaluated ? run.report.gt_associated : run.ground_truth,
                                run.evaluated ? run.report.est_aligned : run.estimate,
-                               seq.name + " (" + run.method + ")");
-        eval::WriteKeyframeVisuals(dir + "/keyframes", run.result);
+                               seq.name + " (" + run.method + ")", run.evaluated || metric_slam ? "m" : "SLAM unit");
+        eval::WriteKeyframeVisuals(dir + "/keyframes", run.result, 8, metric_slam ? "m" : "SLAM unit");
 #endif
       }
     }  // !baseline_only
@@ -218,11 +221,19 @@ int RunEval(EvalCommandOptions o) {
   if (t.est_path.empty() || t.gt_path.empty()) {
     throw InvalidArgument("d3flow eval: give both --traj (estimate) and --gt (ground truth) files");
   }
-  const std::string both = o.format.empty() ? "tum" : o.format;
-  t.gt_format = eval::ParseTrajectoryFormat(o.gt_format.empty() ? both : o.gt_format);
-  // evo's euroc mode: ground truth in EuRoC csv, estimate in TUM.
-  const std::string est_default = both == "euroc" ? "tum" : both;
-  t.est_format = eval::ParseTrajectoryFormat(o.est_format.empty() ? est_default : o.est_format);
+  // Formats: --gt-format / --est-format win, then --format (evo's euroc mode: ground truth in EuRoC csv, estimate
+  // in TUM), else each file's format is told by its content (eval::DetectTrajectoryFormat).
+  auto format_of = [&](const std::string& side, const std::string& path, const std::string& from_format) {
+    if (!from_format.empty()) return eval::ParseTrajectoryFormat(from_format);
+    std::string why;
+    const eval::TrajectoryFormat f = eval::DetectTrajectoryFormat(path, &why);
+    std::fprintf(stderr, "d3flow eval: %s %s: %s format (%s; --%s-format overrides)\n", side.c_str(), path.c_str(),
+                 eval::ToString(f).c_str(), why.c_str(), side == "ground truth" ? "gt" : "est");
+    return f;
+  };
+  const std::string est_from_both = o.format == "euroc" ? "tum" : o.format;
+  t.gt_format = format_of("ground truth", t.gt_path, o.gt_format.empty() ? o.format : o.gt_format);
+  t.est_format = format_of("estimate", t.est_path, o.est_format.empty() ? est_from_both : o.est_format);
   t.alignment = eval::ParseAlignmentMethod(o.align);
   t.association.method = eval::ParseAssociationMethod(o.association);
   if (o.rpe_delta > 0.0) {
@@ -289,10 +300,12 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                               "Only the ORB VO baseline row (no SLAM run; OpenCV builds)");
                 sub->add_flag("--quiet", opts->quiet, "No progress bar");
                 sub->add_option("--format", opts->format,
-                                "File format: tum (default) | kitti | euroc (gt EuRoC csv, estimate TUM) | tartanair");
-                sub->add_option("--gt-format", opts->gt_format, "Override the ground truth's format");
-                sub->add_option("--est-format", opts->est_format, "Override the estimate's format");
-                sub->add_option("--align", opts->align, "Alignment: none | se3 | sim3 | tartanair")
+                                "File format of both: tum | kitti | euroc (gt EuRoC csv, estimate TUM) | tartanair "
+                                "(default: told by each file's content)");
+                sub->add_option("--gt-format", opts->gt_format, "The ground truth's format (wins over --format)");
+                sub->add_option("--est-format", opts->est_format, "The estimate's format (wins over --format)");
+                sub->add_option("--align", opts->align,
+                                "Alignment: none | se3 | sim3 | tartanair | posyaw (rpg's 4-DoF yaw + translation)")
                     ->capture_default_str();
                 sub->add_option("--association", opts->association,
                                 "Pairing: auto (timestamps if both have them, else index) | evo | tum | index")

@@ -106,7 +106,9 @@ int RunSubmit(SubmitArgs a) {
     if (r.evaluated && seq.has_gt_poses()) {
       for (int i = 0; i < n; ++i) gt.poses.push_back(data::PoseFromVec7(seq.gt_poses[size_t(i)]).inverse().matrix());
     }
-    server::WriteTrajectoryPlot(a.plot, est, gt.empty() ? nullptr : &gt, seq.name + " / " + job.id);
+    // Aligned to the ground truth: metres; otherwise the SLAM's unit (metres for stereo / RGB-D).
+    server::WriteTrajectoryPlot(a.plot, est, gt.empty() ? nullptr : &gt, seq.name + " / " + job.id,
+                                r.evaluated ? "m" : "SLAM unit");
     std::printf("plot: %s\n", a.plot.c_str());
   }
   if (!a.ply.empty()) {

@@ -21,5 +21,5 @@ else()
   list(APPEND _srv_sources no_slam_runner.cc)
 endif()
 d3flow_add_library(NAME d3flow_server SOURCES ${_srv_sources} DEPS ${_srv_deps}
-                   PRIVATE_DEPS d3flow_proto gRPC::grpc++_reflection ${OpenCV_LIBS} SQLite::SQLite3)
+                   PRIVATE_DEPS d3flow_proto gRPC::grpc++_reflection ${OpenCV_LIBS} SQLite::SQLite3 d3flow_chart)
 target_include_directories(d3flow_server PRIVATE ${OpenCV_INCLUDE_DIRS})

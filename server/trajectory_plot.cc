@@ -1,56 +1,42 @@
-// Top-down trajectory plot with OpenCV drawing primitives.
+// Top-down trajectory plot with axes (evaluator/chart.h).
 #include "server/trajectory_plot.h"
 
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 
-#include <algorithm>
-#include <cstdio>
-#include <limits>
+#include <vector>
 
 #include "common/error.h"
+#include "evaluator/chart.h"
 
 namespace d3flow {
 namespace server {
 
 void WriteTrajectoryPlot(const std::string& path, const eval::Trajectory& est, const eval::Trajectory* gt,
-                         const std::string& title) {
-  const int size = 640, margin = 40;
-  double lo_x = std::numeric_limits<double>::max(), hi_x = -lo_x, lo_z = lo_x, hi_z = -lo_x;
-  auto extend = [&](const eval::Trajectory& t) {
-    for (size_t i = 0; i < t.size(); ++i) {
-      const Eigen::Vector3d p = t.Position(i);
-      lo_x = std::min(lo_x, p.x());
-      hi_x = std::max(hi_x, p.x());
-      lo_z = std::min(lo_z, p.z());
-      hi_z = std::max(hi_z, p.z());
-    }
-  };
-  extend(est);
-  if (gt) extend(*gt);
+                         const std::string& title, const std::string& unit) {
   if (est.empty()) throw InvalidArgument("WriteTrajectoryPlot: empty trajectory");
-  const double span = std::max({hi_x - lo_x, hi_z - lo_z, 1e-6});
-  const double scale = (size - 2 * margin) / span;
-  auto px = [&](const Eigen::Vector3d& p) {
-    return cv::Point(int(margin + (p.x() - lo_x) * scale), int(size - margin - (p.z() - lo_z) * scale));
+  auto line = [](const eval::Trajectory& t, const std::string& label, const cv::Scalar& colour) {
+    chart::Line l;
+    l.label = label;
+    l.colour = colour;
+    l.mark_start = true;
+    for (size_t i = 0; i < t.size(); ++i) {
+      l.x.push_back(t.Position(i).x());
+      l.y.push_back(t.Position(i).z());
+    }
+    return l;
   };
-  cv::Mat img(size, size, CV_8UC3, cv::Scalar(255, 255, 255));
-  auto draw = [&](const eval::Trajectory& t, const cv::Scalar& color) {
-    for (size_t i = 1; i < t.size(); ++i) cv::line(img, px(t.Position(i - 1)), px(t.Position(i)), color, 2, cv::LINE_AA);
-    cv::circle(img, px(t.Position(0)), 5, color, -1, cv::LINE_AA);
-  };
-  if (gt) draw(*gt, cv::Scalar(40, 160, 40));
-  draw(est, cv::Scalar(200, 80, 20));
-  cv::putText(img, title, cv::Point(10, 22), cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
-  cv::putText(img, gt ? "blue: estimate (aligned)  green: ground truth  (x right, z up; metres)"
-                      : "estimate (x right, z up)",
-              cv::Point(10, size - 12), cv::FONT_HERSHEY_SIMPLEX, 0.42, cv::Scalar(60, 60, 60), 1, cv::LINE_AA);
-  char buf[64];
-  std::snprintf(buf, sizeof(buf), "%.3f m", span);
-  cv::putText(img, std::string("extent ") + buf, cv::Point(size - 150, 22), cv::FONT_HERSHEY_SIMPLEX, 0.45,
-              cv::Scalar(60, 60, 60), 1, cv::LINE_AA);
-  if (!cv::imwrite(path, img)) throw IoError(path, "cannot write the plot");
+  cv::Mat img(700, 700, CV_8UC3, chart::kBackground);
+  const cv::Rect t = chart::DrawFigureTitle(&img, title);
+  chart::Axes a;
+  a.title = "top view (x right, z forward; dot = start)";
+  a.x_label = "x [" + unit + "]";
+  a.y_label = "z [" + unit + "]";
+  a.equal_aspect = true;
+  if (gt && !gt->empty()) a.lines.push_back(line(*gt, "ground truth", chart::Palette(7)));
+  a.lines.push_back(line(est, gt && !gt->empty() ? "estimate (aligned)" : "estimate", chart::Palette(1)));
+  const int top = t.y + t.height + 4;
+  chart::DrawAxes(&img, {0, top, img.cols, img.rows - top}, a);
+  chart::WritePng(path, img);
 }
 
 }  // namespace server

@@ -1,0 +1,151 @@
+// `d3flow eval --traj/--gt` and `d3flow plot-loss` as a user runs them: formats told by content and checked against
+// evo's published numbers (REFERENCE_VALUES.txt), --format / --gt-format winning, posyaw through the CLI, and the
+// loss figure's PNG (its size read from the file's IHDR chunk).
+#include <gtest/gtest.h>
+
+#include <sys/wait.h>
+
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+#include "tests/evaluator/test_data.h"
+
+namespace d3flow {
+namespace eval {
+namespace {
+
+using testing::TrajectoriesDir;
+using testing::WriteTempFile;
+
+int RunCmd(const std::string& cmd, std::string* out) {
+  out->clear();
+  FILE* p = popen((cmd + " 2>&1").c_str(), "r");
+  if (!p) return -1;
+  char buf[4096];
+  size_t n;
+  while ((n = fread(buf, 1, sizeof(buf), p)) > 0) out->append(buf, n);
+  const int st = pclose(p);
+  return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+}
+
+const std::string kBin = D3FLOW_BIN;
+
+TEST(EvalCli, DetectsKittiAndTumByContentAndMatchesEvo) {
+  const std::string dir = TrajectoriesDir();
+  std::string out;
+  // evo_ape kitti KITTI_00_gt.txt KITTI_00_ORB.txt -a -s: rmse=0.937709 (REFERENCE_VALUES.txt) -- no --format given.
+  ASSERT_EQ(RunCmd(kBin + " eval --traj " + dir + "/KITTI_00_ORB.txt --gt " + dir + "/KITTI_00_gt.txt --align sim3", &out),
+            0)
+      << out;
+  EXPECT_NE(out.find("kitti format (12 numbers per line"), std::string::npos) << out;
+  EXPECT_NE(out.find("| ape_trans | m | sim3 | 4541 | 0.937709 | 0.872693 | 0.844691 | 0.343083 | 0.179515 | 2.693500 |"),
+            std::string::npos)
+      << out;
+  // evo_ape tum fr2_desk_groundtruth.txt fr2_desk_ORB.txt -a: rmse=0.008119.
+  ASSERT_EQ(RunCmd(kBin + " eval --traj " + dir + "/fr2_desk_ORB.txt --gt " + dir + "/fr2_desk_groundtruth.txt --align se3",
+                &out),
+            0)
+      << out;
+  EXPECT_NE(out.find("| ape_trans | m | se3 | 2174 | 0.008119 |"), std::string::npos) << out;
+  EXPECT_NE(out.find("tum format"), std::string::npos) << out;
+  // An explicit format wins over the content: KITTI files read as TUM fail, naming the file and line.
+  EXPECT_EQ(RunCmd(kBin + " eval --traj " + dir + "/KITTI_00_ORB.txt --gt " + dir + "/KITTI_00_gt.txt --format tum", &out),
+            2)
+      << out;
+  EXPECT_NE(out.find("KITTI_00_gt.txt:1: 12 values, expected 8"), std::string::npos) << out;
+  EXPECT_EQ(RunCmd(kBin + " eval --traj " + dir + "/fr2_desk_ORB.txt --gt " + dir +
+                    "/fr2_desk_groundtruth.txt --gt-format kitti",
+                &out),
+            2)
+      << out;
+  EXPECT_NE(out.find("fr2_desk_groundtruth.txt:4: 8 values, expected 12"), std::string::npos) << out;
+}
+
+TEST(EvalCli, EurocCsvGroundTruthAndPosYaw) {
+  // The EuRoC sample's body poses as a state_groundtruth_estimate0/data.csv (w first, ns) against the same poses
+  // in TUM, yawed by 90 degrees about z and shifted: posyaw (and SE(3)) undo it; without alignment the APE is the
+  // offset.
+  const std::string tum = testing::SharedDataDir() + "/euroc_v101_first12/groundtruth_body_tum.txt";
+  std::ifstream in(tum);
+  std::string csv = "#timestamp [ns],p_RS_R_x [m],p_RS_R_y [m],p_RS_R_z [m],q_RS_w [],q_RS_x [],q_RS_y [],q_RS_z []\n";
+  std::string est;
+  int n = 0;
+  for (std::string line; std::getline(in, line);) {
+    if (line.empty() || line[0] == '#') continue;
+    ++n;
+    std::istringstream f(line);
+    std::string t;
+    double x, y, z, qx, qy, qz, qw;
+    f >> t >> x >> y >> z >> qx >> qy >> qz >> qw;
+    const std::string ns = t.substr(0, t.find('.')) + (t.substr(t.find('.') + 1) + "000000000").substr(0, 9);
+    char b[512];
+    std::snprintf(b, sizeof(b), "%s,%.9f,%.9f,%.9f,%.9f,%.9f,%.9f,%.9f\n", ns.c_str(), x, y, z, qw, qx, qy, qz);
+    csv += b;
+    // Rz(90 deg): (x, y) -> (-y, x); q' = q_z(90) * q, then + (10, 20, 0).
+    const double c = std::sqrt(0.5);
+    const double rw = c * qw - c * qz, rx = c * qx - c * qy, ry = c * qy + c * qx, rz = c * qz + c * qw;
+    std::snprintf(b, sizeof(b), "%s %.9f %.9f %.9f %.9f %.9f %.9f %.9f\n", t.c_str(), -y + 10, x + 20, z, rx, ry, rz,
+                  rw);
+    est += b;
+  }
+  const std::string gt_path = WriteTempFile("gt_euroc.csv", csv), est_path = WriteTempFile("est_yawed.tum", est);
+  std::string out;
+  ASSERT_EQ(RunCmd(kBin + " eval --traj " + est_path + " --gt " + gt_path + " --align posyaw --output-format csv", &out), 0)
+      << out;
+  EXPECT_NE(out.find("euroc format (comma-separated, nanosecond timestamps"), std::string::npos) << out;
+  ASSERT_GE(n, 10);
+  const std::string posyaw = "ape_trans,m,posyaw," + std::to_string(n) + ",";  // every pose associated
+  const size_t row = out.find(posyaw);
+  ASSERT_NE(row, std::string::npos) << out;
+  const double rmse = std::stod(out.substr(row + posyaw.size()));
+  EXPECT_LT(rmse, 1e-6) << out;
+  ASSERT_EQ(RunCmd(kBin + " eval --traj " + est_path + " --gt " + gt_path + " --output-format csv", &out), 0) << out;
+  const std::string none = "ape_trans,m,none," + std::to_string(n) + ",";
+  const size_t raw = out.find(none);
+  ASSERT_NE(raw, std::string::npos) << out;
+  EXPECT_GT(std::stod(out.substr(raw + none.size())), 10.0) << out;
+  EXPECT_EQ(RunCmd(kBin + " eval --traj " + est_path + " --gt " + gt_path + " --align yaw", &out), 2) << out;
+  EXPECT_NE(out.find("posyaw"), std::string::npos) << out;  // the message lists the choices
+}
+
+// Width and height of a PNG from its IHDR chunk.
+bool PngSize(const std::string& path, uint32_t* w, uint32_t* h) {
+  std::ifstream f(path, std::ios::binary);
+  unsigned char b[24];
+  if (!f.read(reinterpret_cast<char*>(b), 24)) return false;
+  if (b[0] != 0x89 || b[1] != 'P' || b[12] != 'I' || b[15] != 'R') return false;
+  *w = (uint32_t(b[16]) << 24) | (uint32_t(b[17]) << 16) | (uint32_t(b[18]) << 8) | b[19];
+  *h = (uint32_t(b[20]) << 24) | (uint32_t(b[21]) << 16) | (uint32_t(b[22]) << 8) | b[23];
+  return true;
+}
+
+TEST(PlotLossCli, EveryTermPanelAndTheSummary) {
+  std::string csv;
+  for (int t = 0; t < 60; ++t) {
+    char b[160];
+    // step, total, art_mask, flow, geo, prior_mask, lr, skipped
+    std::snprintf(b, sizeof(b), "%d,%.4f,0.5,1.2,%.4f,0.69,0.00025,0\n", t, 100.0 - t, 1.0 - 0.01 * t);
+    csv += b;
+  }
+  const std::string log = WriteTempFile("cli_loss.csv", csv), png = WriteTempFile("cli_loss.png", "");
+  std::string out;
+  ASSERT_EQ(RunCmd(kBin + " plot-loss " + log + ":run --out " + png + " --smooth 5", &out), 0) << out;
+  EXPECT_NE(out.find("run: 60 steps, mean of the first 20 90.500, of the last 20 50.500"), std::string::npos) << out;
+  uint32_t w = 0, h = 0;
+  ASSERT_TRUE(PngSize(png, &w, &h));
+  EXPECT_EQ(w, 3u * 430u);  // total + 4 terms + lr = 6 panels, 3 across, 2 rows
+  EXPECT_EQ(h, 40u + 2u * 300u);
+  ASSERT_EQ(RunCmd(kBin + " plot-loss " + log + " --out " + png + " --column 5", &out), 0) << out;
+  ASSERT_TRUE(PngSize(png, &w, &h));
+  EXPECT_EQ(w, 900u);  // one panel
+  EXPECT_EQ(RunCmd(kBin + " plot-loss " + log + " --out " + png + " --column 9", &out), 2) << out;
+  EXPECT_NE(out.find("--column 9 asked, the log has columns 1-7"), std::string::npos) << out;
+}
+
+}  // namespace
+}  // namespace eval
+}  // namespace d3flow
