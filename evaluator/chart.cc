@@ -433,7 +433,7 @@ std::vector<AxesLayout> DrawPanels(cv::Mat* img, const std::vector<Axes>& panels
 void WritePng(const std::string& path, const cv::Mat& img) {
   bool ok = false;
   try {
-    ok = cv::imwrite(path, img);
+    ok = cv::imwrite(path, img, {cv::IMWRITE_PNG_COMPRESSION, 9});  // smallest files (figures are small)
   } catch (const cv::Exception& e) {
     throw IoError(path, e.what());
   }

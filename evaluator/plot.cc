@@ -47,7 +47,7 @@ void PlotTrajectories(const std::string& path, const Trajectory& gt, const Traje
                       const std::string& unit) {
   if (est.empty()) throw InvalidArgument("PlotTrajectories: empty estimate");
   cv::Mat img(700, 1300, CV_8UC3, chart::kBackground);
-  const cv::Scalar cg = chart::Palette(7), ce = chart::Palette(1);
+  const cv::Scalar cg(150, 150, 150), ce = chart::Palette(1);
   const std::string u = " [" + unit + "]";
   const bool timed = est.has_timestamps && (gt.empty() || gt.has_timestamps);
   std::vector<double> te, tg;
@@ -66,7 +66,8 @@ void PlotTrajectories(const std::string& path, const Trajectory& gt, const Traje
   view.x_label = "x" + u;
   view.y_label = "z" + u;
   view.equal_aspect = true;
-  if (!gt.empty()) view.lines.push_back({"ground truth", Coords(gt, 0), Coords(gt, 2), cg, 2, true});
+  // The ground truth drawn wider and first, so it stays visible under an estimate that matches it.
+  if (!gt.empty()) view.lines.push_back({"ground truth", Coords(gt, 0), Coords(gt, 2), cg, 4, true});
   view.lines.push_back({gt.empty() ? "estimate" : "estimate (aligned)", Coords(est, 0), Coords(est, 2), ce, 2, true});
   chart::DrawAxes(&img, {0, top, 620, img.rows - top}, view);
   const char* names[] = {"x", "y", "z"};
@@ -77,7 +78,7 @@ void PlotTrajectories(const std::string& path, const Trajectory& gt, const Traje
     p.x_label = timed ? "time [s]" : "frame";
     p.y_label = names[a] + u;
     p.legend = a == 0;
-    if (!gt.empty()) p.lines.push_back({"ground truth", tg, Coords(gt, a), cg, 2, false});
+    if (!gt.empty()) p.lines.push_back({"ground truth", tg, Coords(gt, a), cg, 4, false});
     p.lines.push_back({gt.empty() ? "estimate" : "estimate (aligned)", te, Coords(est, a), ce, 2, false});
     chart::DrawAxes(&img, {620, top + a * ph, img.cols - 620, ph}, p);
   }
@@ -89,10 +90,18 @@ void WriteFlowPng(const std::string& path, const at::Tensor& flow, int scale, co
   auto f = flow.to(at::kCPU, at::kFloat).contiguous();
   const int h = int(f.size(0)), w = int(f.size(1));
   auto a = f.accessor<float, 3>();
-  double mx = 1e-6;
+  // Colours scale with the 98th percentile of the magnitudes (a few outliers -- pixels of almost zero depth -- would
+  // otherwise wash everything out); larger flows saturate at the rim colour.
+  std::vector<double> mags;
   for (int y = 0; y < h; ++y)
     for (int x = 0; x < w; ++x)
-      if (std::isfinite(a[y][x][0]) && std::isfinite(a[y][x][1])) mx = std::max(mx, double(std::hypot(a[y][x][0], a[y][x][1])));
+      if (std::isfinite(a[y][x][0]) && std::isfinite(a[y][x][1])) mags.push_back(std::hypot(a[y][x][0], a[y][x][1]));
+  double mx = 1e-6;
+  if (!mags.empty()) {
+    const size_t k = std::min(mags.size() - 1, size_t(0.98 * double(mags.size())));
+    std::nth_element(mags.begin(), mags.begin() + std::ptrdiff_t(k), mags.end());
+    mx = std::max(mx, mags[k]);
+  }
   cv::Mat pic(h, w, CV_8UC3, cv::Scalar(0, 0, 0));
   for (int y = 0; y < h; ++y)
     for (int x = 0; x < w; ++x)
@@ -115,12 +124,11 @@ void WriteFlowPng(const std::string& path, const at::Tensor& flow, int scale, co
   cv::arrowedLine(img, {cx, cy}, {cx, cy + r + 14}, cv::Scalar(40, 40, 40), 1, cv::LINE_AA, 0, 0.2);
   cv::putText(img, "+x", {cx + r + 2, cy - 6}, cv::FONT_HERSHEY_SIMPLEX, 0.42, cv::Scalar(20, 20, 20), 1, cv::LINE_AA);
   cv::putText(img, "+y", {cx + 6, cy + r + 18}, cv::FONT_HERSHEY_SIMPLEX, 0.42, cv::Scalar(20, 20, 20), 1, cv::LINE_AA);
-  char b[64];
-  std::snprintf(b, sizeof(b), "rim: |flow| = %.3g px", mx * pixel_size);
-  chart::DrawFittedText(&img, "hue: direction", {img.cols - 168, cy + r + 26}, 166, 0.42, cv::Scalar(20, 20, 20));
-  chart::DrawFittedText(&img, b, {img.cols - 168, cy + r + 46}, 166, 0.42, cv::Scalar(20, 20, 20));
-  chart::DrawFittedText(&img, "centre: 0, black: none", {img.cols - 168, cy + r + 66}, 166, 0.42,
-                        cv::Scalar(20, 20, 20));
+  char b[96];
+  std::snprintf(b, sizeof(b), "rim: |flow| >= %.3g px (98th percentile)", mx * pixel_size);
+  int y = cy + r + 24;
+  for (const char* line : {"hue: direction", static_cast<const char*>(b), "centre: 0, black: no flow"})
+    y += chart::DrawFittedText(&img, line, {img.cols - 168, y}, 164, 0.42, cv::Scalar(20, 20, 20)).height + 4;
   chart::WritePng(path, img);
 }
 

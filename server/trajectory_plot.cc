@@ -14,8 +14,9 @@ namespace server {
 void WriteTrajectoryPlot(const std::string& path, const eval::Trajectory& est, const eval::Trajectory* gt,
                          const std::string& title, const std::string& unit) {
   if (est.empty()) throw InvalidArgument("WriteTrajectoryPlot: empty trajectory");
-  auto line = [](const eval::Trajectory& t, const std::string& label, const cv::Scalar& colour) {
+  auto line = [](const eval::Trajectory& t, const std::string& label, const cv::Scalar& colour, int thickness) {
     chart::Line l;
+    l.thickness = thickness;
     l.label = label;
     l.colour = colour;
     l.mark_start = true;
@@ -32,8 +33,8 @@ void WriteTrajectoryPlot(const std::string& path, const eval::Trajectory& est, c
   a.x_label = "x [" + unit + "]";
   a.y_label = "z [" + unit + "]";
   a.equal_aspect = true;
-  if (gt && !gt->empty()) a.lines.push_back(line(*gt, "ground truth", chart::Palette(7)));
-  a.lines.push_back(line(est, gt && !gt->empty() ? "estimate (aligned)" : "estimate", chart::Palette(1)));
+  if (gt && !gt->empty()) a.lines.push_back(line(*gt, "ground truth", cv::Scalar(150, 150, 150), 4));
+  a.lines.push_back(line(est, gt && !gt->empty() ? "estimate (aligned)" : "estimate", chart::Palette(1), 2));
   const int top = t.y + t.height + 4;
   chart::DrawAxes(&img, {0, top, img.cols, img.rows - top}, a);
   chart::WritePng(path, img);
