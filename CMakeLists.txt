@@ -53,7 +53,12 @@ if(D3FLOW_WITH_OPENCV)
     set(D3FLOW_WITH_OPENCV OFF)
   endif()
 endif()
-if(D3FLOW_WITH_GRPC)
+# gRPC from a folder of scripts/pack_grpc_deps.sh (the GPU machine: Debian's gRPC/protobuf/SQLite files), else the
+# system's packages.
+set(D3FLOW_GRPC_PACK "" CACHE PATH "gRPC/protobuf/SQLite prefix made by scripts/pack_grpc_deps.sh (empty: system)")
+if(D3FLOW_WITH_GRPC AND D3FLOW_GRPC_PACK)
+  include(D3flowGrpcPack)
+elseif(D3FLOW_WITH_GRPC)
   find_package(gRPC CONFIG QUIET)
   find_package(Protobuf QUIET)
   if(NOT gRPC_FOUND OR NOT Protobuf_FOUND)

@@ -1,6 +1,6 @@
 // `d3flow synth`: procedural textured rooms/streets with moving objects, written as TartanAir (static) or
 // PointOdyssey (dynamic) folders with exact ground truth (docs/data.md).
-#if defined(D3FLOW_DATALOADER_AVAILABLE) && defined(D3FLOW_DATALOADER_HAS_OPENCV)
+#if defined(D3FLOW_DATALOADER_AVAILABLE)
 #include <CLI/CLI.hpp>
 
 #include <algorithm>

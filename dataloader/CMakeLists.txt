@@ -1,6 +1,8 @@
 # dataloader: dataset readers, synthetic generator, HDF5 shards, pair selection, prior masks, prepare (torch-free).
-# The shard reader/writer, npy/npz and the generator core need only HDF5 + zlib + Eigen (GPU machine);
-# image decode, dataset layouts, pair selection, saliency and prepare need OpenCV.
+# The shard reader/writer, npy/npz, the generator, the dataset readers (TartanAir, PointOdyssey, TUM, EuRoC mono /
+# raw, KITTI, VKITTI2, image folders) and the image codec (image_io.h: OpenCV's, else stb + zlib) need only
+# HDF5 + zlib + Eigen + stb (GPU machine); pair selection, saliency, prepare and EuRoC stereo rectification need
+# OpenCV.
 find_package(HDF5 REQUIRED COMPONENTS C)
 find_package(ZLIB REQUIRED)
 # stb_image / stb_image_write (header-only JPEG codec of shard format v2): Debian's libstb-dev puts them in
@@ -12,7 +14,8 @@ if(NOT D3FLOW_STB_INCLUDE_DIR OR NOT EXISTS ${D3FLOW_STB_INCLUDE_DIR}/stb_image_
                       "apt-get install libstb-dev, or copy /usr/include/stb to .deps/stb")
 endif()
 
-set(_dl_sources file_util.cc npy.cc sequence.cc synth.cc h5_util.cc shard_writer.cc shard_reader.cc priors.cc jpeg.cc)
+set(_dl_sources file_util.cc npy.cc sequence.cc synth.cc h5_util.cc shard_writer.cc shard_reader.cc priors.cc jpeg.cc
+                image_io.cc synth_io.cc readers.cc real/real_readers.cc)
 set(_dl_deps d3flow_common Eigen3::Eigen Threads::Threads)
 set(_dl_private ZLIB::ZLIB ${HDF5_C_LIBRARIES})
 if(D3FLOW_WITH_OPENCV)
@@ -23,8 +26,9 @@ if(D3FLOW_WITH_OPENCV)
   else()
     set(_dl_saliency ON)
   endif()
-  list(APPEND _dl_sources synth_io.cc readers.cc pairs.cc saliency_prior.cc prepare.cc bench_data.cc
-                          real/real_readers.cc)
+  list(APPEND _dl_sources pairs.cc saliency_prior.cc prepare.cc bench_data.cc)
+  # One codec interface, two backends: OpenCV's imgcodecs here (the behaviour of earlier builds), stb otherwise.
+  set_source_files_properties(image_io.cc PROPERTIES COMPILE_DEFINITIONS D3FLOW_IMAGE_IO_OPENCV=1)
   list(APPEND _dl_private ${OpenCV_LIBS})
 endif()
 
@@ -36,6 +40,8 @@ if(D3FLOW_WITH_OPENCV)
   target_include_directories(d3flow_dataloader PRIVATE ${OpenCV_INCLUDE_DIRS})
   # Users (cli, tests) see which parts exist.
   target_compile_definitions(d3flow_dataloader PUBLIC D3FLOW_DATALOADER_HAS_OPENCV=1)
+else()
+  message(STATUS "dataloader: no OpenCV: image codec stb_image + zlib PNG writer (${D3FLOW_STB_INCLUDE_DIR})")
   if(_dl_saliency)
     target_compile_definitions(d3flow_dataloader PRIVATE D3FLOW_DATALOADER_HAS_SALIENCY=1)
   endif()

@@ -1,10 +1,7 @@
-// TartanAir and PointOdyssey readers (OpenCV decode), conversion to OpenCV axes and T_cw.
+// TartanAir and PointOdyssey readers (decode through dataloader/image_io.h), conversion to OpenCV axes and T_cw.
 #include "dataloader/readers.h"
 
 #include "dataloader/real/real_readers.h"
-
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 
 #include <algorithm>
 #include <cstring>
@@ -15,6 +12,7 @@
 #include "common/dir.h"
 #include "common/error.h"
 #include "dataloader/file_util.h"
+#include "dataloader/image_io.h"
 #include "dataloader/npy.h"
 
 namespace d3flow {
@@ -24,48 +22,20 @@ namespace fs = std::filesystem;
 
 namespace {
 
-ImageU8 DecodeRgb(const std::string& path, int want_w, int want_h) {
-  if (!IsFile(path)) throw IoError(path, "missing image");
-  cv::Mat m;
-  try {
-    m = cv::imread(path, cv::IMREAD_COLOR);
-  } catch (const cv::Exception& e) {
-    throw IoError(path, std::string("cannot decode image: ") + e.what());
-  }
-  if (m.empty()) throw IoError(path, "cannot decode image (corrupt or not an image)");
-  if (want_w > 0 && (m.cols != want_w || m.rows != want_h))
-    throw IoError(path, "image is " + std::to_string(m.cols) + "x" + std::to_string(m.rows) + ", expected " +
-                            std::to_string(want_w) + "x" + std::to_string(want_h));
-  cv::cvtColor(m, m, cv::COLOR_BGR2RGB);
-  ImageU8 out(m.cols, m.rows, 3);
-  for (int y = 0; y < m.rows; ++y) std::memcpy(&out.at(y, 0, 0), m.ptr(y), size_t(m.cols) * 3);
-  return out;
-}
+ImageU8 DecodeRgb(const std::string& path, int want_w, int want_h) { return ReadRgbFile(path, want_w, want_h); }
 
-cv::Mat DecodeRaw(const std::string& path, int want_w, int want_h) {
-  if (!IsFile(path)) throw IoError(path, "missing file");
-  cv::Mat m = cv::imread(path, cv::IMREAD_UNCHANGED);
-  if (m.empty()) throw IoError(path, "cannot decode image (corrupt or not an image)");
-  if (m.cols != want_w || m.rows != want_h)
-    throw IoError(path, "image is " + std::to_string(m.cols) + "x" + std::to_string(m.rows) + ", expected " +
-                            std::to_string(want_w) + "x" + std::to_string(want_h));
-  return m;
+DecodedImage DecodeRaw(const std::string& path, int want_w, int want_h) {
+  return ReadImageFile(path, ImageRead::kUnchanged, want_w, want_h);
 }
 
 ImageU8 MaskFromPng(const std::string& path, int w, int h, bool dynamic_visible) {
-  cv::Mat m = DecodeRaw(path, w, h);
-  if (m.channels() > 1) {
-    std::vector<cv::Mat> ch;
-    cv::split(m, ch);
-    cv::Mat any = ch[0].clone();
-    for (size_t i = 1; i < ch.size(); ++i) cv::max(any, ch[i], any);
-    m = any;
-  }
-  if (m.depth() != CV_8U) m.convertTo(m, CV_8U);
+  const DecodedImage m = DecodeRaw(path, w, h);
   ImageU8 out(w, h, 1);
   for (int y = 0; y < h; ++y)
     for (int x = 0; x < w; ++x) {
-      const uint8_t v = m.at<uint8_t>(y, x);
+      int any = 0;  // the largest channel (a mask drawn in any colour), saturated to 8 bit
+      for (int c = 0; c < m.channels; ++c) any = std::max(any, m.at(y, x, c));
+      const uint8_t v = uint8_t(std::min(any, 255));
       out.at(y, x) = dynamic_visible ? (v >= 128 ? 0 : 1) : v;  // dynamic png: 255 = dynamic -> M_d = 0
     }
   return out;
@@ -257,11 +227,11 @@ Sequence ReadPointOdyssey(const std::string& dir_in, const std::string& name) {
   if (IsDir(d + "depths"))
     s.load_depth = [d, W, H](int i) {
       const std::string p = d + Fmt("depths/depth_%05d.png", i);
-      cv::Mat m = DecodeRaw(p, W, H);
-      if (m.type() != CV_16UC1) throw InvalidArgument(p + ": depth png must be 16-bit single channel");
+      const DecodedImage m = DecodeRaw(p, W, H);
+      if (m.bit_depth != 16 || m.channels != 1) throw InvalidArgument(p + ": depth png must be 16-bit single channel");
       ImageF32 out(W, H, 1);
       for (int y = 0; y < H; ++y)
-        for (int x = 0; x < W; ++x) out.at(y, x) = float(m.at<uint16_t>(y, x) / 65535.0 * 1000.0);
+        for (int x = 0; x < W; ++x) out.at(y, x) = float(m.u16[size_t(y) * size_t(W) + size_t(x)] / 65535.0 * 1000.0);
       return out;
     };
   if (IsDir(d + "flows"))

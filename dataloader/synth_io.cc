@@ -1,8 +1,5 @@
-// Dataset-layout writers for synthetic scenes (OpenCV for PNG/JPEG encoding).
+// Dataset-layout writers for synthetic scenes (PNG/JPEG encoding through dataloader/image_io.h).
 #include "dataloader/synth_io.h"
-
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 
 #include <cmath>
 #include <cstdio>
@@ -10,6 +7,7 @@
 
 #include "common/error.h"
 #include "dataloader/file_util.h"
+#include "dataloader/image_io.h"
 #include "dataloader/npy.h"
 
 namespace d3flow {
@@ -41,17 +39,8 @@ std::string DatasetKindName(DatasetKind k) {
 
 namespace {
 
-void WriteImage(const std::string& path, const ImageU8& img, const std::vector<int>& params = {}) {
-  cv::Mat m(img.height, img.width, img.channels == 3 ? CV_8UC3 : CV_8UC1, const_cast<uint8_t*>(img.data.data()));
-  cv::Mat out = m;
-  if (img.channels == 3) cv::cvtColor(m, out, cv::COLOR_RGB2BGR);
-  bool ok = false;
-  try {
-    ok = cv::imwrite(path, out, params);
-  } catch (const cv::Exception& e) {
-    throw IoError(path, std::string("cannot write image: ") + e.what());
-  }
-  if (!ok) throw IoError(path, "cannot write image");
+void WriteImage(const std::string& path, const ImageU8& img, int jpeg_quality = 0) {
+  WriteImageFile(path, img, jpeg_quality);
 }
 
 std::string PoseLine(const Pose7& p) {
@@ -144,22 +133,21 @@ void WriteSynthDataset(const SynthScene& scene, const std::string& dir, const Sy
     for (auto sub : {"rgbs", "depths", "masks", "flows", "dynamics"}) MakeDirs(d + sub);
     if (o.stereo) MakeDirs(d + "rgbs_right");
     const std::string ext = w.png_rgb ? "png" : "jpg";
-    const std::vector<int> jpg = {cv::IMWRITE_JPEG_QUALITY, w.jpeg_quality};
+    const int jpg = w.jpeg_quality;
     std::vector<float> Ks, Es;
     for (int t = 0; t < N; ++t) {
       const SynthFrame f = scene.Render(t);
-      WriteImage(d + Fmt(("rgbs/rgb_%05d." + ext).c_str(), t), f.left, w.png_rgb ? std::vector<int>{} : jpg);
+      WriteImage(d + Fmt(("rgbs/rgb_%05d." + ext).c_str(), t), f.left, w.png_rgb ? 0 : jpg);
       if (o.stereo)
-        WriteImage(d + Fmt(("rgbs_right/rgb_%05d." + ext).c_str(), t), f.right, w.png_rgb ? std::vector<int>{} : jpg);
+        WriteImage(d + Fmt(("rgbs_right/rgb_%05d." + ext).c_str(), t), f.right, w.png_rgb ? 0 : jpg);
       // depth png: uint16, metres = v / 65535 * 1000 (PointOdyssey's encoding).
-      cv::Mat dep(H, W, CV_16UC1);
+      ImageU16 dep(W, H, 1);
       for (int y = 0; y < H; ++y)
         for (int x = 0; x < W; ++x) {
           const double v = std::round(double(f.depth.at(y, x)) / 1000.0 * 65535.0);
-          dep.at<uint16_t>(y, x) = uint16_t(std::min(65535.0, std::max(0.0, v)));
+          dep.at(y, x) = uint16_t(std::min(65535.0, std::max(0.0, v)));
         }
-      const std::string dpath = d + Fmt("depths/depth_%05d.png", t);
-      if (!cv::imwrite(dpath, dep)) throw IoError(dpath, "cannot write image");
+      WritePng16File(d + Fmt("depths/depth_%05d.png", t), dep);
       WriteImage(d + Fmt("masks/mask_%05d.png", t), f.instance);
       WriteImage(d + Fmt("dynamics/dynamic_%05d.png", t), DynamicToVisible(f.dynamic_mask));
       if (!f.flow.empty()) WriteNpy(d + Fmt("flows/flow_%05d.npy", t), MakeNpy<float>({H, W, 2}, f.flow.data.data()));

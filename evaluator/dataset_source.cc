@@ -10,9 +10,7 @@
 
 #include "common/error.h"
 #include "dataloader/shard.h"
-#ifdef D3FLOW_DATALOADER_HAS_OPENCV
 #include "dataloader/readers.h"
-#endif
 
 namespace d3flow {
 namespace eval {
@@ -142,15 +140,11 @@ std::vector<data::Sequence> OpenDataset(const std::string& spec, const std::stri
     if (detected) *detected = "shard";
     return OpenShard(spec);
   }
-#ifdef D3FLOW_DATALOADER_HAS_OPENCV
   const data::FoundSequences found = data::FindSequencesOfAnyKind(spec, kind);
   if (detected) *detected = data::DatasetKindName(found.kind);
   std::vector<data::Sequence> out;
   for (const auto& d : found.dirs) out.push_back(data::ReadSequence(found.kind, d.path, d.name));
   return out;
-#else
-  throw InvalidArgument("d3flow eval: dataset folders need the OpenCV build (D3FLOW_WITH_OPENCV); use a shard or synth:");
-#endif
 }
 
 }  // namespace eval

@@ -1,12 +1,20 @@
 # server: gRPC EvaluationService (job manager, worker pool, auth, TLS, drain, metrics) and its client library.
-# Everything here needs gRPC (D3FLOW_WITH_GRPC) and OpenCV's image codecs; the GPU machine skips it.
-if(NOT D3FLOW_WITH_GRPC OR NOT D3FLOW_WITH_OPENCV)
-  message(STATUS "server: skipped (needs D3FLOW_WITH_GRPC and D3FLOW_WITH_OPENCV)")
+# Everything here needs gRPC (D3FLOW_WITH_GRPC; on the GPU machine from the packed Debian files, .deps/grpc, see
+# scripts/pack_grpc_deps.sh). Images decode through dataloader/image_io.h (OpenCV's codecs or stb); OpenCV is only
+# used, when present, for the text labels of `d3flow submit --plot`.
+if(NOT D3FLOW_WITH_GRPC)
+  message(STATUS "server: skipped (needs D3FLOW_WITH_GRPC)")
   return()
 endif()
 add_subdirectory(${PROJECT_SOURCE_DIR}/proto ${CMAKE_BINARY_DIR}/proto)
-find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
-find_package(SQLite3 REQUIRED)  # the durable job store (Debian libsqlite3-dev)
+set(_srv_opencv)
+if(D3FLOW_WITH_OPENCV)
+  find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+  set(_srv_opencv ${OpenCV_LIBS})
+endif()
+if(NOT TARGET SQLite::SQLite3)
+  find_package(SQLite3 REQUIRED)  # the durable job store (Debian libsqlite3-dev; the gRPC pack carries it)
+endif()
 
 set(_srv_sources options.cc image_codec.cc upload.cc upload_spool.cc job_store.cc job_manager.cc service.cc server.cc serve.cc client.cc convert.cc trajectory_plot.cc)
 # d3flow_proto (and with it gRPC's -pthread) stays PRIVATE: no public server header includes gRPC, and the CLI,
@@ -21,5 +29,8 @@ else()
   list(APPEND _srv_sources no_slam_runner.cc)
 endif()
 d3flow_add_library(NAME d3flow_server SOURCES ${_srv_sources} DEPS ${_srv_deps}
-                   PRIVATE_DEPS d3flow_proto gRPC::grpc++_reflection ${OpenCV_LIBS} SQLite::SQLite3)
-target_include_directories(d3flow_server PRIVATE ${OpenCV_INCLUDE_DIRS})
+                   PRIVATE_DEPS d3flow_proto gRPC::grpc++_reflection ${_srv_opencv} SQLite::SQLite3)
+if(D3FLOW_WITH_OPENCV)
+  target_include_directories(d3flow_server PRIVATE ${OpenCV_INCLUDE_DIRS})
+  set_source_files_properties(trajectory_plot.cc PROPERTIES COMPILE_DEFINITIONS D3FLOW_SERVER_HAS_OPENCV=1)
+endif()

@@ -1,15 +1,13 @@
-// OpenCV-backed PNG/JPEG decode and PNG encode for uploaded frames.
+// PNG/JPEG decode and PNG encode for uploaded frames, through the one codec interface dataloader/image_io.h
+// (OpenCV's imgcodecs in OpenCV builds, stb_image + a zlib PNG writer otherwise). The header probe is our own.
 #include "server/image_codec.h"
-
-#include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 
 #include <algorithm>
 #include <cmath>
 #include <cstring>
 
 #include "common/error.h"
+#include "dataloader/image_io.h"
 
 namespace d3flow {
 namespace server {
@@ -60,7 +58,7 @@ void ProbeJpeg(const unsigned char* b, size_t n, const std::string& what, int* w
   Undecodable(what, "truncated JPEG header");
 }
 
-cv::Mat DecodeAny(const std::string& bytes, int flags, const std::string& what) {
+data::DecodedImage DecodeAny(const std::string& bytes, data::ImageRead mode, const std::string& what) {
   if (bytes.empty()) throw InvalidArgument(what + ": empty image bytes");
   int pw = 0, ph = 0;
   ProbeImageSize(bytes, what, &pw, &ph);
@@ -68,15 +66,10 @@ cv::Mat DecodeAny(const std::string& bytes, int flags, const std::string& what) 
     Undecodable(what, std::to_string(pw) + "x" + std::to_string(ph) + " is above the decoder limit of " +
                           std::to_string(kMaxDecodePixels) + " pixels");
   }
-  cv::Mat m;
-  try {
-    const cv::Mat buf(1, int(bytes.size()), CV_8U, const_cast<char*>(bytes.data()));
-    m = cv::imdecode(buf, flags);
-  } catch (const cv::Exception& e) {
-    throw InvalidArgument(what + ": undecodable image (" + e.what() + ")");
-  }
-  if (m.empty()) throw InvalidArgument(what + ": undecodable image (not a PNG/JPEG of " +
-                                       std::to_string(bytes.size()) + " bytes)");
+  data::DecodedImage m;
+  std::string why;
+  if (!data::DecodeImage(reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size(), mode, &m, &why))
+    Undecodable(what, why);
   return m;
 }
 
@@ -92,56 +85,51 @@ void ProbeImageSize(const std::string& bytes, const std::string& what, int* widt
 }
 
 data::ImageU8 DecodeRgb(const std::string& bytes, const std::string& what) {
-  // Always 3-channel BGR 8-bit; EXIF orientation ignored, so the size is the header's (what uploads are checked by).
-  cv::Mat m = DecodeAny(bytes, cv::IMREAD_COLOR | cv::IMREAD_IGNORE_ORIENTATION, what);
-  if (m.depth() != CV_8U) throw InvalidArgument(what + ": expected an 8-bit image");
-  cv::Mat rgb;
-  cv::cvtColor(m, rgb, cv::COLOR_BGR2RGB);
-  data::ImageU8 out(rgb.cols, rgb.rows, 3);
-  for (int y = 0; y < rgb.rows; ++y) std::memcpy(&out.at(y, 0), rgb.ptr<uint8_t>(y), size_t(rgb.cols) * 3);
+  // Always 3-channel RGB 8-bit; EXIF orientation ignored, so the size is the header's (what uploads are checked by).
+  data::DecodedImage m = DecodeAny(bytes, data::ImageRead::kColor, what);
+  if (m.bit_depth != 8 || m.channels != 3) throw InvalidArgument(what + ": expected an 8-bit image");
+  data::ImageU8 out;
+  out.width = m.width;
+  out.height = m.height;
+  out.channels = 3;
+  out.data = std::move(m.u8);
   return out;
 }
 
 void DecodedSize(const std::string& bytes, const std::string& what, int* width, int* height) {
-  cv::Mat m = DecodeAny(bytes, cv::IMREAD_UNCHANGED, what);
-  *width = m.cols;
-  *height = m.rows;
+  const data::DecodedImage m = DecodeAny(bytes, data::ImageRead::kUnchanged, what);
+  *width = m.width;
+  *height = m.height;
 }
 
 data::ImageF32 DecodeDepth(const std::string& bytes, double depth_scale, const std::string& what) {
-  cv::Mat m = DecodeAny(bytes, cv::IMREAD_ANYDEPTH | cv::IMREAD_IGNORE_ORIENTATION, what);
-  if (m.channels() != 1 || (m.depth() != CV_16U && m.depth() != CV_8U)) {
+  const data::DecodedImage m = DecodeAny(bytes, data::ImageRead::kGrayAnyDepth, what);
+  if (m.channels != 1 || (m.bit_depth != 16 && m.bit_depth != 8)) {
     throw InvalidArgument(what + ": depth must be a single-channel 8/16-bit PNG");
   }
-  cv::Mat f;
-  m.convertTo(f, CV_32F, 1.0 / depth_scale);
-  data::ImageF32 out(f.cols, f.rows, 1);
-  for (int y = 0; y < f.rows; ++y) std::memcpy(&out.at(y, 0), f.ptr<float>(y), size_t(f.cols) * sizeof(float));
+  // float(v) * float(1 / depth_scale): what cv::Mat::convertTo(CV_32F, 1 / depth_scale) computed before.
+  const float alpha = float(1.0 / depth_scale);
+  data::ImageF32 out(m.width, m.height, 1);
+  for (size_t i = 0; i < out.data.size(); ++i)
+    out.data[i] = float(m.bit_depth == 16 ? m.u16[i] : m.u8[i]) * alpha;
   return out;
 }
 
 std::string EncodePngRgb(const data::ImageU8& rgb) {
   if (rgb.channels != 3) throw InvalidArgument("EncodePngRgb: expected 3 channels, got " +
                                                std::to_string(rgb.channels));
-  cv::Mat m(rgb.height, rgb.width, CV_8UC3, const_cast<uint8_t*>(rgb.data.data()));
-  cv::Mat bgr;
-  cv::cvtColor(m, bgr, cv::COLOR_RGB2BGR);
-  std::vector<uint8_t> buf;
-  cv::imencode(".png", bgr, buf, {cv::IMWRITE_PNG_COMPRESSION, 1});
-  return std::string(buf.begin(), buf.end());
+  return data::EncodePng(rgb);
 }
 
 std::string EncodePngDepth(const data::ImageF32& depth_m, double depth_scale) {
-  cv::Mat m(depth_m.height, depth_m.width, CV_16UC1);
+  data::ImageU16 m(depth_m.width, depth_m.height, 1);
   for (int y = 0; y < depth_m.height; ++y) {
     for (int x = 0; x < depth_m.width; ++x) {
       const double v = std::round(double(depth_m.at(y, x)) * depth_scale);
-      m.at<uint16_t>(y, x) = std::isfinite(v) && v > 0 ? uint16_t(std::min(v, 65535.0)) : uint16_t(0);
+      m.at(y, x) = std::isfinite(v) && v > 0 ? uint16_t(std::min(v, 65535.0)) : uint16_t(0);
     }
   }
-  std::vector<uint8_t> buf;
-  cv::imencode(".png", m, buf, {cv::IMWRITE_PNG_COMPRESSION, 1});
-  return std::string(buf.begin(), buf.end());
+  return data::EncodePng16(m);
 }
 
 }  // namespace server

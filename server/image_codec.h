@@ -1,4 +1,4 @@
-// Encoded frame images (PNG / JPEG) <-> data::Image, via OpenCV's codecs; RGB channel order on our side.
+// Encoded frame images (PNG / JPEG) <-> data::Image through dataloader/image_io.h (OpenCV or stb); RGB order.
 #pragma once
 
 #include <cstdint>

@@ -2,11 +2,13 @@
 // conversion to OpenCV axes and T_cw at the edge.
 #include "dataloader/real/real_readers.h"
 
+#ifdef D3FLOW_DATALOADER_HAS_OPENCV
 #include <opencv2/calib3d.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#endif
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstring>
 #include <filesystem>
@@ -17,6 +19,7 @@
 #include "common/dir.h"
 #include "common/error.h"
 #include "dataloader/file_util.h"
+#include "dataloader/image_io.h"
 
 namespace d3flow {
 namespace data {
@@ -44,46 +47,33 @@ std::string Normal(const std::string& dir) {
   return d;
 }
 
-// Any 8/16-bit grey or colour image -> RGB u8 (16-bit scaled down by 256).
-ImageU8 ToRgb(cv::Mat m, const std::string& path) {
-  if (m.depth() == CV_16U) m.convertTo(m, CV_8U, 1.0 / 256);
-  if (m.depth() != CV_8U) throw IoError(path, "unsupported image depth (expected 8 or 16 bit)");
-  cv::Mat rgb;
-  if (m.channels() == 1)
-    cv::cvtColor(m, rgb, cv::COLOR_GRAY2RGB);
-  else if (m.channels() == 3)
-    cv::cvtColor(m, rgb, cv::COLOR_BGR2RGB);
-  else if (m.channels() == 4)
-    cv::cvtColor(m, rgb, cv::COLOR_BGRA2RGB);
-  else
-    throw IoError(path, "unsupported channel count " + std::to_string(m.channels()));
-  ImageU8 out(rgb.cols, rgb.rows, 3);
-  for (int y = 0; y < rgb.rows; ++y) std::memcpy(&out.at(y, 0, 0), rgb.ptr(y), size_t(rgb.cols) * 3);
+// Any 8/16-bit grey or colour image -> RGB u8 (16-bit scaled down by 256, rounded, as cv::Mat::convertTo).
+ImageU8 ToRgb(const DecodedImage& m, const std::string& path) {
+  if (m.channels != 1 && m.channels != 3 && m.channels != 4)
+    throw IoError(path, "unsupported channel count " + std::to_string(m.channels));
+  ImageU8 out(m.width, m.height, 3);
+  for (int y = 0; y < m.height; ++y)
+    for (int x = 0; x < m.width; ++x)
+      for (int c = 0; c < 3; ++c) {
+        const int v = m.at(y, x, m.channels == 1 ? 0 : c);
+        out.at(y, x, c) = m.bit_depth == 16 ? uint8_t(std::min(255L, std::lrint(v / 256.0))) : uint8_t(v);
+      }
   return out;
 }
 
-cv::Mat Imread(const std::string& path, int flags, int want_w, int want_h) {
-  if (!IsFile(path)) throw IoError(path, "missing image");
-  cv::Mat m;
-  try {
-    m = cv::imread(path, flags);
-  } catch (const cv::Exception& e) {
-    throw IoError(path, std::string("cannot decode image: ") + e.what());
-  }
-  if (m.empty()) throw IoError(path, "cannot decode image (corrupt or not an image)");
-  if (want_w > 0 && (m.cols != want_w || m.rows != want_h))
-    throw IoError(path, "image is " + std::to_string(m.cols) + "x" + std::to_string(m.rows) + ", expected " +
-                            std::to_string(want_w) + "x" + std::to_string(want_h));
-  return m;
+enum ImreadFlag { kImreadColor, kImreadUnchanged };
+
+DecodedImage Imread(const std::string& path, ImreadFlag flags, int want_w, int want_h) {
+  return ReadImageFile(path, flags == kImreadColor ? ImageRead::kColor : ImageRead::kUnchanged, want_w, want_h);
 }
 
 // uint16 depth PNG -> metres (v * scale), `invalid` raw value -> 0.
-ImageF32 DepthU16(const cv::Mat& m, const std::string& path, double scale, int invalid) {
-  if (m.type() != CV_16UC1) throw IoError(path, "depth must be a 1-channel uint16 PNG");
-  ImageF32 out(m.cols, m.rows, 1);
-  for (int y = 0; y < m.rows; ++y)
-    for (int x = 0; x < m.cols; ++x) {
-      const int v = m.at<uint16_t>(y, x);
+ImageF32 DepthU16(const DecodedImage& m, const std::string& path, double scale, int invalid) {
+  if (m.bit_depth != 16 || m.channels != 1) throw IoError(path, "depth must be a 1-channel uint16 PNG");
+  ImageF32 out(m.width, m.height, 1);
+  for (int y = 0; y < m.height; ++y)
+    for (int x = 0; x < m.width; ++x) {
+      const int v = m.at(y, x);
       out.at(y, x) = (v == 0 || v == invalid) ? 0.f : float(v * scale);
     }
   return out;
@@ -153,6 +143,7 @@ bool PoseAt(const std::vector<double>& ts, const std::vector<Eigen::Isometry3d>&
   return true;
 }
 
+#ifdef D3FLOW_DATALOADER_HAS_OPENCV
 cv::Mat ToCvK(const Intrinsics& K) {
   return (cv::Mat_<double>(3, 3) << K.fx, 0, K.cx, 0, K.fy, K.cy, 0, 0, 1);
 }
@@ -176,6 +167,71 @@ ImageF32 RemapDepthNearest(const ImageF32& in, const RemapMaps& m) {
   cv::remap(src, dst, m.map1, m.map2, cv::INTER_NEAREST, cv::BORDER_CONSTANT, cv::Scalar(0));
   return out;
 }
+
+// Undistortion maps (no rectification, new camera = K) as cv::initUndistortRectifyMap.
+std::shared_ptr<RemapMaps> UndistortMaps(const Intrinsics& K, const std::array<double, 5>& dist, int W, int H) {
+  auto maps = std::make_shared<RemapMaps>();
+  cv::initUndistortRectifyMap(ToCvK(K), cv::Mat(1, 5, CV_64F, const_cast<double*>(dist.data())).clone(), cv::Mat(),
+                              ToCvK(K), cv::Size(W, H), CV_32FC1, maps->map1, maps->map2);
+  return maps;
+}
+#else
+// Without OpenCV (the GPU machine's build): the same maps and remaps in plain C++. The maps are OpenCV's model
+// (k1 k2 p1 p2 k3); the bilinear remap interpolates in float where cv::remap uses 1/32-pixel fixed point, so
+// undistorted pixels can differ from the OpenCV build by about one grey level.
+struct RemapMaps {
+  int width = 0, height = 0;
+  std::vector<float> x, y;  // source coordinates of each destination pixel
+};
+
+std::shared_ptr<RemapMaps> UndistortMaps(const Intrinsics& K, const std::array<double, 5>& d, int W, int H) {
+  auto m = std::make_shared<RemapMaps>();
+  m->width = W;
+  m->height = H;
+  m->x.resize(size_t(W) * size_t(H));
+  m->y.resize(m->x.size());
+  for (int v = 0; v < H; ++v)
+    for (int u = 0; u < W; ++u) {
+      const double x = (u - K.cx) / K.fx, y = (v - K.cy) / K.fy, r2 = x * x + y * y;
+      const double radial = 1 + d[0] * r2 + d[1] * r2 * r2 + d[4] * r2 * r2 * r2;
+      const double xd = x * radial + 2 * d[2] * x * y + d[3] * (r2 + 2 * x * x);
+      const double yd = y * radial + d[2] * (r2 + 2 * y * y) + 2 * d[3] * x * y;
+      m->x[size_t(v) * size_t(W) + size_t(u)] = float(K.fx * xd + K.cx);
+      m->y[size_t(v) * size_t(W) + size_t(u)] = float(K.fy * yd + K.cy);
+    }
+  return m;
+}
+
+ImageU8 RemapRgb(const ImageU8& in, const RemapMaps& m) {
+  ImageU8 out(m.width, m.height, 3);
+  for (int v = 0; v < m.height; ++v)
+    for (int u = 0; u < m.width; ++u) {
+      const float sx = m.x[size_t(v) * size_t(m.width) + size_t(u)], sy = m.y[size_t(v) * size_t(m.width) + size_t(u)];
+      const int x0 = int(std::floor(sx)), y0 = int(std::floor(sy));
+      const float fx = sx - float(x0), fy = sy - float(y0);
+      for (int c = 0; c < 3; ++c) {
+        auto px = [&](int x, int y) -> float {  // BORDER_CONSTANT 0
+          return x >= 0 && y >= 0 && x < in.width && y < in.height ? float(in.at(y, x, c)) : 0.f;
+        };
+        const float val = (1 - fy) * ((1 - fx) * px(x0, y0) + fx * px(x0 + 1, y0)) +
+                          fy * ((1 - fx) * px(x0, y0 + 1) + fx * px(x0 + 1, y0 + 1));
+        out.at(v, u, c) = uint8_t(std::clamp(std::lrint(val), 0L, 255L));
+      }
+    }
+  return out;
+}
+
+ImageF32 RemapDepthNearest(const ImageF32& in, const RemapMaps& m) {
+  ImageF32 out(m.width, m.height, 1);
+  for (int v = 0; v < m.height; ++v)
+    for (int u = 0; u < m.width; ++u) {
+      const int x = int(std::lrint(m.x[size_t(v) * size_t(m.width) + size_t(u)]));
+      const int y = int(std::lrint(m.y[size_t(v) * size_t(m.width) + size_t(u)]));
+      out.at(v, u) = x >= 0 && y >= 0 && x < in.width && y < in.height ? in.at(y, x) : 0.f;
+    }
+  return out;
+}
+#endif
 
 void TrimOrClear(Sequence& s, std::vector<bool>& has_gt, bool trim, std::vector<std::string>* a,
                  std::vector<std::string>* b, std::vector<std::string>* c) {
@@ -350,27 +406,25 @@ Sequence ReadTum(const std::string& dir_in, const std::string& name, const TumOp
   std::shared_ptr<RemapMaps> maps;
   const int W = 640, H = 480;
   if (o.undistort && distorted) {
-    maps = std::make_shared<RemapMaps>();
-    cv::initUndistortRectifyMap(ToCvK(cal.K), cv::Mat(1, 5, CV_64F, cal.dist.data()).clone(), cv::Mat(),
-                                ToCvK(cal.K), cv::Size(W, H), CV_32FC1, maps->map1, maps->map2);
+    maps = UndistortMaps(cal.K, cal.dist, W, H);
   }
-  const cv::Mat probe = Imread(frame_rgb[0], cv::IMREAD_COLOR, 0, 0);
-  s.width = probe.cols;
-  s.height = probe.rows;
+  const DecodedImage probe = Imread(frame_rgb[0], kImreadColor, 0, 0);
+  s.width = probe.width;
+  s.height = probe.height;
   if (maps && (s.width != W || s.height != H))
     throw IoError(frame_rgb[0], "TUM images are 640x480; undistortion needs that size");
   const int w = s.width, h = s.height;
   auto rgb = std::make_shared<std::vector<std::string>>(frame_rgb);
   s.load_left = [rgb, maps, w, h](int i) {
     const std::string& p = (*rgb)[size_t(i)];
-    ImageU8 im = ToRgb(Imread(p, cv::IMREAD_COLOR, w, h), p);
+    ImageU8 im = ToRgb(Imread(p, kImreadColor, w, h), p);
     return maps ? RemapRgb(im, *maps) : im;
   };
   if (use_depth) {
     auto dep = std::make_shared<std::vector<std::string>>(frame_depth);
     s.load_depth = [dep, maps, w, h](int i) {
       const std::string& p = (*dep)[size_t(i)];
-      ImageF32 d = DepthU16(Imread(p, cv::IMREAD_UNCHANGED, w, h), p, 1.0 / 5000.0, -1);
+      ImageF32 d = DepthU16(Imread(p, kImreadUnchanged, w, h), p, 1.0 / 5000.0, -1);
       return maps ? RemapDepthNearest(d, *maps) : d;
     };
   }
@@ -546,6 +600,10 @@ Sequence ReadEuroc(const std::string& dir_in, const std::string& name, const Eur
   Eigen::Matrix3d R_rect0 = Eigen::Matrix3d::Identity();
   std::shared_ptr<RemapMaps> m0, m1;
   if (o.rectify) {
+#ifndef D3FLOW_DATALOADER_HAS_OPENCV
+    throw InvalidArgument(mav + ": EuRoC stereo rectification (cv::stereoRectify) needs a build with OpenCV "
+                          "(D3FLOW_WITH_OPENCV); this build has none (EurocOptions.rectify = false reads the raw pair)");
+#else
     cv::Mat R(3, 3, CV_64F), T(3, 1, CV_64F);
     for (int a = 0; a < 3; ++a) {
       T.at<double>(a) = T_c1c0.translation()(a);
@@ -566,6 +624,7 @@ Sequence ReadEuroc(const std::string& dir_in, const std::string& name, const Eur
     s.baseline = -P1.at<double>(0, 3) / P1.at<double>(0, 0);
     for (int a = 0; a < 3; ++a)
       for (int b = 0; b < 3; ++b) R_rect0(a, b) = R0.at<double>(a, b);
+#endif
   } else {
     s.intrinsics.assign(size_t(s.num_frames), c0.calib.K);
     s.baseline = T_c1c0.inverse().translation().norm();  // the raw pair is not rectified: informative only
@@ -609,12 +668,12 @@ Sequence ReadEuroc(const std::string& dir_in, const std::string& name, const Eur
   auto lp = std::make_shared<std::vector<std::string>>(left), rp = std::make_shared<std::vector<std::string>>(right);
   s.load_left = [lp, m0, W, H](int i) {
     const std::string& p = (*lp)[size_t(i)];
-    const ImageU8 im = ToRgb(Imread(p, cv::IMREAD_UNCHANGED, W, H), p);
+    const ImageU8 im = ToRgb(Imread(p, kImreadUnchanged, W, H), p);
     return m0 ? RemapRgb(im, *m0) : im;
   };
   s.load_right = [rp, m1, W, H](int i) {
     const std::string& p = (*rp)[size_t(i)];
-    const ImageU8 im = ToRgb(Imread(p, cv::IMREAD_UNCHANGED, W, H), p);
+    const ImageU8 im = ToRgb(Imread(p, kImreadUnchanged, W, H), p);
     return m1 ? RemapRgb(im, *m1) : im;
   };
   s.Validate();
@@ -705,18 +764,18 @@ Sequence ReadKitti(const std::string& dir_in, const std::string& name, const Kit
                             std::to_string(s.num_frames) + " frames (times.txt)");
   }
   const std::string first = il + "/" + Fmt("%06d.png", 0);
-  const cv::Mat probe = Imread(first, cv::IMREAD_UNCHANGED, 0, 0);
-  s.width = probe.cols;
-  s.height = probe.rows;
+  const DecodedImage probe = Imread(first, kImreadUnchanged, 0, 0);
+  s.width = probe.width;
+  s.height = probe.height;
   const int W = s.width, H = s.height;
   s.load_left = [il, W, H](int i) {
     const std::string p = il + "/" + Fmt("%06d.png", i);
-    return ToRgb(Imread(p, cv::IMREAD_UNCHANGED, W, H), p);
+    return ToRgb(Imread(p, kImreadUnchanged, W, H), p);
   };
   if (IsDir(ir))
     s.load_right = [ir, W, H](int i) {
       const std::string p = ir + "/" + Fmt("%06d.png", i);
-      return ToRgb(Imread(p, cv::IMREAD_UNCHANGED, W, H), p);
+      return ToRgb(Imread(p, kImreadUnchanged, W, H), p);
     };
   else
     s.baseline = 0;
@@ -798,26 +857,26 @@ Sequence ReadVkitti2(const std::string& dir_in, const std::string& name, const V
   const std::string rgb_l = dir + "/frames/rgb/Camera_" + std::to_string(cl), rgb_r = dir + "/frames/rgb/Camera_" + std::to_string(cr);
   const std::string dep_l = dir + "/frames/depth/Camera_" + std::to_string(cl);
   if (!IsDir(rgb_l)) throw IoError(rgb_l, "missing (Virtual KITTI 2 layout frames/rgb/Camera_N)");
-  const cv::Mat probe = Imread(rgb_l + "/" + Fmt("rgb_%05d.jpg", 0), cv::IMREAD_COLOR, 0, 0);
-  s.width = probe.cols;
-  s.height = probe.rows;
+  const DecodedImage probe = Imread(rgb_l + "/" + Fmt("rgb_%05d.jpg", 0), kImreadColor, 0, 0);
+  s.width = probe.width;
+  s.height = probe.height;
   const int W = s.width, H = s.height;
   s.load_left = [rgb_l, W, H](int i) {
     const std::string p = rgb_l + "/" + Fmt("rgb_%05d.jpg", i);
-    return ToRgb(Imread(p, cv::IMREAD_COLOR, W, H), p);
+    return ToRgb(Imread(p, kImreadColor, W, H), p);
   };
   const double baseline = baseline_n ? baseline_sum / baseline_n : 0;
   if (IsDir(rgb_r) && baseline > 0) {  // the other camera is a right camera only when it sits to the right
     s.baseline = baseline;
     s.load_right = [rgb_r, W, H](int i) {
       const std::string p = rgb_r + "/" + Fmt("rgb_%05d.jpg", i);
-      return ToRgb(Imread(p, cv::IMREAD_COLOR, W, H), p);
+      return ToRgb(Imread(p, kImreadColor, W, H), p);
     };
   }
   if (IsDir(dep_l))
     s.load_depth = [dep_l, W, H](int i) {
       const std::string p = dep_l + "/" + Fmt("depth_%05d.png", i);
-      return DepthU16(Imread(p, cv::IMREAD_UNCHANGED, W, H), p, 0.01, 65535);
+      return DepthU16(Imread(p, kImreadUnchanged, W, H), p, 0.01, 65535);
     };
   s.Validate();
   return s;

@@ -1,12 +1,18 @@
 # server tests: a real server on 127.0.0.1 (free ports) with a small test VO runner; drain via a child process;
 # /metrics through promtool; deploy/ configs through promtool; `d3flow submit` end to end.
 if(TARGET d3flow_server)
-  find_package(OpenCV REQUIRED COMPONENTS core imgproc features2d calib3d)
-  add_library(d3flow_test_vo_runner STATIC vo_runner.cc)
-  target_include_directories(d3flow_test_vo_runner PUBLIC ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/generated
-                             PRIVATE ${OpenCV_INCLUDE_DIRS})
+  if(D3FLOW_WITH_OPENCV)
+    find_package(OpenCV REQUIRED COMPONENTS core imgproc features2d calib3d)
+    add_library(d3flow_test_vo_runner STATIC vo_runner.cc)
+    target_include_directories(d3flow_test_vo_runner PRIVATE ${OpenCV_INCLUDE_DIRS})
+    target_link_libraries(d3flow_test_vo_runner PRIVATE ${OpenCV_LIBS})
+  else()
+    # No OpenCV (GPU machine): the same test runner class with ground-truth motion instead of ORB odometry.
+    add_library(d3flow_test_vo_runner STATIC vo_runner_gt.cc)
+  endif()
+  target_include_directories(d3flow_test_vo_runner PUBLIC ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/generated)
   target_compile_options(d3flow_test_vo_runner PRIVATE ${D3FLOW_WARNINGS})
-  target_link_libraries(d3flow_test_vo_runner PUBLIC d3flow_server PRIVATE ${OpenCV_LIBS})
+  target_link_libraries(d3flow_test_vo_runner PUBLIC d3flow_server)
 
   d3flow_add_test(NAME server/service_test SOURCES service_test.cc DEPS d3flow_test_vo_runner d3flow_proto
                   TIMEOUT 120)
