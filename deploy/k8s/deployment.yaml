@@ -1,4 +1,5 @@
-# d3flow evaluation service: one pod per GPU node pool replica; gRPC on 50051, Prometheus /metrics on 9464.
+# d3flow evaluation service, CPU image (deploy/container/Dockerfile); gRPC on 50051, Prometheus /metrics on 9464.
+# The GPU variant (CUDA image, nvidia.com/gpu, --device=cuda) is deployment-gpu.yaml.
 # A StatefulSet: each replica owns its durable job store (--state-dir on its own PersistentVolumeClaim), so a pod
 # that is killed or rescheduled comes back with its queued, running and finished jobs (docs/service.md); two
 # replicas must never share one state dir (the second would refuse to start on the store's lock).
@@ -55,7 +56,7 @@ spec:
             failureThreshold: 1
           resources:
             requests: {cpu: "4", memory: 8Gi}
-            limits: {memory: 16Gi, nvidia.com/gpu: 1}
+            limits: {memory: 16Gi}
           volumeMounts:
             - {name: token, mountPath: /etc/d3flow/token, readOnly: true}
             - {name: tls, mountPath: /etc/d3flow/tls, readOnly: true}

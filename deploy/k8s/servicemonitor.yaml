@@ -1,4 +1,4 @@
-# Prometheus Operator: scrape /metrics of every d3flow-eval pod every 15 s.
+# Prometheus Operator: scrape /metrics of every d3flow-eval pod (CPU and GPU StatefulSets) every 15 s.
 apiVersion: monitoring.coreos.com/v1
 kind: ServiceMonitor
 metadata:
@@ -6,7 +6,8 @@ metadata:
   labels: {app.kubernetes.io/name: d3flow-eval, release: prometheus}
 spec:
   selector:
-    matchLabels: {app.kubernetes.io/name: d3flow-eval}
+    matchExpressions:
+      - {key: app.kubernetes.io/name, operator: In, values: [d3flow-eval, d3flow-eval-gpu]}
   endpoints:
     - port: metrics
       path: /metrics
