@@ -61,7 +61,7 @@ struct EvalCommandOptions {
   bool droid_weights = false;
   uint64_t init_seed = 0;
   bool oracle = false, oracle_no_mask = false;
-  std::string mode = "mono", preset, device = "cpu", out_dir;
+  std::string mode = "mono", preset, device = "cpu", out_dir, variant = "auto";
   int64_t height = 0, width = 0, max_frames = 0, stride = 1, max_keyframes = 0;
   double filter_thresh = 0;
   bool no_baseline = false, baseline_only = false, quiet = false;
@@ -80,6 +80,7 @@ int RunDatasetEval(const EvalCommandOptions& o) {
   }
   if (o.max_keyframes > 0) r.slam.max_keyframes = o.max_keyframes;
   r.slam.device = o.device;
+  r.variant = o.variant;
   r.oracle = o.oracle;
   r.oracle_mask = !o.oracle_no_mask;
   r.weights = o.weights;
@@ -274,6 +275,10 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                 sub->add_option("--mode", opts->mode, "mono | stereo | rgbd")->capture_default_str();
                 sub->add_option("--preset", opts->preset, "DROID defaults: demo | tum | euroc | tartanair | eth3d");
                 sub->add_option("--device", opts->device, "cpu | cuda | cuda:N")->capture_default_str();
+                sub->add_option("--variant", opts->variant,
+                                "What --weights must be: auto (as the checkpoint says) | full | df | sf (sf = "
+                                "static-flow-only weights); a mismatch is an error naming the file")
+                    ->capture_default_str();
                 sub->add_option("--height", opts->height, "Working height (multiple of 8; default: preset or image)");
                 sub->add_option("--width", opts->width, "Working width (multiple of 8)");
                 sub->add_option("--max-frames", opts->max_frames, "Use at most this many frames per sequence");

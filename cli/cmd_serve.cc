@@ -20,7 +20,7 @@ namespace {
 struct ServeArgs {
   server::ServeOptions serve;
   std::vector<std::string> runner_settings;  // key=value
-  std::string weights, device, preset;
+  std::string weights, device, preset, variant;
   bool verbose = false;
   bool memory_only = false;
 };
@@ -45,6 +45,7 @@ int RunServe(ServeArgs a) {
   }
   if (!a.weights.empty()) settings["weights"] = a.weights;
   if (!a.device.empty()) settings["device"] = a.device;
+  if (!a.variant.empty()) settings["variant"] = a.variant;
   if (!a.preset.empty()) settings["preset"] = a.preset;
   a.serve.server.Validate();
   std::string why;
@@ -99,7 +100,11 @@ Registrar reg{"serve", [](CLI::App& app, CommandFn* fn) {
                 sub->add_flag("!--no-reflection", o.enable_reflection, "Disable gRPC server reflection");
                 sub->add_option("--port-file", a->serve.port_file, "Write the bound host:port here once serving");
                 sub->add_option("--weights", a->weights, "Model weights for the SLAM runner (default: the runner's)");
-                sub->add_option("--device", a->device, "Compute device for the SLAM runner (cpu | cuda)");
+                sub->add_option("--device", a->device, "Compute device for the SLAM runner (cpu | cuda | cuda:N); "
+                                "checked at start: no visible GPU is an error naming what to check");
+                sub->add_option("--variant", a->variant,
+                                "What --weights must be: auto (default: as the checkpoint says) | full | df | sf; "
+                                "a mismatch stops the server at start");
                 sub->add_option("--preset", a->preset, "Default SLAM preset (demo | tum | euroc | tartanair | eth3d)");
                 sub->add_option("--runner-option", a->runner_settings, "Extra runner setting key=value (repeatable)");
                 sub->add_flag("--verbose", a->verbose, "Debug logging (every failed call)");

@@ -3,6 +3,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 
 #include <torch/torch.h>
 
@@ -22,6 +23,56 @@ void SlamRunOptions::Validate() const {
   D3FLOW_CHECK_OPTION(max_frames >= 0, "SlamRunOptions", "max_frames", std::to_string(max_frames));
   D3FLOW_CHECK_OPTION(stride >= 1, "SlamRunOptions", "stride", std::to_string(stride));
   D3FLOW_CHECK_OPTION(rpe_delta >= 1, "SlamRunOptions", "rpe_delta", std::to_string(rpe_delta));
+  D3FLOW_CHECK_OPTION(variant == "auto" || variant == "full" || variant == "df" || variant == "sf", "SlamRunOptions",
+                      "variant", variant);
+}
+
+void CheckVariant(const std::string& weights, const std::string& variant, bool has_dynamic) {
+  if (variant == "sf" && has_dynamic)
+    throw InvalidArgument(weights + ": weights with the dynamic branch (__d3flow_dynamic_branch = 1: a full or df "
+                          "model), but --variant sf asks for static-flow-only weights: use --variant auto, or weights "
+                          "exported with `d3flow export --variant sf`");
+  if ((variant == "full" || variant == "df") && !has_dynamic)
+    throw InvalidArgument(weights + ": static-flow-only (sf) weights (__d3flow_dynamic_branch = 0: no dynamic flow "
+                          "or mask heads trained), but --variant " + variant + " asks for the dynamic branch: use "
+                          "--variant sf (or auto), or weights exported with `d3flow export --variant " + variant + "`");
+}
+
+void CheckWeights(const std::string& weights, const std::string& variant) {
+  if (weights.empty() || variant == "auto") return;
+  net::D3FlowNetOptions no;
+  no.alt_corr = true;
+  no.upsample = false;
+  net::D3FlowNet model(no);
+  net::LoadCheckpoint(model, weights);
+  CheckVariant(weights, variant, model->options().dynamic_branch);
+}
+
+void CheckDevice(const std::string& device) {
+  if (device == "cpu") return;
+  const bool cuda = device == "cuda" || device.rfind("cuda:", 0) == 0;
+  int index = 0;
+  if (cuda && device != "cuda") {
+    const std::string n = device.substr(5);
+    if (n.empty() || n.find_first_not_of("0123456789") != std::string::npos || n.size() > 3)
+      throw InvalidArgument("--device " + device + ": expected cpu, cuda or cuda:N");
+    index = std::stoi(n);
+  }
+  if (!cuda) throw InvalidArgument("--device " + device + ": expected cpu, cuda or cuda:N");
+  if (!torch::cuda::is_available()) {
+    if (!at::hasCUDA())
+      throw InvalidArgument("--device " + device + ": this build's LibTorch (" + TORCH_VERSION +
+                            ") has no CUDA: use --device cpu, or build with PyTorch's CUDA LibTorch "
+                            "(scripts/gpu_build.sh)");
+    const char* vis = std::getenv("CUDA_VISIBLE_DEVICES");
+    throw InvalidArgument("--device " + device + ": no CUDA GPU is visible (torch::cuda::device_count() = 0, "
+                          "CUDA_VISIBLE_DEVICES=" + (vis ? "'" + std::string(vis) + "'" : std::string("unset")) +
+                          "): check nvidia-smi, the driver and the container's GPU request, or use --device cpu");
+  }
+  const int64_t n = int64_t(torch::cuda::device_count());
+  if (index >= n)
+    throw InvalidArgument("--device " + device + ": only " + std::to_string(n) + " CUDA GPU" + (n == 1 ? "" : "s") +
+                          " visible (cuda:0" + (n > 1 ? "..cuda:" + std::to_string(n - 1) : std::string()) + ")");
 }
 
 void WorkingResolution(const data::Sequence& seq, const SlamRunOptions& o, int64_t* h, int64_t* w) {
@@ -94,6 +145,7 @@ std::shared_ptr<slam::UpdateOperator> MakeOperator(const data::Sequence& seq, co
     } else {
       const net::CheckpointMeta m = net::LoadCheckpoint(model, o.weights);
       if (meta) *meta = m;
+      CheckVariant(o.weights, o.variant, model->options().dynamic_branch);
     }
   }
   return std::make_shared<slam::NetUpdateOperator>(model, o.slam.mode == slam::Mode::kStereo, o.slam.device);
@@ -147,6 +199,7 @@ SequenceRun RunSequence(const data::Sequence& seq, const SlamRunOptions& options
     throw InvalidArgument("sequence " + seq.name + ": stereo mode needs a baseline > 0 (Sequence::baseline = " +
                           std::to_string(seq.baseline) + ")");
   o.Validate();
+  CheckDevice(o.slam.device);
   int64_t h = 0, w = 0;
   WorkingResolution(seq, o, &h, &w);
   if (h < 16 || w < 16)

@@ -35,6 +35,10 @@ struct SlamRunOptions {
   int64_t max_frames = 0;        // 0 = all
   int64_t stride = 1;            // use every stride-th frame, >= 1
   double rpe_delta = 1.0;        // RPE over this many (used) frames
+  // What the weights must be: "auto" (whatever the checkpoint says: SF-ablation weights run without the dynamic
+  // branch), "full" / "df" (weights with the dynamic branch), "sf" (static-flow-only weights). A mismatch is an
+  // InvalidArgument naming the file and what it holds (`d3flow eval --variant`, `d3flow serve --variant`).
+  std::string variant = "auto";
   // Throws InvalidArgument naming the field.
   void Validate() const;
 };
@@ -57,6 +61,13 @@ using RunProgressFn = std::function<void(const slam::SlamProgress&)>;
 
 // Throws InvalidArgument for an empty sequence, images of different sizes, bad intrinsics or timestamps (the
 // message names the frame and field), IoError for unreadable frames, slam::Cancelled on stop.
+// Checks a --device string before anything runs: "cpu", "cuda" or "cuda:N" and, for CUDA, that this LibTorch has
+// CUDA and that the GPU is visible. Throws InvalidArgument with what to do ("no CUDA GPU is visible ...").
+void CheckDevice(const std::string& device);
+// Loads `weights` (a d3flow checkpoint) and checks it against `variant` as RunSequence does (nothing for "auto" or
+// no weights): lets `d3flow serve` refuse wrong weights at start rather than fail every job.
+void CheckWeights(const std::string& weights, const std::string& variant);
+
 SequenceRun RunSequence(const data::Sequence& seq, const SlamRunOptions& options, const RunProgressFn& progress = {},
                         const std::atomic<bool>* stop = nullptr);
 

@@ -81,10 +81,23 @@ SlamJobRunner::SlamJobRunner(const std::map<std::string, std::string>& settings)
       preset_ = kv.second;
     else if (kv.first == "oracle")
       oracle_ = ParseBool("serve setting oracle", kv.second);
+    else if (kv.first == "variant")
+      variant_ = kv.second;
     else
-      throw InvalidArgument("serve setting '" + kv.first + "': unknown (weights | droid_weights | device | preset | oracle)");
+      throw InvalidArgument("serve setting '" + kv.first +
+                            "': unknown (weights | droid_weights | device | preset | oracle | variant)");
   }
   if (!preset_.empty()) slam::ParsePreset(preset_);  // InvalidArgument listing the presets
+  // Errors a user can fix are reported at start, not as every job failing: no GPU for --device cuda, weights of
+  // another variant than --variant asks for.
+  eval::CheckDevice(device_);
+  eval::SlamRunOptions check;
+  check.variant = variant_;
+  check.Validate();
+  if (!oracle_ && !droid_weights_) {
+    struct stat st;
+    if (!weights_.empty() && ::stat(weights_.c_str(), &st) == 0) eval::CheckWeights(weights_, variant_);
+  }
 }
 
 std::string SlamJobRunner::Name() const {
@@ -127,6 +140,7 @@ JobOutcome SlamJobRunner::Run(const JobSpec& job, const ProgressFn& progress, co
   o.weights = weights_;
   o.droid_weights = droid_weights_;
   o.oracle = oracle_;
+  o.variant = variant_;
   o.rpe_delta = job.eval.rpe.delta;
   o.Validate();
 

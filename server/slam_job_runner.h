@@ -26,7 +26,7 @@ class SlamJobRunner : public JobRunner {
 
  private:
   std::map<std::string, std::string> settings_;
-  std::string weights_, device_ = "cpu", preset_;
+  std::string weights_, device_ = "cpu", preset_, variant_ = "auto";
   bool droid_weights_ = false, oracle_ = false;
 };
 

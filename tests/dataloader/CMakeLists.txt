@@ -7,6 +7,8 @@ d3flow_add_test(NAME dataloader/npy_test SOURCES npy_test.cc DEPS d3flow_dataloa
                 DEFINES D3FLOW_TEST_PYTHON="${D3FLOW_TEST_PYTHON3}")
 d3flow_add_test(NAME dataloader/shard_test SOURCES shard_test.cc DEPS d3flow_dataloader TIMEOUT 60)
 d3flow_add_test(NAME dataloader/shard_v2_test SOURCES shard_v2_test.cc DEPS d3flow_dataloader TIMEOUT 60)
+# The image codec interface, in whichever backend the build has (OpenCV or stb).
+d3flow_add_test(NAME dataloader/image_io_test SOURCES image_io_test.cc DEPS d3flow_dataloader TIMEOUT 60)
 if(D3FLOW_WITH_OPENCV)
   d3flow_add_test(NAME dataloader/synth_test SOURCES synth_test.cc DEPS d3flow_dataloader TIMEOUT 120)
   d3flow_add_test(NAME dataloader/readers_test SOURCES readers_test.cc DEPS d3flow_dataloader TIMEOUT 120)

@@ -4,3 +4,8 @@ if(TARGET d3flow_evaluator_slam)
   d3flow_add_test(NAME evaluator/slam_bad_input_test TORCH SOURCES slam_bad_input_test.cc DEPS d3flow_evaluator_slam TIMEOUT 300)
   d3flow_add_test(NAME evaluator/slam_outputs_test TORCH SOURCES slam_outputs_test.cc DEPS d3flow_evaluator_slam TIMEOUT 300)
 endif()
+# --device cuda without a GPU, malformed devices, weights of the wrong variant (issue 17).
+if(TARGET d3flow_evaluator_slam AND TARGET d3flow_net)
+  d3flow_add_test(NAME evaluator/device_variant_test TORCH SOURCES device_variant_test.cc
+                  DEPS d3flow_evaluator_slam d3flow_net TIMEOUT 120)
+endif()
