@@ -1,0 +1,108 @@
+#!/usr/bin/env bash
+# The evaluation service on the GPU, end to end, in one call (issue 17 item 2): build with the gRPC pack
+# (scripts/gpu_build.sh), start `d3flow serve --device cuda` with the bundled weights, submit a real sequence with
+# `d3flow submit` (trajectory + ATE), run `d3flow eval` in-process on the same frames and settings (service
+# overhead = submit wall time / eval wall time - 1), then N = 1, 2, 4 concurrent jobs on one GPU (jobs/hour, GPU
+# memory sampled with nvidia-smi), and the queue limit (--workers 1 --queue 1, 4 clients: RESOURCE_EXHAUSTED for
+# the rest, the server keeps serving). Everything is logged under OUT; a summary is printed at the end.
+# Usage (GPU machine, repo root; .deps/ as in scripts/gpu_build.sh incl. .deps/grpc.tar.xz):
+#   LIMIT=570 scripts/gpu_service_run.sh OUT [sequence dir (default .deps/data/tum_fr1_rpy)]
+# Env: WEIGHTS (models/d3flow_h200_s161.pt), SIZE (240x320 = HxW working resolution), FRAMES (0 = all),
+#      PRESET (tum), BUILD_DIR (build-gpu), CONCURRENCY ("1 2 4").
+set -uo pipefail
+cd "$(dirname "$0")/.."
+OUT=${1:?usage: gpu_service_run.sh OUT [sequence dir]}; SEQ=${2:-.deps/data/tum_fr1_rpy}
+mkdir -p "$OUT"; OUT=$(cd "$OUT" && pwd)
+LIMIT=${LIMIT:-570}; WEIGHTS=${WEIGHTS:-models/d3flow_h200_s161.pt}; SIZE=${SIZE:-240x320}; FRAMES=${FRAMES:-0}
+PRESET=${PRESET:-tum}; BUILD_DIR=${BUILD_DIR:-build-gpu}; CONCURRENCY=${CONCURRENCY:-1 2 4}
+H=${SIZE%x*}; W=${SIZE#*x}
+T0=$(date +%s); el() { echo $(( $(date +%s) - T0 )); }
+left() { echo $(( LIMIT - $(el) )); }
+now() { date +%s.%N; }
+secs() { python3 -c "print('%.2f' % ($2 - $1))"; }
+BIN=$BUILD_DIR/bin/d3flow
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$OUT/gpu.txt"
+[ -d "$SEQ" ] || { echo "gpu_service_run: $SEQ not found (stage ../shared/data/real/tum_fr1_rpy there)"; exit 1; }
+
+D3FLOW_BUILD_ARGS="--target d3flow" bash scripts/gpu_build.sh "$BUILD_DIR" > "$OUT/build.log" 2>&1
+echo "build rc=$? t=$(el)"; grep -E "gRPC pack|gpu_build|error" "$OUT/build.log" | head -20
+[ -x "$BIN" ] || { tail -40 "$OUT/build.log"; exit 1; }
+"$BIN" --version | tee "$OUT/version.txt"
+ldd "$BIN" | grep -E "grpc|protobuf|sqlite|torch_cuda|not found" | tee "$OUT/ldd.txt"
+
+# Clear errors first (cheap): a wrong device and wrong-variant weights.
+"$BIN" eval "$SEQ" --device cuda:99 --weights "$WEIGHTS" --max-frames 2 --no-baseline > "$OUT/err_device.txt" 2>&1
+echo "eval --device cuda:99 -> rc=$? $(tail -1 "$OUT/err_device.txt")"
+
+serve() {  # serve <log> <extra args...>: starts a server, sets ADDR and SPID
+  local log=$1; shift
+  rm -f "$OUT/port"
+  "$BIN" serve --address 127.0.0.1:0 --metrics-host 127.0.0.1 --metrics-port 0 --port-file "$OUT/port" \
+    --device cuda --weights "$WEIGHTS" --memory-only --drain-grace 5 "$@" > "$log" 2>&1 &
+  SPID=$!
+  for _ in $(seq 1 300); do [ -s "$OUT/port" ] && break; kill -0 $SPID 2>/dev/null || break; sleep 0.2; done
+  ADDR=$(cat "$OUT/port" 2>/dev/null)
+  [ -n "$ADDR" ] || { echo "serve did not start:"; tail -20 "$log"; }
+}
+stop() { kill -TERM $SPID 2>/dev/null; wait $SPID 2>/dev/null; }
+gpumem() {  # gpumem <file> &: samples the server's GPU memory (MiB) every 0.2 s
+  while kill -0 $SPID 2>/dev/null; do
+    nvidia-smi --query-compute-apps=pid,used_memory --format=csv,noheader,nounits 2>/dev/null | awk -v p=$SPID -F', ' '$1==p {print $2}'
+    sleep 0.2
+  done > "$1"
+}
+peak() { sort -n "$1" 2>/dev/null | tail -1; }
+FR=(); [ "$FRAMES" -gt 0 ] && FR=(--frames "$FRAMES")
+EF=(); [ "$FRAMES" -gt 0 ] && EF=(--max-frames "$FRAMES")
+OPTS=(--option preset=$PRESET --option height=$H --option width=$W)
+
+# 1. One job through the service, then the same frames in-process.
+serve "$OUT/serve1.log" --workers 1 --queue 8
+gpumem "$OUT/mem1.txt" & MP=$!
+t=$(now)
+"$BIN" submit "$SEQ" --server "$ADDR" --mode mono "${FR[@]}" "${OPTS[@]}" --out "$OUT/trajectory.txt" \
+  --timeout 600 > "$OUT/submit1.txt" 2>&1
+echo "submit rc=$? wall $(secs $t $(now)) s t=$(el)"; grep -E "ape_trans|fps|rmse|frames" "$OUT/submit1.txt" | head -8
+SUBMIT_S=$(secs $t $(now))
+stop; wait $MP 2>/dev/null
+echo "service job GPU memory peak: $(peak "$OUT/mem1.txt") MiB (nvidia-smi, whole process)"
+t=$(now)
+"$BIN" eval "$SEQ" --device cuda --weights "$WEIGHTS" --preset $PRESET --height $H --width $W "${EF[@]}" \
+  --no-baseline --quiet --out "$OUT/eval" > "$OUT/eval.txt" 2>&1
+EVAL_S=$(secs $t $(now))
+echo "eval rc=$? wall $EVAL_S s t=$(el)"; cat "$OUT/eval.txt" | tail -5
+echo "service overhead: submit $SUBMIT_S s vs eval $EVAL_S s = $(python3 -c "print('%+.1f %%' % (100 * ($SUBMIT_S / $EVAL_S - 1)))")" \
+  | tee "$OUT/overhead.txt"
+
+# 2. N concurrent jobs on one GPU (--workers N).
+for N in $CONCURRENCY; do
+  [ $(left) -lt 90 ] && { echo "skip N=$N (time)"; continue; }
+  serve "$OUT/serveN$N.log" --workers $N --queue 8
+  gpumem "$OUT/memN$N.txt" & MP=$!
+  t=$(now); pids=()
+  for k in $(seq 1 $N); do
+    "$BIN" submit "$SEQ" --server "$ADDR" --mode mono "${FR[@]}" "${OPTS[@]}" --out "$OUT/traj_N${N}_$k.txt" \
+      --timeout 600 > "$OUT/submitN${N}_$k.txt" 2>&1 & pids+=($!)
+  done
+  ok=0; for p in "${pids[@]}"; do wait $p && ok=$((ok + 1)); done
+  S=$(secs $t $(now)); stop; wait $MP 2>/dev/null
+  echo "N=$N: $ok/$N succeeded in $S s -> $(python3 -c "print('%.0f' % ($ok * 3600 / $S))") jobs/hour," \
+       "GPU memory peak $(peak "$OUT/memN$N.txt") MiB t=$(el)" | tee -a "$OUT/concurrency.txt"
+done
+
+# 3. The queue limit: 1 worker, 1 queue slot, 4 clients at once.
+if [ $(left) -gt 60 ]; then
+  serve "$OUT/serveQ.log" --workers 1 --queue 1
+  pids=()
+  for k in 1 2 3 4; do
+    "$BIN" submit "$SEQ" --server "$ADDR" --mode mono --frames 60 "${OPTS[@]}" --out "$OUT/traj_Q$k.txt" \
+      --timeout 600 > "$OUT/submitQ$k.txt" 2>&1 & pids+=($!)
+  done
+  for p in "${pids[@]}"; do wait $p; done
+  echo "queue limit: $(grep -l RESOURCE_EXHAUSTED "$OUT"/submitQ*.txt | wc -l) of 4 clients got RESOURCE_EXHAUSTED," \
+       "$(grep -l ape_trans "$OUT"/submitQ*.txt | wc -l) got a result" | tee "$OUT/queue.txt"
+  "$BIN" submit "$SEQ" --server "$ADDR" --mode mono --frames 10 "${OPTS[@]}" --out "$OUT/traj_after.txt" \
+    > "$OUT/submit_after.txt" 2>&1 && echo "after the burst: a new job succeeds (the server keeps serving)"
+  stop
+fi
+echo "done t=$(el)"
