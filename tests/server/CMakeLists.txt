@@ -73,7 +73,8 @@ if(D3FLOW_SANITIZE_TESTS AND TARGET d3flow_server)
     target_compile_options(d3flow_dataloader PRIVATE -O2 -fno-sanitize=all)
     # ... except the image codec wrapper (dataloader/image_io.cc), which decodes the uploads the service and the
     # fuzzers feed it: it stays instrumented (source options come after the target's on the command line).
-    set_source_files_properties(image_io.cc DIRECTORY ${PROJECT_SOURCE_DIR}/dataloader PROPERTIES COMPILE_OPTIONS
+    set_source_files_properties(${PROJECT_SOURCE_DIR}/dataloader/image_io.cc DIRECTORY ${PROJECT_SOURCE_DIR}/dataloader
+                                PROPERTIES COMPILE_OPTIONS
         "-fsanitize=address,undefined;-fno-sanitize-recover=undefined;-fsanitize=fuzzer-no-link")
   endif()
   if(CMAKE_CXX_COMPILER_ID MATCHES "Clang")
