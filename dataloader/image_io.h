@@ -10,6 +10,8 @@
 //  * stb never applies EXIF orientation; OpenCV's file read (ReadImageFile, kColor) does. Byte decodes
 //    (DecodeImage) ignore EXIF in both.
 //  * PNG encodes differ in bytes (compression), not in the pixels they decode to.
+//  * kGrayAnyDepth of a colour image: stb's grey weights (77, 150, 29)/256 vs OpenCV's BT.601 fixed point.
+//  * Untrusted bytes (uploads): the sanitizer stage fuzzes the OpenCV backend; the stb backend is not fuzzed here.
 #pragma once
 
 #include <cstddef>

@@ -4,15 +4,22 @@
 # `d3flow submit` (trajectory + ATE), run `d3flow eval` in-process on the same frames and settings (service
 # overhead = submit wall time / eval wall time - 1), then N = 1, 2, 4 concurrent jobs on one GPU (jobs/hour, GPU
 # memory sampled with nvidia-smi), and the queue limit (--workers 1 --queue 1, 4 clients: RESOURCE_EXHAUSTED for
-# the rest, the server keeps serving). Everything is logged under OUT; a summary is printed at the end.
+# the rest, the server keeps serving). Logs go to a work folder and, packed, to OUT/service_logs.tgz (one file: the
+# device tool returns at most 8); the summary lines are printed as they come.
 # Usage (GPU machine, repo root; .deps/ as in scripts/gpu_build.sh incl. .deps/grpc.tar.xz):
 #   LIMIT=570 scripts/gpu_service_run.sh OUT [sequence dir (default .deps/data/tum_fr1_rpy)]
 # Env: WEIGHTS (models/d3flow_h200_s161.pt), SIZE (240x320 = HxW working resolution), FRAMES (0 = all),
-#      PRESET (tum), BUILD_DIR (build-gpu), CONCURRENCY ("1 2 4").
+#      PRESET (tum), BUILD_DIR (build-gpu), CONCURRENCY ("1 2 4"), WORK (/tmp/d3flow_service),
+#      D3FLOW_CMAKE_ARGS (default: only the layers the service needs -- dataloader, evaluator, server; core ops, net,
+#      ba, slam -- so the build fits the call).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:?usage: gpu_service_run.sh OUT [sequence dir]}; SEQ=${2:-.deps/data/tum_fr1_rpy}
-mkdir -p "$OUT"; OUT=$(cd "$OUT" && pwd)
+mkdir -p "$OUT"; RESULTS=$(cd "$OUT" && pwd)
+OUT=${WORK:-/tmp/d3flow_service}; rm -rf "$OUT"; mkdir -p "$OUT"
+pack() { tar czf "$RESULTS/service_logs.tgz" -C "$(dirname "$OUT")" "$(basename "$OUT")" 2>/dev/null; }
+trap pack EXIT
+export D3FLOW_CMAKE_ARGS="${D3FLOW_CMAKE_ARGS:--DD3FLOW_LAYERS=dataloader;evaluator;server -DD3FLOW_CORE_PARTS=ops;net;ba;slam -DD3FLOW_BUILD_TESTS=OFF}"
 LIMIT=${LIMIT:-570}; WEIGHTS=${WEIGHTS:-models/d3flow_h200_s161.pt}; SIZE=${SIZE:-240x320}; FRAMES=${FRAMES:-0}
 PRESET=${PRESET:-tum}; BUILD_DIR=${BUILD_DIR:-build-gpu}; CONCURRENCY=${CONCURRENCY:-1 2 4}
 H=${SIZE%x*}; W=${SIZE#*x}
@@ -25,7 +32,7 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | 
 [ -d "$SEQ" ] || { echo "gpu_service_run: $SEQ not found (stage ../shared/data/real/tum_fr1_rpy there)"; exit 1; }
 
 D3FLOW_BUILD_ARGS="--target d3flow" bash scripts/gpu_build.sh "$BUILD_DIR" > "$OUT/build.log" 2>&1
-echo "build rc=$? t=$(el)"; grep -E "gRPC pack|gpu_build|error" "$OUT/build.log" | head -20
+echo "build rc=$? t=$(el)"; grep -E "gRPC pack|gpu_build|error" "$OUT/build.log" | head -20; pack
 [ -x "$BIN" ] || { tail -40 "$OUT/build.log"; exit 1; }
 "$BIN" --version | tee "$OUT/version.txt"
 ldd "$BIN" | grep -E "grpc|protobuf|sqlite|torch_cuda|not found" | tee "$OUT/ldd.txt"
