@@ -599,10 +599,15 @@ Sequence ReadEuroc(const std::string& dir_in, const std::string& name, const Eur
   const Eigen::Isometry3d T_c1c0 = T_BS1.inverse() * T_BS0;
   Eigen::Matrix3d R_rect0 = Eigen::Matrix3d::Identity();
   std::shared_ptr<RemapMaps> m0, m1;
+  bool no_stereo = false;
   if (o.rectify) {
 #ifndef D3FLOW_DATALOADER_HAS_OPENCV
-    throw InvalidArgument(mav + ": EuRoC stereo rectification (cv::stereoRectify) needs a build with OpenCV "
-                          "(D3FLOW_WITH_OPENCV); this build has none (EurocOptions.rectify = false reads the raw pair)");
+    // No cv::stereoRectify here: cam0 undistorted with its own K (mono is exact: the ground truth stays in cam0's
+    // frame), and the right images are an error naming what is missing.
+    m0 = UndistortMaps(c0.calib.K, c0.calib.dist, W, H);
+    s.intrinsics.assign(size_t(s.num_frames), c0.calib.K);
+    s.baseline = T_c1c0.inverse().translation().norm();
+    no_stereo = true;
 #else
     cv::Mat R(3, 3, CV_64F), T(3, 1, CV_64F);
     for (int a = 0; a < 3; ++a) {
@@ -671,7 +676,10 @@ Sequence ReadEuroc(const std::string& dir_in, const std::string& name, const Eur
     const ImageU8 im = ToRgb(Imread(p, kImreadUnchanged, W, H), p);
     return m0 ? RemapRgb(im, *m0) : im;
   };
-  s.load_right = [rp, m1, W, H](int i) {
+  s.load_right = [rp, m1, W, H, no_stereo, mav](int i) {
+    if (no_stereo)
+      throw InvalidArgument(mav + ": EuRoC stereo rectification (cv::stereoRectify) needs a build with OpenCV "
+                            "(D3FLOW_WITH_OPENCV); this build reads cam0 undistorted (mono) only");
     const std::string& p = (*rp)[size_t(i)];
     const ImageU8 im = ToRgb(Imread(p, kImreadUnchanged, W, H), p);
     return m1 ? RemapRgb(im, *m1) : im;
