@@ -258,9 +258,10 @@ std::string EncodePng(const ImageU8& im) {
 #ifdef D3FLOW_IMAGE_IO_OPENCV
   const int type = im.channels == 1 ? CV_8UC1 : im.channels == 3 ? CV_8UC3 : CV_8UC4;
   cv::Mat m(im.height, im.width, type, const_cast<uint8_t*>(im.data.data()));
-  cv::Mat bgr = m;
+  cv::Mat bgr;  // a new buffer: converting into a header of `m` would rewrite the caller's (const) pixels
   if (im.channels == 3) cv::cvtColor(m, bgr, cv::COLOR_RGB2BGR);
-  if (im.channels == 4) cv::cvtColor(m, bgr, cv::COLOR_RGBA2BGRA);
+  else if (im.channels == 4) cv::cvtColor(m, bgr, cv::COLOR_RGBA2BGRA);
+  else bgr = m;
   std::vector<uint8_t> buf;
   cv::imencode(".png", bgr, buf, {cv::IMWRITE_PNG_COMPRESSION, 1});
   return std::string(buf.begin(), buf.end());
@@ -306,9 +307,10 @@ void WriteImageFile(const std::string& path, const ImageU8& img, int jpeg_qualit
 #ifdef D3FLOW_IMAGE_IO_OPENCV
   cv::Mat m(img.height, img.width, img.channels == 3 ? CV_8UC3 : img.channels == 4 ? CV_8UC4 : CV_8UC1,
             const_cast<uint8_t*>(img.data.data()));
-  cv::Mat out = m;
+  cv::Mat out;  // a new buffer (see EncodePng)
   if (img.channels == 3) cv::cvtColor(m, out, cv::COLOR_RGB2BGR);
-  if (img.channels == 4) cv::cvtColor(m, out, cv::COLOR_RGBA2BGRA);
+  else if (img.channels == 4) cv::cvtColor(m, out, cv::COLOR_RGBA2BGRA);
+  else out = m;
   std::vector<int> params;
   if (jpeg && jpeg_quality > 0) params = {cv::IMWRITE_JPEG_QUALITY, jpeg_quality};
   bool ok = false;
