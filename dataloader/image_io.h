@@ -6,7 +6,8 @@
 //
 // Differences between the backends (documented, tested in tests/dataloader/image_io_test):
 //  * PNG decodes are identical (lossless); 16-bit PNGs decode to the same values.
-//  * JPEG decodes can differ by a few grey levels (libjpeg-turbo's and stb's IDCT / chroma upsampling differ).
+//  * JPEG decodes can differ by a few grey levels (libjpeg-turbo's and stb's IDCT / chroma upsampling differ):
+//    a TUM frame, 96.4 % of the bytes identical, max 3, mean 0.048 (docs/data.md).
 //  * stb never applies EXIF orientation; OpenCV's file read (ReadImageFile, kColor) does. Byte decodes
 //    (DecodeImage) ignore EXIF in both.
 //  * PNG encodes differ in bytes (compression), not in the pixels they decode to.

@@ -110,6 +110,9 @@ TEST(ImageIo, RealTumJpegDecodes) {
   diff /= double(im.height) * (im.width - 1);
   mean /= double(im.height) * (im.width - 1);
   std::printf("%s: mean green %.1f, mean |dx| %.2f (%s)\n", first.filename().c_str(), mean, diff, ImageCodecName());
+  // D3FLOW_IMAGE_IO_DUMP=file: the raw RGB bytes, to compare the two backends' JPEG decodes (docs/data.md).
+  if (const char* dump = std::getenv("D3FLOW_IMAGE_IO_DUMP"))
+    std::ofstream(dump, std::ios::binary).write(reinterpret_cast<const char*>(im.data.data()), std::streamsize(im.size()));
   EXPECT_GT(mean, 20);
   EXPECT_LT(mean, 235);
   EXPECT_LT(diff, 20);
