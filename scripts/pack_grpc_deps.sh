@@ -14,7 +14,7 @@
 # protoc and libprotobuf come from the same Debian package version (3.21.12), so the generated code always matches
 # the libprotobuf it links against; the target machine's own protobuf is not used by the build.
 #
-# "System" libraries, expected on any glibc >= 2.36 Linux and not packed: libc, libm, libpthread, libdl, librt,
+# "System" libraries, expected on any Linux with glibc >= 2.34 and libstdc++ >= GLIBCXX_3.4.29 (what the packed files need), not packed: libc, libm, libpthread, libdl, librt,
 # libstdc++, libgcc_s, libz, ld-linux. Everything else the packed libraries need (ldd closure) is packed.
 # Usage: scripts/pack_grpc_deps.sh [out-dir (default .deps/grpc)]     Env: PACK_OPENSSL=0 leaves libssl/libcrypto out
 set -euo pipefail
