@@ -40,11 +40,11 @@ if(D3FLOW_WITH_OPENCV)
   target_include_directories(d3flow_dataloader PRIVATE ${OpenCV_INCLUDE_DIRS})
   # Users (cli, tests) see which parts exist.
   target_compile_definitions(d3flow_dataloader PUBLIC D3FLOW_DATALOADER_HAS_OPENCV=1)
-else()
-  message(STATUS "dataloader: no OpenCV: image codec stb_image + zlib PNG writer (${D3FLOW_STB_INCLUDE_DIR})")
   if(_dl_saliency)
     target_compile_definitions(d3flow_dataloader PRIVATE D3FLOW_DATALOADER_HAS_SALIENCY=1)
   endif()
+else()
+  message(STATUS "dataloader: no OpenCV: image codec stb_image + zlib PNG writer (${D3FLOW_STB_INCLUDE_DIR})")
 endif()
 
 # Real datasets (TUM, EuRoC, KITTI, VKITTI2) live in d3flow_dataloader; the DINO prior provider in real/.
