@@ -8,6 +8,8 @@
 #include <string>
 #include <vector>
 
+#include <c10/core/Device.h>
+
 #include "cli/commands.h"
 #include "common/error.h"
 #include "common/log.h"
@@ -58,7 +60,8 @@ int RunServe(ServeArgs a) {
   // On a CUDA device: d3flow_gpu_memory_* and d3flow_gpu_info beside the process_* series on /metrics.
   const std::string dev = settings.count("device") ? settings["device"] : "";
   if (dev.rfind("cuda", 0) == 0) {
-    const int index = dev.size() > 5 && dev[4] == ':' ? std::stoi(dev.substr(5)) : 0;
+    const c10::Device d(dev);  // "cuda" | "cuda:N" (checked by the runner before this point)
+    const int index = d.has_index() ? d.index() : 0;
     if (!ops::RegisterGpuMetrics(&metrics::DefaultRegistry(), index)) {
       D3FLOW_LOG(kWarning) << "d3flow serve: --device " << dev << ": no such CUDA device in this build/machine; "
                            << "no d3flow_gpu_* metrics";
