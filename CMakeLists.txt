@@ -104,12 +104,10 @@ configure_file(common/version.h.in ${CMAKE_BINARY_DIR}/generated/d3flow/version.
 
 add_subdirectory(common)
 add_subdirectory(core)
-# Layers above core; each folder is added once it has code.
+# Layers above core (a partial build names fewer, in this order).
 set(D3FLOW_LAYERS "dataloader;evaluator;trainer;server" CACHE STRING "Layers above core to build")
 foreach(_dir ${D3FLOW_LAYERS})
-  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${_dir}/CMakeLists.txt)
-    add_subdirectory(${_dir})
-  endif()
+  add_subdirectory(${_dir})
 endforeach()
 add_subdirectory(cli)
 if(D3FLOW_BUILD_TESTS)

@@ -6,7 +6,7 @@
 
 #include "cli/commands.h"
 #ifdef D3FLOW_DINO_PRIOR_AVAILABLE
-#include "dataloader/real/dino_prior.h"
+#include "dataloader/dino_prior.h"
 #endif
 #include "common/error.h"
 #include "dataloader/prepare.h"

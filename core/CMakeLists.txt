@@ -2,7 +2,5 @@
 add_subdirectory(geometry)
 set(D3FLOW_CORE_PARTS "ops;net;ba;slam;losses;dino" CACHE STRING "core parts above geometry to build")
 foreach(_sub ${D3FLOW_CORE_PARTS})
-  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${_sub}/CMakeLists.txt)
-    add_subdirectory(${_sub})
-  endif()
+  add_subdirectory(${_sub})
 endforeach()

@@ -1,6 +1,6 @@
 # dataloader: dataset readers, synthetic generator, HDF5 shards, pair selection, prior masks, prepare (torch-free).
-# The shard reader/writer, npy/npz, the generator, the dataset readers (TartanAir, PointOdyssey, TUM, EuRoC mono /
-# raw, KITTI, VKITTI2, image folders) and the image codec (image_io.h: OpenCV's, else stb + zlib) need only
+# The shard reader/writer, npy/npz, the generator, the dataset readers (readers/: TartanAir, PointOdyssey, TUM, EuRoC
+# mono / raw, KITTI, VKITTI2, image folders) and the image codec (image_io.h: OpenCV's, else stb + zlib) need only
 # HDF5 + zlib + Eigen + stb (GPU machine); pair selection, saliency, prepare and EuRoC stereo rectification need
 # OpenCV.
 find_package(HDF5 REQUIRED COMPONENTS C)
@@ -14,8 +14,11 @@ if(NOT D3FLOW_STB_INCLUDE_DIR OR NOT EXISTS ${D3FLOW_STB_INCLUDE_DIR}/stb_image_
                       "apt-get install libstb-dev, or copy /usr/include/stb to .deps/stb")
 endif()
 
+# One reader per dataset (readers/*.cc) behind readers.h.
+set(_dl_readers readers/reader_util.cc readers/tartanair.cc readers/pointodyssey.cc readers/image_folder.cc
+                readers/tum.cc readers/euroc.cc readers/kitti.cc readers/vkitti2.cc)
 set(_dl_sources file_util.cc npy.cc sequence.cc synth.cc h5_util.cc shard_writer.cc shard_reader.cc priors.cc jpeg.cc
-                image_io.cc synth_io.cc readers.cc real/real_readers.cc)
+                image_io.cc synth_io.cc readers.cc ${_dl_readers})
 set(_dl_deps d3flow_common Eigen3::Eigen Threads::Threads)
 set(_dl_private ZLIB::ZLIB ${HDF5_C_LIBRARIES})
 if(D3FLOW_WITH_OPENCV)
@@ -47,5 +50,7 @@ else()
   message(STATUS "dataloader: no OpenCV: image codec stb_image + zlib PNG writer (${D3FLOW_STB_INCLUDE_DIR})")
 endif()
 
-# Real datasets (TUM, EuRoC, KITTI, VKITTI2) live in d3flow_dataloader; the DINO prior provider in real/.
-add_subdirectory(real)
+# The "dino" prior-mask provider (torch, core/dino): a library of its own so d3flow_dataloader stays torch-free.
+if(TARGET d3flow_dino)
+  d3flow_add_library(NAME d3flow_dino_prior TORCH SOURCES dino_prior.cc DEPS d3flow_dataloader d3flow_dino)
+endif()

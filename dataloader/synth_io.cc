@@ -13,30 +13,6 @@
 namespace d3flow {
 namespace data {
 
-DatasetKind ParseDatasetKind(const std::string& s) {
-  if (s == "tartanair") return DatasetKind::kTartanAir;
-  if (s == "pointodyssey") return DatasetKind::kPointOdyssey;
-  if (s == "tum") return DatasetKind::kTum;
-  if (s == "euroc") return DatasetKind::kEuroc;
-  if (s == "kitti") return DatasetKind::kKitti;
-  if (s == "vkitti2") return DatasetKind::kVkitti2;
-  if (s == "images") return DatasetKind::kImageFolder;
-  throw InvalidArgument("dataset kind '" + s +
-                        "': expected tartanair, pointodyssey, tum, euroc, kitti, vkitti2 or images");
-}
-std::string DatasetKindName(DatasetKind k) {
-  switch (k) {
-    case DatasetKind::kTartanAir: return "tartanair";
-    case DatasetKind::kPointOdyssey: return "pointodyssey";
-    case DatasetKind::kTum: return "tum";
-    case DatasetKind::kEuroc: return "euroc";
-    case DatasetKind::kKitti: return "kitti";
-    case DatasetKind::kVkitti2: return "vkitti2";
-    case DatasetKind::kImageFolder: return "images";
-  }
-  return "unknown";
-}
-
 namespace {
 
 void WriteImage(const std::string& path, const ImageU8& img, int jpeg_quality = 0) {

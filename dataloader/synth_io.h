@@ -5,15 +5,11 @@
 #include <functional>
 #include <string>
 
+#include "dataloader/readers.h"
 #include "dataloader/synth.h"
 
 namespace d3flow {
 namespace data {
-
-enum class DatasetKind { kTartanAir, kPointOdyssey, kTum, kEuroc, kKitti, kVkitti2, kImageFolder };
-// "tartanair" | "pointodyssey" | "tum" | "euroc" | "kitti" | "vkitti2" | "images" (InvalidArgument otherwise).
-DatasetKind ParseDatasetKind(const std::string& s);
-std::string DatasetKindName(DatasetKind k);
 
 struct SynthWriteOptions {
   DatasetKind layout = DatasetKind::kTartanAir;

@@ -1,6 +1,4 @@
 # core/geometry: SE3/Sim3 on tensors with tangent-space autograd, projective ops (torch);
 # trajectory alignment (Eigen only, torch-free so the evaluator can use it without torch).
 d3flow_add_library(NAME d3flow_geometry TORCH SOURCES lie.cc projective.cc DEPS d3flow_common)
-if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/align.cc)
-  d3flow_add_library(NAME d3flow_align SOURCES align.cc DEPS Eigen3::Eigen)
-endif()
+d3flow_add_library(NAME d3flow_align SOURCES align.cc DEPS Eigen3::Eigen)

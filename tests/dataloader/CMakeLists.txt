@@ -21,3 +21,8 @@ if(D3FLOW_WITH_OPENCV)
     add_dependencies(dataloader_bad_input_test d3flow)
   endif()
 endif()
+# The "dino" prior provider (dataloader/dino_prior.cc; torch).
+if(TARGET d3flow_dino_prior)
+  d3flow_add_test(NAME dataloader/dino_prior_test TORCH SOURCES dino_prior_test.cc
+                  DEPS d3flow_dino_prior d3flow_dataloader TIMEOUT 120)
+endif()

@@ -5,6 +5,4 @@ d3flow_add_test(NAME core/geometry/lie_cuda_test TORCH SOURCES lie_test.cc DEPS 
                 DEFINES D3FLOW_TEST_CUDA=1 LABELS cuda)
 d3flow_add_test(NAME core/geometry/projective_cuda_test TORCH SOURCES projective_test.cc DEPS d3flow_geometry Eigen3::Eigen
                 DEFINES D3FLOW_TEST_CUDA=1 LABELS cuda)
-if(TARGET d3flow_align AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/align_test.cc)
-  d3flow_add_test(NAME core/geometry/align_test SOURCES align_test.cc DEPS d3flow_align)
-endif()
+d3flow_add_test(NAME core/geometry/align_test SOURCES align_test.cc DEPS d3flow_align)

@@ -1,5 +1,5 @@
 // "dino" PriorMaskProvider: one DinoForeground (online clustering) per provider, i.e. per sequence in prepare.
-#include "dataloader/real/dino_prior.h"
+#include "dataloader/dino_prior.h"
 
 #include <torch/torch.h>
 

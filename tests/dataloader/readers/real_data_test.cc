@@ -16,7 +16,7 @@
 
 #include "common/error.h"
 #include "dataloader/file_util.h"
-#include "dataloader/real/real_readers.h"
+#include "dataloader/readers.h"
 #include "tests/dataloader/test_util.h"
 
 namespace d3flow {

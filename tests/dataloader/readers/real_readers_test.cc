@@ -12,7 +12,7 @@
 
 #include "common/error.h"
 #include "dataloader/file_util.h"
-#include "dataloader/real/real_readers.h"
+#include "dataloader/readers.h"
 #include "dataloader/synth.h"
 #include "tests/dataloader/test_util.h"
 
@@ -147,7 +147,7 @@ TEST(RealReaders, TumWarpAndAssociation) {
   } catch (const InvalidArgument& e) {
     EXPECT_NE(std::string(e.what()).find("groundtruth.txt:2"), std::string::npos) << e.what();
   }
-  EXPECT_EQ(FindRealSequences(RealDatasetKind::kTum, dir.path).size(), 1u);
+  EXPECT_EQ(FindSequences(DatasetKind::kTum, dir.path).size(), 1u);
   EXPECT_THROW(ReadTum(dir.path + "/rgbd_dataset_fixture_nocam"), IoError);
 }
 
@@ -257,7 +257,7 @@ TEST(RealReaders, EurocWarpStereoAndBodyToCamera) {
     EXPECT_LT(d.translation().norm(), 1e-6);
     EXPECT_LT(RotationAngleDeg(d.rotation()), 1e-4);
   }
-  EXPECT_EQ(FindRealSequences(RealDatasetKind::kEuroc, dir.path).size(), 1u);
+  EXPECT_EQ(FindSequences(DatasetKind::kEuroc, dir.path).size(), 1u);
   // Errors name file and line.
   std::ofstream(m + "/cam1/sensor.yaml") << "T_BS:\n  data: [1, 0, 0]\n";
   try {
@@ -313,7 +313,7 @@ TEST(RealReaders, KittiWarpAndStereo) {
   // The reader's world is frame 0's camera: re-anchor the generator's depth warp (relative poses are what count).
   CheckWarp(s, "kitti (3x4 cam->world, grey)");
   CheckStereo(s, "kitti");
-  EXPECT_EQ(FindRealSequences(RealDatasetKind::kKitti, dir.path).size(), 1u);
+  EXPECT_EQ(FindSequences(DatasetKind::kKitti, dir.path).size(), 1u);
   std::ofstream(d + "/calib.txt") << "P0: 1 2 3\n";
   try {
     ReadKitti(d);
@@ -363,17 +363,17 @@ TEST(RealReaders, Vkitti2WarpAndStereo) {
   EXPECT_NEAR(s.Depth(2).at(48, 80), sc.Render(2).depth.at(48, 80), 0.006);
   CheckWarp(s, "vkitti2 (jpg, depth cm, world->camera)");
   CheckStereo(s, "vkitti2");
-  EXPECT_EQ(FindRealSequences(RealDatasetKind::kVkitti2, dir.path).size(), 1u);
-  EXPECT_EQ(FindRealSequences(RealDatasetKind::kVkitti2, dir.path)[0].name, "Scene01_clone");
+  EXPECT_EQ(FindSequences(DatasetKind::kVkitti2, dir.path).size(), 1u);
+  EXPECT_EQ(FindSequences(DatasetKind::kVkitti2, dir.path)[0].name, "Scene01_clone");
 }
 
 TEST(RealReaders, KindsAndMissingFolders) {
   for (const char* k : {"tum", "euroc", "kitti", "vkitti2"})
-    EXPECT_EQ(RealDatasetKindName(ParseRealDatasetKind(k)), k);
-  EXPECT_THROW(ParseRealDatasetKind("kitty"), InvalidArgument);
+    EXPECT_EQ(DatasetKindName(ParseDatasetKind(k)), k);
+  EXPECT_THROW(ParseDatasetKind("kitty"), InvalidArgument);
   EXPECT_THROW(ReadKitti("/nonexistent/d3flow"), IoError);
   EXPECT_THROW(ReadEuroc("/nonexistent/d3flow"), IoError);
-  EXPECT_THROW(FindRealSequences(RealDatasetKind::kTum, "/nonexistent/d3flow"), IoError);
+  EXPECT_THROW(FindSequences(DatasetKind::kTum, "/nonexistent/d3flow"), IoError);
 }
 
 }  // namespace

@@ -13,7 +13,7 @@
 #include "core/dino/state_dict.h"
 #include "core/dino/vit.h"
 #include "dataloader/priors.h"
-#include "dataloader/real/dino_prior.h"
+#include "dataloader/dino_prior.h"
 #include "dataloader/synth.h"
 
 namespace d3flow {
