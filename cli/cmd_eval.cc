@@ -173,12 +173,7 @@ int RunDatasetEval(const EvalCommandOptions& o) {
       for (int64_t i = 0; i < n; i += o.stride) ids.push_back(i);
       auto vo = eval::RunBaselineVo(seq, bo, ids);
       eval::SequenceRun b;
-      for (size_t k = 0; k < vo.poses_cw.size(); ++k) {
-        const auto& p = vo.poses_cw[k];
-        b.estimate.timestamps.push_back(vo.timestamps[k]);
-        b.estimate.poses.push_back(
-            data::PoseFromVec7({p[0], p[1], p[2], p[3], p[4], p[5], p[6]}).inverse().matrix());
-      }
+      b.estimate = eval::TrajectoryFromPosesCw(vo.poses_cw, vo.timestamps);
       b.ground_truth = eval::GroundTruthTrajectory(seq, vo.frame_index);
       eval::EvaluateRun(&b, r.slam.mode, 1.0);
       eval::ReportRow vr = row;

@@ -16,7 +16,7 @@
 #include "common/error.h"
 #include "common/progress.h"
 #include "dataloader/readers.h"
-#include "evaluator/metrics.h"
+#include "evaluator/ape_rpe.h"
 #include "server/client.h"
 #include "server/trajectory_plot.h"
 
@@ -46,11 +46,11 @@ std::pair<data::DatasetKind, std::string> DetectLayout(const std::string& dir, c
 
 int RunSubmit(SubmitArgs a) {
   if (a.mode == "mono")
-    a.spec.mode = server::SensorMode::kMono;
+    a.spec.mode = slam::Mode::kMono;
   else if (a.mode == "stereo")
-    a.spec.mode = server::SensorMode::kStereo;
+    a.spec.mode = slam::Mode::kStereo;
   else if (a.mode == "rgbd")
-    a.spec.mode = server::SensorMode::kRgbd;
+    a.spec.mode = slam::Mode::kRgbd;
   else
     throw InvalidArgument(OptionError("submit", "--mode", a.mode, "mono | stereo | rgbd"));
   for (const std::string& kv : a.options) {
@@ -103,9 +103,9 @@ int RunSubmit(SubmitArgs a) {
   if (!a.plot.empty()) {
     const eval::Trajectory est = eval::ApplyAlignment(r.trajectory, r.alignment);
     eval::Trajectory gt;
-    if (r.evaluated && seq.has_gt_poses()) {
-      for (int i = 0; i < n; ++i) gt.poses.push_back(data::PoseFromVec7(seq.gt_poses[size_t(i)]).inverse().matrix());
-    }
+    if (r.evaluated && seq.has_gt_poses())
+      gt = eval::TrajectoryFromPosesCw({seq.gt_poses.begin(), seq.gt_poses.begin() + n},
+                                       {seq.timestamps.begin(), seq.timestamps.begin() + n});
     // Aligned to the ground truth: metres; otherwise the SLAM's unit (metres for stereo / RGB-D).
     server::WriteTrajectoryPlot(a.plot, est, gt.empty() ? nullptr : &gt, seq.name + " / " + job.id,
                                 r.evaluated ? "m" : "SLAM unit");

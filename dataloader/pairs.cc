@@ -101,7 +101,7 @@ struct PairSelector::Impl {
     Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
     T.linear() = Re;
     T.translation() = te.normalized();
-    out->T_j_from_i = PoseToVec7(T);
+    out->T_j_from_i = geo::PoseToVec7(T);
     return true;
   }
 };

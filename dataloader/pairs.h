@@ -37,7 +37,7 @@ struct PairCandidate {
   float mean_flow = 0;       // px
   int tracks = 0, inliers = 0;
   double parallax_deg = 0;
-  Pose7 T_j_from_i{};        // x_j = R x_i + t, |t| = 1
+  geo::Pose7 T_j_from_i{};        // x_j = R x_i + t, |t| = 1
 };
 
 // Incremental selector: feed frames in order; each AddFrame returns the accepted pairs (j, new) with the

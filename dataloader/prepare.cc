@@ -145,7 +145,7 @@ void ProcessSequence(const PrepareOptions& o, const SeqJob& job, ShardWriter& wr
     bar.Increment(m.name);
   }
   npairs += int64_t(pairs.pairs.size());
-  writer.EndSequence(handle, Ks, s.timestamps, pairs, m.gt_poses ? s.gt_poses : std::vector<Pose7>{});
+  writer.EndSequence(handle, Ks, s.timestamps, pairs, m.gt_poses ? s.gt_poses : std::vector<geo::Pose7>{});
 }
 
 }  // namespace

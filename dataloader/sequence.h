@@ -6,7 +6,7 @@
 #include <vector>
 
 #include "dataloader/image.h"
-#include "dataloader/pose.h"
+#include "core/geometry/pose.h"
 
 namespace d3flow {
 namespace data {
@@ -33,7 +33,7 @@ struct Sequence {
   std::function<ImageU8(int)> load_right;
 
   // Ground truth (each may be absent). Poses T_cw (world -> camera, OpenCV axes), tx ty tz qx qy qz qw.
-  std::vector<Pose7> gt_poses;
+  std::vector<geo::Pose7> gt_poses;
   std::function<ImageF32(int)> load_depth;         // f32 [H,W,1] z-depth in metres, 0 = invalid
   std::function<ImageF32(int)> load_flow;          // f32 [H,W,2] forward flow t -> t+1 in px, t < num_frames-1
   std::function<ImageU8(int)> load_dynamic_mask;   // u8 [H,W,1] 1 = static, 0 = dynamic (paper's M_d)

@@ -43,7 +43,7 @@ struct ShardWriterOptions {
 struct ShardPairs {
   std::vector<std::array<int32_t, 2>> pairs;
   std::vector<float> flow;        // [M] mean sparse LK flow of the pair, px at the stored resolution
-  std::vector<Pose7> init_pose;   // [M] T_j_from_i from the essential matrix, unit translation
+  std::vector<geo::Pose7> init_pose;   // [M] T_j_from_i from the essential matrix, unit translation
 };
 
 struct ShardSequenceMeta {
@@ -83,7 +83,7 @@ class ShardWriter {
   void WriteFrame(int seq, int frame, const ImageU8& left, const ImageU8* right, const ImageU8& prior_mask,
                   const ShardGtFrame& gt = {});
   void EndSequence(int seq, const std::vector<Intrinsics>& intrinsics, const std::vector<double>& timestamps,
-                   const ShardPairs& pairs, const std::vector<Pose7>& gt_poses = {});
+                   const ShardPairs& pairs, const std::vector<geo::Pose7>& gt_poses = {});
   void Commit();
   void Abort();  // idempotent; removes the temp file
   const std::string& path() const { return path_; }
@@ -169,7 +169,7 @@ class ShardGroundTruth {
   bool has_flow() const;
   bool has_dynamic_mask() const;
   bool has_object_mask() const;
-  std::vector<Pose7> Poses() const;     // [N] T_cw
+  std::vector<geo::Pose7> Poses() const;     // [N] T_cw
   ImageF32 Depth(int frame) const;      // [H,W,1]
   ImageF32 Flow(int frame) const;       // [H,W,2], frame < N-1
   ImageU8 DynamicMask(int frame) const; // [H,W,1]

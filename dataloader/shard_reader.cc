@@ -402,7 +402,7 @@ ShardReader::ShardReader(const std::string& path, const ShardReaderOptions& opti
         h5::ReadAll(h5::OpenDataset(g, "init_pose", path, where), H5T_NATIVE_FLOAT, ip.data(), M * 7, path,
                     where + "/init_pose");
         for (size_t m = 0; m < M; ++m) {
-          Pose7 p;
+          geo::Pose7 p;
           for (int c = 0; c < 7; ++c) p[size_t(c)] = ip[m * 7 + size_t(c)];
           s.pairs.init_pose.push_back(p);
           for (int c = 0; c < 2; ++c)
@@ -509,12 +509,12 @@ bool ShardGroundTruth::has_flow() const { return impl_->GtHas(seq_, "flow"); }
 bool ShardGroundTruth::has_dynamic_mask() const { return impl_->GtHas(seq_, "dynamic_mask"); }
 bool ShardGroundTruth::has_object_mask() const { return impl_->GtHas(seq_, "object_mask"); }
 
-std::vector<Pose7> ShardGroundTruth::Poses() const {
+std::vector<geo::Pose7> ShardGroundTruth::Poses() const {
   const auto& s = impl_->infos[size_t(seq_)];
   std::lock_guard<std::mutex> lock(h5::Mutex());
   const std::string where = "/sequences/" + s.name + "/gt/poses";
   h5::Id d = h5::OpenDataset(impl_->gt_groups[size_t(seq_)], "poses", impl_->path, where);
-  std::vector<Pose7> out(size_t(s.num_frames));
+  std::vector<geo::Pose7> out(size_t(s.num_frames));
   h5::ReadAll(d, H5T_NATIVE_DOUBLE, out.data(), out.size() * 7, impl_->path, where);
   return out;
 }

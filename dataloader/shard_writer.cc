@@ -270,7 +270,7 @@ void ShardWriter::WriteFrame(int seq, int frame, const ImageU8& left, const Imag
 }
 
 void ShardWriter::EndSequence(int seq, const std::vector<Intrinsics>& K, const std::vector<double>& ts,
-                              const ShardPairs& pairs, const std::vector<Pose7>& gt_poses) {
+                              const ShardPairs& pairs, const std::vector<geo::Pose7>& gt_poses) {
   std::lock_guard<std::mutex> lock(h5::Mutex());
   if (seq < 0 || seq >= int(impl_->seqs.size())) throw InvalidArgument("ShardWriter: bad sequence handle");
   Impl::Seq& s = *impl_->seqs[size_t(seq)];

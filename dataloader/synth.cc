@@ -611,7 +611,7 @@ Sequence SynthScene::AsSequence(const std::string& name) const {
   s.intrinsics.assign(size_t(s.num_frames), K_);
   for (int t = 0; t < s.num_frames; ++t) {
     s.timestamps.push_back(t / opt_.fps);
-    s.gt_poses.push_back(PoseToVec7(CameraPose(t)));
+    s.gt_poses.push_back(geo::PoseToVec7(CameraPose(t)));
   }
   s.load_left = [scene](int i) { return scene->Render(i).left; };
   if (opt_.stereo) {

@@ -19,20 +19,20 @@ void WriteImage(const std::string& path, const ImageU8& img, int jpeg_quality = 
   WriteImageFile(path, img, jpeg_quality);
 }
 
-std::string PoseLine(const Pose7& p) {
+std::string PoseLine(const geo::Pose7& p) {
   char buf[512];
   std::snprintf(buf, sizeof(buf), "%.9e %.9e %.9e %.9e %.9e %.9e %.9e\n", p[0], p[1], p[2], p[3], p[4], p[5], p[6]);
   return buf;
 }
 
 // Camera-in-world in TartanAir's NED axes from our T_cw (OpenCV): T_wc_ned = P^T T_wc_cv P.
-Pose7 ToTartanAirPose(const Eigen::Isometry3d& T_cw) {
-  const Eigen::Matrix3d P = NedToCv();
+geo::Pose7 ToTartanAirPose(const Eigen::Isometry3d& T_cw) {
+  const Eigen::Matrix3d P = geo::NedToCv();
   const Eigen::Isometry3d T_wc = T_cw.inverse();
   Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
   T.linear() = P.transpose() * T_wc.linear() * P;
   T.translation() = P.transpose() * T_wc.translation();
-  return PoseToVec7(T);
+  return geo::PoseToVec7(T);
 }
 
 std::string Metadata(const SynthScene& scene, DatasetKind layout) {

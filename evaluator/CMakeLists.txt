@@ -1,6 +1,6 @@
 # evaluator: trajectory IO, association, alignment, ATE/RPE, reports (torch-free: Eigen + d3flow_align).
 d3flow_add_library(NAME d3flow_evaluator
-                   SOURCES trajectory.cc association.cc metrics.cc evaluate.cc
+                   SOURCES trajectory.cc association.cc ape_rpe.cc evaluate.cc
                    DEPS d3flow_align d3flow_common Eigen3::Eigen)
 
 # Charts with axes (OpenCV drawing, torch-free): every picture the tools write (evaluator/chart.h).

@@ -12,7 +12,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "common/error.h"
-#include "dataloader/pose.h"
+#include "core/geometry/pose.h"
 
 namespace d3flow {
 namespace eval {
@@ -235,7 +235,7 @@ BaselineVoResult RunBaselineVo(const data::Sequence& seq, const BaselineVoOption
     last = T;
     res.frame_index.push_back(i);
     res.timestamps.push_back(seq.timestamps[size_t(i)]);
-    const data::Pose7 p = data::PoseToVec7(T);
+    const geo::Pose7 p = geo::PoseToVec7(T);
     res.poses_cw.push_back({p[0], p[1], p[2], p[3], p[4], p[5], p[6]});
   }
   res.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

@@ -30,7 +30,7 @@ struct BaselineVoOptions {
 struct BaselineVoResult {
   std::vector<int64_t> frame_index;
   std::vector<double> timestamps;
-  std::vector<slam::Pose7d> poses_cw;  // T_cw
+  std::vector<geo::Pose7> poses_cw;  // T_cw
   int64_t keyframes = 0, lost_frames = 0;
   double seconds = 0;
 };

@@ -118,6 +118,26 @@ EvalReport EvaluateTrajectories(const Trajectory& gt, const Trajectory& est, con
   return r;
 }
 
+EstimateEvaluation EvaluateEstimate(const Trajectory& gt, const Trajectory& est, const TrajectoryEvalOptions& options) {
+  EstimateEvaluation e;
+  try {
+    e.report = EvaluateTrajectories(gt, est, options);
+    e.evaluated = true;
+  } catch (const InvalidArgument& ex) {
+    e.note = std::string("not evaluated: ") + ex.what();  // e.g. a degenerate (static) trajectory
+  }
+  return e;
+}
+
+TrajectoryEvalOptions SlamEvalOptions(slam::Mode mode, double rpe_delta) {
+  TrajectoryEvalOptions o;
+  o.alignment = mode == slam::Mode::kMono ? AlignmentMethod::kSim3 : AlignmentMethod::kSE3;
+  o.association.method = AssociationMethod::kEvo;
+  o.compute_rpe = true;
+  o.rpe.delta = rpe_delta;
+  return o;
+}
+
 EvalReport EvaluateTrajectoryFiles(const TrajectoryEvalOptions& options) {
   options.Validate(true);
   const Trajectory gt = ReadTrajectory(options.gt_path, options.gt_format);

@@ -2,7 +2,7 @@
 //
 // EvaluateTrajectories() is the file-free core (the SLAM runner calls it with in-memory trajectories);
 // EvaluateTrajectoryFiles() reads both files first. Steps: associate (association.h) -> align the estimate
-// to the reference (metrics.h; the alignment is applied before APE and RPE, as evo_ape/evo_rpe -a do) ->
+// to the reference (ape_rpe.h; the alignment is applied before APE and RPE, as evo_ape/evo_rpe -a do) ->
 // APE (translation) -> optionally RPE (translation part and rotation angle in degrees).
 #pragma once
 
@@ -10,8 +10,9 @@
 #include <vector>
 
 #include "core/geometry/align.h"
+#include "core/slam/mode.h"
 #include "evaluator/association.h"
-#include "evaluator/metrics.h"
+#include "evaluator/ape_rpe.h"
 #include "evaluator/trajectory.h"
 
 namespace d3flow {
@@ -60,6 +61,19 @@ struct EvalReport {
 EvalReport EvaluateTrajectories(const Trajectory& gt, const Trajectory& est, const TrajectoryEvalOptions& options);
 // Reads options.gt_path / options.est_path, then EvaluateTrajectories. Throws IoError / InvalidArgument.
 EvalReport EvaluateTrajectoryFiles(const TrajectoryEvalOptions& options);
+
+// An estimate's evaluation as `d3flow eval`, the service and `d3flow submit` report it: the report, or why there is
+// none.
+struct EstimateEvaluation {
+  bool evaluated = false;
+  EvalReport report;  // when evaluated
+  std::string note;   // when not: "not evaluated: <why>" (bad options, too few poses, a degenerate trajectory)
+};
+// EvaluateTrajectories(gt, est, options) with its InvalidArgument turned into the note. gt, est: camera -> world.
+EstimateEvaluation EvaluateEstimate(const Trajectory& gt, const Trajectory& est, const TrajectoryEvalOptions& options);
+// How a SLAM run is evaluated: evo's association, Sim(3) alignment for monocular runs (their scale is the SLAM's)
+// and SE(3) for stereo / RGB-D, APE and RPE over rpe_delta frames.
+TrajectoryEvalOptions SlamEvalOptions(slam::Mode mode, double rpe_delta);
 
 enum class ReportFormat { kMarkdown, kCsv, kJson };
 ReportFormat ParseReportFormat(const std::string& name);  // markdown | csv | json

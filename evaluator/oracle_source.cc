@@ -84,8 +84,8 @@ at::Tensor SequenceGtSource::Correspondences(int64_t i, int64_t j, bool right, i
   auto a = out.accessor<float, 3>();
   const FrameGt gi = Get(i);  // copy: Get(j) below may evict
   const data::Intrinsics Ki = seq_.intrinsics[size_t(i)], Kj = seq_.intrinsics[size_t(j)];
-  const Eigen::Isometry3d Ti = data::PoseFromVec7(seq_.gt_poses[size_t(i)]);
-  const Eigen::Isometry3d Tj = data::PoseFromVec7(seq_.gt_poses[size_t(j)]);
+  const Eigen::Isometry3d Ti = geo::PoseFromVec7(seq_.gt_poses[size_t(i)]);
+  const Eigen::Isometry3d Tj = geo::PoseFromVec7(seq_.gt_poses[size_t(j)]);
   const Eigen::Isometry3d Tji = Tj * Ti.inverse();
   // Dynamic pixels of backward edges: splat the chained flow j -> i into frame i (front-most by depth).
   std::vector<float> splat_u, splat_v, splat_z;

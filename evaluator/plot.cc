@@ -14,7 +14,7 @@
 
 #include "common/error.h"
 #include "evaluator/chart.h"
-#include "dataloader/pose.h"
+#include "core/geometry/pose.h"
 
 namespace d3flow {
 namespace eval {
@@ -176,7 +176,7 @@ int WriteKeyframeVisuals(const std::string& dir, const slam::SlamResult& r, int 
     n += 2;
     if (k + 1 < nk) {  // induced (static) flow to the next keyframe from this keyframe's depth and both poses
       const auto& nx = r.keyframes[k + 1];
-      auto pose = [](const slam::Pose7d& p) { return data::PoseFromVec7({p[0], p[1], p[2], p[3], p[4], p[5], p[6]}); };
+      auto pose = [](const geo::Pose7& p) { return geo::PoseFromVec7({p[0], p[1], p[2], p[3], p[4], p[5], p[6]}); };
       const Eigen::Isometry3d Tji = pose(nx.pose_cw) * pose(kf.pose_cw).inverse();
       const int64_t h = kf.disps.size(0), w = kf.disps.size(1);
       auto flow = at::full({h, w, 2}, std::numeric_limits<float>::quiet_NaN());

@@ -8,7 +8,7 @@
 #include <torch/torch.h>
 
 #include "common/error.h"
-#include "dataloader/pose.h"
+#include "core/geometry/pose.h"
 
 namespace d3flow {
 namespace eval {
@@ -22,7 +22,7 @@ int64_t WritePointCloudPly(const std::string& path, const slam::SlamResult& r, c
   for (const auto& k : r.keyframes) {
     if (!k.disps.defined()) continue;
     const Eigen::Isometry3d Twc =
-        data::PoseFromVec7({k.pose_cw[0], k.pose_cw[1], k.pose_cw[2], k.pose_cw[3], k.pose_cw[4], k.pose_cw[5],
+        geo::PoseFromVec7({k.pose_cw[0], k.pose_cw[1], k.pose_cw[2], k.pose_cw[3], k.pose_cw[4], k.pose_cw[5],
                             k.pose_cw[6]}).inverse();
     auto d = k.disps.contiguous();
     auto m = k.mask.defined() ? k.mask.contiguous() : at::ones_like(d);

@@ -10,7 +10,7 @@
 #include "common/error.h"
 #include "core/net/weights.h"
 #include "core/slam/net_operator.h"
-#include "dataloader/pose.h"
+#include "core/geometry/pose.h"
 #include "evaluator/oracle_source.h"
 
 namespace d3flow {
@@ -151,14 +151,19 @@ std::shared_ptr<slam::UpdateOperator> MakeOperator(const data::Sequence& seq, co
   return std::make_shared<slam::NetUpdateOperator>(model, o.slam.mode == slam::Mode::kStereo, o.slam.device);
 }
 
+Trajectory EstimateTrajectory(const slam::SlamResult& result) {
+  return TrajectoryFromPosesCw(result.poses_cw, result.timestamps);
+}
+
 Trajectory GroundTruthTrajectory(const data::Sequence& seq, const std::vector<int64_t>& ids) {
-  Trajectory t;
-  if (!seq.has_gt_poses()) return t;
+  if (!seq.has_gt_poses()) return {};
+  std::vector<geo::Pose7> poses;
+  std::vector<double> timestamps;
   for (int64_t i : ids) {
-    t.timestamps.push_back(seq.timestamps[size_t(i)]);
-    t.poses.push_back(data::PoseFromVec7(seq.gt_poses[size_t(i)]).inverse().matrix());
+    poses.push_back(seq.gt_poses[size_t(i)]);
+    timestamps.push_back(seq.timestamps[size_t(i)]);
   }
-  return t;
+  return TrajectoryFromPosesCw(poses, timestamps);
 }
 
 void WriteTumTrajectory(const std::string& path, const Trajectory& t) { WriteTrajectory(path, t, TrajectoryFormat::kTum); }
@@ -170,18 +175,13 @@ void EvaluateRun(SequenceRun* run, slam::Mode mode, double rpe_delta) {
     return;
   }
   for (size_t k = 1; k < gt.size(); ++k) run->path_length += (gt.Position(k) - gt.Position(k - 1)).norm();
-  TrajectoryEvalOptions o;
-  o.alignment = mode == slam::Mode::kMono ? AlignmentMethod::kSim3 : AlignmentMethod::kSE3;
-  o.association.method = AssociationMethod::kEvo;
-  o.compute_rpe = true;
-  o.rpe.delta = rpe_delta;
-  try {
-    run->report = EvaluateTrajectories(gt, run->estimate, o);
-  } catch (const InvalidArgument& e) {
-    run->note = std::string("not evaluated: ") + e.what();  // e.g. a degenerate (static) trajectory
+  EstimateEvaluation e = EvaluateEstimate(gt, run->estimate, SlamEvalOptions(mode, rpe_delta));
+  if (!e.evaluated) {
+    run->note = e.note;
     return;
   }
   run->evaluated = true;
+  run->report = std::move(e.report);
   run->ate_rmse = run->report.Get("ape_trans").stats.rmse;
   run->rpe_trans = run->report.Get("rpe_trans").stats.rmse;
   run->rpe_rot_deg = run->report.Get("rpe_rot").stats.rmse;
@@ -228,12 +228,7 @@ SequenceRun RunSequence(const data::Sequence& seq, const SlamRunOptions& options
   run.result = s.Finish(provider);
   run.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   run.fps = run.seconds > 0 ? double(ids.size()) / run.seconds : 0;
-  for (size_t k = 0; k < run.result.frame_index.size(); ++k) {
-    const auto& p = run.result.poses_cw[k];
-    Eigen::Isometry3d T = data::PoseFromVec7({p[0], p[1], p[2], p[3], p[4], p[5], p[6]});
-    run.estimate.timestamps.push_back(run.result.timestamps[k]);
-    run.estimate.poses.push_back(T.inverse().matrix());
-  }
+  run.estimate = EstimateTrajectory(run.result);
   run.ground_truth = GroundTruthTrajectory(seq, run.result.frame_index);
   EvaluateRun(&run, o.slam.mode, o.rpe_delta);
   return run;

@@ -82,8 +82,12 @@ void WorkingResolution(const data::Sequence& seq, const SlamRunOptions& options,
 // Frame i of the sequence at the working resolution (bilinear resize, intrinsics scaled).
 slam::FrameInput LoadFrame(const data::Sequence& seq, int64_t i, int64_t h, int64_t w, slam::Mode mode);
 
-// Evaluates an estimate against a ground truth (evo association, sim3 for mono else se3, APE + RPE).
+// Evaluates run->estimate against run->ground_truth (EvaluateEstimate with SlamEvalOptions(mode, rpe_delta)):
+// fills report, the ATE / RPE numbers and path_length, or note (no ground truth, fewer than 3 poses, ...).
 void EvaluateRun(SequenceRun* run, slam::Mode mode, double rpe_delta);
+
+// The SLAM's estimate as a camera -> world trajectory: T_wc per tracked frame, in the SLAM's scale.
+Trajectory EstimateTrajectory(const slam::SlamResult& result);
 
 // GT camera -> world trajectory of a sequence's frames `ids` (empty when it has no GT poses).
 Trajectory GroundTruthTrajectory(const data::Sequence& seq, const std::vector<int64_t>& ids);

@@ -48,12 +48,6 @@ bool IsBlankOrComment(const std::string& line) {
 
 std::string Where(const std::string& path, int line_no) { return path + ":" + std::to_string(line_no); }
 
-Eigen::Matrix3d NedToCvAxes() {
-  Eigen::Matrix3d p;
-  p << 0, 1, 0, 0, 0, 1, 1, 0, 0;
-  return p;
-}
-
 }  // namespace
 
 TrajectoryFormat ParseTrajectoryFormat(const std::string& name) {
@@ -114,13 +108,13 @@ Eigen::Vector4d QuaternionXyzwFromPose(const Eigen::Matrix4d& pose) {
 
 Eigen::Matrix4d NedToOpenCv(const Eigen::Matrix4d& pose_ned) {
   Eigen::Matrix4d p = Eigen::Matrix4d::Identity();
-  p.block<3, 3>(0, 0) = NedToCvAxes();
+  p.block<3, 3>(0, 0) = geo::NedToCv();
   return p * pose_ned * p.transpose();
 }
 
 Eigen::Matrix4d OpenCvToNed(const Eigen::Matrix4d& pose_cv) {
   Eigen::Matrix4d p = Eigen::Matrix4d::Identity();
-  p.block<3, 3>(0, 0) = NedToCvAxes();
+  p.block<3, 3>(0, 0) = geo::NedToCv();
   return p.transpose() * pose_cv * p;
 }
 
@@ -280,6 +274,18 @@ void WriteTrajectory(const std::string& path, const Trajectory& trajectory, Traj
     }
   }
   if (std::fclose(f) != 0) throw IoError(path, "write failed");
+}
+
+Trajectory TrajectoryFromPosesCw(const std::vector<geo::Pose7>& poses_cw, const std::vector<double>& timestamps) {
+  if (poses_cw.size() != timestamps.size())
+    throw InvalidArgument("TrajectoryFromPosesCw: " + std::to_string(poses_cw.size()) + " poses but " +
+                          std::to_string(timestamps.size()) + " timestamps");
+  Trajectory t;
+  for (size_t k = 0; k < poses_cw.size(); ++k) {
+    t.timestamps.push_back(timestamps[k]);
+    t.poses.push_back(geo::PoseFromVec7(poses_cw[k]).inverse().matrix());
+  }
+  return t;
 }
 
 }  // namespace eval

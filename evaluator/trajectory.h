@@ -19,6 +19,8 @@
 #include <string>
 #include <vector>
 
+#include "core/geometry/pose.h"
+
 namespace d3flow {
 namespace eval {
 
@@ -68,6 +70,10 @@ Trajectory ReadTrajectory(const std::string& path, TrajectoryFormat format);
 
 // Writes a trajectory (TUM with %.9f-style precision, KITTI 3x4, EuRoC csv, or TartanAir NED). Throws IoError.
 void WriteTrajectory(const std::string& path, const Trajectory& trajectory, TrajectoryFormat format);
+
+// The camera -> world trajectory (T_wc = T_cw^-1) of world -> camera poses T_cw (docs/architecture.md §3): the
+// one conversion of SLAM and VO results and of a sequence's ground truth. poses_cw[i] at timestamps[i].
+Trajectory TrajectoryFromPosesCw(const std::vector<geo::Pose7>& poses_cw, const std::vector<double>& timestamps);
 
 // Conjugation between TartanAir NED axes and OpenCV camera axes (both frames of the pose).
 Eigen::Matrix4d NedToOpenCv(const Eigen::Matrix4d& pose_ned);

@@ -110,10 +110,10 @@ JobSnapshot EvaluationClient::Submit(const data::Sequence& seq, const SubmitSpec
   seq.Validate();
   const int n = spec.max_frames > 0 ? std::min(spec.max_frames, seq.num_frames) : seq.num_frames;
   if (n < 1) throw InvalidArgument(seq.name + ": no frames to submit");
-  if (spec.mode == SensorMode::kStereo && !seq.has_right()) {
+  if (spec.mode == slam::Mode::kStereo && !seq.has_right()) {
     throw InvalidArgument(seq.source_path + ": --mode stereo needs right images, the sequence has none");
   }
-  if (spec.mode == SensorMode::kRgbd && !seq.has_depth()) {
+  if (spec.mode == slam::Mode::kRgbd && !seq.has_depth()) {
     throw InvalidArgument(seq.source_path + ": --mode rgbd needs depth maps, the sequence has none");
   }
   v1::SubmitRequest req;
@@ -131,7 +131,7 @@ JobSnapshot EvaluationClient::Submit(const data::Sequence& seq, const SubmitSpec
   for (int i = 0; i < n; ++i) h->add_timestamps(seq.timestamps[size_t(i)]);
   if (spec.send_ground_truth && seq.has_gt_poses()) {
     for (int i = 0; i < n; ++i) {
-      const Eigen::Isometry3d T_cw = data::PoseFromVec7(seq.gt_poses[size_t(i)]);
+      const Eigen::Isometry3d T_cw = geo::PoseFromVec7(seq.gt_poses[size_t(i)]);
       *h->add_gt_poses() = ToProtoPose(seq.timestamps[size_t(i)], T_cw.inverse().matrix());
     }
   }
@@ -152,8 +152,8 @@ JobSnapshot EvaluationClient::Submit(const data::Sequence& seq, const SubmitSpec
     v1::Frame* f = fr.mutable_frame();
     f->set_index(i);
     f->set_left(EncodePngRgb(seq.Left(i)));
-    if (spec.mode == SensorMode::kStereo) f->set_right(EncodePngRgb(seq.Right(i)));
-    if (spec.mode == SensorMode::kRgbd) f->set_depth(EncodePngDepth(seq.Depth(i), spec.depth_scale));
+    if (spec.mode == slam::Mode::kStereo) f->set_right(EncodePngRgb(seq.Right(i)));
+    if (spec.mode == slam::Mode::kRgbd) f->set_depth(EncodePngDepth(seq.Depth(i), spec.depth_scale));
     open = writer->Write(fr);
     if (on_frame) on_frame(i + 1, n);
   }

@@ -27,7 +27,7 @@ struct ClientOptions {
 };
 
 struct SubmitSpec {
-  SensorMode mode = SensorMode::kMono;
+  slam::Mode mode = slam::Mode::kMono;
   bool send_ground_truth = true;      // when the sequence has GT poses
   std::string alignment;              // "" = server default (sim3 for mono, se3 otherwise)
   double rpe_delta = 0;

@@ -31,11 +31,11 @@ JobState FromProto(v1::JobState s) {
   }
 }
 
-v1::Mode ToProto(SensorMode m) {
+v1::Mode ToProto(slam::Mode m) {
   switch (m) {
-    case SensorMode::kMono: return v1::MODE_MONO;
-    case SensorMode::kStereo: return v1::MODE_STEREO;
-    case SensorMode::kRgbd: return v1::MODE_RGBD;
+    case slam::Mode::kMono: return v1::MODE_MONO;
+    case slam::Mode::kStereo: return v1::MODE_STEREO;
+    case slam::Mode::kRgbd: return v1::MODE_RGBD;
   }
   return v1::MODE_UNSPECIFIED;
 }
@@ -65,8 +65,8 @@ JobSnapshot FromProto(const v1::Job& j) {
   s.id = j.id();
   s.name = j.name();
   s.state = FromProto(j.state());
-  s.mode = j.mode() == v1::MODE_STEREO ? SensorMode::kStereo
-                                      : j.mode() == v1::MODE_RGBD ? SensorMode::kRgbd : SensorMode::kMono;
+  s.mode = j.mode() == v1::MODE_STEREO ? slam::Mode::kStereo
+                                      : j.mode() == v1::MODE_RGBD ? slam::Mode::kRgbd : slam::Mode::kMono;
   s.has_ground_truth = j.has_ground_truth();
   s.frames_total = j.progress().frames_total();
   s.frames_processed = j.progress().frames_processed();

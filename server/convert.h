@@ -9,7 +9,7 @@ namespace server {
 
 v1::JobState ToProto(JobState s);
 JobState FromProto(v1::JobState s);  // UNSPECIFIED -> kQueued
-v1::Mode ToProto(SensorMode m);
+v1::Mode ToProto(slam::Mode m);
 void ToProto(const JobSnapshot& s, v1::Job* out);
 JobSnapshot FromProto(const v1::Job& j);
 

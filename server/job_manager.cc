@@ -44,15 +44,6 @@ const char* CodeName(Code code) {
   return "UNKNOWN";
 }
 
-std::string ToString(SensorMode mode) {
-  switch (mode) {
-    case SensorMode::kMono: return "mono";
-    case SensorMode::kStereo: return "stereo";
-    case SensorMode::kRgbd: return "rgbd";
-  }
-  return "?";
-}
-
 const char* ToString(JobState state) {
   switch (state) {
     case JobState::kQueued: return "queued";
@@ -64,32 +55,22 @@ const char* ToString(JobState state) {
   return "?";
 }
 
-eval::EvalReport EvaluateAgainstGroundTruth(const JobSpec& job, const eval::Trajectory& trajectory) {
-  const data::Sequence& seq = job.sequence;
-  if (!seq.has_gt_poses()) throw InvalidArgument("job " + job.id + ": no ground-truth poses to evaluate against");
-  eval::Trajectory gt;
-  gt.has_timestamps = trajectory.has_timestamps;
-  for (int i = 0; i < seq.num_frames; ++i) {
-    const Eigen::Isometry3d T_cw = data::PoseFromVec7(seq.gt_poses[size_t(i)]);
-    gt.timestamps.push_back(seq.timestamps[size_t(i)]);
-    gt.poses.push_back(T_cw.inverse().matrix());
-  }
-  job.eval.Validate(false);
-  return eval::EvaluateTrajectories(gt, trajectory, job.eval);
-}
-
 void EvaluateOutcome(const JobSpec& job, JobOutcome* out) {
   out->evaluated = false;
-  if (!job.sequence.has_gt_poses()) {
+  const data::Sequence& seq = job.sequence;
+  if (!seq.has_gt_poses()) {
     out->evaluation_note = "no ground truth submitted";
     return;
   }
-  try {
-    out->report = EvaluateAgainstGroundTruth(job, out->trajectory);
-    out->evaluated = true;
-  } catch (const InvalidArgument& e) {
-    out->evaluation_note = std::string("not evaluated: ") + e.what();
+  eval::Trajectory gt = eval::TrajectoryFromPosesCw(seq.gt_poses, seq.timestamps);
+  gt.has_timestamps = out->trajectory.has_timestamps;
+  eval::EstimateEvaluation e = eval::EvaluateEstimate(gt, out->trajectory, job.eval);
+  if (!e.evaluated) {
+    out->evaluation_note = e.note;
+    return;
   }
+  out->evaluated = true;
+  out->report = std::move(e.report);
 }
 
 JobManager::JobManager(const ServerOptions& options, std::shared_ptr<JobRunner> runner,

@@ -45,7 +45,7 @@ class JobStore;
 struct JobSnapshot {
   std::string id, name;
   JobState state = JobState::kQueued;
-  SensorMode mode = SensorMode::kMono;
+  slam::Mode mode = slam::Mode::kMono;
   bool has_ground_truth = false;
   int frames_total = 0, frames_processed = 0, keyframes = 0;
   double fps = 0;

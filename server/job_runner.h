@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "core/slam/mode.h"
 #include "dataloader/sequence.h"
 #include "evaluator/evaluate.h"
 #include "evaluator/trajectory.h"
@@ -18,15 +19,12 @@
 namespace d3flow {
 namespace server {
 
-enum class SensorMode { kMono, kStereo, kRgbd };
-std::string ToString(SensorMode mode);  // "mono" | "stereo" | "rgbd"
-
 // One job as the runner sees it. `sequence` decodes the uploaded frames lazily (load_left, and load_right /
 // load_depth for stereo / rgbd); its gt_poses are T_cw (world -> camera, OpenCV axes) when ground truth came
 // with the upload.
 struct JobSpec {
   std::string id;
-  SensorMode mode = SensorMode::kMono;
+  slam::Mode mode = slam::Mode::kMono;
   data::Sequence sequence;
   std::map<std::string, std::string> options;  // runner options from the header (free-form, runner validates)
   eval::TrajectoryEvalOptions eval;            // used when the sequence has ground truth
@@ -73,11 +71,10 @@ class JobRunner {
   virtual JobOutcome Run(const JobSpec& job, const ProgressFn& progress, const std::atomic<bool>& cancel) = 0;
 };
 
-// Evaluates `trajectory` against the sequence's ground truth with job.eval (the same call `d3flow eval` makes).
-// Runners use it so every runner reports the same metrics. Throws InvalidArgument for a degenerate trajectory.
-eval::EvalReport EvaluateAgainstGroundTruth(const JobSpec& job, const eval::Trajectory& trajectory);
-// Sets out->report / evaluated, or evaluation_note when there is no GT or the evaluation fails (the job still
-// succeeds: the trajectory is the result).
+// Evaluates out->trajectory against the sequence's ground truth with job.eval (eval::EvaluateEstimate, the call
+// `d3flow eval` makes), so every runner reports the same metrics: sets out->report / evaluated, or
+// evaluation_note when there is no GT or the evaluation fails (the job still succeeds: the trajectory is the
+// result).
 void EvaluateOutcome(const JobSpec& job, JobOutcome* out);
 
 // The product runner (server/slam_job_runner.h) built from `d3flow serve` settings (e.g. "weights", "device").

@@ -59,10 +59,11 @@ JobState ParseState(const std::string& s, const std::string& where) {
   throw IoError(where, "unknown job state '" + s + "' in the job store");
 }
 
-SensorMode ParseMode(const std::string& s) {
-  if (s == "stereo") return SensorMode::kStereo;
-  if (s == "rgbd") return SensorMode::kRgbd;
-  return SensorMode::kMono;
+// The stored mode string (written by slam::ToString); anything else reads as mono.
+slam::Mode ModeFromStore(const std::string& s) {
+  if (s == "stereo") return slam::Mode::kStereo;
+  if (s == "rgbd") return slam::Mode::kRgbd;
+  return slam::Mode::kMono;
 }
 
 // SQLite's message plus the OS error behind it (e.g. "disk I/O error (File too large)").
@@ -272,7 +273,7 @@ std::vector<StoredJob> JobStore::LoadAll(uint64_t* next_seq) {
     j.seq = uint64_t(s.ColInt(1));
     j.snap.name = s.ColText(2);
     j.snap.state = ParseState(s.ColText(3), db_path_);
-    j.snap.mode = ParseMode(s.ColText(4));
+    j.snap.mode = ModeFromStore(s.ColText(4));
     j.snap.has_ground_truth = s.ColInt(5) != 0;
     j.snap.frames_total = int(s.ColInt(6));
     j.snap.frames_processed = int(s.ColInt(7));

@@ -11,7 +11,7 @@
 #include <sys/stat.h>
 
 #include "common/error.h"
-#include "dataloader/pose.h"
+#include "core/geometry/pose.h"
 #include "evaluator/ply.h"
 #include "evaluator/slam_runner.h"
 
@@ -42,7 +42,7 @@ eval::Trajectory TrackPoses(const data::Sequence& seq, const std::vector<int64_t
   out.has_timestamps = true;
   if (!t.initialized || t.frame_index.empty()) return out;
   std::vector<Eigen::Isometry3d> kf;
-  for (const auto& p : t.poses_cw) kf.push_back(data::PoseFromVec7(p));
+  for (const auto& p : t.poses_cw) kf.push_back(geo::PoseFromVec7(p));
   size_t hi = 0;  // first keyframe with frame index >= the frame's
   for (const int64_t f : tracked) {
     while (hi < t.frame_index.size() && t.frame_index[hi] < f) ++hi;
@@ -133,8 +133,7 @@ JobOutcome SlamJobRunner::Run(const JobSpec& job, const ProgressFn& progress, co
       throw InvalidArgument(key + ": unknown option (preset | stride | max_frames | height | width)");
   }
   if (!preset.empty()) slam::ApplyPreset(slam::ParsePreset(preset), &o.slam);
-  o.slam.mode = job.mode == SensorMode::kStereo ? slam::Mode::kStereo
-                                                : job.mode == SensorMode::kRgbd ? slam::Mode::kRgbd : slam::Mode::kMono;
+  o.slam.mode = job.mode;
   o.slam.baseline = job.sequence.baseline;
   o.slam.device = device_;
   o.weights = weights_;
@@ -179,20 +178,17 @@ JobOutcome SlamJobRunner::Run(const JobSpec& job, const ProgressFn& progress, co
   out.trajectory = run.estimate;
   out.run_seconds = run.seconds;
   // The runner's own evaluation (what `d3flow eval` prints) unless the header asked for other settings.
-  const eval::AlignmentMethod runner_alignment =
-      o.slam.mode == slam::Mode::kMono ? eval::AlignmentMethod::kSim3 : eval::AlignmentMethod::kSE3;
+  const eval::AlignmentMethod runner_alignment = eval::SlamEvalOptions(o.slam.mode, o.rpe_delta).alignment;
   if (run.evaluated && job.eval.alignment == runner_alignment && job.eval.rpe.unit == eval::DeltaUnit::kFrames) {
     out.evaluated = true;
     out.report = run.report;
   } else if (!run.ground_truth.empty() && run.estimate.size() >= 3) {
     eval::TrajectoryEvalOptions e = job.eval;
     e.association.method = eval::AssociationMethod::kEvo;
-    try {
-      out.report = eval::EvaluateTrajectories(run.ground_truth, run.estimate, e);
-      out.evaluated = true;
-    } catch (const InvalidArgument& ex) {
-      out.evaluation_note = std::string("not evaluated: ") + ex.what();
-    }
+    eval::EstimateEvaluation ev = eval::EvaluateEstimate(run.ground_truth, run.estimate, e);
+    out.evaluated = ev.evaluated;
+    out.report = std::move(ev.report);
+    out.evaluation_note = ev.note;
   } else {
     out.evaluation_note = run.note.empty() ? "not evaluated" : run.note;
   }

@@ -6,7 +6,7 @@
 #include <vector>
 
 #include "common/error.h"
-#include "dataloader/pose.h"
+#include "core/geometry/pose.h"
 #include "server/convert.h"
 #include "server/image_codec.h"
 #include "server/status.h"
@@ -58,9 +58,9 @@ ParsedHeader ParseHeader(const v1::SubmitHeader& h, const ServerOptions& o) {
     }
   }
   switch (h.mode()) {
-    case v1::MODE_MONO: out.spec.mode = SensorMode::kMono; break;
-    case v1::MODE_STEREO: out.spec.mode = SensorMode::kStereo; break;
-    case v1::MODE_RGBD: out.spec.mode = SensorMode::kRgbd; break;
+    case v1::MODE_MONO: out.spec.mode = slam::Mode::kMono; break;
+    case v1::MODE_STEREO: out.spec.mode = slam::Mode::kStereo; break;
+    case v1::MODE_RGBD: out.spec.mode = slam::Mode::kRgbd; break;
     default: Bad("header.mode = " + Str(int(h.mode())) + " must be MODE_MONO, MODE_STEREO or MODE_RGBD");
   }
   if (h.num_frames() < 1) Bad("header.num_frames = " + Str(h.num_frames()) + " must be >= 1");
@@ -70,10 +70,10 @@ ParsedHeader ParseHeader(const v1::SubmitHeader& h, const ServerOptions& o) {
   }
   const int n = h.num_frames();
   seq.num_frames = n;
-  if (out.spec.mode == SensorMode::kStereo && !(h.baseline() > 0 && std::isfinite(h.baseline()))) {
+  if (out.spec.mode == slam::Mode::kStereo && !(h.baseline() > 0 && std::isfinite(h.baseline()))) {
     Bad("header.baseline = " + Str(h.baseline()) + " must be > 0 for MODE_STEREO");
   }
-  seq.baseline = out.spec.mode == SensorMode::kStereo ? h.baseline() : 0.0;
+  seq.baseline = out.spec.mode == slam::Mode::kStereo ? h.baseline() : 0.0;
   if (h.depth_scale() < 0 || !std::isfinite(h.depth_scale())) Bad("header.depth_scale = " + Str(h.depth_scale()) + " must be >= 0");
   out.depth_scale = h.depth_scale() > 0 ? h.depth_scale() : 1000.0;
   seq.intrinsics.assign(size_t(n), data::Intrinsics{k.fx(), k.fy(), k.cx(), k.cy()});
@@ -98,14 +98,14 @@ ParsedHeader ParseHeader(const v1::SubmitHeader& h, const ServerOptions& o) {
       Bad(e.what());
     }
     Eigen::Isometry3d T(T_wc);
-    seq.gt_poses.push_back(data::PoseToVec7(T.inverse()));  // T_cw
+    seq.gt_poses.push_back(geo::PoseToVec7(T.inverse()));  // T_cw
   }
   for (const auto& kv : h.options()) out.spec.options[kv.first] = kv.second;
   // Evaluation options (evo semantics).
   eval::TrajectoryEvalOptions& e = out.spec.eval;
   try {
     const std::string align = h.eval().alignment().empty()
-                                  ? (out.spec.mode == SensorMode::kMono ? "sim3" : "se3")
+                                  ? (out.spec.mode == slam::Mode::kMono ? "sim3" : "se3")
                                   : h.eval().alignment();
     e.alignment = eval::ParseAlignmentMethod(align);
     e.compute_rpe = true;
@@ -143,7 +143,7 @@ void UploadAssembler::Add(v1::SubmitRequest* msg) {
   }
   v1::Frame* f = msg->mutable_frame();
   const int n = header_.spec.sequence.num_frames;
-  const SensorMode mode = header_.spec.mode;
+  const slam::Mode mode = header_.spec.mode;
   const int i = int(fr.left.size());
   if (i >= n) {
     throw ServiceError(Code::kOutOfRange, "frame " + Str(f->index()) + " beyond header.num_frames = " + Str(n));
@@ -157,13 +157,13 @@ void UploadAssembler::Add(v1::SubmitRequest* msg) {
   } else if (w != width_ || h != height_) {
     Bad("frame " + Str(i) + " left is " + Str(w) + "x" + Str(h) + ", frame 0 was " + Str(width_) + "x" + Str(height_));
   }
-  if (mode == SensorMode::kStereo) {
+  if (mode == slam::Mode::kStereo) {
     if (f->right().empty()) Bad("frame " + Str(i) + ": frame.right is required for MODE_STEREO");
     int rw = 0, rh = 0;
     CheckImage(f->right(), "frame " + Str(i) + " right", options_, &rw, &rh);
     if (rw != w || rh != h) Bad("frame " + Str(i) + " right is " + Str(rw) + "x" + Str(rh) + ", left " + Str(w) + "x" + Str(h));
   }
-  if (mode == SensorMode::kRgbd) {
+  if (mode == slam::Mode::kRgbd) {
     if (f->depth().empty()) Bad("frame " + Str(i) + ": frame.depth is required for MODE_RGBD");
     int dw = 0, dh = 0;
     const std::string what = "frame " + Str(i) + " depth";
@@ -181,8 +181,8 @@ void UploadAssembler::Add(v1::SubmitRequest* msg) {
     }
   }
   // All checks passed: take the bytes.
-  if (mode == SensorMode::kStereo) fr.right.push_back(std::move(*f->mutable_right()));
-  if (mode == SensorMode::kRgbd) fr.depth.push_back(std::move(*f->mutable_depth()));
+  if (mode == slam::Mode::kStereo) fr.right.push_back(std::move(*f->mutable_right()));
+  if (mode == slam::Mode::kRgbd) fr.depth.push_back(std::move(*f->mutable_depth()));
   fr.left.push_back(std::move(*f->mutable_left()));
 }
 
@@ -195,15 +195,15 @@ ParsedHeader UploadAssembler::Finish() {
   }
   ParsedHeader out = std::move(header_);
   data::Sequence& seq = out.spec.sequence;
-  const SensorMode mode = out.spec.mode;
+  const slam::Mode mode = out.spec.mode;
   seq.width = width_;
   seq.height = height_;
   seq.source_path = "upload:" + seq.name;
   seq.load_left = [frames](int i) { return DecodeRgb(frames->left[size_t(i)], "frame " + std::to_string(i) + " left"); };
-  if (mode == SensorMode::kStereo) {
+  if (mode == slam::Mode::kStereo) {
     seq.load_right = [frames](int i) { return DecodeRgb(frames->right[size_t(i)], "frame " + std::to_string(i) + " right"); };
   }
-  if (mode == SensorMode::kRgbd) {
+  if (mode == slam::Mode::kRgbd) {
     seq.load_depth = [frames](int i) {
       return DecodeDepth(frames->depth[size_t(i)], frames->depth_scale, "frame " + std::to_string(i) + " depth");
     };

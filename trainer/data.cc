@@ -265,7 +265,7 @@ Batch ClipLoader::Load(const std::vector<int64_t>& global_indices) const {
     at::Tensor gtp;
     if (read_gt_) {
       data::ShardGroundTruth gt = reader.OpenGroundTruth(ref.sequence);
-      const std::vector<data::Pose7> all = gt.Poses();
+      const std::vector<geo::Pose7> all = gt.Poses();
       std::vector<at::Tensor> dp, pp, mp;
       const bool has_dyn = gt.has_dynamic_mask();
       all_dynamic = all_dynamic && has_dyn;
@@ -290,7 +290,7 @@ Batch ClipLoader::Load(const std::vector<int64_t>& global_indices) const {
     images.push_back(c.images);
     priors.push_back(c.prior.squeeze(1));
     intr.push_back(c.intrinsics.to(torch::kFloat32));
-    const data::Pose7& p = info.pairs.init_pose[size_t(ref.pair)];
+    const geo::Pose7& p = info.pairs.init_pose[size_t(ref.pair)];
     std::vector<double> pv(p.begin(), p.end());
     if (options_.init_translation == ClipOptions::InitTranslation::kPairFlow) {
       // Image evidence only: the pair's mean LK flow and the focal length (no ground truth).

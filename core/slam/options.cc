@@ -8,14 +8,6 @@
 namespace d3flow {
 namespace slam {
 
-Mode ParseMode(const std::string& s) {
-  if (s == "mono") return Mode::kMono;
-  if (s == "stereo") return Mode::kStereo;
-  if (s == "rgbd") return Mode::kRgbd;
-  throw InvalidArgument(OptionError("SlamOptions", "mode", s, "mono | stereo | rgbd"));
-}
-std::string ToString(Mode m) { return m == Mode::kMono ? "mono" : m == Mode::kStereo ? "stereo" : "rgbd"; }
-
 Preset ParsePreset(const std::string& s) {
   if (s == "demo") return Preset::kDemo;
   if (s == "tum") return Preset::kTum;

@@ -10,12 +10,11 @@
 #include <string>
 #include <vector>
 
+#include "core/geometry/pose.h"
+#include "core/slam/mode.h"
+
 namespace d3flow {
 namespace slam {
-
-enum class Mode { kMono, kStereo, kRgbd };
-Mode ParseMode(const std::string& s);  // mono | stereo | rgbd (InvalidArgument otherwise)
-std::string ToString(Mode m);
 
 enum class Preset { kDemo, kTum, kEuroc, kTartanAir, kEth3d };
 Preset ParsePreset(const std::string& s);  // demo | tum | euroc | tartanair | eth3d
@@ -30,7 +29,7 @@ struct TrackedKeyframes {
   bool initialized = false;
   std::vector<int64_t> frame_index;
   std::vector<double> timestamps;
-  std::vector<std::array<double, 7>> poses_cw;
+  std::vector<geo::Pose7> poses_cw;
 };
 
 struct SlamOptions {

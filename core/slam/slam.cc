@@ -32,19 +32,25 @@ std::string Sz(const at::Tensor& t) {
   return s.str();
 }
 
-Pose7d ToPose7(const at::Tensor& p) {
+geo::Pose7 ToPose7(const at::Tensor& p) {
   auto c = p.to(at::kCPU, at::kDouble).contiguous();
-  Pose7d o;
+  geo::Pose7 o;
   for (int k = 0; k < 7; ++k) o[size_t(k)] = c.data_ptr<double>()[k];
   return o;
 }
 
-at::Tensor FromPose7(const Pose7d& p) { return torch::tensor(std::vector<double>(p.begin(), p.end()), torch::kDouble); }
+at::Tensor FromPose7(const geo::Pose7& p) { return torch::tensor(std::vector<double>(p.begin(), p.end()), torch::kDouble); }
 
 // Samples a full-resolution [C, H, W] tensor at the grid pixels (8x, 8y).
 at::Tensor Subsample(const at::Tensor& t) { return t.slice(-2, 0, c10::nullopt, 8).slice(-1, 0, c10::nullopt, 8); }
 
 }  // namespace
+
+geo::Pose7 InterpolatePose(const geo::Pose7& p0, double t0, const geo::Pose7& p1, double t1, double t) {
+  const double dt = t1 - t0;
+  const double alpha = dt > 0 ? std::clamp((t - t0) / dt, 0.0, 1.0) : 0.0;
+  return ToPose7(geo::Interpolate(geo::Group::kSE3, FromPose7(p0), FromPose7(p1), torch::tensor(alpha, torch::kDouble)));
+}
 
 Slam::Slam(const SlamOptions& options, std::shared_ptr<UpdateOperator> op) : opt_(options), op_(std::move(op)) {
   opt_.Validate();
@@ -182,7 +188,7 @@ void Slam::ReportTrack() const {
     for (int64_t s = 0; s < n; ++s) {
       t.frame_index.push_back(buf_->frame_index[size_t(s)]);
       t.timestamps.push_back(buf_->timestamp[size_t(s)]);
-      Pose7d q;
+      geo::Pose7 q;
       for (int k = 0; k < 7; ++k) q[size_t(k)] = d[s * 7 + k];
       t.poses_cw.push_back(q);
     }
@@ -263,7 +269,7 @@ void Slam::Backend(int64_t steps) {
 void Slam::Fill(const FrameProvider& provider, SlamResult* r) {
   // All keyframes (archived + in the buffer), by frame index.
   struct Kf {
-    Pose7d pose;
+    geo::Pose7 pose;
     double t;
     int64_t slot;
   };
@@ -274,7 +280,7 @@ void Slam::Fill(const FrameProvider& provider, SlamResult* r) {
   const size_t n = frames_.size();
   r->frame_index = frames_;
   r->timestamps = times_;
-  r->poses_cw.assign(n, Pose7d{0, 0, 0, 0, 0, 0, 1});
+  r->poses_cw.assign(n, geo::Pose7{0, 0, 0, 0, 0, 0, 1});
   r->is_keyframe.assign(n, false);
   struct Todo {
     size_t k;
@@ -293,13 +299,9 @@ void Slam::Fill(const FrameProvider& provider, SlamResult* r) {
     if (hi == kfs.begin()) continue;  // cannot happen: the first frame is a keyframe
     auto lo = std::prev(hi);
     if (hi == kfs.end()) hi = lo;
-    const double dt = hi->second.t - lo->second.t;
-    const double alpha = dt > 0 ? std::clamp((times_[k] - lo->second.t) / dt, 0.0, 1.0) : 0.0;
-    auto P0 = FromPose7(lo->second.pose), P1 = FromPose7(hi->second.pose);
-    auto P = geo::Interpolate(geo::Group::kSE3, P0, P1, torch::tensor(alpha, torch::kDouble));
-    r->poses_cw[k] = ToPose7(P);
+    r->poses_cw[k] = InterpolatePose(lo->second.pose, lo->second.t, hi->second.pose, hi->second.t, times_[k]);
     if (provider && opt_.filler && lo->second.slot >= 0 && hi->second.slot >= 0)
-      todo.push_back({k, lo->second.slot, hi->second.slot, P});
+      todo.push_back({k, lo->second.slot, hi->second.slot, FromPose7(r->poses_cw[k])});
   }
   const int64_t M = buf_->size();
   GraphConfig c;

@@ -23,6 +23,7 @@
 
 #include <ATen/core/Tensor.h>
 
+#include "core/geometry/pose.h"
 #include "core/slam/options.h"
 #include "core/slam/update_operator.h"
 
@@ -47,12 +48,16 @@ struct SlamProgress {
 using ProgressFn = std::function<void(const SlamProgress&)>;
 using FrameProvider = std::function<FrameInput(int64_t frame_index)>;
 
-using Pose7d = std::array<double, 7>;  // tx ty tz qx qy qz qw
+// The pose T_cw at time t between keyframe poses p0 (at t0) and p1 (at t1): SE(3) geodesic interpolation
+// (geo::Interpolate) at alpha = clamp((t - t0) / (t1 - t0), 0, 1), alpha = 0 when t1 <= t0: the trajectory
+// filler's first guess for a frame between keyframes (before refining it). Torch ops on [7] tensors: ~0.1-1 ms a
+// call on a CPU, too slow for per-frame use at every progress report.
+geo::Pose7 InterpolatePose(const geo::Pose7& p0, double t0, const geo::Pose7& p1, double t1, double t);
 
 struct KeyframeOutput {
   int64_t frame_index = 0;
   double timestamp = 0;
-  Pose7d pose_cw{};                 // world -> camera
+  geo::Pose7 pose_cw{};             // world -> camera
   std::array<double, 4> intrinsics{};  // fx fy cx cy at 1/8 resolution
   at::Tensor disps;                 // [h, w] float32 CPU inverse depth (undefined if not kept)
   at::Tensor mask;                  // [h, w] float32 CPU M_d, 1 = static
@@ -69,7 +74,7 @@ struct SlamStats {
 struct SlamResult {
   std::vector<int64_t> frame_index;  // every tracked frame, increasing
   std::vector<double> timestamps;    // seconds
-  std::vector<Pose7d> poses_cw;      // T_cw per tracked frame
+  std::vector<geo::Pose7> poses_cw;  // T_cw per tracked frame
   std::vector<bool> is_keyframe;
   std::vector<KeyframeOutput> keyframes;
   int64_t ht = 0, wd = 0;            // 1/8-resolution grid

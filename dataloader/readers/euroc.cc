@@ -238,11 +238,11 @@ Sequence ReadEuroc(const std::string& dir_in, const std::string& name, const Eur
     Eigen::Isometry3d R_rect = Eigen::Isometry3d::Identity();
     R_rect.linear() = R_rect0;
     std::vector<bool> has_gt(size_t(s.num_frames), false);
-    s.gt_poses.assign(size_t(s.num_frames), Pose7{0, 0, 0, 0, 0, 0, 1});
+    s.gt_poses.assign(size_t(s.num_frames), geo::Pose7{0, 0, 0, 0, 0, 0, 1});
     for (int i = 0; i < s.num_frames; ++i) {
       Eigen::Isometry3d Twb;
       if (!PoseAt(gt_t, T_WB, s.timestamps[size_t(i)], o.max_gap, &Twb)) continue;
-      s.gt_poses[size_t(i)] = PoseToVec7(R_rect * (Twb * T_BS0).inverse());
+      s.gt_poses[size_t(i)] = geo::PoseToVec7(R_rect * (Twb * T_BS0).inverse());
       has_gt[size_t(i)] = true;
     }
     TrimOrClear(s, has_gt, o.trim_to_groundtruth, &left, &right, nullptr);

@@ -93,7 +93,7 @@ Sequence ReadKitti(const std::string& dir_in, const std::string& name, const Kit
       Eigen::JacobiSVD<Eigen::Matrix3d> svd(M.topLeftCorner<3, 3>(), Eigen::ComputeFullU | Eigen::ComputeFullV);
       T_wc.linear() = svd.matrixU() * svd.matrixV().transpose();
       T_wc.translation() = M.topRightCorner<3, 1>();
-      s.gt_poses.push_back(PoseToVec7(T_cc0 * T_wc.inverse()));
+      s.gt_poses.push_back(geo::PoseToVec7(T_cc0 * T_wc.inverse()));
     }
     if (int(s.gt_poses.size()) != s.num_frames)
       throw InvalidArgument(poses + ": " + std::to_string(s.gt_poses.size()) + " poses for " +

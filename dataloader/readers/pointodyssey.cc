@@ -63,7 +63,7 @@ Sequence ReadPointOdyssey(const std::string& dir_in, const std::string& name) {
     T.linear() = svd.matrixU() * svd.matrixV().transpose();
     T.translation() = M.topRightCorner<3, 1>();
     T.makeAffine();
-    s.gt_poses.push_back(PoseToVec7(T));
+    s.gt_poses.push_back(geo::PoseToVec7(T));
     s.timestamps.push_back(i / 30.0);
   }
   const ImageU8 first = DecodeRgb(d + "rgbs/rgb_00000." + ext, 0, 0);

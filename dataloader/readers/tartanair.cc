@@ -42,21 +42,21 @@ Sequence ReadTartanAir(const std::string& dir_in, const std::string& name) {
   Sequence s;
   s.name = name.empty() ? DefaultName(dir) : name;
   s.source_path = dir;
-  const Eigen::Matrix3d P = NedToCv();
+  const Eigen::Matrix3d P = geo::NedToCv();
   int lineno = 0;
   for (const auto& l : ReadLines(pose_path)) {
     ++lineno;
     if (l.find_first_not_of(" \t") == std::string::npos) continue;
     std::istringstream in(l);
-    Pose7 v;
+    geo::Pose7 v;
     for (auto& x : v)
       if (!(in >> x))
         throw InvalidArgument(pose_path + ":" + std::to_string(lineno) + ": expected 7 numbers tx ty tz qx qy qz qw");
-    const Eigen::Isometry3d T_wc_ned = PoseFromVec7(v);
+    const Eigen::Isometry3d T_wc_ned = geo::PoseFromVec7(v);
     Eigen::Isometry3d T_wc = Eigen::Isometry3d::Identity();
     T_wc.linear() = P * T_wc_ned.linear() * P.transpose();
     T_wc.translation() = P * T_wc_ned.translation();
-    s.gt_poses.push_back(PoseToVec7(T_wc.inverse()));
+    s.gt_poses.push_back(geo::PoseToVec7(T_wc.inverse()));
   }
   s.num_frames = int(s.gt_poses.size());
   if (s.num_frames == 0) throw InvalidArgument(pose_path + ": no poses");

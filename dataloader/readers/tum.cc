@@ -112,7 +112,7 @@ Sequence ReadTum(const std::string& dir_in, const std::string& name, const TumOp
   std::vector<bool> has_gt(size_t(s.num_frames), false);
   if (IsFile(gt_path)) {
     std::vector<double> gt_t;
-    std::vector<Pose7> gt_v;
+    std::vector<geo::Pose7> gt_v;
     int n = 0;
     for (const auto& l : ReadLines(gt_path)) {
       ++n;
@@ -120,18 +120,18 @@ Sequence ReadTum(const std::string& dir_in, const std::string& name, const TumOp
       const auto c = Split(l, false);
       if (c.size() != 8) throw InvalidArgument(Where(gt_path, n) + "expected 'timestamp tx ty tz qx qy qz qw'");
       gt_t.push_back(ToDouble(c[0], Where(gt_path, n)));
-      Pose7 v;
+      geo::Pose7 v;
       for (int k = 0; k < 7; ++k) v[size_t(k)] = ToDouble(c[size_t(k) + 1], Where(gt_path, n));
       if (!gt_t.empty() && gt_t.size() > 1 && gt_t.back() < gt_t[gt_t.size() - 2])
         throw InvalidArgument(Where(gt_path, n) + "timestamps must not decrease");
       gt_v.push_back(v);
     }
-    s.gt_poses.assign(size_t(s.num_frames), Pose7{0, 0, 0, 0, 0, 0, 1});
+    s.gt_poses.assign(size_t(s.num_frames), geo::Pose7{0, 0, 0, 0, 0, 0, 1});
     for (int i = 0; i < s.num_frames; ++i) {
       const int j = Nearest(gt_t, s.timestamps[size_t(i)], o.max_dt);
       if (j < 0) continue;
       // groundtruth.txt is camera -> world (T_wc) in the optical frame (OpenCV axes): invert only.
-      s.gt_poses[size_t(i)] = PoseToVec7(PoseFromVec7(gt_v[size_t(j)]).inverse());
+      s.gt_poses[size_t(i)] = geo::PoseToVec7(geo::PoseFromVec7(gt_v[size_t(j)]).inverse());
       has_gt[size_t(i)] = true;
     }
     TrimOrClear(s, has_gt, o.trim_to_groundtruth, &frame_rgb, &frame_depth, nullptr);

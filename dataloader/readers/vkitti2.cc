@@ -77,7 +77,7 @@ Sequence ReadVkitti2(const std::string& dir_in, const std::string& name, const V
     std::array<double, 16> a;
     std::copy(ef->second.at(cl).begin(), ef->second.at(cl).end(), a.begin());
     const Eigen::Isometry3d T_cw = FromRowMajor16(a);
-    s.gt_poses.push_back(PoseToVec7(T_cw));
+    s.gt_poses.push_back(geo::PoseToVec7(T_cw));
     if (ef->second.count(cr)) {
       std::copy(ef->second.at(cr).begin(), ef->second.at(cr).end(), a.begin());
       const Eigen::Isometry3d T_rl = FromRowMajor16(a) * T_cw.inverse();  // left camera -> right camera

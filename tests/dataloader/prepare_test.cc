@@ -89,9 +89,9 @@ TEST(PrepareTest, PointOdysseyToShardMatchesReaderAndH5py) {
     const auto poses = gt.Poses();
     for (size_t m = 0; m < info.pairs.pairs.size(); ++m) {
       const auto pr = info.pairs.pairs[m];
-      const Eigen::Isometry3d T_ji = PoseFromVec7(poses[size_t(pr[1])]) * PoseFromVec7(poses[size_t(pr[0])]).inverse();
-      const Eigen::Isometry3d E = PoseFromVec7(info.pairs.init_pose[m]);
-      rot_err.push_back(RotationAngleDeg(E.rotation().transpose() * T_ji.rotation()));
+      const Eigen::Isometry3d T_ji = geo::PoseFromVec7(poses[size_t(pr[1])]) * geo::PoseFromVec7(poses[size_t(pr[0])]).inverse();
+      const Eigen::Isometry3d E = geo::PoseFromVec7(info.pairs.init_pose[m]);
+      rot_err.push_back(geo::RotationAngleDeg(E.rotation().transpose() * T_ji.rotation()));
       const double c = E.translation().normalized().dot(T_ji.translation().normalized());
       dir_err.push_back(std::acos(std::clamp(c, -1.0, 1.0)) * 180 / 3.14159265358979323846);
       EXPECT_NEAR(E.translation().norm(), 1.0, 1e-5);

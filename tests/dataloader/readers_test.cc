@@ -49,10 +49,10 @@ TEST(ReadersTest, TartanAirWarp) {
   // Stereo: the right camera is +baseline along x; warp left -> right with the same depth.
   Sequence st = s;
   st.load_left = [&](int i) { return i == 1 ? s.Right(0) : s.Left(0); };
-  st.gt_poses[1] = PoseToVec7([&] {
+  st.gt_poses[1] = geo::PoseToVec7([&] {
     Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
     T.translation() = Eigen::Vector3d(-s.baseline, 0, 0);
-    return T * PoseFromVec7(s.gt_poses[0]);
+    return T * geo::PoseFromVec7(s.gt_poses[0]);
   }());
   const auto e = testing::PhotometricWarp(st, 0, 1);
   std::printf("tartanair stereo left->right: %.2f vs identity %.2f\n", e.warp, e.identity);

@@ -63,9 +63,9 @@ void WriteTestShard(const std::string& path) {
   ShardPairs p;
   p.pairs = {{0, 1}, {1, 3}};
   p.flow = {3.5f, 9.f};
-  p.init_pose = {Pose7{1, 0, 0, 0, 0, 0, 1}, Pose7{0, 1, 0, 0, 0, 0, 1}};
+  p.init_pose = {geo::Pose7{1, 0, 0, 0, 0, 0, 1}, geo::Pose7{0, 1, 0, 0, 0, 0, 1}};
   std::vector<Intrinsics> K(5, Intrinsics{30, 31, 20, 15});
-  std::vector<Pose7> poses(5, Pose7{0, 0, 0, 0, 0, 0, 1});
+  std::vector<geo::Pose7> poses(5, geo::Pose7{0, 0, 0, 0, 0, 0, 1});
   poses[3][0] = 2.5;
   w.EndSequence(ha, K, {0, .1, .2, .3, .4}, p, poses);
   w.EndSequence(hb, std::vector<Intrinsics>(3, Intrinsics{30, 31, 20, 15}), {0, 1, 2}, ShardPairs{});

@@ -56,7 +56,7 @@ Written WriteShard(const std::string& path, const ShardWriterOptions& wo) {
   b.stereo = false;
   b.gt_poses = b.gt_depth = false;
   const int ha = w.BeginSequence(a), hb = w.BeginSequence(b);
-  std::vector<Pose7> poses;
+  std::vector<geo::Pose7> poses;
   for (int i = 0; i < 6; ++i) {
     out.frames.push_back(scene.Render(i));
     const SynthFrame& f = out.frames.back();
@@ -66,13 +66,13 @@ Written WriteShard(const std::string& path, const ShardWriterOptions& wo) {
     g.depth = &f.depth;
     w.WriteFrame(ha, i, f.left, &f.right, prior, g);
     if (i < 4) w.WriteFrame(hb, i, f.right, nullptr, prior);
-    poses.push_back(PoseToVec7(scene.CameraPose(i)));
+    poses.push_back(geo::PoseToVec7(scene.CameraPose(i)));
     out.raw_image_bytes += int64_t(f.left.size() + f.right.size());
   }
   ShardPairs p;
   p.pairs = {{0, 2}};
   p.flow = {12.f};
-  p.init_pose = {Pose7{0, 0, 1, 0, 0, 0, 1}};
+  p.init_pose = {geo::Pose7{0, 0, 1, 0, 0, 0, 1}};
   w.EndSequence(ha, std::vector<Intrinsics>(6, scene.intrinsics()), {0, .1, .2, .3, .4, .5}, p, poses);
   w.EndSequence(hb, std::vector<Intrinsics>(4, scene.intrinsics()), {0, .1, .2, .3}, ShardPairs{});
   w.Commit();

@@ -138,7 +138,7 @@ uint64_t HashScene(const SynthOptions& o) {
     h = FnvImage(h, f.instance);
     h = FnvImage(h, f.dynamic_mask);
     h = FnvImage(h, f.flow);
-    const Pose7 p = PoseToVec7(sc.CameraPose(t));
+    const geo::Pose7 p = geo::PoseToVec7(sc.CameraPose(t));
     h = Fnv(h, p.data(), sizeof(double) * 7);
   }
   const Intrinsics K = sc.intrinsics();

@@ -10,7 +10,7 @@
 #include <Eigen/Geometry>
 
 #include "dataloader/image.h"
-#include "dataloader/pose.h"
+#include "core/geometry/pose.h"
 #include "dataloader/sequence.h"
 
 #include "common/dir.h"
@@ -58,7 +58,7 @@ inline WarpErrors PhotometricWarp(const Sequence& s, int i, int j) {
   const ImageU8 M = s.has_dynamic_mask() ? s.DynamicMask(i) : ImageU8(Ii.width, Ii.height, 1, 1);
   const Intrinsics& Ki = s.intrinsics[size_t(i)];
   const Intrinsics& Kj = s.intrinsics[size_t(j)];
-  const Eigen::Isometry3d T_ji = PoseFromVec7(s.gt_poses[size_t(j)]) * PoseFromVec7(s.gt_poses[size_t(i)]).inverse();
+  const Eigen::Isometry3d T_ji = geo::PoseFromVec7(s.gt_poses[size_t(j)]) * geo::PoseFromVec7(s.gt_poses[size_t(i)]).inverse();
   WarpErrors e;
   for (int y = 0; y < Ii.height; ++y)
     for (int x = 0; x < Ii.width; ++x) {

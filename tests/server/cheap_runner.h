@@ -8,7 +8,7 @@
 #include <thread>
 
 #include "common/error.h"
-#include "dataloader/pose.h"
+#include "core/geometry/pose.h"
 #include "server/job_runner.h"
 
 namespace d3flow {
@@ -38,7 +38,7 @@ class CheapJobRunner : public JobRunner {
       const data::ImageU8 img = seq.Left(i);
       if (img.width != seq.width || img.height != seq.height) throw std::runtime_error("test-cheap: frame size");
       Eigen::Matrix4d T_wc = Eigen::Matrix4d::Identity();
-      if (seq.has_gt_poses()) T_wc = data::PoseFromVec7(seq.gt_poses[size_t(i)]).inverse().matrix();
+      if (seq.has_gt_poses()) T_wc = geo::PoseFromVec7(seq.gt_poses[size_t(i)]).inverse().matrix();
       p.poses.timestamps.push_back(seq.timestamps[size_t(i)]);
       p.poses.poses.push_back(T_wc);
       p.frames_processed = i + 1;

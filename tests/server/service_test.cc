@@ -75,7 +75,7 @@ TEST(ServiceTest, RgbdWithoutGroundTruth) {
   TestServer ts(LoopbackOptions());
   EvaluationClient client(ts.client_options());
   SubmitSpec spec;
-  spec.mode = SensorMode::kRgbd;
+  spec.mode = slam::Mode::kRgbd;
   spec.send_ground_truth = false;
   const JobSnapshot job = client.Submit(SynthSequence(6), spec);
   EXPECT_FALSE(job.has_ground_truth);

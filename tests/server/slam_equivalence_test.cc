@@ -70,7 +70,7 @@ TEST(SlamEquivalenceTest, WatchStreamsPosesWhileTracking) {
                                        {"oracle", "1"}, {"device", "cpu"}}));
   EvaluationClient client(ts.client_options());
   SubmitSpec spec;
-  spec.mode = SensorMode::kRgbd;  // the oracle needs depth; RGB-D runs are metric like stereo
+  spec.mode = slam::Mode::kRgbd;  // the oracle needs depth; RGB-D runs are metric like stereo
   spec.options["stride"] = "2";
   const JobSnapshot job = client.Submit(seq, spec);
   eval::Trajectory before_final;  // the client's poses at the last non-final update that had any

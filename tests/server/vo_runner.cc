@@ -105,10 +105,10 @@ JobOutcome VoJobRunner::Run(const JobSpec& job, const ProgressFn& progress, cons
     if (i == fail_at) throw std::runtime_error("test-vo: failing at frame " + std::to_string(i) + " as asked");
     cv::Mat g = Gray(seq.Left(i));
     data::ImageF32 depth;
-    if (job.mode == SensorMode::kRgbd) depth = seq.Depth(i);
+    if (job.mode == slam::Mode::kRgbd) depth = seq.Depth(i);
     if (i > 0) {
       Eigen::Matrix4d T_10;
-      if (EstimateMotion(prev, g, seq.intrinsics[size_t(i)], job.mode == SensorMode::kRgbd ? &prev_depth : nullptr,
+      if (EstimateMotion(prev, g, seq.intrinsics[size_t(i)], job.mode == slam::Mode::kRgbd ? &prev_depth : nullptr,
                          &T_10)) {
         last_motion = T_10;
       }

@@ -6,7 +6,7 @@
 #include <thread>
 
 #include "common/error.h"
-#include "dataloader/pose.h"
+#include "core/geometry/pose.h"
 #include "tests/server/vo_runner.h"
 
 namespace d3flow {
@@ -37,9 +37,9 @@ JobOutcome VoJobRunner::Run(const JobSpec& job, const ProgressFn& progress, cons
     if (i == fail_at) throw std::runtime_error("test-vo: failing at frame " + std::to_string(i) + " as asked");
     const data::ImageU8 img = seq.Left(i);
     if (img.width != seq.width || img.height != seq.height) throw std::runtime_error("test-vo: frame size");
-    if (job.mode == SensorMode::kRgbd) (void)seq.Depth(i);
+    if (job.mode == slam::Mode::kRgbd) (void)seq.Depth(i);
     Eigen::Matrix4d T_wc = Eigen::Matrix4d::Identity();
-    if (seq.has_gt_poses()) T_wc = data::PoseFromVec7(seq.gt_poses[size_t(i)]).inverse().matrix();
+    if (seq.has_gt_poses()) T_wc = geo::PoseFromVec7(seq.gt_poses[size_t(i)]).inverse().matrix();
     p.poses.timestamps.push_back(seq.timestamps[size_t(i)]);
     p.poses.poses.push_back(T_wc);
     p.frames_processed = i + 1;

@@ -87,10 +87,10 @@ inline void WriteSynthShard(const std::string& path, const ShardFixtureOptions& 
   }
   std::vector<data::Intrinsics> K(size_t(f.frames), scene.intrinsics());
   std::vector<double> ts;
-  std::vector<data::Pose7> gt_poses;
+  std::vector<geo::Pose7> gt_poses;
   for (int t = 0; t < f.frames; ++t) {
     ts.push_back(t / 10.0);
-    data::Pose7 p = data::PoseToVec7(scene.CameraPose(t));
+    geo::Pose7 p = geo::PoseToVec7(scene.CameraPose(t));
     if (f.garbage_ground_truth) {
       for (int k = 0; k < 3; ++k) p[size_t(k)] = 50.0 * next();
     }
@@ -107,7 +107,7 @@ inline void WriteSynthShard(const std::string& path, const ShardFixtureOptions& 
       Eigen::Isometry3d T = scene.CameraPose(i + d) * scene.CameraPose(i).inverse();
       const double n = T.translation().norm();
       if (n > 1e-9) T.translation() /= n;
-      pairs.init_pose.push_back(data::PoseToVec7(T));
+      pairs.init_pose.push_back(geo::PoseToVec7(T));
     }
   w.EndSequence(seq, K, ts, pairs, gt_poses);
   w.Commit();

@@ -81,11 +81,11 @@ TEST(RealData, Kitti00CalibrationPosesAndDisparityWarp) {
   EXPECT_NEAR(s.baseline, 0.5372, 1e-4);
   EXPECT_NEAR(s.timestamps[1], 0.1037359, 1e-7);
   // Frame 1's camera centre in the world (= frame 0's camera) is the file's translation column.
-  const Eigen::Isometry3d T_wc1 = PoseFromVec7(s.gt_poses[1]).inverse();
+  const Eigen::Isometry3d T_wc1 = geo::PoseFromVec7(s.gt_poses[1]).inverse();
   EXPECT_NEAR(T_wc1.translation().x(), -4.690294e-02, 1e-6);
   EXPECT_NEAR(T_wc1.translation().y(), -2.839928e-02, 1e-6);
   EXPECT_NEAR(T_wc1.translation().z(), 8.586941e-01, 1e-6);
-  EXPECT_LT(PoseFromVec7(s.gt_poses[0]).translation().norm(), 1e-9);
+  EXPECT_LT(geo::PoseFromVec7(s.gt_poses[0]).translation().norm(), 1e-9);
   std::printf("kitti00: fx %.3f cx %.4f cy %.4f baseline %.5f m; frame 1 at z = %.4f m\n", s.intrinsics[0].fx,
               s.intrinsics[0].cx, s.intrinsics[0].cy, s.baseline, T_wc1.translation().z());
   // Depth from the shipped block-matching disparity (uint8 px, 0 = none): z = fx * b / d.
@@ -113,7 +113,7 @@ TEST(RealData, Kitti00CalibrationPosesAndDisparityWarp) {
   st.load_left = [s](int i) { return i == 1 ? s.Right(0) : s.Left(0); };
   Eigen::Isometry3d T_rl = Eigen::Isometry3d::Identity();
   T_rl.translation() = Eigen::Vector3d(-s.baseline, 0, 0);
-  st.gt_poses[1] = PoseToVec7(T_rl * PoseFromVec7(s.gt_poses[0]));
+  st.gt_poses[1] = geo::PoseToVec7(T_rl * geo::PoseFromVec7(s.gt_poses[0]));
   const auto es = testing::PhotometricWarp(st, 0, 1);
   std::printf("kitti00 stereo left->right with disparity.png: %.2f vs identity %.2f\n", es.warp, es.identity);
   EXPECT_LT(es.warp, 0.7 * es.identity);
@@ -132,10 +132,10 @@ std::vector<TumPose> ReadTumTrajectory(const std::string& path) {
     if (l.empty() || l[0] == '#') continue;
     std::istringstream in(l);
     double t;
-    Pose7 v;
+    geo::Pose7 v;
     in >> t;
     for (auto& x : v) in >> x;
-    out.push_back({t, PoseFromVec7(v)});
+    out.push_back({t, geo::PoseFromVec7(v)});
   }
   return out;
 }
@@ -231,12 +231,12 @@ TEST(RealData, EurocV101RectificationAndBodyToCamera) {
     for (size_t j = 0; j < body.size(); ++j)
       if (std::abs(body[j].t - s.timestamps[size_t(i)]) < std::abs(body[k].t - s.timestamps[size_t(i)])) k = j;
     ASSERT_LT(std::abs(body[k].t - s.timestamps[size_t(i)]), 1e-4);
-    const Eigen::Isometry3d T_wc = PoseFromVec7(s.gt_poses[size_t(i)]).inverse();
+    const Eigen::Isometry3d T_wc = geo::PoseFromVec7(s.gt_poses[size_t(i)]).inverse();
     const Eigen::Vector3d c = body[k].T.translation() + body[k].T.rotation() * T_BS.translation();
     max_dc = std::max(max_dc, (T_wc.translation() - c).norm());
     offset = (T_wc.translation() - body[k].T.translation()).norm();
-    max_rot = std::max(max_rot, RotationAngleDeg((body[k].T.rotation() * T_BS.rotation()).transpose() * T_wc.rotation()));
-    min_body_rot = std::min(min_body_rot, RotationAngleDeg(body[k].T.rotation().transpose() * T_wc.rotation()));
+    max_rot = std::max(max_rot, geo::RotationAngleDeg((body[k].T.rotation() * T_BS.rotation()).transpose() * T_wc.rotation()));
+    min_body_rot = std::min(min_body_rot, geo::RotationAngleDeg(body[k].T.rotation().transpose() * T_wc.rotation()));
   }
   std::printf("euroc body->camera: max |c - (p_WB + R_WB t_BS)| %.2e m, camera-body offset %.4f m, rotation vs "
               "R_WB R_BS <= %.3f deg (rectification), vs R_WB >= %.1f deg\n", max_dc, offset, max_rot, min_body_rot);

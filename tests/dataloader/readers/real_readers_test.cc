@@ -74,10 +74,10 @@ void CheckStereo(const Sequence& s, const char* what, double ratio = 0.35) {
   ASSERT_TRUE(s.has_right());
   Sequence st = s;
   st.load_left = [s](int i) { return i == 1 ? s.Right(0) : s.Left(0); };
-  st.gt_poses[1] = PoseToVec7([&] {
+  st.gt_poses[1] = geo::PoseToVec7([&] {
     Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
     T.translation() = Eigen::Vector3d(-s.baseline, 0, 0);
-    return T * PoseFromVec7(s.gt_poses[0]);
+    return T * geo::PoseFromVec7(s.gt_poses[0]);
   }());
   const auto e = testing::PhotometricWarp(st, 0, 1);
   std::printf("%s stereo left->right (baseline %.4f m): %.2f vs identity %.2f\n", what, s.baseline, e.warp, e.identity);
@@ -106,7 +106,7 @@ TEST(RealReaders, TumWarpAndAssociation) {
     rgb << Num(t) << " " << rn << "\n";
     dep << Num(td) << " " << dn << "\n";
     // camera -> world (T_wc) at t + 3 ms, plus a wrong pose 15 ms away that the association must not pick.
-    const Pose7 v = PoseToVec7(sc.CameraPose(i).inverse());
+    const geo::Pose7 v = geo::PoseToVec7(sc.CameraPose(i).inverse());
     gt << Num(t + 0.003);
     for (double x : v) gt << " " << Num(x);
     gt << "\n" << Num(t + 0.0165) << " 9 9 9 0 0 0 1\n";
@@ -253,9 +253,9 @@ TEST(RealReaders, EurocWarpStereoAndBodyToCamera) {
   CheckStereo(s, "euroc");
   // Camera pose equals the generator's (the body-to-camera transform undone exactly).
   for (int i = 0; i < 6; ++i) {
-    const Eigen::Isometry3d d = PoseFromVec7(s.gt_poses[size_t(i)]) * sc.CameraPose(i).inverse();
+    const Eigen::Isometry3d d = geo::PoseFromVec7(s.gt_poses[size_t(i)]) * sc.CameraPose(i).inverse();
     EXPECT_LT(d.translation().norm(), 1e-6);
-    EXPECT_LT(RotationAngleDeg(d.rotation()), 1e-4);
+    EXPECT_LT(geo::RotationAngleDeg(d.rotation()), 1e-4);
   }
   EXPECT_EQ(FindSequences(DatasetKind::kEuroc, dir.path).size(), 1u);
   // Errors name file and line.

@@ -123,11 +123,7 @@ TEST_F(SlamOutputs, OrbBaselineRow) {
     BaselineVoResult vo = RunBaselineVo(*seq_, o);
     ASSERT_EQ(vo.poses_cw.size(), size_t(seq_->num_frames));
     SequenceRun b;
-    for (size_t k = 0; k < vo.poses_cw.size(); ++k) {
-      const auto& p = vo.poses_cw[k];
-      b.estimate.timestamps.push_back(vo.timestamps[k]);
-      b.estimate.poses.push_back(data::PoseFromVec7({p[0], p[1], p[2], p[3], p[4], p[5], p[6]}).inverse().matrix());
-    }
+    b.estimate = eval::TrajectoryFromPosesCw(vo.poses_cw, vo.timestamps);
     b.ground_truth = GroundTruthTrajectory(*seq_, vo.frame_index);
     EvaluateRun(&b, mode, 1.0);
     std::printf("orb-vo %s: ATE %.4f m over a %.3f m path (%.1f%%), %lld keyframes, %lld lost, SLAM oracle ATE %.4f\n",

@@ -1,5 +1,5 @@
 // Tests of the metrics: statistics, RPE pair selection, RPE/APE invariances, rotation angle, alignments.
-#include "evaluator/metrics.h"
+#include "evaluator/ape_rpe.h"
 
 #include <gtest/gtest.h>
 

@@ -1,5 +1,8 @@
-// Pose helpers: the 7-vector storage tx ty tz qx qy qz qw (Hamilton, w last) <-> Eigen rigid transforms.
-// Internal convention (docs/architecture.md §3): T_cw = world -> camera, OpenCV camera axes (x right, y down, z fwd).
+// The one pose type: the 7-vector tx ty tz qx qy qz qw (Hamilton, w last) of the dataloader (ground truth,
+// shards), the SLAM (results, keyframes) and the evaluator, and its conversion to / from Eigen rigid transforms.
+// Header-only, Eigen only (torch-free layers use it). Internal convention (docs/architecture.md §3): poses are
+// T_cw = world -> camera, OpenCV camera axes (x right, y down, z fwd); trajectories are camera -> world
+// (eval::TrajectoryFromPosesCw).
 #pragma once
 
 #include <algorithm>
@@ -9,7 +12,7 @@
 #include <Eigen/Geometry>
 
 namespace d3flow {
-namespace data {
+namespace geo {
 
 using Pose7 = std::array<double, 7>;  // tx ty tz qx qy qz qw
 
@@ -46,5 +49,5 @@ inline Eigen::Matrix3d NedToCv() {
   return P;
 }
 
-}  // namespace data
+}  // namespace geo
 }  // namespace d3flow

@@ -1,5 +1,5 @@
-// APE / RPE / alignment / statistics, reproducing evo's definitions (see metrics.h).
-#include "evaluator/metrics.h"
+// APE / RPE / alignment / statistics, reproducing evo's definitions (see ape_rpe.h).
+#include "evaluator/ape_rpe.h"
 
 #include <Eigen/LU>
 #include <Eigen/SVD>
