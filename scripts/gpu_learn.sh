@@ -9,7 +9,7 @@
 # Usage (GPU machine): scripts/gpu_learn.sh OUT
 # Env: TRAIN_S (default 240), BATCH (4), ITERS (10), CROP (224x160), LR (2.5e-4), INIT (models/d3flow_h200_s161.pt),
 #      SHARD_DIR (.train_data/shards), OVERFIT_SHARD (.train_data/overfit/dyn.h5), OVERFIT_STEPS (150),
-#      BENCH_BATCHES (1,4,8), SKIP (space-separated step numbers to skip), EXTRA (more train flags),
+#      BENCH_BATCHES (1,4,8), PREBUILT (a gpubin .tgz of an earlier call: skips the build if it runs), SKIP (space-separated step numbers to skip), EXTRA (more train flags),
 #      PROFILE_SLAM (weights or "random": step 6, bench-slam --profile; PROFILE_SIZES, PROFILE_FRAMES, PROFILE_S)
 set -uo pipefail
 cd "$(dirname "$0")/.."
@@ -20,6 +20,13 @@ skip() { [[ "$SKIP" == *" $1 "* ]]; }
 t_start=$(date +%s)
 stamp() { echo "[gpu_learn +$(( $(date +%s) - t_start )) s] $*"; }
 
+if [ -n "${PREBUILT:-}" ] && [ -f "$PREBUILT" ] && ! skip 1; then
+  # A binary returned by an earlier call (build-gpu/bin/d3flow + its .so files, $ORIGIN-relative RPATH): use it if
+  # it runs here, else build.
+  mkdir -p build-gpu && tar xzf "$PREBUILT" -C build-gpu
+  if "$BIN" --version > "$OUTD/prebuilt.txt" 2>&1; then stamp "prebuilt binary from $PREBUILT: $(head -1 "$OUTD/prebuilt.txt")"; SKIP="$SKIP 1 "
+  else stamp "prebuilt binary does not run ($(tail -1 "$OUTD/prebuilt.txt")): building"; fi
+fi
 if ! skip 1; then
   stamp "build"
   D3FLOW_BUILD_ARGS="--target d3flow" scripts/gpu_build.sh build-gpu > "$OUTD/build.log" 2>&1 || { tail -30 "$OUTD/build.log"; exit 1; }
