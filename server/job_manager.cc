@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <new>
 
 #include "common/error.h"
 #include "common/log.h"
@@ -487,6 +488,9 @@ void JobManager::RunJob(const std::shared_ptr<Record>& rec) {
   } catch (const ServiceError& e) {
     code = CodeName(e.code());
     message = e.what();
+  } catch (const std::bad_alloc& e) {  // any runner: out of host memory fails this job only
+    code = CodeName(Code::kResourceExhausted);
+    message = OutOfMemoryError(id, "the host", "", std::string("std::bad_alloc: ") + e.what()).what();
   } catch (const std::exception& e) {
     code = CodeName(Code::kInternal);
     message = e.what();

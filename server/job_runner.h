@@ -68,8 +68,9 @@ class JobRunner {
   // False (with a reason) when the runner cannot run jobs (no model weights): Submit then answers UNAVAILABLE.
   virtual bool Ready(std::string* why) const = 0;
   // Runs the job. Called from worker threads, several at once (one per worker). Throws JobCancelled when
-  // `cancel` became true, d3flow::InvalidArgument for bad job options (-> FAILED, INVALID_ARGUMENT), anything
-  // else -> FAILED, INTERNAL.
+  // `cancel` became true, d3flow::InvalidArgument for bad job options (-> FAILED, INVALID_ARGUMENT), a ServiceError
+  // (-> FAILED with its code; out of memory: RESOURCE_EXHAUSTED, server/status.h OutOfMemoryError), std::bad_alloc
+  // (-> FAILED, RESOURCE_EXHAUSTED), anything else -> FAILED, INTERNAL.
   virtual JobOutcome Run(const JobSpec& job, const ProgressFn& progress, const std::atomic<bool>& cancel) = 0;
 };
 

@@ -7,13 +7,16 @@
 #include <chrono>
 #include <cstdio>
 #include <fstream>
+#include <new>
 #include <sstream>
 #include <sys/stat.h>
 
 #include "common/error.h"
+#include "core/ops/device_memory.h"
 #include "dataloader/pose.h"
 #include "evaluator/ply.h"
 #include "evaluator/slam_runner.h"
+#include "server/status.h"
 
 namespace d3flow {
 namespace server {
@@ -117,6 +120,7 @@ bool SlamJobRunner::Ready(std::string* why) const {
 JobOutcome SlamJobRunner::Run(const JobSpec& job, const ProgressFn& progress, const std::atomic<bool>& cancel) {
   eval::SlamRunOptions o;
   std::string preset = preset_;
+  std::pair<bool, int64_t> max_keyframes{false, 0};
   for (const auto& kv : job.options) {
     const std::string key = "options." + kv.first;
     if (kv.first == "preset")
@@ -129,10 +133,13 @@ JobOutcome SlamJobRunner::Run(const JobSpec& job, const ProgressFn& progress, co
       o.height = ParseInt(key, kv.second);
     else if (kv.first == "width")
       o.width = ParseInt(key, kv.second);
+    else if (kv.first == "max_keyframes")
+      max_keyframes = {true, ParseInt(key, kv.second)};
     else
-      throw InvalidArgument(key + ": unknown option (preset | stride | max_frames | height | width)");
+      throw InvalidArgument(key + ": unknown option (preset | stride | max_frames | height | width | max_keyframes)");
   }
   if (!preset.empty()) slam::ApplyPreset(slam::ParsePreset(preset), &o.slam);
+  if (max_keyframes.first) o.slam.max_keyframes = max_keyframes.second;  // after the preset: the job's value wins
   o.slam.mode = job.mode == SensorMode::kStereo ? slam::Mode::kStereo
                                                 : job.mode == SensorMode::kRgbd ? slam::Mode::kRgbd : slam::Mode::kMono;
   o.slam.baseline = job.sequence.baseline;
@@ -174,6 +181,15 @@ JobOutcome SlamJobRunner::Run(const JobSpec& job, const ProgressFn& progress, co
     run = eval::RunSequence(job.sequence, o, on_progress, &cancel);
   } catch (const slam::Cancelled&) {
     throw JobCancelled();
+  } catch (const c10::Error& e) {
+    // Out of memory (the GPU's, or the host's): this job fails with RESOURCE_EXHAUSTED; the unwinding freed its
+    // tensors, so hand the cached blocks back for the next job. Any other torch error stays INTERNAL.
+    if (!ops::IsOutOfMemory(e)) throw;
+    ops::EmptyCudaCache();
+    throw OutOfMemoryError(job.id, device_, ops::OutOfMemoryRequest(e.msg()), e.msg());
+  } catch (const std::bad_alloc& e) {
+    ops::EmptyCudaCache();
+    throw OutOfMemoryError(job.id, device_ + " (host memory)", "", std::string("std::bad_alloc: ") + e.what());
   }
   JobOutcome out;
   out.trajectory = run.estimate;

@@ -15,8 +15,11 @@ namespace server {
 //   weights (checkpoint path; "" = the SLAM runner's default, an untrained network), droid_weights (0|1),
 //   device (cpu | cuda | cuda:N), preset (demo | tum | euroc | tartanair | eth3d), oracle (0|1: ground-truth
 //   correspondences instead of the network -- for tests and upper bounds only, reported as such).
-// Job options (header.options): preset, stride, max_frames, height, width (working resolution).
-// Unknown keys -> InvalidArgument naming them.
+// Job options (header.options): preset, stride, max_frames, height, width (working resolution), max_keyframes
+// (frame buffer slots, SlamOptions::max_keyframes). Unknown keys -> InvalidArgument naming them.
+// Out of memory in the SLAM (c10::OutOfMemoryError / the CPU allocator's error / std::bad_alloc, see
+// ops::IsOutOfMemory) -> ServiceError RESOURCE_EXHAUSTED (OutOfMemoryError of server/status.h) after the CUDA
+// cache is emptied; the job fails, the next one runs.
 class SlamJobRunner : public JobRunner {
  public:
   explicit SlamJobRunner(const std::map<std::string, std::string>& settings);

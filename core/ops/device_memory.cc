@@ -1,7 +1,9 @@
 // CUDA allocator statistics through c10 (the same calls in LibTorch 1.13 and 2.x), /proc for the CPU side.
 #include "core/ops/device_memory.h"
 
+#include <cstdio>
 #include <fstream>
+#include <regex>
 #include <sstream>
 
 #include "common/metrics.h"
@@ -101,6 +103,36 @@ int64_t PeakMemoryBytes(const c10::Device& device) {
 int64_t CurrentMemoryBytes(const c10::Device& device) {
   if (device.is_cuda()) return CudaMemory(Index(device)).allocated;
   return ProcStatusKb("VmRSS:") * 1024;
+}
+
+bool IsOutOfMemory(const c10::Error& e) {
+  // c10::OutOfMemoryError exists in both 1.13 (c10/util/Exception.h) and 2.x; the message test covers the CPU
+  // allocator (a plain c10::Error in both) and allocators that throw a plain c10::Error.
+  if (dynamic_cast<const c10::OutOfMemoryError*>(&e) != nullptr) return true;
+  const std::string& m = e.msg();
+  for (const char* text : {"CUDA out of memory", "not enough memory", "can't allocate memory"}) {
+    if (m.find(text) != std::string::npos) return true;
+  }
+  return false;
+}
+
+std::string OutOfMemoryRequest(const std::string& message) {
+  std::smatch m;
+  static const std::regex kCpu("tried to allocate ([0-9]+) bytes");
+  if (std::regex_search(message, m, kCpu)) {
+    char gib[64];
+    std::snprintf(gib, sizeof(gib), " (%.2f GiB)", std::stod(m[1].str()) / 1073741824.0);
+    return m[1].str() + " bytes" + gib;
+  }
+  static const std::regex kCuda("[Tt]ried to allocate ([0-9.]+ ?[KMGTP]?i?B)");
+  if (std::regex_search(message, m, kCuda)) return m[1].str();
+  return "";
+}
+
+void EmptyCudaCache() {
+#ifdef D3FLOW_HAVE_CUDA
+  if (DeviceVisible(0)) c10::cuda::CUDACachingAllocator::emptyCache();
+#endif
 }
 
 bool RegisterGpuMetrics(metrics::Registry* registry, int device) {

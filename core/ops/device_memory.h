@@ -7,6 +7,7 @@
 #include <string>
 
 #include <c10/core/Device.h>
+#include <c10/util/Exception.h>
 
 namespace d3flow {
 namespace metrics {
@@ -34,6 +35,19 @@ int64_t PeakMemoryBytes(const c10::Device& device);
 inline double PeakMemoryMiB(const c10::Device& device) { return double(PeakMemoryBytes(device)) / 1048576.0; }
 // Currently allocated bytes on a GPU; the resident set on the CPU.
 int64_t CurrentMemoryBytes(const c10::Device& device);
+
+// Out of memory, the same test for LibTorch 1.13 and 2.x (the only place that knows the difference): a
+// c10::OutOfMemoryError (what the CUDA caching allocator throws in 1.13 and 2.x), or a c10::Error whose message says
+// "CUDA out of memory" (older CUDA allocators) or "can't allocate memory" / "not enough memory" (the CPU
+// allocator, a plain c10::Error).
+bool IsOutOfMemory(const c10::Error& e);
+// What the failed allocation asked for, from an out-of-memory message: "2.00 GiB" (CUDA: "Tried to allocate
+// 2.00 GiB"), "1099511627776 bytes (1024.00 GiB)" (CPU: "you tried to allocate N bytes"); "" when the message
+// does not say.
+std::string OutOfMemoryRequest(const std::string& message);
+// Gives the CUDA caching allocator's unused cached blocks back to the driver (after an out-of-memory error, so
+// the next job starts from a clean pool). No-op in a build without CUDA or without a visible device.
+void EmptyCudaCache();
 
 // Registers, on a CUDA build with a visible device, gauges refreshed at every scrape:
 //   d3flow_gpu_memory_allocated_bytes, d3flow_gpu_memory_reserved_bytes,

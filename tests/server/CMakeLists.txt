@@ -48,6 +48,9 @@ if(TARGET d3flow_server)
     # Not TORCH (PCH): gRPC's -pthread would make the torch PCH invalid; torch comes through d3flow_evaluator_slam.
     d3flow_add_test(NAME server/slam_equivalence_test SOURCES slam_equivalence_test.cc
                     DEPS d3flow_test_vo_runner d3flow_proto d3flow_evaluator_slam TIMEOUT 120)
+    # Out of memory in the product runner -> the job FAILED / RESOURCE_EXHAUSTED, the next job succeeds.
+    d3flow_add_test(NAME server/slam_oom_test SOURCES slam_oom_test.cc
+                    DEPS d3flow_test_vo_runner d3flow_proto d3flow_evaluator_slam TIMEOUT 120)
   endif()
 
   if(TARGET d3flow)

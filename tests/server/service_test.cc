@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
+#include <new>
 
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "server/image_codec.h"
@@ -312,6 +313,40 @@ TEST(ServiceTest, DeadlineAndRunnerFailure) {
   const JobSnapshot c = client.Watch(client.Submit(SynthSequence(2, 64, 48), bad).id, false);
   EXPECT_EQ(c.error_code, "INVALID_ARGUMENT");
   EXPECT_NE(c.error_message.find("options.no_such_option"), std::string::npos);
+}
+
+// A runner whose first job runs out of host memory mid-run (std::bad_alloc from inside the runner, at frame 2);
+// every later job runs the test VO runner unchanged.
+class BadAllocOnceRunner : public VoJobRunner {
+ public:
+  JobOutcome Run(const JobSpec& job, const ProgressFn& progress, const std::atomic<bool>& cancel) override {
+    if (failed_.exchange(true)) return VoJobRunner::Run(job, progress, cancel);
+    return VoJobRunner::Run(job, [&](const JobProgress& p) {
+      if (p.frames_processed == 2) throw std::bad_alloc();
+      progress(p);
+    }, cancel);
+  }
+
+ private:
+  std::atomic<bool> failed_{false};
+};
+
+// Out of memory fails that job with RESOURCE_EXHAUSTED naming the job and what to change; the server keeps
+// serving (the next job on the same server and worker succeeds). The torch errors: slam_oom_test.
+TEST(ServiceTest, OutOfMemoryFailsTheJobOnly) {
+  TestServer ts(LoopbackOptions(), std::make_shared<BadAllocOnceRunner>());
+  EvaluationClient client(ts.client_options());
+  const JobSnapshot a = client.Watch(client.Submit(SynthSequence(4, 64, 48), SubmitSpec{}).id, false);
+  EXPECT_EQ(a.state, JobState::kFailed);
+  EXPECT_EQ(a.error_code, "RESOURCE_EXHAUSTED");
+  for (const std::string& part : {"job " + a.id + " ran out of memory on the host", std::string("std::bad_alloc"),
+                                  std::string("--workers"), std::string("max_keyframes"), std::string("height/width")}) {
+    EXPECT_NE(a.error_message.find(part), std::string::npos) << "'" << a.error_message << "' lacks '" << part << "'";
+  }
+  const JobSnapshot b = client.Watch(client.Submit(SynthSequence(4, 64, 48), SubmitSpec{}).id, false);
+  EXPECT_EQ(b.state, JobState::kSucceeded) << b.error_code << ": " << b.error_message;
+  EXPECT_EQ(client.Result(b.id).trajectory.size(), 4u);
+  EXPECT_EQ(client.Health(), "SERVING");
 }
 
 TEST(ServiceTest, IdempotencyKeyAndResultTtl) {
