@@ -1,8 +1,8 @@
 # dataloader: dataset readers, synthetic generator, HDF5 shards, pair selection, prior masks, prepare (torch-free).
 # The shard reader/writer, npy/npz, the generator, the dataset readers (TartanAir, PointOdyssey, TUM, EuRoC mono /
 # raw, KITTI, VKITTI2, image folders) and the image codec (image_io.h: OpenCV's, else stb + zlib) need only
-# HDF5 + zlib + Eigen + stb (GPU machine); pair selection, saliency, prepare and EuRoC stereo rectification need
-# OpenCV.
+# HDF5 + zlib + Eigen + stb (GPU machine), EuRoC stereo rectification included (rectify.h, OpenCV's algorithm
+# in Eigen); pair selection, saliency and prepare need OpenCV.
 find_package(HDF5 REQUIRED COMPONENTS C)
 find_package(ZLIB REQUIRED)
 # stb_image / stb_image_write (header-only JPEG codec of shard format v2): Debian's libstb-dev puts them in
@@ -15,7 +15,7 @@ if(NOT D3FLOW_STB_INCLUDE_DIR OR NOT EXISTS ${D3FLOW_STB_INCLUDE_DIR}/stb_image_
 endif()
 
 set(_dl_sources file_util.cc npy.cc sequence.cc synth.cc h5_util.cc shard_writer.cc shard_reader.cc priors.cc jpeg.cc
-                image_io.cc synth_io.cc readers.cc real/real_readers.cc)
+                image_io.cc synth_io.cc rectify.cc readers.cc real/real_readers.cc)
 set(_dl_deps d3flow_common Eigen3::Eigen Threads::Threads)
 set(_dl_private ZLIB::ZLIB ${HDF5_C_LIBRARIES})
 if(D3FLOW_WITH_OPENCV)

@@ -20,6 +20,7 @@
 #include "common/error.h"
 #include "dataloader/file_util.h"
 #include "dataloader/image_io.h"
+#include "dataloader/rectify.h"
 
 namespace d3flow {
 namespace data {
@@ -176,61 +177,16 @@ std::shared_ptr<RemapMaps> UndistortMaps(const Intrinsics& K, const std::array<d
   return maps;
 }
 #else
-// Without OpenCV (the GPU machine's build): the same maps and remaps in plain C++. The maps are OpenCV's model
-// (k1 k2 p1 p2 k3); the bilinear remap interpolates in float where cv::remap uses 1/32-pixel fixed point, so
-// undistorted pixels can differ from the OpenCV build by about one grey level.
-struct RemapMaps {
-  int width = 0, height = 0;
-  std::vector<float> x, y;  // source coordinates of each destination pixel
-};
+// Without OpenCV (the GPU machine's build): dataloader/rectify.h, OpenCV's maps and remaps step for step.
+using RemapMaps = RemapTable;
 
 std::shared_ptr<RemapMaps> UndistortMaps(const Intrinsics& K, const std::array<double, 5>& d, int W, int H) {
-  auto m = std::make_shared<RemapMaps>();
-  m->width = W;
-  m->height = H;
-  m->x.resize(size_t(W) * size_t(H));
-  m->y.resize(m->x.size());
-  for (int v = 0; v < H; ++v)
-    for (int u = 0; u < W; ++u) {
-      const double x = (u - K.cx) / K.fx, y = (v - K.cy) / K.fy, r2 = x * x + y * y;
-      const double radial = 1 + d[0] * r2 + d[1] * r2 * r2 + d[4] * r2 * r2 * r2;
-      const double xd = x * radial + 2 * d[2] * x * y + d[3] * (r2 + 2 * x * x);
-      const double yd = y * radial + d[2] * (r2 + 2 * y * y) + 2 * d[3] * x * y;
-      m->x[size_t(v) * size_t(W) + size_t(u)] = float(K.fx * xd + K.cx);
-      m->y[size_t(v) * size_t(W) + size_t(u)] = float(K.fy * yd + K.cy);
-    }
-  return m;
+  Eigen::Matrix3d Kc;
+  Kc << K.fx, 0, K.cx, 0, K.fy, K.cy, 0, 0, 1;
+  return std::make_shared<RemapMaps>(UndistortRectifyMap(K, d, Eigen::Matrix3d::Identity(), Kc, W, H));
 }
-
-ImageU8 RemapRgb(const ImageU8& in, const RemapMaps& m) {
-  ImageU8 out(m.width, m.height, 3);
-  for (int v = 0; v < m.height; ++v)
-    for (int u = 0; u < m.width; ++u) {
-      const float sx = m.x[size_t(v) * size_t(m.width) + size_t(u)], sy = m.y[size_t(v) * size_t(m.width) + size_t(u)];
-      const int x0 = int(std::floor(sx)), y0 = int(std::floor(sy));
-      const float fx = sx - float(x0), fy = sy - float(y0);
-      for (int c = 0; c < 3; ++c) {
-        auto px = [&](int x, int y) -> float {  // BORDER_CONSTANT 0
-          return x >= 0 && y >= 0 && x < in.width && y < in.height ? float(in.at(y, x, c)) : 0.f;
-        };
-        const float val = (1 - fy) * ((1 - fx) * px(x0, y0) + fx * px(x0 + 1, y0)) +
-                          fy * ((1 - fx) * px(x0, y0 + 1) + fx * px(x0 + 1, y0 + 1));
-        out.at(v, u, c) = uint8_t(std::clamp(std::lrint(val), 0L, 255L));
-      }
-    }
-  return out;
-}
-
-ImageF32 RemapDepthNearest(const ImageF32& in, const RemapMaps& m) {
-  ImageF32 out(m.width, m.height, 1);
-  for (int v = 0; v < m.height; ++v)
-    for (int u = 0; u < m.width; ++u) {
-      const int x = int(std::lrint(m.x[size_t(v) * size_t(m.width) + size_t(u)]));
-      const int y = int(std::lrint(m.y[size_t(v) * size_t(m.width) + size_t(u)]));
-      out.at(v, u) = x >= 0 && y >= 0 && x < in.width && y < in.height ? in.at(y, x) : 0.f;
-    }
-  return out;
-}
+ImageU8 RemapRgb(const ImageU8& in, const RemapMaps& m) { return RemapBilinear(in, m); }
+ImageF32 RemapDepthNearest(const ImageF32& in, const RemapMaps& m) { return RemapNearest(in, m); }
 #endif
 
 void TrimOrClear(Sequence& s, std::vector<bool>& has_gt, bool trim, std::vector<std::string>* a,
@@ -599,15 +555,16 @@ Sequence ReadEuroc(const std::string& dir_in, const std::string& name, const Eur
   const Eigen::Isometry3d T_c1c0 = T_BS1.inverse() * T_BS0;
   Eigen::Matrix3d R_rect0 = Eigen::Matrix3d::Identity();
   std::shared_ptr<RemapMaps> m0, m1;
-  bool no_stereo = false;
   if (o.rectify) {
 #ifndef D3FLOW_DATALOADER_HAS_OPENCV
-    // No cv::stereoRectify here: cam0 undistorted with its own K (mono is exact: the ground truth stays in cam0's
-    // frame), and the right images are an error naming what is missing.
-    m0 = UndistortMaps(c0.calib.K, c0.calib.dist, W, H);
-    s.intrinsics.assign(size_t(s.num_frames), c0.calib.K);
-    s.baseline = T_c1c0.inverse().translation().norm();
-    no_stereo = true;
+    // dataloader/rectify.h: cv::stereoRectify + initUndistortRectifyMap without OpenCV.
+    const StereoRectification r = StereoRectify(c0.calib.K, c0.calib.dist, c1.calib.K, c1.calib.dist, W, H,
+                                                T_c1c0.linear(), T_c1c0.translation(), o.alpha);
+    m0 = std::make_shared<RemapMaps>(UndistortRectifyMap(c0.calib.K, c0.calib.dist, r.R1, r.P1.leftCols<3>(), W, H));
+    m1 = std::make_shared<RemapMaps>(UndistortRectifyMap(c1.calib.K, c1.calib.dist, r.R2, r.P2.leftCols<3>(), W, H));
+    s.intrinsics.assign(size_t(s.num_frames), Intrinsics{r.P1(0, 0), r.P1(1, 1), r.P1(0, 2), r.P1(1, 2)});
+    s.baseline = -r.P2(0, 3) / r.P2(0, 0);
+    R_rect0 = r.R1;
 #else
     cv::Mat R(3, 3, CV_64F), T(3, 1, CV_64F);
     for (int a = 0; a < 3; ++a) {
@@ -676,10 +633,7 @@ Sequence ReadEuroc(const std::string& dir_in, const std::string& name, const Eur
     const ImageU8 im = ToRgb(Imread(p, kImreadUnchanged, W, H), p);
     return m0 ? RemapRgb(im, *m0) : im;
   };
-  s.load_right = [rp, m1, W, H, no_stereo, mav](int i) {
-    if (no_stereo)
-      throw InvalidArgument(mav + ": EuRoC stereo rectification (cv::stereoRectify) needs a build with OpenCV "
-                            "(D3FLOW_WITH_OPENCV); this build reads cam0 undistorted (mono) only");
+  s.load_right = [rp, m1, W, H](int i) {
     const std::string& p = (*rp)[size_t(i)];
     const ImageU8 im = ToRgb(Imread(p, kImreadUnchanged, W, H), p);
     return m1 ? RemapRgb(im, *m1) : im;

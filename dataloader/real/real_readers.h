@@ -55,8 +55,8 @@ Sequence ReadTum(const std::string& dir, const std::string& name = "", const Tum
 // radial-tangential distortion_coefficients [k1 k2 p1 p2], resolution), state_groundtruth_estimate0/data.csv
 // ("timestamp, p_RS_R xyz, q_RS w x y z, ..." -- w first -- body in world). Frames are the cam0/cam1 pairs with
 // equal timestamps, rectified with cv::stereoRectify (CALIB_ZERO_DISPARITY, alpha) + initUndistortRectifyMap
-// (bilinear remap); intrinsics and baseline are the rectified ones. Ground-truth pose of the rectified left
-// camera: T_cw = R_rect0 * (T_WB(t) * T_BS0)^-1, T_WB linearly interpolated (slerp) between the bracketing
+// (bilinear remap; without OpenCV: dataloader/rectify.h); intrinsics and baseline are the rectified ones.
+// Ground-truth pose of the rectified left camera: T_cw = R_rect0 * (T_WB(t) * T_BS0)^-1, T_WB linearly interpolated (slerp) between the bracketing
 // ground-truth samples, at most max_gap apart.
 struct EurocOptions {
   bool rectify = true;     // false: raw distorted cam0/cam1 images, cam0 intrinsics, baseline from T_BS

@@ -9,6 +9,13 @@ d3flow_add_test(NAME dataloader/shard_test SOURCES shard_test.cc DEPS d3flow_dat
 d3flow_add_test(NAME dataloader/shard_v2_test SOURCES shard_v2_test.cc DEPS d3flow_dataloader TIMEOUT 60)
 # The image codec interface, in whichever backend the build has (OpenCV or stb).
 d3flow_add_test(NAME dataloader/image_io_test SOURCES image_io_test.cc DEPS d3flow_dataloader TIMEOUT 60)
+# Stereo rectification without OpenCV (rectify.h): its own checks in every build, OpenCV as the reference here.
+d3flow_add_test(NAME dataloader/rectify_test SOURCES rectify_test.cc DEPS d3flow_dataloader TIMEOUT 60)
+if(D3FLOW_WITH_OPENCV)
+  find_package(OpenCV REQUIRED COMPONENTS core imgproc calib3d)
+  target_include_directories(dataloader_rectify_test PRIVATE ${OpenCV_INCLUDE_DIRS})
+  target_link_libraries(dataloader_rectify_test PRIVATE ${OpenCV_LIBS})
+endif()
 if(D3FLOW_WITH_OPENCV)
   d3flow_add_test(NAME dataloader/synth_test SOURCES synth_test.cc DEPS d3flow_dataloader TIMEOUT 120)
   d3flow_add_test(NAME dataloader/readers_test SOURCES readers_test.cc DEPS d3flow_dataloader TIMEOUT 120)

@@ -67,14 +67,6 @@ TEST(SubmitCliTest, FindsRealLayoutsAndNamesWhatItTried) {
       (env ? std::string(env) : std::string(D3FLOW_SOURCE_DIR) + "/../shared/data") + "/euroc_v101_first12";
   if (!std::ifstream(euroc + "/mav0/cam0/data.csv").good()) GTEST_SKIP() << euroc << " absent";
   TestServer ts(LoopbackOptions());
-#ifndef D3FLOW_DATALOADER_HAS_OPENCV
-  // Without OpenCV (the GPU machine's build) EuRoC's stereo rectification is not there: a clear error, no job.
-  EXPECT_NE(RunCommand(std::string(D3FLOW_BIN) + " submit " + euroc + " --mode stereo --frames 6 --server " +
-                           ts.target() + " --out " + dir + "/euroc.txt --quiet", &out), 0) << out;
-  EXPECT_NE(out.find("EuRoC stereo rectification (cv::stereoRectify) needs a build with OpenCV"), std::string::npos)
-      << out;
-  return;
-#endif
   ASSERT_EQ(RunCommand(std::string(D3FLOW_BIN) + " submit " + euroc + " --mode stereo --frames 6 --server " +
                            ts.target() + " --out " + dir + "/euroc.txt --quiet", &out), 0) << out;
   EXPECT_NE(out.find("6 frames"), std::string::npos) << out;
