@@ -14,7 +14,7 @@ if(NOT D3FLOW_STB_INCLUDE_DIR OR NOT EXISTS ${D3FLOW_STB_INCLUDE_DIR}/stb_image_
                       "apt-get install libstb-dev, or copy /usr/include/stb to .deps/stb")
 endif()
 
-set(_dl_sources file_util.cc npy.cc sequence.cc synth.cc h5_util.cc shard_writer.cc shard_reader.cc priors.cc jpeg.cc
+set(_dl_sources file_util.cc npy.cc sequence.cc synth.cc h5_util.cc shard_writer.cc shard_reader.cc priors.cc stb.cc jpeg.cc
                 image_io.cc synth_io.cc rectify.cc readers.cc real/real_readers.cc)
 set(_dl_deps d3flow_common Eigen3::Eigen Threads::Threads)
 set(_dl_private ZLIB::ZLIB ${HDF5_C_LIBRARIES})

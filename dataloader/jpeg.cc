@@ -1,33 +1,12 @@
-// stb_image / stb_image_write compiled here, with static linkage (no symbol clash with other copies) and only the
-// JPEG codec.
+// The shard JPEG codec over d3flow's stb build (dataloader/stb.h; its PNG decoder is not used here: DecodeJpeg
+// accepts JPEG streams only, as before).
 #include "dataloader/jpeg.h"
 
 #include <cstring>
 
 #include "common/error.h"
 
-#if defined(__GNUC__)
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wunused-function"
-#pragma GCC diagnostic ignored "-Wmissing-field-initializers"
-#pragma GCC diagnostic ignored "-Wsign-compare"
-#pragma GCC diagnostic ignored "-Wunused-parameter"
-#pragma GCC diagnostic ignored "-Wimplicit-fallthrough"
-#endif
-#define STB_IMAGE_STATIC
-#define STB_IMAGE_IMPLEMENTATION
-#define STBI_ONLY_JPEG
-#define STBI_NO_STDIO
-#define STBI_NO_LINEAR
-#define STBI_NO_HDR
-#include "stb_image.h"
-#define STB_IMAGE_WRITE_STATIC
-#define STB_IMAGE_WRITE_IMPLEMENTATION
-#define STBI_WRITE_NO_STDIO
-#include "stb_image_write.h"
-#if defined(__GNUC__)
-#pragma GCC diagnostic pop
-#endif
+#include "dataloader/stb.h"
 
 namespace d3flow {
 namespace data {
@@ -55,6 +34,10 @@ std::vector<uint8_t> EncodeJpeg(const ImageU8& im, int quality) {
 bool DecodeJpeg(const uint8_t* data, size_t size, int channels, ImageU8* out, std::string* error) {
   if (size == 0 || size > size_t(1) << 30) {
     if (error) *error = "empty or oversized JPEG stream";
+    return false;
+  }
+  if (size < 2 || data[0] != 0xFF || data[1] != 0xD8) {  // no SOI marker: not a JPEG (stb also reads PNG)
+    if (error) *error = "not a decodable JPEG (unknown image type)";
     return false;
   }
   int w = 0, h = 0, c = 0;

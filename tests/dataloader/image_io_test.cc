@@ -9,6 +9,7 @@
 
 #include "common/error.h"
 #include "dataloader/image_io.h"
+#include "dataloader/jpeg.h"
 
 namespace d3flow {
 namespace data {
@@ -116,6 +117,35 @@ TEST(ImageIo, RealTumJpegDecodes) {
   EXPECT_GT(mean, 20);
   EXPECT_LT(mean, 235);
   EXPECT_LT(diff, 20);
+}
+
+}  // namespace
+}  // namespace data
+}  // namespace d3flow
+
+namespace d3flow {
+namespace data {
+namespace {
+
+// One stb build (dataloader/stb.h) serves the shard codec and the stb backend: the shard decoder still takes
+// JPEG streams only (PNG bytes are refused as before), and a JPEG round-trips through both entry points alike.
+TEST(ImageIo, ShardJpegCodecSharesStbAndStaysJpegOnly) {
+  ImageU8 img(40, 30, 3);
+  for (size_t i = 0; i < img.data.size(); ++i) img.data[i] = uint8_t((i * 37) % 251);
+  const std::string png = EncodePng(img);
+  ImageU8 out;
+  std::string error;
+  EXPECT_FALSE(DecodeJpeg(reinterpret_cast<const uint8_t*>(png.data()), png.size(), 3, &out, &error));
+  EXPECT_NE(error.find("not a decodable JPEG"), std::string::npos) << error;
+  const std::vector<uint8_t> jpg = EncodeJpeg(img, 90);
+  ASSERT_TRUE(DecodeJpeg(jpg.data(), jpg.size(), 3, &out, &error)) << error;
+  EXPECT_EQ(out.width, 40);
+  EXPECT_EQ(out.height, 30);
+  DecodedImage d;
+  ASSERT_TRUE(DecodeImage(jpg.data(), jpg.size(), ImageRead::kColor, &d, &error)) << error;
+  if (std::string(ImageCodecName()) == "stb") {
+    EXPECT_EQ(d.u8, out.data);  // the same decoder
+  }
 }
 
 }  // namespace
