@@ -176,15 +176,16 @@ Sequence ReadEuroc(const std::string& dir_in, const std::string& name, const Eur
   const Eigen::Isometry3d T_c1c0 = T_BS1.inverse() * T_BS0;
   Eigen::Matrix3d R_rect0 = Eigen::Matrix3d::Identity();
   std::shared_ptr<RemapMaps> m0, m1;
-  bool no_stereo = false;
   if (o.rectify) {
 #ifndef D3FLOW_DATALOADER_HAS_OPENCV
-    // No cv::stereoRectify here: cam0 undistorted with its own K (mono is exact: the ground truth stays in cam0's
-    // frame), and the right images are an error naming what is missing.
-    m0 = UndistortMaps(c0.calib.K, c0.calib.dist, W, H);
-    s.intrinsics.assign(size_t(s.num_frames), c0.calib.K);
-    s.baseline = T_c1c0.inverse().translation().norm();
-    no_stereo = true;
+    // dataloader/rectify.h: cv::stereoRectify + initUndistortRectifyMap without OpenCV.
+    const StereoRectification r = StereoRectify(c0.calib.K, c0.calib.dist, c1.calib.K, c1.calib.dist, W, H,
+                                                T_c1c0.linear(), T_c1c0.translation(), o.alpha);
+    m0 = std::make_shared<RemapMaps>(UndistortRectifyMap(c0.calib.K, c0.calib.dist, r.R1, r.P1.leftCols<3>(), W, H));
+    m1 = std::make_shared<RemapMaps>(UndistortRectifyMap(c1.calib.K, c1.calib.dist, r.R2, r.P2.leftCols<3>(), W, H));
+    s.intrinsics.assign(size_t(s.num_frames), Intrinsics{r.P1(0, 0), r.P1(1, 1), r.P1(0, 2), r.P1(1, 2)});
+    s.baseline = -r.P2(0, 3) / r.P2(0, 0);
+    R_rect0 = r.R1;
 #else
     cv::Mat R(3, 3, CV_64F), T(3, 1, CV_64F);
     for (int a = 0; a < 3; ++a) {
@@ -253,10 +254,7 @@ Sequence ReadEuroc(const std::string& dir_in, const std::string& name, const Eur
     const ImageU8 im = ToRgb(Imread(p, kImreadUnchanged, W, H), p);
     return m0 ? RemapRgb(im, *m0) : im;
   };
-  s.load_right = [rp, m1, W, H, no_stereo, mav](int i) {
-    if (no_stereo)
-      throw InvalidArgument(mav + ": EuRoC stereo rectification (cv::stereoRectify) needs a build with OpenCV "
-                            "(D3FLOW_WITH_OPENCV); this build reads cam0 undistorted (mono) only");
+  s.load_right = [rp, m1, W, H](int i) {
     const std::string& p = (*rp)[size_t(i)];
     const ImageU8 im = ToRgb(Imread(p, kImreadUnchanged, W, H), p);
     return m1 ? RemapRgb(im, *m1) : im;

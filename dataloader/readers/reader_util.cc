@@ -194,52 +194,12 @@ std::shared_ptr<RemapMaps> UndistortMaps(const Intrinsics& K, const std::array<d
 }
 #else
 std::shared_ptr<RemapMaps> UndistortMaps(const Intrinsics& K, const std::array<double, 5>& d, int W, int H) {
-  auto m = std::make_shared<RemapMaps>();
-  m->width = W;
-  m->height = H;
-  m->x.resize(size_t(W) * size_t(H));
-  m->y.resize(m->x.size());
-  for (int v = 0; v < H; ++v)
-    for (int u = 0; u < W; ++u) {
-      const double x = (u - K.cx) / K.fx, y = (v - K.cy) / K.fy, r2 = x * x + y * y;
-      const double radial = 1 + d[0] * r2 + d[1] * r2 * r2 + d[4] * r2 * r2 * r2;
-      const double xd = x * radial + 2 * d[2] * x * y + d[3] * (r2 + 2 * x * x);
-      const double yd = y * radial + d[2] * (r2 + 2 * y * y) + 2 * d[3] * x * y;
-      m->x[size_t(v) * size_t(W) + size_t(u)] = float(K.fx * xd + K.cx);
-      m->y[size_t(v) * size_t(W) + size_t(u)] = float(K.fy * yd + K.cy);
-    }
-  return m;
+  Eigen::Matrix3d Kc;
+  Kc << K.fx, 0, K.cx, 0, K.fy, K.cy, 0, 0, 1;
+  return std::make_shared<RemapMaps>(UndistortRectifyMap(K, d, Eigen::Matrix3d::Identity(), Kc, W, H));
 }
-
-ImageU8 RemapRgb(const ImageU8& in, const RemapMaps& m) {
-  ImageU8 out(m.width, m.height, 3);
-  for (int v = 0; v < m.height; ++v)
-    for (int u = 0; u < m.width; ++u) {
-      const float sx = m.x[size_t(v) * size_t(m.width) + size_t(u)], sy = m.y[size_t(v) * size_t(m.width) + size_t(u)];
-      const int x0 = int(std::floor(sx)), y0 = int(std::floor(sy));
-      const float fx = sx - float(x0), fy = sy - float(y0);
-      for (int c = 0; c < 3; ++c) {
-        auto px = [&](int x, int y) -> float {  // BORDER_CONSTANT 0
-          return x >= 0 && y >= 0 && x < in.width && y < in.height ? float(in.at(y, x, c)) : 0.f;
-        };
-        const float val = (1 - fy) * ((1 - fx) * px(x0, y0) + fx * px(x0 + 1, y0)) +
-                          fy * ((1 - fx) * px(x0, y0 + 1) + fx * px(x0 + 1, y0 + 1));
-        out.at(v, u, c) = uint8_t(std::clamp(std::lrint(val), 0L, 255L));
-      }
-    }
-  return out;
-}
-
-ImageF32 RemapDepthNearest(const ImageF32& in, const RemapMaps& m) {
-  ImageF32 out(m.width, m.height, 1);
-  for (int v = 0; v < m.height; ++v)
-    for (int u = 0; u < m.width; ++u) {
-      const int x = int(std::lrint(m.x[size_t(v) * size_t(m.width) + size_t(u)]));
-      const int y = int(std::lrint(m.y[size_t(v) * size_t(m.width) + size_t(u)]));
-      out.at(v, u) = x >= 0 && y >= 0 && x < in.width && y < in.height ? in.at(y, x) : 0.f;
-    }
-  return out;
-}
+ImageU8 RemapRgb(const ImageU8& in, const RemapMaps& m) { return RemapBilinear(in, m); }
+ImageF32 RemapDepthNearest(const ImageF32& in, const RemapMaps& m) { return RemapNearest(in, m); }
 #endif
 
 Eigen::Isometry3d FromRowMajor16(const std::array<double, 16>& a) {

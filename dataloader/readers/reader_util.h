@@ -17,6 +17,7 @@
 
 #include "dataloader/image_io.h"
 #include "dataloader/readers.h"
+#include "dataloader/rectify.h"
 #include "dataloader/sequence.h"
 
 namespace d3flow {
@@ -57,20 +58,15 @@ DecodedImage Imread(const std::string& path, ImreadFlag flags, int want_w, int w
 // uint16 depth PNG -> metres (v * scale), `invalid` raw value -> 0.
 ImageF32 DepthU16(const DecodedImage& m, const std::string& path, double scale, int invalid);
 
-// ---- undistortion (OpenCV's maps and remap, or the same in plain C++ without OpenCV)
+// ---- undistortion (OpenCV's maps and remap, or dataloader/rectify.h without OpenCV)
 #ifdef D3FLOW_DATALOADER_HAS_OPENCV
 cv::Mat ToCvK(const Intrinsics& K);
 struct RemapMaps {
   cv::Mat map1, map2;
 };
 #else
-// Without OpenCV (the GPU machine's build): the same maps and remaps in plain C++. The maps are OpenCV's model
-// (k1 k2 p1 p2 k3); the bilinear remap interpolates in float where cv::remap uses 1/32-pixel fixed point, so
-// undistorted pixels can differ from the OpenCV build by about one grey level.
-struct RemapMaps {
-  int width = 0, height = 0;
-  std::vector<float> x, y;  // source coordinates of each destination pixel
-};
+// Without OpenCV (the GPU machine's build): dataloader/rectify.h, OpenCV's maps and remaps step for step.
+using RemapMaps = RemapTable;
 #endif
 ImageU8 RemapRgb(const ImageU8& in, const RemapMaps& m);
 ImageF32 RemapDepthNearest(const ImageF32& in, const RemapMaps& m);
