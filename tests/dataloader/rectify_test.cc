@@ -314,7 +314,19 @@ TEST(RectifyVsOpenCV, MapsAndRemapMatch) {
                   same_maps_diff, own_maps_diff, 100.0 * own_maps_diff / n, own_max);
       EXPECT_LT(dmap, 1e-4);
       EXPECT_EQ(same_maps_diff, 0);
-      EXPECT_LE(own_max, 1);
+      // Our maps differ from OpenCV's by about one float ulp, which can move a sample by one 1/32-px fixed-point
+      // step in x and in y: the value moves by at most (max step between neighbours) * 2/32, plus one for
+      // rounding. On the real frame (smooth) that is measured at 1 grey level; on the synthetic test pattern
+      // (wrapping at 255, sharp steps) at up to 8.
+      int gmax = 0;
+      for (int v = 0; v + 1 < c.H; ++v)
+        for (int u = 0; u + 1 < c.W; ++u)
+          for (int ch = 0; ch < C; ++ch) {
+            gmax = std::max(gmax, std::abs(int(in->at(v, u + 1, ch)) - int(in->at(v, u, ch))));
+            gmax = std::max(gmax, std::abs(int(in->at(v + 1, u, ch)) - int(in->at(v, u, ch))));
+          }
+      EXPECT_LE(own_max, int(std::ceil(gmax * 2.0 / 32.0)) + 1);
+      if (IsFile(frames[size_t(k)])) EXPECT_LE(own_max, 1);
       EXPECT_LT(own_maps_diff, 1e-3 * n);
     }
     // Nearest (depth): with OpenCV's maps identical.
