@@ -16,6 +16,7 @@
 #include "core/ops/device_memory.h"
 #include "evaluator/ply.h"
 #include "evaluator/slam_runner.h"
+#include "evaluator/trajectory.h"
 #include "server/status.h"
 
 namespace d3flow {
@@ -38,35 +39,32 @@ int64_t ParseInt(const std::string& key, const std::string& v) {
   throw InvalidArgument(key + " = " + v + ": expected an integer");
 }
 
-// T_wc of every tracked frame from the keyframe poses so far (empty before initialisation).
+// T_wc of every tracked frame from the keyframe poses so far (empty before initialisation): keyframes their pose,
+// frames between keyframes the filler's interpolation in time (geo::InterpolatePoseAt), frames before the first /
+// after the last keyframe that keyframe's pose.
 eval::Trajectory TrackPoses(const data::Sequence& seq, const std::vector<int64_t>& tracked,
                             const slam::TrackedKeyframes& t) {
-  eval::Trajectory out;
-  out.has_timestamps = true;
-  if (!t.initialized || t.frame_index.empty()) return out;
-  std::vector<Eigen::Isometry3d> kf;
-  for (const auto& p : t.poses_cw) kf.push_back(geo::PoseFromVec7(p));
-  size_t hi = 0;  // first keyframe with frame index >= the frame's
-  for (const int64_t f : tracked) {
-    while (hi < t.frame_index.size() && t.frame_index[hi] < f) ++hi;
-    Eigen::Isometry3d T_cw;
-    if (hi < t.frame_index.size() && t.frame_index[hi] == f) {
-      T_cw = kf[hi];
-    } else if (hi == 0) {
-      T_cw = kf[0];
-    } else if (hi == t.frame_index.size()) {
-      T_cw = kf[hi - 1];
-    } else {
-      const double t0 = t.timestamps[hi - 1], t1 = t.timestamps[hi];
-      const double a = t1 > t0 ? std::clamp((seq.timestamps[size_t(f)] - t0) / (t1 - t0), 0.0, 1.0) : 0.0;
-      const Eigen::Quaterniond q0(kf[hi - 1].rotation()), q1(kf[hi].rotation());
-      T_cw = Eigen::Isometry3d::Identity();
-      T_cw.linear() = q0.slerp(a, q1).toRotationMatrix();
-      T_cw.translation() = (1 - a) * kf[hi - 1].translation() + a * kf[hi].translation();
+  std::vector<geo::Pose7> poses_cw;
+  std::vector<double> times;
+  if (t.initialized && !t.frame_index.empty()) {
+    const auto& kf = t.poses_cw;
+    size_t hi = 0;  // first keyframe with frame index >= the frame's
+    for (const int64_t f : tracked) {
+      while (hi < t.frame_index.size() && t.frame_index[hi] < f) ++hi;
+      const double ts = seq.timestamps[size_t(f)];
+      if (hi < t.frame_index.size() && t.frame_index[hi] == f)
+        poses_cw.push_back(kf[hi]);
+      else if (hi == 0)
+        poses_cw.push_back(kf[0]);
+      else if (hi == t.frame_index.size())
+        poses_cw.push_back(kf[hi - 1]);
+      else
+        poses_cw.push_back(geo::InterpolatePoseAt(kf[hi - 1], t.timestamps[hi - 1], kf[hi], t.timestamps[hi], ts));
+      times.push_back(ts);
     }
-    out.timestamps.push_back(seq.timestamps[size_t(f)]);
-    out.poses.push_back(T_cw.inverse().matrix());
   }
+  eval::Trajectory out = eval::TrajectoryFromPosesCw(poses_cw, times);
+  out.has_timestamps = true;
   return out;
 }
 

@@ -13,6 +13,7 @@
 
 #include "common/error.h"
 #include "core/geometry/lie.h"
+#include "core/geometry/pose.h"
 #include "core/ops/device_memory.h"
 #include "core/slam/factor_graph.h"
 #include "core/slam/profile.h"
@@ -45,12 +46,6 @@ at::Tensor FromPose7(const geo::Pose7& p) { return torch::tensor(std::vector<dou
 at::Tensor Subsample(const at::Tensor& t) { return t.slice(-2, 0, c10::nullopt, 8).slice(-1, 0, c10::nullopt, 8); }
 
 }  // namespace
-
-geo::Pose7 InterpolatePose(const geo::Pose7& p0, double t0, const geo::Pose7& p1, double t1, double t) {
-  const double dt = t1 - t0;
-  const double alpha = dt > 0 ? std::clamp((t - t0) / dt, 0.0, 1.0) : 0.0;
-  return ToPose7(geo::Interpolate(geo::Group::kSE3, FromPose7(p0), FromPose7(p1), torch::tensor(alpha, torch::kDouble)));
-}
 
 Slam::Slam(const SlamOptions& options, std::shared_ptr<UpdateOperator> op) : opt_(options), op_(std::move(op)) {
   opt_.Validate();
@@ -299,7 +294,7 @@ void Slam::Fill(const FrameProvider& provider, SlamResult* r) {
     if (hi == kfs.begin()) continue;  // cannot happen: the first frame is a keyframe
     auto lo = std::prev(hi);
     if (hi == kfs.end()) hi = lo;
-    r->poses_cw[k] = InterpolatePose(lo->second.pose, lo->second.t, hi->second.pose, hi->second.t, times_[k]);
+    r->poses_cw[k] = geo::InterpolatePoseAt(lo->second.pose, lo->second.t, hi->second.pose, hi->second.t, times_[k]);
     if (provider && opt_.filler && lo->second.slot >= 0 && hi->second.slot >= 0)
       todo.push_back({k, lo->second.slot, hi->second.slot, FromPose7(r->poses_cw[k])});
   }

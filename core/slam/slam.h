@@ -48,12 +48,6 @@ struct SlamProgress {
 using ProgressFn = std::function<void(const SlamProgress&)>;
 using FrameProvider = std::function<FrameInput(int64_t frame_index)>;
 
-// The pose T_cw at time t between keyframe poses p0 (at t0) and p1 (at t1): SE(3) geodesic interpolation
-// (geo::Interpolate) at alpha = clamp((t - t0) / (t1 - t0), 0, 1), alpha = 0 when t1 <= t0: the trajectory
-// filler's first guess for a frame between keyframes (before refining it). Torch ops on [7] tensors: ~0.1-1 ms a
-// call on a CPU, too slow for per-frame use at every progress report.
-geo::Pose7 InterpolatePose(const geo::Pose7& p0, double t0, const geo::Pose7& p1, double t1, double t);
-
 struct KeyframeOutput {
   int64_t frame_index = 0;
   double timestamp = 0;
