@@ -326,7 +326,9 @@ TEST(RectifyVsOpenCV, MapsAndRemapMatch) {
             gmax = std::max(gmax, std::abs(int(in->at(v + 1, u, ch)) - int(in->at(v, u, ch))));
           }
       EXPECT_LE(own_max, int(std::ceil(gmax * 2.0 / 32.0)) + 1);
-      if (IsFile(frames[size_t(k)])) EXPECT_LE(own_max, 1);
+      if (IsFile(frames[size_t(k)])) {
+        EXPECT_LE(own_max, 1);
+      }
       EXPECT_LT(own_maps_diff, 1e-3 * n);
     }
     // Nearest (depth): with OpenCV's maps identical.
