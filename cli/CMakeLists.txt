@@ -28,7 +28,7 @@ target_compile_options(d3flow PRIVATE ${D3FLOW_WARNINGS})
 target_link_libraries(d3flow PRIVATE CLI11::CLI11 d3flow_common ${TORCH_LIBRARIES})
 d3flow_reuse_pch_in_executable(d3flow)
 # Optional parts link in when their libraries exist (each guarded by its own TARGET check).
-foreach(_lib d3flow_geometry d3flow_align d3flow_evaluator d3flow_chart d3flow_evaluator_slam d3flow_dataloader d3flow_net d3flow_ba d3flow_trainer
+foreach(_lib d3flow_geometry d3flow_ops d3flow_align d3flow_evaluator d3flow_chart d3flow_evaluator_slam d3flow_dataloader d3flow_net d3flow_ba d3flow_trainer
         d3flow_slam d3flow_server d3flow_dino d3flow_dino_prior)
   if(TARGET ${_lib})
     target_link_libraries(d3flow PRIVATE ${_lib})

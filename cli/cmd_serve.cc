@@ -14,7 +14,9 @@
 #include "common/error.h"
 #include "common/log.h"
 #include "common/metrics.h"
+#ifdef D3FLOW_OPS_AVAILABLE
 #include "core/ops/device_memory.h"
+#endif
 #include "server/serve.h"
 
 namespace d3flow {
@@ -59,6 +61,7 @@ int RunServe(ServeArgs a) {
   }
   // On a CUDA device: d3flow_gpu_memory_* and d3flow_gpu_info beside the process_* series on /metrics.
   const std::string dev = settings.count("device") ? settings["device"] : "";
+#ifdef D3FLOW_OPS_AVAILABLE  // a build without the core parts (-DD3FLOW_CORE_PARTS=) has no SLAM and no GPU metrics
   if (dev.rfind("cuda", 0) == 0) {
     const c10::Device d(dev);  // "cuda" | "cuda:N" (checked by the runner before this point)
     const int index = d.has_index() ? d.index() : 0;
@@ -67,6 +70,7 @@ int RunServe(ServeArgs a) {
                            << "no d3flow_gpu_* metrics";
     }
   }
+#endif
   return server::RunServeUntilSignal(a.serve, runner);
 }
 
