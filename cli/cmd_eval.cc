@@ -64,6 +64,7 @@ struct EvalCommandOptions {
   std::string mode = "mono", preset, device = "cpu", out_dir, variant = "auto";
   int64_t height = 0, width = 0, max_frames = 0, stride = 1, max_keyframes = 0;
   double filter_thresh = 0;
+  double filler_info_thresh = -1;  // < 0: SlamOptions' default
   bool no_baseline = false, baseline_only = false, quiet = false;
 };
 
@@ -79,6 +80,7 @@ int RunDatasetEval(const EvalCommandOptions& o) {
     r.weights_filter_thresh = false;
   }
   if (o.max_keyframes > 0) r.slam.max_keyframes = o.max_keyframes;
+  if (o.filler_info_thresh >= 0) r.slam.filler_info_thresh = o.filler_info_thresh;
   r.slam.device = o.device;
   r.variant = o.variant;
   r.oracle = o.oracle;
@@ -293,6 +295,9 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                                 "Override the motion-filter threshold (default: the one stored with the weights, "
                                 "else the preset's / DROID's 2.4)");
                 sub->add_option("--max-keyframes", opts->max_keyframes, "Override the frame-buffer size");
+                sub->add_option("--filler-info-thresh", opts->filler_info_thresh,
+                                "Trajectory filler: keyframe pixels with less summed keyframe-edge weight than this "
+                                "pull less (SlamOptions::filler_info_thresh, default 0.1; 0 = off)");
                 sub->add_option("--out", opts->out_dir,
                                 "Write trajectories (TUM), plots, keyframe visualisations, cloud.ply, report here");
                 sub->add_flag("--no-baseline", opts->no_baseline, "Skip the ORB VO baseline row");

@@ -479,6 +479,19 @@ void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const s
   }
   auto tgt = Rows(target, rows).to(o.dtype());
   auto wgt = Rows(weight, rows).to(o.dtype());
+  // Source slot of every row, relative to lo.
+  std::vector<int64_t> src_rel;
+  for (int64_t k : rows) src_rel.push_back(ii[size_t(k)] - lo);
+  auto tsrc = ToTensor(src_rel).to(dev);
+  at::Tensor info;  // [nf, h, w] depth information of this BA's source slots (see FrameBuffer::depth_info)
+  if (!motion_only) {
+    // The operator's weights (before the stereo rows become priors below), mean over (x, y), summed per source.
+    info = at::zeros({nf, h, w}, o).index_add_(0, tsrc, wgt.mean(-1));
+  } else if (cfg_.depth_info_thresh > 0) {
+    // Pixels whose depth no DBA constrained keep their initial guess: give them no weight on the poses.
+    auto di = buf_->depth_info.slice(0, lo, t1).index_select(0, tsrc);
+    wgt = wgt * (di / cfg_.depth_info_thresh).clamp_max(1.0).unsqueeze(-1);
+  }
   {
     std::vector<int64_t> srows;
     for (size_t r = 0; r < rows.size(); ++r)
@@ -508,6 +521,7 @@ void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const s
     auto pw = at::stack({(ds > 0).to(o.dtype()) * wx / scale, at::zeros_like(ds)}, -1);
     tgt = at::cat({tgt, pt}, 0);
     wgt = at::cat({wgt, pw}, 0);
+    info.index_add_(0, ps - lo, (ds > 0).to(o.dtype()));  // a sensor depth constrains the pixel
     for (size_t p = 0; p < prior_slots.size(); ++p) {
       ei.push_back(local(prior_slots[p]));
       ej.push_back(int64_t(p) + (nv - int64_t(prior_slots.size())));
@@ -559,7 +573,15 @@ void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const s
     }
   }
   buf_->poses.slice(0, lo, t1).copy_(poses[0].slice(0, nv));
-  if (!motion_only) buf_->disps.slice(0, lo, t1).copy_(disps[0].slice(0, nv));
+  if (!motion_only) {
+    buf_->disps.slice(0, lo, t1).copy_(disps[0].slice(0, nv));
+    std::vector<int64_t> srcs(src_rel.begin(), src_rel.end());  // the slots whose depths the BA updated
+    for (int64_t s : prior_slots) srcs.push_back(s - lo);
+    std::sort(srcs.begin(), srcs.end());
+    srcs.erase(std::unique(srcs.begin(), srcs.end()), srcs.end());
+    auto us = ToTensor(srcs).to(dev);
+    buf_->depth_info.slice(0, lo, t1).index_copy_(0, us, info.index_select(0, us));
+  }
 }
 
 }  // namespace slam

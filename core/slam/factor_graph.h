@@ -27,6 +27,10 @@ struct GraphConfig {
   double baseline = 0;         // stereo baseline (scene units = metres in stereo/RGB-D)
   double depth_weight = 100;   // RGB-D prior weight
   int64_t max_factors = 0;     // 0 = unlimited; with remove = true the oldest edges make room
+  // > 0: motion-only BAs scale the weights of an edge's pixel p by min(1, depth_info[i](p) / depth_info_thresh)
+  // (i = the edge's source slot, FrameBuffer::depth_info), so that pixels whose depth no earlier DBA constrained
+  // do not pull the poses (the trajectory filler, SlamOptions::filler_info_thresh). 0 = off.
+  double depth_info_thresh = 0;
 };
 
 class FactorGraph {
@@ -55,7 +59,8 @@ class FactorGraph {
 
   // One update: the operator's pass over all active edges, then ba_steps DBA steps over slots [t0, t1) (earlier
   // slots fixed; t0 < 0: max(1, min(ii) + 1) as DROID; t1 < 0: buffer size). Inactive factors with both ends
-  // >= t0 - 3 join the BA when use_inactive. motion_only: poses only (the filler).
+  // >= t0 - 3 join the BA when use_inactive. motion_only: poses only (the filler). A BA that updates depths also
+  // sets FrameBuffer::depth_info of its source slots (one index_add over the BA's weights, no sync).
   void Update(int64_t t0, int64_t t1, bool use_inactive, bool motion_only, double lm, double ep, int64_t ba_steps);
   // The backend's low-memory update: the operator runs on chunks of `chunk` source slots, then one BA over all.
   void UpdateLowMem(int64_t steps, int64_t chunk, double lm, double ep, int64_t ba_steps);

@@ -1,6 +1,7 @@
 // FrameBuffer: preallocated keyframe slots with shifting removal.
 #include "core/slam/frame_buffer.h"
 
+#include <limits>
 #include <stdexcept>
 
 #include <torch/torch.h>
@@ -19,6 +20,7 @@ FrameBuffer::FrameBuffer(int64_t capacity, int64_t ht, int64_t wd, const c10::Te
   intrinsics = at::zeros({capacity, 4}, opts_);
   masks = at::ones({capacity, ht, wd}, opts_);
   colors = at::zeros({capacity, 3, ht, wd}, opts_.dtype(at::kByte));
+  depth_info = at::full({capacity, ht, wd}, std::numeric_limits<float>::infinity(), opts_);
   frame_index.assign(size_t(capacity), -1);
   timestamp.assign(size_t(capacity), 0.0);
 }
@@ -31,6 +33,7 @@ int64_t FrameBuffer::Append(int64_t index, double t) {
   disps[k].fill_(1.0);
   disps_sens[k].zero_();
   masks[k].fill_(1.0);
+  depth_info[k].fill_(std::numeric_limits<float>::infinity());
   frame_index[size_t(k)] = index;
   timestamp[size_t(k)] = t;
   return k;
@@ -47,6 +50,7 @@ void FrameBuffer::Remove(int64_t k) {
   shift(intrinsics);
   shift(masks);
   shift(colors);
+  shift(depth_info);
   for (auto& f : features_) shift(f.second);
   frame_index.erase(frame_index.begin() + k);
   frame_index.push_back(-1);
@@ -74,7 +78,7 @@ const at::Tensor& FrameBuffer::Feature(const std::string& name) const { return f
 
 int64_t FrameBuffer::MemoryBytes() const {
   int64_t b = 0;
-  for (const at::Tensor* t : {&poses, &disps, &disps_sens, &intrinsics, &masks, &colors}) b += t->nbytes();
+  for (const at::Tensor* t : {&poses, &disps, &disps_sens, &intrinsics, &masks, &colors, &depth_info}) b += t->nbytes();
   for (const auto& f : features_) b += f.second.nbytes();
   return b;
 }

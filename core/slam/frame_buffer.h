@@ -31,7 +31,7 @@ class FrameBuffer {
   at::ScalarType feature_dtype() const { return feature_dtype_; }
 
   // Appends a slot (throws std::runtime_error when full); returns its index. Pose = identity, disps = 1,
-  // no depth prior, mask = 1 until set.
+  // no depth prior, mask = 1, depth_info = +inf until set.
   int64_t Append(int64_t frame_index, double timestamp);
   // Removes slot k, shifting k+1.. down by one (all tensors and features).
   void Remove(int64_t k);
@@ -45,6 +45,11 @@ class FrameBuffer {
   at::Tensor intrinsics;  // [C, 4] fx fy cx cy at 1/8 resolution
   at::Tensor masks;       // [C, h, w] dynamic mask M_d (1 = static) last estimated for the slot's pixels
   at::Tensor colors;      // [C, 3, h, w] uint8 RGB at 1/8 resolution (point-cloud colours)
+  // [C, h, w] how well the slot's inverse depths are constrained: per pixel, the sum over the edges of the latest
+  // DBA that updated the slot's depths (the slot a source there) of the pixel's mean (x, y) weight, plus 1 where an
+  // RGB-D prior holds it; +inf until such a DBA has run (unknown = trusted). Written by FactorGraph's BA, read by
+  // the trajectory filler (SlamOptions::filler_info_thresh).
+  at::Tensor depth_info;
   std::vector<int64_t> frame_index;  // [C] sequence frame number
   std::vector<double> timestamp;     // [C] seconds
 

@@ -62,6 +62,11 @@ struct SlamOptions {
   bool filler = true;             // motion-only refinement (else SE3 interpolation only)
   int64_t filler_batch = 16;      // >= 1
   int64_t filler_iters = 6;       // >= 1
+  // The filler scales the weights of a keyframe pixel by min(1, info / filler_info_thresh), info = the pixel's
+  // summed weight over the keyframe edges of the latest DBA that updated that keyframe's depths
+  // (FrameBuffer::depth_info): a pixel no keyframe edge constrained keeps its initial depth and must not pull the
+  // non-keyframe poses. In units of one full-confidence edge (weight 1). 0 = off (DROID), >= 0.
+  double filler_info_thresh = 0.1;
   // Memory.
   int64_t max_keyframes = 512;    // buffer slots; the oldest keyframes are evicted beyond this, >= frontend_window + 8
   bool keep_keyframe_depths = true;  // keep evicted keyframes' 1/8 depths for the outputs (CPU, ~h*w*9 bytes each)

@@ -301,6 +301,7 @@ void Slam::Fill(const FrameProvider& provider, SlamResult* r) {
   const int64_t M = buf_->size();
   GraphConfig c;
   c.mode = opt_.mode == Mode::kStereo ? Mode::kMono : opt_.mode;
+  c.depth_info_thresh = opt_.filler_info_thresh;
   for (size_t b = 0; b < todo.size(); b += size_t(opt_.filler_batch)) {
     CheckStop();
     const size_t e = std::min(todo.size(), b + size_t(opt_.filler_batch));

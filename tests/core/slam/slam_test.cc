@@ -2,6 +2,7 @@
 // edges, Slam::Track rejecting bad frames, the stop flag, and the D3FlowNet update operator end to end.
 #include <atomic>
 #include <cmath>
+#include <limits>
 
 #include <gtest/gtest.h>
 #include <torch/torch.h>
@@ -40,6 +41,9 @@ TEST(SlamOptions, ValidateNamesTheField) {
   EXPECT_NO_THROW(o.Validate());
   o.beta = 2;
   EXPECT_NE(InvalidMessage([&] { o.Validate(); }).find("SlamOptions::beta"), std::string::npos);
+  o = SlamOptions();
+  o.filler_info_thresh = -1;
+  EXPECT_NE(InvalidMessage([&] { o.Validate(); }).find("SlamOptions::filler_info_thresh"), std::string::npos);
   EXPECT_NE(InvalidMessage([] { ParseMode("quad"); }).find("mono | stereo | rgbd"), std::string::npos);
 }
 
@@ -138,6 +142,69 @@ TEST(FactorGraph, NeighborhoodProximityAndRemoval) {
   EXPECT_GT(g.num_inactive(), 0);
   g.AddProximity(0, 0, 1, 1, 1e9, 0.3, false);
   EXPECT_GT(g.num_edges(), 0);
+}
+
+// An operator that returns the induced coordinates, shifted by `shift` (1/8 px, x) on column 0, with weight
+// `w0` on column 0 and 1 elsewhere.
+class ColumnOperator : public NullOperator {
+ public:
+  ColumnOperator(double shift, double w0) : shift_(shift), w0_(w0) {}
+  UpdateResult Update(const FrameBuffer& b, const at::Tensor&, const at::Tensor&, const at::Tensor& coords1,
+                      const at::Tensor&, EdgeState&) override {
+    auto t = coords1.clone(), w = at::ones_like(coords1);
+    t.select(2, 0).select(-1, 0).add_(shift_);
+    w.select(2, 0).fill_(w0_);
+    return {t, w, at::full({b.capacity(), b.ht(), b.wd()}, 1e-3), {}};
+  }
+
+ private:
+  double shift_, w0_;
+};
+
+// FrameBuffer::depth_info: a DBA sets, per source slot and pixel, the summed mean weight of its edges; the
+// filler's motion-only BA (GraphConfig::depth_info_thresh) then ignores pixels that no edge constrained.
+TEST(FactorGraph, DepthInfoKeepsUnconstrainedPixelsOutOfTheFiller) {
+  const float inf = std::numeric_limits<float>::infinity();
+  FrameBuffer b(8, 4, 6, torch::TensorOptions(), at::kFloat);
+  for (int k = 0; k < 4; ++k) {
+    const int64_t s = b.Append(k, k);
+    b.intrinsics[s].copy_(torch::tensor({5.0, 5.0, 3.0, 2.0}));
+    b.poses[s][0] = 0.05 * k;
+    EXPECT_EQ(b.depth_info[s][1][1].item<float>(), inf);  // no DBA yet: unknown = trusted
+  }
+  ColumnOperator kf_op(0.0, 0.0);  // column 0 carries no weight in any keyframe edge
+  FactorGraph g(&b, &kf_op, GraphConfig());
+  g.AddNeighborhood(0, 4, 1);  // 0<->1, 1<->2, 2<->3
+  g.Update(1, -1, false, false, 1e-4, 0.1, 1);
+  for (int s = 0; s < 4; ++s) {
+    const float edges = (s == 0 || s == 3) ? 1.f : 2.f;
+    EXPECT_FLOAT_EQ(b.depth_info[s][2][0].item<float>(), 0.f) << s;
+    EXPECT_FLOAT_EQ(b.depth_info[s][2][3].item<float>(), edges) << s;
+  }
+  // The filler: frame 4 posed exactly (between keyframes 0 and 1); the edge 0 -> 4 pulls only on column 0.
+  auto filled_pose_moves = [&](double thresh) {
+    const int64_t s = b.Append(4, 0.5);
+    b.intrinsics[s].copy_(b.intrinsics[0]);
+    b.poses[s].copy_(b.poses[0]);
+    b.poses[s][0] = 0.025;
+    auto before = b.poses[s].clone();
+    ColumnOperator fill_op(0.5, 1.0);
+    GraphConfig c;
+    c.depth_info_thresh = thresh;
+    FactorGraph f(&b, &fill_op, c);
+    f.AddFactors({0}, {s}, false);
+    f.Update(s, s + 1, false, true, 1e-4, 0.1, 1);
+    const double moved = (b.poses[s] - before).abs().max().item<double>();
+    b.Truncate(4);
+    return moved;
+  };
+  EXPECT_GT(filled_pose_moves(0.0), 1e-4);       // off (DROID): the unconstrained pixels move the pose
+  EXPECT_LT(filled_pose_moves(0.1), 1e-7);       // on: they have no weight
+  b.Remove(0);  // the information shifts with its slot
+  EXPECT_FLOAT_EQ(b.depth_info[0][2][3].item<float>(), 2.f);
+  EXPECT_FLOAT_EQ(b.depth_info[2][2][3].item<float>(), 1.f);
+  const int64_t s = b.Append(9, 9.0);
+  EXPECT_EQ(b.depth_info[s][2][0].item<float>(), inf);
 }
 
 TEST(Slam, TrackRejectsBadFramesWithoutStateChange) {

@@ -1,6 +1,7 @@
 // With the oracle (ground-truth flow) in place of the network, the SLAM recovers synthetic trajectories: ATE <= 1%
-// of the path in mono and stereo, static and dynamic scenes; on dynamic scenes GT masks keep the ATE low and no
-// masks raise it.
+// of the path in mono and stereo, static and dynamic scenes (static mono / stereo and street mono: far tighter bounds,
+// which the trajectory filler without SlamOptions::filler_info_thresh fails); on dynamic scenes GT masks keep the
+// ATE low and no masks raise it.
 #include <cstdio>
 
 #include <gtest/gtest.h>
@@ -31,13 +32,16 @@ TEST(SlamOracle, MonoStatic) {
   auto r = RunScene(TinyScene(40, 0, 1), slam::Mode::kMono, true, "mono-static");
   ASSERT_TRUE(r.evaluated) << r.note;
   EXPECT_GT(r.result.stats.keyframes, 4);
-  EXPECT_LE(r.ate_rmse, 0.01 * r.path_length);
+  // Exact correspondences: 1.5e-5 m measured (4.0 m path). 2.3e-3 m without SlamOptions::filler_info_thresh:
+  // pixels of keyframe 0 that no keyframe edge sees in view kept their initial depth and pulled the filler.
+  EXPECT_LE(r.ate_rmse, 2.5e-5 * r.path_length);
 }
 
 TEST(SlamOracle, StereoStatic) {
   auto r = RunScene(TinyScene(40, 0, 2), slam::Mode::kStereo, true, "stereo-static");
   ASSERT_TRUE(r.evaluated) << r.note;
-  EXPECT_LE(r.ate_rmse, 0.01 * r.path_length);
+  // 6.3e-8 m measured (2.6 m path); 4.8e-3 m without SlamOptions::filler_info_thresh.
+  EXPECT_LE(r.ate_rmse, 2e-6 * r.path_length);
 }
 
 TEST(SlamOracle, RgbdStatic) {
@@ -68,7 +72,8 @@ TEST(SlamOracle, StreetStereo) {
 TEST(SlamOracle, StreetMono) {
   auto r = RunScene(TinyStreet(32, 902), slam::Mode::kMono, true, "street-mono");
   ASSERT_TRUE(r.evaluated) << r.note;
-  EXPECT_LE(r.ate_rmse, 0.01 * r.path_length);
+  // 2.0e-7 m measured (4.9 m path); 4.0e-3 m without SlamOptions::filler_info_thresh (the filler again).
+  EXPECT_LE(r.ate_rmse, 2e-6 * r.path_length);
 }
 
 TEST(SlamOracle, DynamicMasksMatter) {
