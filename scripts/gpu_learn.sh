@@ -9,7 +9,7 @@
 # Usage (GPU machine): scripts/gpu_learn.sh OUT
 # Env: TRAIN_S (default 240), BATCH (4), ITERS (10), CROP (224x160), LR (2.5e-4), INIT (models/d3flow_h200_s161.pt),
 #      SHARD_DIR (.train_data/shards), OVERFIT_SHARD (.train_data/overfit/dyn.h5), OVERFIT_STEPS (150),
-#      BENCH_BATCHES (1,4,8), PREBUILT (a gpubin .tgz of an earlier call: skips the build if it runs), SKIP (space-separated step numbers to skip), EXTRA (more train flags),
+#      BENCH_BATCHES (1,4,8), STEPS (OneCycle length; default: sized from bench-train's s/step, else 400), PREBUILT (a gpubin .tgz of an earlier call: skips the build if it runs), SKIP (space-separated step numbers to skip), EXTRA (more train flags),
 #      PROFILE_SLAM (weights or "random": step 6, bench-slam --profile; PROFILE_SIZES, PROFILE_FRAMES, PROFILE_S)
 set -uo pipefail
 cd "$(dirname "$0")/.."
@@ -75,6 +75,13 @@ if ! skip 4 && [ "$TRAIN_S" -gt 0 ]; then
   # --steps: the OneCycle length; the run stops at --max-seconds (checkpoint) -- the schedule is sized from the
   # step time so that it ends about when the time does.
   INITARG=(); [ -n "$INIT" ] && INITARG=(--init "$INIT")
+  if [ -z "${STEPS:-}" ] && [ -f "$OUTD/bench_train.txt" ]; then
+    # No STEPS given: size the OneCycle to what fits TRAIN_S at the s/step bench-train measured for this batch (90 %:
+    # start-up and the first steps are slower), so the run ends annealed rather than stopped at the peak rate.
+    sps=$(awk -v b="${BATCH:-4}" '$1 == b { print $2 }' "$OUTD/bench_train.txt" | head -1)
+    [ -n "$sps" ] && STEPS=$(awk -v t="$TRAIN_S" -v s="$sps" 'BEGIN { n = int(0.9 * t / s); print (n < 20 ? 20 : n) }')
+    stamp "OneCycle sized from bench-train: ${sps:-?} s/step at batch ${BATCH:-4} -> ${STEPS:-400} steps"
+  fi
   "$BIN" train "${SHARDS[@]}" "${COMMON[@]}" --batch "${BATCH:-4}" "${INITARG[@]}" --lr "${LR:-2.5e-4}" \
     --steps "${STEPS:-400}" --pct-start 0.05 --max-seconds "$TRAIN_S" --checkpoint-every 100000 \
     --prefetch 4 --output "$OUTD/ckpt" --loss-log "$OUTD/loss.csv" --no-progress ${EXTRA:-} > "$OUTD/train.log" 2>&1
