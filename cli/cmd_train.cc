@@ -25,6 +25,7 @@ struct TrainCommandOptions {
   std::vector<std::string> shards;
   std::string variant = "full";
   std::string crop;  // WxH
+  std::vector<double> scale_range;  // LO HI
   std::string overlap = "on";
   std::string init_translation = "flow";
   std::string loss = "self";
@@ -38,6 +39,10 @@ int RunTrain(TrainCommandOptions& c) {
   t.clip.init_translation = ParseInitTranslation(c.init_translation);
   t.overlap_allreduce = c.overlap == "on";
   if (!c.crop.empty()) ParseCrop("--crop", c.crop, &t.clip.width, &t.clip.height);
+  if (!c.scale_range.empty()) {
+    t.clip.augment.min_scale = c.scale_range[0];
+    t.clip.augment.max_scale = c.scale_range[1];
+  }
   train::InstallStopSignalHandlers();
   train::TrainResult r = train::RunTraining(t);
   if (r.rank == 0) {
@@ -72,6 +77,10 @@ Registrar reg{"train", [](CLI::App& app, CommandFn* fn) {
   cmd->add_option("--frames", t.clip.frames, "Frames per clip");
   cmd->add_option("--crop", opts->crop, "Training crop WxH (multiples of 8; default: shard size)");
   cmd->add_flag("!--no-augment", t.clip.augment.enabled, "Disable augmentation (colour jitter, grey, scale+crop)");
+  cmd->add_option("--scale-range", opts->scale_range,
+                  "Augmentation: the clip is resized by s in [LO, HI] before the crop (default 1 1.25; LO < 1 also "
+                  "shows the network smaller pixel scales, e.g. the SLAM's resized frames; the crop size is kept)")
+      ->expected(2);
   cmd->add_option("--steps", t.steps, "Total optimiser steps (OneCycle length)");
   cmd->add_option("--stop-after", t.stop_after, "Stop after this step (0: run to --steps)");
   cmd->add_option("--max-seconds", t.max_seconds,

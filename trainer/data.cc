@@ -58,7 +58,8 @@ void AugmentOptions::Validate() const {
   D3FLOW_CHECK_OPTION(saturation >= 0 && saturation < 1, o, "saturation", std::to_string(saturation));
   D3FLOW_CHECK_OPTION(grey_probability >= 0 && grey_probability <= 1, o, "grey_probability",
                       std::to_string(grey_probability));
-  D3FLOW_CHECK_OPTION(max_scale >= 1, o, "max_scale", std::to_string(max_scale));
+  D3FLOW_CHECK_OPTION(max_scale > 0, o, "max_scale", std::to_string(max_scale));
+  D3FLOW_CHECK_OPTION(min_scale > 0 && min_scale <= max_scale, o, "min_scale", std::to_string(min_scale));
 }
 
 void ClipOptions::Validate() const {
@@ -194,7 +195,7 @@ at::Tensor Grey(const at::Tensor& x) {  // [N,3,H,W] -> [N,1,H,W]
 
 void Augment(ClipTensors* c, int out_w, int out_h, const AugmentOptions& a, Rng& rng) {
   const int64_t H = c->images.size(2), W = c->images.size(3);
-  const double s = a.enabled ? rng.Uniform(1.0, a.max_scale) : 1.0;
+  const double s = a.enabled ? rng.Uniform(a.min_scale, a.max_scale) : 1.0;
   const int64_t sH = std::max<int64_t>(out_h, int64_t(std::lround(double(H) * s)));
   const int64_t sW = std::max<int64_t>(out_w, int64_t(std::lround(double(W) * s)));
   if (sH != H || sW != W) {

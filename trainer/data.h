@@ -61,7 +61,10 @@ struct AugmentOptions {
   bool enabled = true;
   double brightness = 0.2, contrast = 0.2, saturation = 0.2;  // jitter factors drawn in [1 - x, 1 + x], x in [0, 1)
   double grey_probability = 0.1;                              // in [0, 1]
-  double max_scale = 1.25;  // the clip is upscaled by s in [1, max_scale] before the crop, >= 1
+  // The clip is resized by s drawn in [min_scale, max_scale] before the crop (never below the crop size):
+  // s > 1 upscales; min_scale < 1 also shows smaller pixel scales (flow and parallax shrink with the image).
+  double min_scale = 1.0;   // in (0, max_scale]
+  double max_scale = 1.25;  // >= min_scale
   void Validate() const;
 };
 

@@ -108,6 +108,36 @@ TEST(Sampler, AugmentationScalesAndCropsIntrinsicsConsistently) {
   EXPECT_TRUE(torch::equal(pr, (pr > 0.5).to(pr.dtype())));  // nearest: still binary
 }
 
+TEST(Sampler, DownscaleAugmentationShrinksTheFocalLengthAndKeepsTheCrop) {
+  ScratchDir dir("aug_down");
+  const std::string a = dir.path + "/a.h5";
+  WriteSynthShard(a, {});  // 64x48
+  ClipOptions plain;
+  plain.frames = 4;
+  plain.augment.enabled = false;
+  ClipOptions down = plain;
+  down.augment.enabled = true;
+  down.augment.min_scale = 0.5, down.augment.max_scale = 0.625;
+  down.width = 32, down.height = 24;
+  ClipLoader lp({{a, 1}}, plain, 1), ld({{a, 1}}, down, 1);
+  const Batch bp = lp.Load({3});
+  for (int64_t g : {0, 3, 5}) {
+    const Batch bd = ld.Load({g});
+    EXPECT_EQ(bd.clip.images.sizes(), (std::vector<int64_t>{1, 4, 3, 24, 32}));
+    const double sx = bd.clip.intrinsics[0][0][0].item<double>() / bp.clip.intrinsics[0][0][0].item<double>();
+    const double sy = bd.clip.intrinsics[0][0][1].item<double>() / bp.clip.intrinsics[0][0][1].item<double>();
+    // Resized by s in [0.5, 0.625] (rounded to whole pixels), never below the crop: 64x48 -> at least 32x24.
+    EXPECT_GE(sx, 0.5 - 1e-6);
+    EXPECT_LE(sx, 0.625 + 1.0 / 64);
+    EXPECT_NEAR(sx, sy, 1.0 / 24);
+  }
+  ClipOptions bad = down;
+  bad.augment.min_scale = 0;
+  EXPECT_THROW(bad.Validate(), InvalidArgument);
+  bad.augment.min_scale = 1.5;  // above max_scale
+  EXPECT_THROW(bad.Validate(), InvalidArgument);
+}
+
 TEST(Schedule, OneCycleMatchesPyTorchShape) {
   const double max_lr = 2.5e-4;
   EXPECT_NEAR(OneCycleLr(0, 1000, max_lr, 0.01, false), max_lr / 25, 1e-12);
