@@ -24,7 +24,9 @@ inline void ParseCrop(const std::string& flag, const std::string& s, int* w, int
 }
 
 inline train::ClipOptions::InitTranslation ParseInitTranslation(const std::string& s) {
-  return s == "unit" ? train::ClipOptions::InitTranslation::kUnit : train::ClipOptions::InitTranslation::kPairFlow;
+  if (s == "unit") return train::ClipOptions::InitTranslation::kUnit;
+  if (s == "identity") return train::ClipOptions::InitTranslation::kIdentity;
+  return train::ClipOptions::InitTranslation::kPairFlow;
 }
 
 inline void AddObjectiveFlags(CLI::App* cmd, losses::LossOptions* l, train::ModelOptions* m,
@@ -45,8 +47,10 @@ inline void AddObjectiveFlags(CLI::App* cmd, losses::LossOptions* l, train::Mode
                   "Leading frames the training DBA holds fixed (2: DROID; 1: frame 1 leaves its epipolar init)")
       ->check(CLI::PositiveNumber);
   cmd->add_option("--init-translation", *init_translation,
-                  "Frame 1's initial |t|: flow (pair flow / fx, default) | unit (paper text)")
-      ->check(CLI::IsMember({"flow", "unit"}));
+                  "Frame 1's initial |t|: flow (pair flow / fx, default) | unit (paper text) | identity (no "
+                  "epipolar pose: every frame starts at frame 0's pose, as the SLAM starts; use with "
+                  "--ba-fixed-frames 1)")
+      ->check(CLI::IsMember({"flow", "unit", "identity"}));
 }
 
 }  // namespace cli

@@ -5,7 +5,8 @@
 # room; never in a training shard), measured before any optimiser step (`d3flow overfit --init W --steps 1`, row
 # "first"). Ground truth is read by the measurement only. Cheap on the CPU (~8 s per weights and clip at 128x96).
 # Usage: scripts/heldout_probe.sh DEVICE OUT_DIR name=weights.pt [name=weights.pt ...]   (name=random: no --init)
-# Env: BIN, SIZE (128x96), FRAMES (6), ITERS (4), THREADS (1)
+# Env: BIN, SIZE (128x96), FRAMES (6), ITERS (4), THREADS (1), EXTRA (more `d3flow overfit` flags, e.g. "--init-translation
+#      identity --ba-fixed-frames 1": the clip starts as the SLAM starts, from zero motion)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DEV="${1:?device}"; OUTD="${2:?output folder}"; shift 2
@@ -29,7 +30,7 @@ for mw in "$@"; do
   INIT=(); [ "$w" != random ] && INIT=(--init "$w")
   for s in 901 902 903 904; do
     "$BIN" overfit --shard "$OUTD/h$s.h5" --device "$DEV" --threads "${THREADS:-1}" --frames "${FRAMES:-6}" \
-      --iters "${ITERS:-4}" --steps 1 --measure-every 1 "${INIT[@]}" --no-progress --log "$OUTD/${m}_$s.csv" \
+      --iters "${ITERS:-4}" --steps 1 --measure-every 1 "${INIT[@]}" ${EXTRA:-} --no-progress --log "$OUTD/${m}_$s.csv" \
       > "$OUTD/${m}_$s.txt" 2>&1 || { echo "$m $s failed: $(tail -1 "$OUTD/${m}_$s.txt")" >&2; continue; }
     # CSV columns: step,loss,geo,flow,prior_mask,art_mask,dyn_l1,epe8,epe_px,rot_deg,trans_m,trans_rel,mask_iou,...
     awk -F, -v m="$m" -v s="$s" '$1=="init"{e0=$8; r0=$10; t0=$12} $1=="0"{print m","s","e0","$8","$9","r0","$10","t0","$12","$13","$14}' \

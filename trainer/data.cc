@@ -300,6 +300,7 @@ Batch ClipLoader::Load(const std::vector<int64_t>& global_indices) const {
       const double len = flow > 0 && fx > 0 ? flow / fx : 1.0;
       for (int k = 0; k < 3; ++k) pv[size_t(k)] *= len;
     }
+    if (options_.init_translation == ClipOptions::InitTranslation::kIdentity) pv = {0, 0, 0, 0, 0, 0, 1};
     at::Tensor init = torch::tensor(pv, torch::kFloat64).to(torch::kFloat32);
     at::Tensor ident = torch::tensor({0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 1.f});
     at::Tensor pz = torch::stack(std::vector<at::Tensor>(size_t(N), init));

@@ -80,7 +80,9 @@ struct ClipOptions {
   //              inference (depth initialised to 1). With |t| = 1 the initial static flow was 5-10x too large
   //              (`d3flow overfit`: 27 px EPE on a 128x96 clip).
   //   kUnit:     |t| = 1 (the paper's text; kept for comparison).
-  enum class InitTranslation { kPairFlow, kUnit };
+  //   kIdentity: no epipolar pose at all: every frame starts at frame 0's pose (zero motion), the way the SLAM
+  //              starts a map; only meaningful with the DBA holding frame 0 alone (ba_fixed_frames = 1).
+  enum class InitTranslation { kPairFlow, kUnit, kIdentity };
   InitTranslation init_translation = InitTranslation::kPairFlow;
   AugmentOptions augment;
   void Validate() const;

@@ -77,6 +77,13 @@ TEST(Sampler, DeterministicAndIndependentOfWorldSize) {
     Batch bu = lu.Load({0, 1});
     EXPECT_NEAR(bu.init_poses[0][1].slice(0, 0, 3).norm().item<double>(), 1.0, 1e-5);  // unit baseline
     EXPECT_TRUE(torch::equal(bu.clip.images, batch.clip.images));
+    ClipOptions zero = co;  // kIdentity: no epipolar pose, every frame at frame 0's pose (the SLAM's start)
+    zero.init_translation = ClipOptions::InitTranslation::kIdentity;
+    ClipLoader lz({{a, 3.0}, {b, 1.0}}, zero, 42);
+    Batch bz = lz.Load({0, 1});
+    const at::Tensor ident = torch::tensor({0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 1.f});
+    for (int f = 0; f < 6; ++f) EXPECT_TRUE(torch::equal(bz.init_poses[0][f], ident)) << "frame " << f;
+    EXPECT_GT((batch.init_poses[0][1] - ident).abs().max().item<double>(), 1e-4);  // the default is not identity
   }
   EXPECT_FALSE(batch.gt_poses.defined());
   Batch again = l2.Load({0, 1});
