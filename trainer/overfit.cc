@@ -25,6 +25,9 @@ void OverfitOptions::Validate() const {
   D3FLOW_CHECK_OPTION(!shards.empty(), o, "shards", "(none)");
   D3FLOW_CHECK_OPTION(clip_index >= 0, o, "clip_index", std::to_string(clip_index));
   D3FLOW_CHECK_OPTION(steps >= 1, o, "steps", std::to_string(steps));
+  // The identity start needs frame 1 free in the DBA, else it stays at zero motion.
+  D3FLOW_CHECK_OPTION(clip.init_translation != ClipOptions::InitTranslation::kIdentity || model.ba_fixed_frames == 1,
+                      o, "model.ba_fixed_frames", std::to_string(model.ba_fixed_frames) + " with init_translation identity");
   D3FLOW_CHECK_OPTION(lr > 0, o, "lr", std::to_string(lr));
   D3FLOW_CHECK_OPTION(clip_grad > 0, o, "clip_grad", std::to_string(clip_grad));
   D3FLOW_CHECK_OPTION(measure_every >= 1, o, "measure_every", std::to_string(measure_every));

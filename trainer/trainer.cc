@@ -32,6 +32,9 @@ void TrainOptions::Validate() const {
   D3FLOW_CHECK_OPTION(stop_after >= 0, o, "stop_after", std::to_string(stop_after));
   D3FLOW_CHECK_OPTION(max_seconds >= 0, o, "max_seconds", std::to_string(max_seconds));
   D3FLOW_CHECK_OPTION(batch_size >= 1, o, "batch_size", std::to_string(batch_size));
+  // The identity start needs frame 1 free in the DBA, else it stays at zero motion.
+  D3FLOW_CHECK_OPTION(clip.init_translation != ClipOptions::InitTranslation::kIdentity || model.ba_fixed_frames == 1,
+                      o, "model.ba_fixed_frames", std::to_string(model.ba_fixed_frames) + " with init_translation identity");
   D3FLOW_CHECK_OPTION(lr > 0, o, "lr", std::to_string(lr));
   D3FLOW_CHECK_OPTION(weight_decay >= 0, o, "weight_decay", std::to_string(weight_decay));
   D3FLOW_CHECK_OPTION(pct_start > 0 && pct_start < 1, o, "pct_start", std::to_string(pct_start));

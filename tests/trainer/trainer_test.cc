@@ -84,6 +84,12 @@ TEST(Sampler, DeterministicAndIndependentOfWorldSize) {
     const at::Tensor ident = torch::tensor({0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 1.f});
     for (int f = 0; f < 6; ++f) EXPECT_TRUE(torch::equal(bz.init_poses[0][f], ident)) << "frame " << f;
     EXPECT_GT((batch.init_poses[0][1] - ident).abs().max().item<double>(), 1e-4);  // the default is not identity
+    TrainOptions to = FastOptions(a, dir.path + "/out");
+    to.clip.init_translation = ClipOptions::InitTranslation::kIdentity;
+    to.model.ba_fixed_frames = 2;  // frame 1 would stay at zero motion
+    EXPECT_THROW(to.Validate(), InvalidArgument);
+    to.model.ba_fixed_frames = 1;
+    EXPECT_NO_THROW(to.Validate());
   }
   EXPECT_FALSE(batch.gt_poses.defined());
   Batch again = l2.Load({0, 1});
