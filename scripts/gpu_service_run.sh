@@ -8,7 +8,7 @@
 # device tool returns at most 8); the summary lines are printed as they come.
 # Usage (GPU machine, repo root; .deps/ as in scripts/gpu_build.sh incl. .deps/grpc.tar.xz):
 #   LIMIT=570 scripts/gpu_service_run.sh OUT [sequence dir (default .deps/data/tum_fr1_rpy)]
-# Env: WEIGHTS (models/d3flow_h200_run4.pt), SIZE (240x320 = HxW working resolution), FRAMES (0 = all),
+# Env: WEIGHTS (models/d3flow_h200_s161.pt), SIZE (240x320 = HxW working resolution), FRAMES (0 = all),
 #      PRESET (tum), BUILD_DIR (build-gpu), CONCURRENCY ("1 2 4"), WORK (/tmp/d3flow_service),
 #      D3FLOW_CMAKE_ARGS (default: only the layers the service needs -- dataloader, evaluator, server; core ops, net,
 #      ba, slam -- so the build fits the call).
@@ -20,7 +20,7 @@ OUT=${WORK:-/tmp/d3flow_service}; rm -rf "$OUT"; mkdir -p "$OUT"
 pack() { tar czf "$RESULTS/service_logs.tgz" -C "$(dirname "$OUT")" "$(basename "$OUT")" 2>/dev/null; }
 trap pack EXIT
 export D3FLOW_CMAKE_ARGS="${D3FLOW_CMAKE_ARGS:--DD3FLOW_LAYERS=dataloader;evaluator;server -DD3FLOW_CORE_PARTS=ops;net;ba;slam -DD3FLOW_BUILD_TESTS=OFF}"
-LIMIT=${LIMIT:-570}; WEIGHTS=${WEIGHTS:-models/d3flow_h200_run4.pt}; SIZE=${SIZE:-240x320}; FRAMES=${FRAMES:-0}
+LIMIT=${LIMIT:-570}; WEIGHTS=${WEIGHTS:-models/d3flow_h200_s161.pt}; SIZE=${SIZE:-240x320}; FRAMES=${FRAMES:-0}
 PRESET=${PRESET:-tum}; BUILD_DIR=${BUILD_DIR:-build-gpu}; CONCURRENCY=${CONCURRENCY:-1 2 4}
 H=${SIZE%x*}; W=${SIZE#*x}
 T0=$(date +%s); el() { echo $(( $(date +%s) - T0 )); }
