@@ -65,6 +65,7 @@ struct EvalCommandOptions {
   int64_t height = 0, width = 0, max_frames = 0, stride = 1, max_keyframes = 0;
   double filter_thresh = 0;
   double filler_info_thresh = -1;  // < 0: SlamOptions' default
+  double eta_mask = -1;            // < 0: the network's
   bool no_baseline = false, baseline_only = false, quiet = false;
 };
 
@@ -81,6 +82,7 @@ int RunDatasetEval(const EvalCommandOptions& o) {
   }
   if (o.max_keyframes > 0) r.slam.max_keyframes = o.max_keyframes;
   if (o.filler_info_thresh >= 0) r.slam.filler_info_thresh = o.filler_info_thresh;
+  r.eta_mask = o.eta_mask;
   r.slam.device = o.device;
   r.variant = o.variant;
   r.oracle = o.oracle;
@@ -298,6 +300,10 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                 sub->add_option("--filler-info-thresh", opts->filler_info_thresh,
                                 "Trajectory filler: keyframe pixels with less summed keyframe-edge weight than this "
                                 "pull less (SlamOptions::filler_info_thresh, default 0.1; 0 = off)");
+                sub->add_option("--eta-mask", opts->eta_mask,
+                                "eta of the BA's mask weighting sigmoid(w - (1 - M_d) eta) (default: the network's, 10; "
+                                "0 = the BA ignores the dynamic mask, a diagnostic)")
+                    ->check(CLI::NonNegativeNumber);
                 sub->add_option("--out", opts->out_dir,
                                 "Write trajectories (TUM), plots, keyframe visualisations, cloud.ply, report here");
                 sub->add_flag("--no-baseline", opts->no_baseline, "Skip the ORB VO baseline row");

@@ -23,6 +23,7 @@ void SlamRunOptions::Validate() const {
   D3FLOW_CHECK_OPTION(max_frames >= 0, "SlamRunOptions", "max_frames", std::to_string(max_frames));
   D3FLOW_CHECK_OPTION(stride >= 1, "SlamRunOptions", "stride", std::to_string(stride));
   D3FLOW_CHECK_OPTION(rpe_delta >= 1, "SlamRunOptions", "rpe_delta", std::to_string(rpe_delta));
+  D3FLOW_CHECK_OPTION(eta_mask == -1 || eta_mask >= 0, "SlamRunOptions", "eta_mask", std::to_string(eta_mask));
   D3FLOW_CHECK_OPTION(variant == "auto" || variant == "full" || variant == "df" || variant == "sf", "SlamRunOptions",
                       "variant", variant);
 }
@@ -148,7 +149,8 @@ std::shared_ptr<slam::UpdateOperator> MakeOperator(const data::Sequence& seq, co
       CheckVariant(o.weights, o.variant, model->options().dynamic_branch);
     }
   }
-  return std::make_shared<slam::NetUpdateOperator>(model, o.slam.mode == slam::Mode::kStereo, o.slam.device);
+  return std::make_shared<slam::NetUpdateOperator>(model, o.slam.mode == slam::Mode::kStereo, o.slam.device,
+                                                   o.eta_mask);
 }
 
 Trajectory EstimateTrajectory(const slam::SlamResult& result) {

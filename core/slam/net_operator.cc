@@ -15,8 +15,9 @@
 namespace d3flow {
 namespace slam {
 
-NetUpdateOperator::NetUpdateOperator(net::D3FlowNet net, bool stereo, const std::string& device)
+NetUpdateOperator::NetUpdateOperator(net::D3FlowNet net, bool stereo, const std::string& device, double eta_mask)
     : net_(std::move(net)), stereo_(stereo), device_(device) {
+  eta_mask_ = eta_mask >= 0 ? eta_mask : net_->options().eta_mask;
   net_->to(torch::Device(device_));
   net_->eval();
 }
@@ -129,7 +130,7 @@ UpdateResult NetUpdateOperator::Update(const FrameBuffer& buffer, const at::Tens
   UpdateResult r;
   r.target = c1 + up.delta[0];
   auto m = opt.dynamic_branch ? at::sigmoid(mask_logits) : at::ones_like(mask_logits);
-  r.weight = ba::MaskedWeight(up.weight[0], m, opt.eta_mask);
+  r.weight = ba::MaskedWeight(up.weight[0], m, eta_mask_);
   r.eta = at::zeros({buffer.capacity(), h, w}, o).index_copy(0, up.agg.frames.to(dev), 0.2 * up.agg.eta[0]);
   r.mask = m.mean(-1);
   return r;

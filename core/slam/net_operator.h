@@ -19,8 +19,9 @@ namespace slam {
 class NetUpdateOperator : public UpdateOperator {
  public:
   // net: an initialised or loaded D3FlowNet (moved to `device` and put in eval mode); stereo: also encode the
-  // right images for (i, i) edges.
-  NetUpdateOperator(net::D3FlowNet net, bool stereo, const std::string& device);
+  // right images for (i, i) edges. eta_mask >= 0 replaces the network's eta_mask in w_d (0: the BA ignores M_d, the
+  // inference-time "no mask" ablation); < 0 keeps the network's (paper: 10).
+  NetUpdateOperator(net::D3FlowNet net, bool stereo, const std::string& device, double eta_mask = -1);
   std::string name() const override { return "d3flow-net"; }
 
   EncodedFrame Encode(const FrameInput& f) override;
@@ -34,6 +35,7 @@ class NetUpdateOperator : public UpdateOperator {
   net::D3FlowNet net_;
   bool stereo_;
   std::string device_;
+  double eta_mask_;  // the eta of w_d actually used
 };
 
 }  // namespace slam

@@ -280,6 +280,45 @@ TEST(Slam, NetOperatorRunsEndToEnd) {
   }
 }
 
+TEST(Slam, NetOperatorEtaMaskOverride) {
+  // eta_mask < 0 keeps the network's eta (10); an explicit 10 must give the same run, 0 (the BA ignores M_d, which
+  // starts at sigmoid(0) = 0.5 everywhere) a different one.
+  net::D3FlowNetOptions no;
+  no.alt_corr = true;
+  no.upsample = false;
+  torch::manual_seed(0);
+  net::D3FlowNet model(no);
+  SlamOptions o;
+  o.warmup = 3;
+  o.max_keyframes = 40;
+  o.filter_thresh = 1e-6;
+  o.backend_steps1 = 1;
+  o.backend_steps2 = 1;
+  o.filler_iters = 1;
+  auto run = [&](double eta) {
+    torch::manual_seed(1);
+    auto provider = [](int64_t i) {
+      auto f = Frame(i, 32, 48);
+      torch::manual_seed(100 + uint64_t(i));
+      f.image = (torch::rand({3, 32, 48}) * 255).to(at::kByte);
+      return f;
+    };
+    auto r = RunSlam(o, std::make_shared<NetUpdateOperator>(model, false, "cpu", eta), 6, provider);
+    std::vector<double> v;
+    for (const auto& p : r.poses_cw) v.insert(v.end(), p.begin(), p.end());
+    return v;
+  };
+  const auto base = run(-1), ten = run(10), zero = run(0);
+  ASSERT_EQ(base.size(), 42u);
+  double d10 = 0, d0 = 0;
+  for (size_t k = 0; k < base.size(); ++k) {
+    d10 = std::max(d10, std::abs(base[k] - ten[k]));
+    d0 = std::max(d0, std::abs(base[k] - zero[k]));
+  }
+  EXPECT_EQ(d10, 0.0);
+  EXPECT_GT(d0, 1e-6);
+}
+
 }  // namespace
 }  // namespace slam
 }  // namespace d3flow
