@@ -80,6 +80,9 @@ LearnMeasure MeasureAgainstGroundTruth(const at::Tensor& poses_in, const at::Ten
   const at::Tensor epe = (fe - fg).norm(2, -1);
   m.epe_px = count > 0 ? (epe * w).sum().item<double>() / count : std::numeric_limits<double>::quiet_NaN();
   m.epe8 = m.epe_px / 8.0;
+  const double gt_mag = (fg.norm(2, -1) * w).sum().item<double>();
+  m.flow_ratio = gt_mag > 0 ? (fe.norm(2, -1) * w).sum().item<double>() / gt_mag
+                            : std::numeric_limits<double>::quiet_NaN();
 
   // Poses relative to frame 0, the estimate scaled by the GT baseline of frames 0-1.
   double rot = 0, tr = 0, tr_rel = 0;
@@ -179,9 +182,9 @@ OverfitResult RunOverfit(const OverfitOptions& o_in) {
     csv.open(o.log_csv, std::ios::trunc);
     if (!csv) throw IoError(o.log_csv, "cannot write the overfit log");
     csv << "step,loss,geo,flow,prior_mask,art_mask,dyn_l1,epe8,epe_px,rot_deg,trans_m,trans_rel,mask_iou,dynamic_fraction,"
-           "lr\n";
+           "lr,flow_ratio\n";
     csv << "init,,,,,,," << result.init.epe8 << "," << result.init.epe_px << "," << result.init.rot_deg << ","
-        << result.init.trans_m << "," << result.init.trans_rel << ",,,\n";
+        << result.init.trans_m << "," << result.init.trans_rel << ",,,," << result.init.flow_ratio << "\n";
   }
   ProgressBar bar("overfit", o.steps, o.progress);
   const auto t0 = std::chrono::steady_clock::now();
@@ -213,7 +216,7 @@ OverfitResult RunOverfit(const OverfitOptions& o_in) {
         csv << t << "," << loss << "," << term("geo") << "," << term("flow") << "," << term("prior_mask") << ","
             << term("art_mask") << "," << term("dyn_l1") << "," << rec.m.epe8 << "," << rec.m.epe_px << "," << rec.m.rot_deg << ","
             << rec.m.trans_m << "," << rec.m.trans_rel << "," << rec.m.mask_iou << "," << rec.m.dynamic_fraction
-            << "," << lr << "\n";
+            << "," << lr << "," << rec.m.flow_ratio << "\n";
         csv.flush();
       }
       result.records.push_back(rec);

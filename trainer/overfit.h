@@ -57,6 +57,9 @@ struct LearnMeasure {
   double mask_iou = 0;                 // NaN without GT movers
   double dynamic_fraction = 0;         // share of pixels with M_d < 0.5
   int64_t pixels = 0;                  // pixels counted in the EPE
+  // Magnitude of the estimate's static flow against the GT's over the same pixels: sum |F_s| / sum |F_s,gt|
+  // (1 = right size; < 1: the estimate moves too little -- what the EPE, a mean error, does not tell apart).
+  double flow_ratio = 0;
 };
 
 struct OverfitRecord {

@@ -50,6 +50,13 @@ TEST(OverfitMeasure, GroundTruthScoresZeroAndPerturbationsScore) {
   EXPECT_LT(m.trans_m, 1e-6);
   EXPECT_NEAR(m.mask_iou, 1.0, 1e-9);
   EXPECT_GT(m.pixels, 0);
+  EXPECT_NEAR(m.flow_ratio, 1.0, 1e-4);
+  // No motion at all (every frame at frame 0's pose): no static flow, ratio 0.
+  at::Tensor still = gp.narrow(1, 0, 1).expand_as(gp).clone();
+  LearnMeasure z = MeasureAgainstGroundTruth(still, b.gt_disps, at::Tensor(), c.intrinsics, c.ii, c.jj, gp,
+                                             b.gt_disps, b.gt_dynamic);
+  EXPECT_NEAR(z.flow_ratio, 0.0, 1e-6);
+  EXPECT_GT(z.epe_px, 0.1);
   // Wrong depth: EPE > 0; all-dynamic logits: IoU = GT share; a rotated frame: its angle.
   LearnMeasure w = MeasureAgainstGroundTruth(gp, b.gt_disps * 1.5, -logits.abs(), c.intrinsics, c.ii, c.jj, gp,
                                              b.gt_disps, b.gt_dynamic);
