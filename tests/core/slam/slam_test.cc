@@ -247,22 +247,32 @@ TEST(Slam, StopFlagCancels) {
   EXPECT_EQ(calls, 4);
 }
 
-TEST(Slam, NetOperatorRunsEndToEnd) {
+// A randomly initialised D3FlowNet as the SLAM builds it, and SLAM options for a few tiny frames.
+net::D3FlowNet TinyNet() {
   torch::manual_seed(0);
   net::D3FlowNetOptions no;
   no.alt_corr = true;
   no.upsample = false;
-  net::D3FlowNet model(no);
+  return net::D3FlowNet(no);
+}
+
+SlamOptions TinySlamOptions() {
+  SlamOptions o;
+  o.warmup = 3;
+  o.max_keyframes = 40;
+  o.filter_thresh = 1e-6;  // random weights: make every frame a keyframe
+  o.backend_steps1 = 1;
+  o.backend_steps2 = 1;
+  o.filler_iters = 1;
+  return o;
+}
+
+TEST(Slam, NetOperatorRunsEndToEnd) {
+  net::D3FlowNet model = TinyNet();
   for (bool stereo : {false, true}) {
-    SlamOptions o;
+    SlamOptions o = TinySlamOptions();
     o.mode = stereo ? Mode::kStereo : Mode::kMono;
     o.baseline = 0.1;
-    o.warmup = 3;
-    o.max_keyframes = 40;
-    o.filter_thresh = 1e-6;  // random weights: make every frame a keyframe
-    o.backend_steps1 = 1;
-    o.backend_steps2 = 1;
-    o.filler_iters = 1;
     auto op = std::make_shared<NetUpdateOperator>(model, stereo, "cpu");
     auto provider = [&](int64_t i) {
       auto f = Frame(i, 32, 48);
@@ -283,18 +293,8 @@ TEST(Slam, NetOperatorRunsEndToEnd) {
 TEST(Slam, NetOperatorEtaMaskOverride) {
   // eta_mask < 0 keeps the network's eta (10); an explicit 10 must give the same run, 0 (the BA ignores M_d, which
   // starts at sigmoid(0) = 0.5 everywhere) a different one.
-  net::D3FlowNetOptions no;
-  no.alt_corr = true;
-  no.upsample = false;
-  torch::manual_seed(0);
-  net::D3FlowNet model(no);
-  SlamOptions o;
-  o.warmup = 3;
-  o.max_keyframes = 40;
-  o.filter_thresh = 1e-6;
-  o.backend_steps1 = 1;
-  o.backend_steps2 = 1;
-  o.filler_iters = 1;
+  net::D3FlowNet model = TinyNet();
+  const SlamOptions o = TinySlamOptions();
   auto run = [&](double eta) {
     torch::manual_seed(1);
     auto provider = [](int64_t i) {
