@@ -39,8 +39,9 @@ struct SlamRunOptions {
   // branch), "full" / "df" (weights with the dynamic branch), "sf" (static-flow-only weights). A mismatch is an
   // InvalidArgument naming the file and what it holds (`d3flow eval --variant`, `d3flow serve --variant`).
   std::string variant = "auto";
-  // eta of the mask weighting w_d = sigmoid(w - (1 - M_d) eta) at inference: < 0 = the network's (paper: 10), 0 = the
-  // BA ignores the dynamic mask (a diagnostic: does a wrong mask hold the poses back?). `d3flow eval --eta-mask`.
+  // eta of the mask weighting w_d = sigmoid(w - (1 - M_d) eta) at inference: -1 (default) = the network's (paper: 10),
+  // >= 0 replaces it, 0 = the BA ignores the dynamic mask (a diagnostic: does a wrong mask hold the poses back?);
+  // other negative values are refused. `d3flow eval --eta-mask`.
   double eta_mask = -1;
   // Throws InvalidArgument naming the field.
   void Validate() const;
