@@ -66,6 +66,8 @@ struct EvalCommandOptions {
   double filter_thresh = 0;
   double filler_info_thresh = -1;  // < 0: SlamOptions' default
   double eta_mask = -1;            // < 0: the network's
+  double keyframe_thresh = -1;     // < 0: the preset's / SlamOptions' default
+  double motion_damping = -1;      // < 0: SlamOptions' default
   bool no_baseline = false, baseline_only = false, quiet = false;
 };
 
@@ -82,6 +84,8 @@ int RunDatasetEval(const EvalCommandOptions& o) {
   }
   if (o.max_keyframes > 0) r.slam.max_keyframes = o.max_keyframes;
   if (o.filler_info_thresh >= 0) r.slam.filler_info_thresh = o.filler_info_thresh;
+  if (o.keyframe_thresh >= 0) r.slam.keyframe_thresh = o.keyframe_thresh;
+  if (o.motion_damping >= 0) r.slam.motion_damping = o.motion_damping;
   r.eta_mask = o.eta_mask;
   r.slam.device = o.device;
   r.variant = o.variant;
@@ -111,6 +115,7 @@ int RunDatasetEval(const EvalCommandOptions& o) {
     preset = detected;
     slam::ApplyPreset(slam::ParsePreset(preset), &r.slam);  // thresholds only: mode, device, buffer size stay
     if (o.filter_thresh > 0) r.slam.filter_thresh = o.filter_thresh;
+    if (o.keyframe_thresh >= 0) r.slam.keyframe_thresh = o.keyframe_thresh;
     std::fprintf(stderr, "d3flow eval: %s folder: preset %s (DROID-SLAM's defaults for it; --preset overrides)\n",
                  detected.c_str(), preset.c_str());
   }
@@ -296,6 +301,15 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                 sub->add_option("--filter-thresh", opts->filter_thresh,
                                 "Override the motion-filter threshold (default: the one stored with the weights, "
                                 "else the preset's / DROID's 2.4)");
+                sub->add_option("--keyframe-thresh", opts->keyframe_thresh,
+                                "Keyframe t-2 is dropped when its frame distance (mean induced flow, px of the 1/8 "
+                                "grid) to t-3 is below this (SlamOptions::keyframe_thresh; default: the preset's, "
+                                "DROID's 4.0; 0 keeps every keyframe the motion filter makes)")
+                    ->check(CLI::NonNegativeNumber);
+                sub->add_option("--motion-damping", opts->motion_damping,
+                                "Initial pose of a new keyframe: 0 = the previous keyframe's (DROID), d in (0, 1] = "
+                                "constant velocity damped by d (DPVO: 0.5) (SlamOptions::motion_damping)")
+                    ->check(CLI::Range(0.0, 1.0));
                 sub->add_option("--max-keyframes", opts->max_keyframes, "Override the frame-buffer size");
                 sub->add_option("--filler-info-thresh", opts->filler_info_thresh,
                                 "Trajectory filler: keyframe pixels with less summed keyframe-edge weight than this "

@@ -40,6 +40,8 @@ void SlamOptions::Validate() const {
   SLAM_CHECK(std::isfinite(filter_thresh) && filter_thresh > 0, "filter_thresh", filter_thresh);
   SLAM_CHECK(warmup >= 3, "warmup", warmup);
   SLAM_CHECK(beta >= 0 && beta <= 1, "beta", beta);
+  SLAM_CHECK(std::isfinite(motion_damping) && motion_damping >= 0 && motion_damping <= 1, "motion_damping",
+             motion_damping);
   SLAM_CHECK(std::isfinite(keyframe_thresh) && keyframe_thresh >= 0, "keyframe_thresh", keyframe_thresh);
   SLAM_CHECK(std::isfinite(frontend_thresh) && frontend_thresh > 0, "frontend_thresh", frontend_thresh);
   SLAM_CHECK(frontend_window >= 1, "frontend_window", frontend_window);

@@ -49,6 +49,10 @@ struct SlamOptions {
   int64_t frontend_iters2 = 2;    // further updates when the keyframe is kept, >= 0
   int64_t ba_steps = 2;           // DBA steps per update, >= 1
   double frontend_lm = 1e-4, frontend_ep = 0.1;
+  // Initial pose of a new keyframe: 0 = the previous keyframe's (DROID); d > 0 = a damped constant-velocity
+  // prediction (DPVO's motion model, damping 0.5): the motion between the two previous keyframes, scaled by d and
+  // by the ratio of the frame-index gaps (capped at 2), applied to the previous pose. In [0, 1].
+  double motion_damping = 0.0;
   // Backend (global BA over the buffer at the end).
   bool backend = true;
   double backend_thresh = 22.0;   // > 0

@@ -139,7 +139,7 @@ bool Slam::Track(const FrameInput& f) {
     buf_->intrinsics[k].copy_(torch::tensor({f.fx / 8, f.fy / 8, f.cx / 8, f.cy / 8}, o));
     buf_->colors[k].copy_(Subsample(f.image.to(at::kFloat).clamp(0, 255)).to(at::kByte));
     if (initialized_ && k > 0) {
-      buf_->poses[k].copy_(buf_->poses[k - 1]);
+      buf_->poses[k].copy_(PredictPose(k));
       buf_->disps[k].fill_(buf_->disps.slice(0, std::max<int64_t>(0, k - 4), k).mean().item<double>());
     }
     if (opt_.mode == Mode::kRgbd) {
@@ -164,6 +164,24 @@ bool Slam::Track(const FrameInput& f) {
   stats_.frames = int64_t(frames_.size());
   if (opt_.on_track) ReportTrack();
   return kf;
+}
+
+at::Tensor PredictKeyframePose(const at::Tensor& pose_prev2, const at::Tensor& pose_prev1, double gap_prev,
+                              double gap_new, double damping) {
+  if (!(damping > 0) || !(gap_prev > 0) || !(gap_new > 0)) return pose_prev1.clone();
+  const double a = damping * std::min(2.0, gap_new / gap_prev);
+  // T_{k-1} = D T_{k-2} with D = T_{k-1} T_{k-2}^-1 (poses are T_cw); the prediction is Exp(a Log D) T_{k-1}.
+  const auto p = pose_prev1.to(at::kDouble), q = pose_prev2.to(at::kDouble);
+  const auto d = geo::Log(geo::Group::kSE3, geo::Mul(geo::Group::kSE3, p, geo::Inv(geo::Group::kSE3, q)));
+  return geo::Mul(geo::Group::kSE3, geo::Exp(geo::Group::kSE3, a * d), p).to(pose_prev1.scalar_type());
+}
+
+at::Tensor Slam::PredictPose(int64_t k) const {
+  if (opt_.motion_damping <= 0 || k < 2) return buf_->poses[k - 1];
+  return PredictKeyframePose(buf_->poses[k - 2], buf_->poses[k - 1],
+                             double(buf_->frame_index[size_t(k - 1)] - buf_->frame_index[size_t(k - 2)]),
+                             double(buf_->frame_index[size_t(k)] - buf_->frame_index[size_t(k - 1)]),
+                             opt_.motion_damping);
 }
 
 void Slam::ReportTrack() const {

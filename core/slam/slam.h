@@ -76,6 +76,13 @@ struct SlamResult {
   SlamStats stats;
 };
 
+// SlamOptions::motion_damping's prediction of a new keyframe's T_cw (tx ty tz qx qy qz qw, [7]) from the two
+// keyframes before it (k-2, k-1) and the frame-index gaps k-2 -> k-1 (gap_prev) and k-1 -> k (gap_new): with
+// D = T_{k-1} T_{k-2}^-1, Exp(a Log D) T_{k-1}, a = damping * min(2, gap_new / gap_prev). damping <= 0 (or a gap
+// <= 0): T_{k-1}. The result has pose_prev1's dtype (the arithmetic is float64).
+at::Tensor PredictKeyframePose(const at::Tensor& pose_prev2, const at::Tensor& pose_prev1, double gap_prev,
+                              double gap_new, double damping);
+
 class Slam {
  public:
   // Throws InvalidArgument (options) naming the field.
@@ -101,6 +108,7 @@ class Slam {
   void Setup(const FrameInput& f);
   void Initialize();
   void FrontendStep();
+  at::Tensor PredictPose(int64_t k) const;  // initial pose of new keyframe slot k (SlamOptions::motion_damping)
   void EvictOldest();
   void Backend(int64_t steps);
   void Fill(const FrameProvider& provider, SlamResult* r);

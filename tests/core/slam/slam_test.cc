@@ -44,6 +44,9 @@ TEST(SlamOptions, ValidateNamesTheField) {
   o = SlamOptions();
   o.filler_info_thresh = -1;
   EXPECT_NE(InvalidMessage([&] { o.Validate(); }).find("SlamOptions::filler_info_thresh"), std::string::npos);
+  o = SlamOptions();
+  o.motion_damping = 1.5;
+  EXPECT_NE(InvalidMessage([&] { o.Validate(); }).find("SlamOptions::motion_damping"), std::string::npos);
   EXPECT_NE(InvalidMessage([] { ParseMode("quad"); }).find("mono | stereo | rgbd"), std::string::npos);
 }
 
@@ -71,6 +74,55 @@ TEST(SlamOptions, PresetsAreDroidDefaults) {
   EXPECT_EQ(h % 8, 0);
   EXPECT_EQ(w % 8, 0);
   EXPECT_EQ(ParsePreset("eth3d"), Preset::kEth3d);
+}
+
+// 4x4 matrix of a (tx ty tz qx qy qz qw) pose and back, written out here (independent of core/geometry).
+torch::Tensor PoseMatrix(const torch::Tensor& p7) {
+  auto p = p7.to(torch::kDouble);
+  const double x = p[3].item<double>(), y = p[4].item<double>(), z = p[5].item<double>(), w = p[6].item<double>();
+  auto m = torch::eye(4, torch::kDouble);
+  const double r[9] = {1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+                       2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+                       2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)};
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) m[i][j] = r[i * 3 + j];
+    m[i][3] = p[i].item<double>();
+  }
+  return m;
+}
+torch::Tensor Pose7(double tx, double ty, double tz, double ax, double ay, double az, double angle) {
+  const double n = std::sqrt(ax * ax + ay * ay + az * az), s = std::sin(angle / 2) / n;
+  return torch::tensor({tx, ty, tz, ax * s, ay * s, az * s, std::cos(angle / 2)}, torch::kDouble);
+}
+
+// The damped constant-velocity prediction against matrix products: on a screw motion T_k = D^k T_0 the prediction
+// with damping 1 is T_2 exactly, with a doubled gap T_3 (and the gap ratio is capped at 2), with damping 0.5 a
+// motion M with M M = D; damping 0 keeps T_1; float32 poses stay float32.
+TEST(Slam, PredictKeyframePoseIsConstantVelocity) {
+  auto T0 = PoseMatrix(Pose7(0.3, -0.2, 1.0, 0.2, 1.0, -0.4, 0.7));
+  auto D = PoseMatrix(Pose7(0.05, 0.01, -0.4, 0.1, 0.9, 0.3, 0.08));
+  auto T1 = torch::matmul(D, T0), T2 = torch::matmul(D, T1), T3 = torch::matmul(D, T2);
+  auto to7 = [](const torch::Tensor& m) {  // rotation matrix -> quaternion (w > 0 branch: small test rotations)
+    auto a = m.accessor<double, 2>();
+    const double w = 0.5 * std::sqrt(1 + a[0][0] + a[1][1] + a[2][2]);
+    return torch::tensor({a[0][3], a[1][3], a[2][3], (a[2][1] - a[1][2]) / (4 * w), (a[0][2] - a[2][0]) / (4 * w),
+                          (a[1][0] - a[0][1]) / (4 * w), w}, torch::kDouble);
+  };
+  auto p0 = to7(T0), p1 = to7(T1);
+  auto near = [](const torch::Tensor& a, const torch::Tensor& b, double tol) {
+    return (a - b).abs().max().item<double>() <= tol;
+  };
+  EXPECT_TRUE(near(PoseMatrix(PredictKeyframePose(p0, p1, 1, 1, 1.0)), T2, 1e-9));
+  EXPECT_TRUE(near(PoseMatrix(PredictKeyframePose(p0, p1, 3, 6, 1.0)), T3, 1e-9));
+  EXPECT_TRUE(near(PoseMatrix(PredictKeyframePose(p0, p1, 1, 5, 1.0)), T3, 1e-9));   // ratio capped at 2
+  EXPECT_TRUE(near(PoseMatrix(PredictKeyframePose(p0, p1, 2, 4, 0.5)), T2, 1e-9));   // 0.5 x ratio 2 = 1
+  auto half = torch::matmul(PoseMatrix(PredictKeyframePose(p0, p1, 1, 1, 0.5)), torch::inverse(T1));
+  EXPECT_TRUE(near(torch::matmul(half, half), D, 1e-9));
+  EXPECT_TRUE(near(PredictKeyframePose(p0, p1, 1, 1, 0.0), p1, 0));
+  EXPECT_TRUE(near(PredictKeyframePose(p0, p1, 0, 1, 1.0), p1, 0));  // no gap: no velocity
+  auto f = PredictKeyframePose(p0.to(torch::kFloat), p1.to(torch::kFloat), 1, 1, 1.0);
+  EXPECT_EQ(f.scalar_type(), torch::kFloat);
+  EXPECT_TRUE(near(PoseMatrix(f), T2, 1e-5));
 }
 
 TEST(FrameBuffer, RemoveShiftsSlotsAndFeatures) {

@@ -15,10 +15,12 @@ namespace {
 using testing::TinyRun;
 using testing::TinyScene;
 
-SequenceRun RunScene(const data::SynthOptions& so, slam::Mode mode, bool mask, const char* label) {
+SequenceRun RunScene(const data::SynthOptions& so, slam::Mode mode, bool mask, const char* label,
+                     double motion_damping = 0) {
   data::Sequence seq = SynthSequence(so, label);
   SlamRunOptions o = TinyRun(mode);
   o.oracle_mask = mask;
+  o.slam.motion_damping = motion_damping;
   SequenceRun r = RunSequence(seq, o);
   std::printf("[%s] %s %s: frames %zu keyframes %lld  ATE %.3g m  path %.3f m  (%.3g%%)  RPE %.3g m %.3g deg  "
               "%.1f fps\n",
@@ -67,6 +69,16 @@ TEST(SlamOracle, StreetStereo) {
     ASSERT_TRUE(r.evaluated) << r.note;
     EXPECT_LE(r.ate_rmse, 0.01 * r.path_length);
   }
+}
+
+// The damped constant-velocity start of new keyframes (SlamOptions::motion_damping, DPVO's 0.5) keeps the exact
+// solution on the fast street.
+TEST(SlamOracle, StreetStereoConstantVelocity) {
+  auto so = TinyStreet(24, 902);
+  so.motion_scale = 2.0;
+  auto r = RunScene(so, slam::Mode::kStereo, true, "street-stereo-cv", 0.5);
+  ASSERT_TRUE(r.evaluated) << r.note;
+  EXPECT_LE(r.ate_rmse, 0.01 * r.path_length);
 }
 
 TEST(SlamOracle, StreetMono) {
