@@ -84,8 +84,14 @@ int RunDatasetEval(const EvalCommandOptions& o) {
   }
   if (o.max_keyframes > 0) r.slam.max_keyframes = o.max_keyframes;
   if (o.filler_info_thresh >= 0) r.slam.filler_info_thresh = o.filler_info_thresh;
-  if (o.keyframe_thresh >= 0) r.slam.keyframe_thresh = o.keyframe_thresh;
-  if (o.motion_damping >= 0) r.slam.motion_damping = o.motion_damping;
+  if (o.keyframe_thresh >= 0) {
+    r.slam.keyframe_thresh = o.keyframe_thresh;
+    r.weights_keyframe_thresh = false;
+  }
+  if (o.motion_damping >= 0) {
+    r.slam.motion_damping = o.motion_damping;
+    r.weights_motion_damping = false;
+  }
   r.eta_mask = o.eta_mask;
   r.slam.device = o.device;
   r.variant = o.variant;
@@ -303,12 +309,14 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                                 "else the preset's / DROID's 2.4)");
                 sub->add_option("--keyframe-thresh", opts->keyframe_thresh,
                                 "Keyframe t-2 is dropped when its frame distance (mean induced flow, px of the 1/8 "
-                                "grid) to t-3 is below this (SlamOptions::keyframe_thresh; default: the preset's, "
-                                "DROID's 4.0; 0 keeps every keyframe the motion filter makes)")
+                                "grid) to t-3 is below this (SlamOptions::keyframe_thresh; default: the one stored with "
+                                "the weights, else the preset's / DROID's 4.0; 0 keeps every keyframe the motion filter "
+                                "makes)")
                     ->check(CLI::NonNegativeNumber);
                 sub->add_option("--motion-damping", opts->motion_damping,
                                 "Initial pose of a new keyframe: 0 = the previous keyframe's (DROID), d in (0, 1] = "
-                                "constant velocity damped by d (DPVO: 0.5) (SlamOptions::motion_damping)")
+                                "constant velocity damped by d (DPVO: 0.5) (SlamOptions::motion_damping; default: the one "
+                                "stored with the weights, else 0)")
                     ->check(CLI::Range(0.0, 1.0));
                 sub->add_option("--max-keyframes", opts->max_keyframes, "Override the frame-buffer size");
                 sub->add_option("--filler-info-thresh", opts->filler_info_thresh,

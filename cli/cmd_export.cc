@@ -22,6 +22,7 @@ namespace {
 struct ExportArgs {
   std::string input, out, variant = "full";
   double filter_thresh = 0;
+  double keyframe_thresh = -1, motion_damping = -1;  // -1: none given (keep / record none)
   bool from_network = false;
 };
 
@@ -42,15 +43,21 @@ int RunExport(const ExportArgs& a) {
     const net::CheckpointMeta old = net::LoadCheckpoint(model, path);
     net::CheckpointMeta meta = old;
     if (a.filter_thresh > 0) meta.filter_thresh = a.filter_thresh;
+    if (a.keyframe_thresh >= 0) meta.keyframe_thresh = a.keyframe_thresh;
+    if (a.motion_damping >= 0) meta.motion_damping = a.motion_damping;
     net::SaveCheckpoint(model, a.out, meta);
-    std::printf("export: network checkpoint %s (motion-filter threshold %g) -> %s (%s, threshold %g)\n",
-                path.c_str(), old.filter_thresh, a.out.c_str(), model->options().dynamic_branch ? "dual-flow" : "SF",
-                meta.filter_thresh);
+    std::printf("export: network checkpoint %s (motion-filter threshold %g, keyframe threshold %g, motion damping %g) "
+                "-> %s (%s, thresholds %g / %g, damping %g; -1 = none recorded)\n",
+                path.c_str(), old.filter_thresh, old.keyframe_thresh, old.motion_damping, a.out.c_str(),
+                model->options().dynamic_branch ? "dual-flow" : "SF", meta.filter_thresh, meta.keyframe_thresh,
+                meta.motion_damping);
     return 0;
   }
   const train::TrainState st = train::LoadCheckpoint(path, *model, nullptr, /*restore_rng=*/false);
   net::CheckpointMeta meta;
   meta.filter_thresh = a.filter_thresh;
+  meta.keyframe_thresh = a.keyframe_thresh;
+  meta.motion_damping = a.motion_damping;
   net::SaveCheckpoint(model, a.out, meta);
   std::printf("export: %s (step %lld of %lld, %lld samples, %lld non-finite steps skipped) -> %s (%lld parameters)\n",
               path.c_str(), static_cast<long long>(st.step), static_cast<long long>(st.total_steps),
@@ -69,9 +76,17 @@ Registrar reg{"export", [](CLI::App& app, CommandFn* fn) {
                 sub->add_option("--filter-thresh", a->filter_thresh,
                                 "Motion-filter threshold to store with the weights (eval/serve use it; 0 = none)")
                     ->check(CLI::NonNegativeNumber);
+                sub->add_option("--keyframe-thresh", a->keyframe_thresh,
+                                "SLAM keyframe-removal threshold to store with the weights (SlamOptions::keyframe_thresh; "
+                                "eval/serve use it)")
+                    ->check(CLI::NonNegativeNumber);
+                sub->add_option("--motion-damping", a->motion_damping,
+                                "SLAM new-keyframe motion model to store with the weights (SlamOptions::motion_damping, "
+                                "0-1; eval/serve use it)")
+                    ->check(CLI::Range(0.0, 1.0));
                 sub->add_flag("--from-network", a->from_network,
                               "The input is a network checkpoint (models/*.pt), not a training one: rewrite it with "
-                              "--filter-thresh");
+                              "--filter-thresh / --keyframe-thresh / --motion-damping");
                 sub->callback([fn, a] { *fn = [a] { return RunExport(*a); }; });
               }};
 

@@ -215,7 +215,11 @@ SequenceRun RunSequence(const data::Sequence& seq, const SlamRunOptions& options
   net::CheckpointMeta meta;
   auto op = MakeOperator(seq, o, h, w, &meta);
   if (o.weights_filter_thresh && meta.filter_thresh > 0) o.slam.filter_thresh = meta.filter_thresh;
+  if (o.weights_keyframe_thresh && meta.keyframe_thresh >= 0) o.slam.keyframe_thresh = meta.keyframe_thresh;
+  if (o.weights_motion_damping && meta.motion_damping >= 0) o.slam.motion_damping = meta.motion_damping;
   run.filter_thresh = o.slam.filter_thresh;
+  run.keyframe_thresh = o.slam.keyframe_thresh;
+  run.motion_damping = o.slam.motion_damping;
   run.method = op->name();
   // Frame numbers given to the SLAM are the sequence indices (increasing, not necessarily consecutive).
   slam::FrameProvider provider = [&](int64_t idx) { return LoadFrame(seq, idx, h, w, o.slam.mode); };

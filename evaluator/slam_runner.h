@@ -31,6 +31,8 @@ struct SlamRunOptions {
                                  // weights (and the D3Flow heads with DROID weights) are reproducible
   bool weights_filter_thresh = true;  // use the motion-filter threshold stored with the weights, when they have one
                                       // (set false when the caller chose slam.filter_thresh explicitly)
+  bool weights_keyframe_thresh = true;  // likewise slam.keyframe_thresh (CheckpointMeta::keyframe_thresh)
+  bool weights_motion_damping = true;   // likewise slam.motion_damping (CheckpointMeta::motion_damping)
   int64_t height = 0, width = 0; // working resolution (multiple of 8); 0 = the sequence's rounded down to 8
   int64_t max_frames = 0;        // 0 = all
   int64_t stride = 1;            // use every stride-th frame, >= 1
@@ -57,6 +59,8 @@ struct SequenceRun {
   EvalReport report;             // when evaluated
   double ate_rmse = 0, rpe_trans = 0, rpe_rot_deg = 0, path_length = 0;
   double filter_thresh = 0;      // the motion-filter threshold the run used
+  double keyframe_thresh = 0;    // the keyframe-removal threshold the run used
+  double motion_damping = 0;     // the new-keyframe motion model the run used
   double seconds = 0, fps = 0;   // SLAM wall time (track + backend + filler) and frames / s
   std::string note;              // e.g. why it was not evaluated
 };

@@ -19,6 +19,8 @@ constexpr const char* kVersionKey = "__d3flow_checkpoint_version";
 // Optional int64 [1]: 0 = trained as the SF ablation (no dynamic branch); absent = 1 (the dual-flow model).
 constexpr const char* kDynamicBranchKey = "__d3flow_dynamic_branch";
 constexpr const char* kFilterThreshKey = "__d3flow_filter_thresh";
+constexpr const char* kKeyframeThreshKey = "__d3flow_keyframe_thresh";
+constexpr const char* kMotionDampingKey = "__d3flow_motion_damping";
 
 std::map<std::string, at::Tensor> NamedState(D3FlowNet& model) {
   std::map<std::string, at::Tensor> out;
@@ -64,6 +66,19 @@ std::map<std::string, at::Tensor> ReadNamedTensors(const std::string& path) {
 }
 
 bool ValidFilterThresh(double t) { return std::isfinite(t) && t >= 0; }
+bool ValidKeyframeThresh(double k) { return k == -1 || (std::isfinite(k) && k >= 0); }
+bool ValidMotionDamping(double d) { return d == -1 || (std::isfinite(d) && d >= 0 && d <= 1); }
+
+// One recorded scalar: absent = keep *value; present = one finite value that `valid` accepts, else IoError.
+void ReadMetaScalar(torch::serialize::InputArchive& ar, const std::string& path, const char* key,
+                    bool (*valid)(double), const char* rule, double* value) {
+  at::Tensor t;
+  if (!ar.try_read(key, t)) return;
+  if (t.numel() != 1) throw IoError(path, std::string(key) + " must hold one value");
+  const double v = t.to(at::kDouble).item<double>();
+  if (!valid(v) || v == -1) throw IoError(path, std::string(key) + " = " + std::to_string(v) + " (" + rule + ")");
+  *value = v;
+}
 
 }  // namespace
 
@@ -71,12 +86,22 @@ void SaveCheckpoint(D3FlowNet& model, const std::string& path, const CheckpointM
   if (!ValidFilterThresh(meta.filter_thresh))
     throw InvalidArgument(path + ": CheckpointMeta::filter_thresh must be finite and >= 0, got " +
                           std::to_string(meta.filter_thresh));
+  if (!ValidKeyframeThresh(meta.keyframe_thresh))
+    throw InvalidArgument(path + ": CheckpointMeta::keyframe_thresh must be -1 (none) or finite and >= 0, got " +
+                          std::to_string(meta.keyframe_thresh));
+  if (!ValidMotionDamping(meta.motion_damping))
+    throw InvalidArgument(path + ": CheckpointMeta::motion_damping must be -1 (none) or in [0, 1], got " +
+                          std::to_string(meta.motion_damping));
   torch::serialize::OutputArchive ar;
   for (const auto& kv : NamedState(model)) ar.write(kv.first, kv.second.detach().cpu(), kv.second.is_floating_point() ? false : true);
   ar.write(kVersionKey, torch::tensor({int64_t{1}}), /*is_buffer=*/true);
   ar.write(kDynamicBranchKey, torch::tensor({int64_t{model->options().dynamic_branch ? 1 : 0}}), /*is_buffer=*/true);
   if (meta.filter_thresh > 0)
     ar.write(kFilterThreshKey, torch::tensor({meta.filter_thresh}, torch::kDouble), /*is_buffer=*/true);
+  if (meta.keyframe_thresh >= 0)
+    ar.write(kKeyframeThreshKey, torch::tensor({meta.keyframe_thresh}, torch::kDouble), /*is_buffer=*/true);
+  if (meta.motion_damping >= 0)
+    ar.write(kMotionDampingKey, torch::tensor({meta.motion_damping}, torch::kDouble), /*is_buffer=*/true);
   try {
     ar.save_to(path);
   } catch (const c10::Error& e) {
@@ -104,6 +129,8 @@ CheckpointMeta LoadCheckpoint(D3FlowNet& model, const std::string& path) {
       throw IoError(path, std::string(kFilterThreshKey) + " = " + std::to_string(meta.filter_thresh) +
                               " (must be finite and >= 0)");
   }
+  ReadMetaScalar(ar, path, kKeyframeThreshKey, ValidKeyframeThresh, "must be finite and >= 0", &meta.keyframe_thresh);
+  ReadMetaScalar(ar, path, kMotionDampingKey, ValidMotionDamping, "must be in [0, 1]", &meta.motion_damping);
   torch::NoGradGuard ng;
   for (auto& kv : NamedState(model)) {
     at::Tensor t;

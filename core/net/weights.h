@@ -5,7 +5,10 @@
 // "__d3flow_checkpoint_version" = [1] and "__d3flow_dynamic_branch" = [0 | 1] (0: SF-ablation weights; LoadCheckpoint
 // sets the model's D3FlowNetOptions::dynamic_branch from it, absent = 1), and optionally the float64 tensor
 // "__d3flow_filter_thresh" = [t]: the motion-filter threshold these weights are calibrated for (CheckpointMeta;
-// `d3flow export --filter-thresh`; the SLAM runner uses it unless the user sets one). LoadCheckpoint is strict:
+// `d3flow export --filter-thresh`; the SLAM runner uses it unless the user sets one), and likewise
+// "__d3flow_keyframe_thresh" = [k] and "__d3flow_motion_damping" = [d] (the SLAM's keyframe-removal threshold and
+// new-keyframe motion model calibrated with these weights, `d3flow export --keyframe-thresh / --motion-damping`;
+// absent = the preset's / SlamOptions' defaults). LoadCheckpoint is strict:
 // every parameter present, shapes equal.
 //
 // DROID weights (LoadDroidStateDict): either a torch.save'd dict of tensors (droid.pth; torch.save's zip format,
@@ -25,10 +28,12 @@ namespace net {
 // What a checkpoint says besides its tensors (the dynamic-branch flag is applied to the model directly).
 struct CheckpointMeta {
   double filter_thresh = 0;  // motion-filter threshold calibrated for these weights; 0 = none recorded (DROID's)
+  double keyframe_thresh = -1;  // SlamOptions::keyframe_thresh calibrated with them, >= 0; -1 = none recorded
+  double motion_damping = -1;   // SlamOptions::motion_damping calibrated with them, [0, 1]; -1 = none recorded
 };
 
 // Throws d3flow::IoError when the file cannot be written, d3flow::InvalidArgument for a negative or non-finite
-// meta.filter_thresh.
+// meta.filter_thresh, or a keyframe_thresh / motion_damping that is neither -1 (none) nor valid (>= 0 / [0, 1]).
 void SaveCheckpoint(D3FlowNet& model, const std::string& path, const CheckpointMeta& meta = {});
 // Throws d3flow::IoError (unreadable / not a d3flow checkpoint / bad meta entry) or d3flow::InvalidArgument (missing
 // parameter or shape mismatch, naming the parameter).

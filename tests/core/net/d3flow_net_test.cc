@@ -124,6 +124,21 @@ TEST(D3FlowNet, StaticFlowOnlySwitchesTheDynamicBranchOff) {
   EXPECT_THROW(SaveCheckpoint(m2, path, meta), InvalidArgument);
   meta.filter_thresh = std::nan("");
   EXPECT_THROW(SaveCheckpoint(m2, path, meta), InvalidArgument);
+  // So do the SLAM's keyframe threshold and motion model; -1 = none recorded.
+  meta = CheckpointMeta();
+  EXPECT_EQ(LoadCheckpoint(loaded, path).keyframe_thresh, -1.0);
+  meta.keyframe_thresh = 1.0;
+  meta.motion_damping = 0.5;
+  SaveCheckpoint(m2, path, meta);
+  const CheckpointMeta back = LoadCheckpoint(loaded, path);
+  EXPECT_DOUBLE_EQ(back.keyframe_thresh, 1.0);
+  EXPECT_DOUBLE_EQ(back.motion_damping, 0.5);
+  EXPECT_DOUBLE_EQ(back.filter_thresh, 0.0);
+  meta.motion_damping = 1.5;
+  EXPECT_THROW(SaveCheckpoint(m2, path, meta), InvalidArgument);
+  meta.motion_damping = -1;
+  meta.keyframe_thresh = -0.5;
+  EXPECT_THROW(SaveCheckpoint(m2, path, meta), InvalidArgument);
   std::remove(path.c_str());
 }
 

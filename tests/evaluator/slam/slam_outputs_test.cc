@@ -212,6 +212,20 @@ TEST(SlamWeights, StoredFilterThresholdIsUsedUnlessOverridden) {
   o.weights_filter_thresh = false;  // `d3flow eval --filter-thresh`
   const SequenceRun own = RunSequence(seq, o);
   EXPECT_EQ(own.filter_thresh, o.slam.filter_thresh);
+  // The keyframe-removal threshold and the motion model travel the same way.
+  EXPECT_EQ(own.keyframe_thresh, o.slam.keyframe_thresh);
+  EXPECT_EQ(own.motion_damping, 0.0);
+  meta.keyframe_thresh = 0.25;
+  meta.motion_damping = 0.5;
+  net::SaveCheckpoint(model, path, meta);
+  const SequenceRun kf = RunSequence(seq, o);
+  EXPECT_EQ(kf.keyframe_thresh, 0.25);
+  EXPECT_EQ(kf.motion_damping, 0.5);
+  o.weights_keyframe_thresh = false;  // `d3flow eval --keyframe-thresh / --motion-damping`
+  o.weights_motion_damping = false;
+  const SequenceRun own2 = RunSequence(seq, o);
+  EXPECT_EQ(own2.keyframe_thresh, o.slam.keyframe_thresh);
+  EXPECT_EQ(own2.motion_damping, o.slam.motion_damping);
   std::remove(path.c_str());
 }
 
