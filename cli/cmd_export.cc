@@ -24,6 +24,7 @@ struct ExportArgs {
   double filter_thresh = 0;
   double keyframe_thresh = -1, motion_damping = -1;  // -1: none given (keep / record none)
   bool from_network = false;
+  bool fp16 = false;
 };
 
 int RunExport(const ExportArgs& a) {
@@ -45,12 +46,13 @@ int RunExport(const ExportArgs& a) {
     if (a.filter_thresh > 0) meta.filter_thresh = a.filter_thresh;
     if (a.keyframe_thresh >= 0) meta.keyframe_thresh = a.keyframe_thresh;
     if (a.motion_damping >= 0) meta.motion_damping = a.motion_damping;
+    meta.fp16 = a.fp16;
     net::SaveCheckpoint(model, a.out, meta);
     std::printf("export: network checkpoint %s (motion-filter threshold %g, keyframe threshold %g, motion damping %g) "
-                "-> %s (%s, thresholds %g / %g, damping %g; -1 = none recorded)\n",
+                "-> %s (%s, thresholds %g / %g, damping %g; -1 = none recorded; %s)\n",
                 path.c_str(), old.filter_thresh, old.keyframe_thresh, old.motion_damping, a.out.c_str(),
                 model->options().dynamic_branch ? "dual-flow" : "SF", meta.filter_thresh, meta.keyframe_thresh,
-                meta.motion_damping);
+                meta.motion_damping, meta.fp16 ? "float16" : "float32");
     return 0;
   }
   const train::TrainState st = train::LoadCheckpoint(path, *model, nullptr, /*restore_rng=*/false);
@@ -58,6 +60,7 @@ int RunExport(const ExportArgs& a) {
   meta.filter_thresh = a.filter_thresh;
   meta.keyframe_thresh = a.keyframe_thresh;
   meta.motion_damping = a.motion_damping;
+  meta.fp16 = a.fp16;
   net::SaveCheckpoint(model, a.out, meta);
   std::printf("export: %s (step %lld of %lld, %lld samples, %lld non-finite steps skipped) -> %s (%lld parameters)\n",
               path.c_str(), static_cast<long long>(st.step), static_cast<long long>(st.total_steps),
@@ -84,6 +87,9 @@ Registrar reg{"export", [](CLI::App& app, CommandFn* fn) {
                                 "SLAM new-keyframe motion model to store with the weights (SlamOptions::motion_damping, "
                                 "0-1; eval/serve use it)")
                     ->check(CLI::Range(0.0, 1.0));
+                sub->add_flag("--fp16", a->fp16,
+                              "Store the floating-point tensors as float16 (half the file; loading converts them back "
+                              "to float32)");
                 sub->add_flag("--from-network", a->from_network,
                               "The input is a network checkpoint (models/*.pt), not a training one: rewrite it with "
                               "--filter-thresh / --keyframe-thresh / --motion-damping");

@@ -29,8 +29,9 @@ struct SynthArgs {
 int RunSynth(SynthArgs a) {
   a.o.scene = data::ParseSynthScene(a.scene);
   a.o.motion = data::ParseSynthMotion(a.motion);
-  if (a.preset != "none" && a.preset != "diverse")
-    throw InvalidArgument(OptionError("synth", "--preset", a.preset, "none | diverse"));
+  if (a.preset != "none" && a.preset != "diverse" && a.preset != "driving")
+    throw InvalidArgument(OptionError("synth", "--preset", a.preset, "none | diverse | driving"));
+  const bool drawn = a.preset != "none" || a.randomize;  // every option drawn per sequence
   if (a.randomize) a.preset = "diverse";
   a.o.mover_size_hi = std::max(a.o.mover_size_hi, a.o.mover_size_lo);
   a.o.mover_speed_hi = std::max(a.o.mover_speed_hi, a.o.mover_speed_lo);
@@ -51,7 +52,9 @@ int RunSynth(SynthArgs a) {
     data::SynthOptions o = a.o;
     o.seed = a.seed + uint64_t(k);
     // --preset diverse: every diversity option drawn from the sequence's seed (same seed, same scene).
+    // --preset driving: the same draws, then fast forward driving in streets / outdoors.
     if (a.preset == "diverse") o = data::RandomizeSynthOptions(a.o, o.seed);
+    if (a.preset == "driving") o = data::RandomizeDrivingOptions(a.o, o.seed);
     char name[64];
     std::snprintf(name, sizeof(name), "seq_%03d", k);
     const std::string dir = a.sequences == 1 ? a.out : a.out + "/" + name;
@@ -60,21 +63,21 @@ int RunSynth(SynthArgs a) {
     if (a.layout == "auto")
       wk.layout = o.num_dynamic_objects > 0 ? data::DatasetKind::kPointOdyssey : data::DatasetKind::kTartanAir;
     dynamic_sequences += o.num_dynamic_objects > 0;
-    if (a.preset == "diverse" && a.verbose)
-      std::fprintf(stderr, "synth %s: seed %llu scene=%s motion=%s focal=%.2f movers=%d blur=%d exposure=%.2f/%.2f light=%d tex=%d\n",
+    if (drawn && a.verbose)
+      std::fprintf(stderr, "synth %s: seed %llu scene=%s motion=%s speed=%.2f focal=%.2f movers=%d blur=%d exposure=%.2f/%.2f light=%d tex=%d\n",
                    name, (unsigned long long)o.seed, data::SynthSceneName(o.scene).c_str(),
-                   data::SynthMotionName(o.motion).c_str(), o.focal_scale, o.num_dynamic_objects, o.blur_samples,
+                   data::SynthMotionName(o.motion).c_str(), o.motion_scale, o.focal_scale, o.num_dynamic_objects, o.blur_samples,
                    o.exposure_amp, o.exposure_drift, int(o.moving_light), int(o.texture_variety));
     data::WriteSynthDataset(data::SynthScene(o), dir, wk);
   }
   bar.Finish();
   const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   const int64_t n = int64_t(a.sequences) * a.o.num_frames;
-  const std::string layout = a.layout == "auto" && a.preset == "diverse" ? std::string("auto")
+  const std::string layout = a.layout == "auto" && drawn ? std::string("auto")
                                                                          : data::DatasetKindName(w.layout);
   std::printf("synth: %lld frames (%dx%d, %s, %s layout%s) in %.2f s = %.1f frames/s -> %s\n", (long long)n,
               a.o.width, a.o.height, a.o.stereo ? "stereo" : "mono", layout.c_str(),
-              a.preset == "diverse" ? (", preset diverse, " + std::to_string(dynamic_sequences) + "/" +
+              drawn ? (", preset " + a.preset + ", " + std::to_string(dynamic_sequences) + "/" +
                                        std::to_string(a.sequences) + " sequences with movers").c_str()
                                     : "",
               s, n / s, a.out.c_str());
@@ -100,7 +103,8 @@ Registrar reg{"synth", [](CLI::App& app, CommandFn* fn) {
                 sub->add_option("--mover-speed-max", args->o.mover_speed_hi, "Mover speed factor, high end");
                 sub->add_flag("--texture-variety", args->o.texture_variety, "Per-surface texture styles");
                 sub->add_option("--preset", args->preset,
-                                "none | diverse (every diversity option drawn from each sequence's seed)");
+                                "none | diverse (every diversity option drawn from each sequence's seed) | driving (the "
+                                "same draws, then fast forward driving in streets/outdoors: 0.35-1.5 m per frame)");
                 sub->add_flag("--randomize", args->randomize, "Same as --preset diverse");
                 sub->add_flag("--verbose", args->verbose, "Print each sequence's drawn options (stderr)");
                 sub->add_option("--width", args->o.width, "Image width");

@@ -160,6 +160,18 @@ SynthOptions RandomizeSynthOptions(const SynthOptions& base, uint64_t seed) {
   return o;
 }
 
+SynthOptions RandomizeDrivingOptions(const SynthOptions& base, uint64_t seed) {
+  SynthOptions o = RandomizeSynthOptions(base, seed);
+  Rng r(seed, 0xd21e);  // its own stream: the diverse draws above stay what they are for this seed
+  o.scene = r.Uniform(0, 1) < 0.7 ? SynthOptions::Scene::kStreet : SynthOptions::Scene::kOutdoor;
+  o.motion = SynthOptions::Motion::kForward;
+  o.motion_scale = r.Uniform(1.0, 2.2);
+  o.focal_scale = r.Uniform(0.9, 1.4);
+  o.num_static_objects = o.scene == SynthOptions::Scene::kOutdoor ? 6 + int(r.Uniform(0, 9)) : 2 + int(r.Uniform(0, 7));
+  o.Validate();
+  return o;
+}
+
 SynthScene::SynthScene(const SynthOptions& options) : opt_(options) {
   opt_.Validate();
   K_.fx = 320.0 * opt_.width / 640.0 * opt_.focal_scale;

@@ -64,6 +64,11 @@ struct SynthOptions {
 // varied size and speed, textures, speed) drawn from `seed`, deterministically; size, frames, stereo, threads and
 // the seed itself come from `base`.
 SynthOptions RandomizeSynthOptions(const SynthOptions& base, uint64_t seed);
+// `--preset driving`: RandomizeSynthOptions's draws, then a street (70 %) or open outdoor (30 %) scene driven
+// straight ahead (Motion::kForward) with motion_scale 1.0-2.2, i.e. 0.35-1.5 m per frame in streets -- the
+// per-frame motion of a car at 10 Hz (KITTI: ~1.2 m), which the diverse preset reaches in a few sequences only --
+// and focal_scale 0.9-1.4 (KITTI's fx / W ~ 0.58 at any size; the default rule gives 0.5).
+SynthOptions RandomizeDrivingOptions(const SynthOptions& base, uint64_t seed);
 std::string SynthSceneName(SynthOptions::Scene s);      // "room" | "street" | "outdoor"
 std::string SynthMotionName(SynthOptions::Motion m);    // "default" | "forward" | "handheld" | "rotation"
 SynthOptions::Scene ParseSynthScene(const std::string& s);    // InvalidArgument otherwise

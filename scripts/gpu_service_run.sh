@@ -8,7 +8,7 @@
 # device tool returns at most 8); the summary lines are printed as they come.
 # Usage (GPU machine, repo root; .deps/ as in scripts/gpu_build.sh incl. .deps/grpc.tar.xz):
 #   LIMIT=570 scripts/gpu_service_run.sh OUT [sequence dir (default .deps/data/tum_fr1_rpy)]
-# Env: WEIGHTS (models/d3flow_h200_s161.pt), SIZE (240x320 = HxW working resolution), FRAMES (0 = all),
+# Env: PREBUILT (a .tgz of build-gpu/bin from an earlier call's gRPC build: no build if it runs), WEIGHTS (models/d3flow_h200_s161.pt), SIZE (240x320 = HxW working resolution), FRAMES (0 = all),
 #      PRESET (tum), BUILD_DIR (build-gpu), CONCURRENCY ("1 2 4"), WORK (/tmp/d3flow_service),
 #      D3FLOW_CMAKE_ARGS (default: only the layers the service needs -- dataloader, evaluator, server; core ops, net,
 #      ba, slam -- so the build fits the call).
@@ -31,8 +31,20 @@ BIN=$BUILD_DIR/bin/d3flow
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$OUT/gpu.txt"
 [ -d "$SEQ" ] || { echo "gpu_service_run: $SEQ not found (stage ../shared/data/real/tum_fr1_rpy there)"; exit 1; }
 
-D3FLOW_BUILD_ARGS="--target d3flow" bash scripts/gpu_build.sh "$BUILD_DIR" > "$OUT/build.log" 2>&1
-echo "build rc=$? t=$(el)"; grep -E "gRPC pack|gpu_build|error" "$OUT/build.log" | head -20; pack
+BUILT=0
+if [ -n "${PREBUILT:-}" ] && [ -f "$PREBUILT" ]; then
+  # A binary of an earlier call (build-gpu/bin/d3flow built with the gRPC pack): its RPATH names the pack's lib/
+  # by absolute path, so the pack is unpacked at the same place and also put on LD_LIBRARY_PATH.
+  mkdir -p "$BUILD_DIR" && tar xzf "$PREBUILT" -C "$BUILD_DIR"
+  [ -d .deps/grpc ] || { [ -f .deps/grpc.tar.xz ] && tar -C .deps -xJf .deps/grpc.tar.xz; }
+  export LD_LIBRARY_PATH="$PWD/.deps/grpc/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
+  if "$BIN" serve --help > "$OUT/build.log" 2>&1; then BUILT=1; echo "prebuilt binary from $PREBUILT (no build) t=$(el)"
+  else echo "prebuilt binary does not run: $(tail -1 "$OUT/build.log"); building"; fi
+fi
+if [ "$BUILT" = 0 ]; then
+  D3FLOW_BUILD_ARGS="--target d3flow" bash scripts/gpu_build.sh "$BUILD_DIR" > "$OUT/build.log" 2>&1
+  echo "build rc=$? t=$(el)"; grep -E "gRPC pack|gpu_build|error" "$OUT/build.log" | head -20; pack
+fi
 [ -x "$BIN" ] || { tail -40 "$OUT/build.log"; exit 1; }
 "$BIN" --version | tee "$OUT/version.txt"
 ldd "$BIN" | grep -E "grpc|protobuf|sqlite|torch_cuda|not found" | tee "$OUT/ldd.txt"

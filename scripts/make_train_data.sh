@@ -9,7 +9,8 @@
 # Env:   D3FLOW_BIN (default build/bin/d3flow, else build-*/bin/d3flow), SIZE (240x176), SEQ_FRAMES (100),
 #        SEQS_PER_SHARD (10), SEED0 (100000), QUALITY (90), JOBS (2), WINDOW (6, pair-selection window; 8 costs
 #        ~30 % more prepare time), REAL (1 = also the real shards),
-#        REAL_DIR (../shared/data/real next to the repository).
+#        REAL_DIR (../shared/data/real next to the repository), PRESET (diverse; driving = fast forward drives in
+#        streets/outdoors, 0.35-1.5 m per frame), PREFIX (synth; the shard file names PREFIX_NNN.h5).
 # Pair selection (OpenCV) runs here, on the CPU machine; the GPU machine only reads the shards.
 # Seeds SEED0.. are far from the held-out synthetic seeds (901-904) and from the earlier training seeds.
 # OUT_DIR/manifest.txt gets each sequence's drawn options (scene, motion, focal, movers, blur, lighting, textures).
@@ -21,6 +22,8 @@ SIZE=${SIZE:-240x176}
 SEQ_FRAMES=${SEQ_FRAMES:-100}
 SEQS_PER_SHARD=${SEQS_PER_SHARD:-10}
 SEED0=${SEED0:-100000}
+PRESET=${PRESET:-diverse}
+PREFIX=${PREFIX:-synth}
 QUALITY=${QUALITY:-90}
 JOBS=${JOBS:-2}
 WINDOW=${WINDOW:-6}
@@ -41,13 +44,13 @@ trap 'rm -rf "$TMP" "$TMP.log"' EXIT
 t0=$(date +%s)
 echo "make_train_data: $NSEQ sequences x $SEQ_FRAMES frames at ${W}x${H} -> $NSHARD synthetic shards in $OUT_DIR"
 for ((g = 0; g < NSHARD; ++g)); do
-  shard=$(printf "%s/synth_%03d.h5" "$OUT_DIR" "$g")
+  shard=$(printf "%s/%s_%03d.h5" "$OUT_DIR" "$PREFIX" "$g")
   n=$(( NSEQ - g * SEQS_PER_SHARD < SEQS_PER_SHARD ? NSEQ - g * SEQS_PER_SHARD : SEQS_PER_SHARD ))
   seed=$(( SEED0 + g * SEQS_PER_SHARD ))
   if [[ -f "$shard" ]]; then echo "  $shard exists, kept"; continue; fi
   rm -rf "$TMP"
   # Lossless PNG intermediates (TartanAir layout); mono; the preset draws everything else from each seed.
-  if ! "$D3FLOW_BIN" synth "$TMP" --preset diverse --sequences "$n" --seed "$seed" --frames "$SEQ_FRAMES" \
+  if ! "$D3FLOW_BIN" synth "$TMP" --preset "$PRESET" --sequences "$n" --seed "$seed" --frames "$SEQ_FRAMES" \
       --width "$W" --height "$H" --mono --layout tartanair --threads "$JOBS" --quiet --verbose \
       > /dev/null 2> "$TMP.log"; then
     cat "$TMP.log" >&2
@@ -96,16 +99,16 @@ fi
 t1=$(date +%s)
 echo "make_train_data: done in $((t1 - t0)) s"
 total_frames=0
-for f in "$OUT_DIR"/synth_*.h5 "$OUT_DIR"/real_*.h5; do
+for f in "$OUT_DIR"/"$PREFIX"_*.h5 "$OUT_DIR"/real_*.h5; do
   [[ -f "$f" ]] || continue
   fr=$("$D3FLOW_BIN" shard info "$f" | awk '/sequences [0-9]+, frames/ { print $4 }')
   printf "  %-40s %8.2f MiB %6d frames\n" "$(basename "$f")" "$(echo "$(stat -c %s "$f") / 1048576" | bc -l)" "$fr"
   total_frames=$((total_frames + fr))
 done
-synth_bytes=$(cat "$OUT_DIR"/synth_*.h5 2>/dev/null | wc -c)
+synth_bytes=$(cat "$OUT_DIR"/"$PREFIX"_*.h5 2>/dev/null | wc -c)
 real_bytes=$( (cat "$OUT_DIR"/real_*.h5 2>/dev/null || true) | wc -c)
 synth_frames=0
-for f in "$OUT_DIR"/synth_*.h5; do
+for f in "$OUT_DIR"/"$PREFIX"_*.h5; do
   [[ -f "$f" ]] || continue
   synth_frames=$((synth_frames + $("$D3FLOW_BIN" shard info "$f" | awk '/sequences [0-9]+, frames/ { print $4 }')))
 done

@@ -93,7 +93,11 @@ void SaveCheckpoint(D3FlowNet& model, const std::string& path, const CheckpointM
     throw InvalidArgument(path + ": CheckpointMeta::motion_damping must be -1 (none) or in [0, 1], got " +
                           std::to_string(meta.motion_damping));
   torch::serialize::OutputArchive ar;
-  for (const auto& kv : NamedState(model)) ar.write(kv.first, kv.second.detach().cpu(), kv.second.is_floating_point() ? false : true);
+  for (const auto& kv : NamedState(model)) {
+    at::Tensor t = kv.second.detach().cpu();
+    if (meta.fp16 && t.is_floating_point()) t = t.to(torch::kHalf);
+    ar.write(kv.first, t, kv.second.is_floating_point() ? false : true);
+  }
   ar.write(kVersionKey, torch::tensor({int64_t{1}}), /*is_buffer=*/true);
   ar.write(kDynamicBranchKey, torch::tensor({int64_t{model->options().dynamic_branch ? 1 : 0}}), /*is_buffer=*/true);
   if (meta.filter_thresh > 0)
@@ -139,7 +143,8 @@ CheckpointMeta LoadCheckpoint(D3FlowNet& model, const std::string& path) {
       throw InvalidArgument(path + ": parameter '" + kv.first + "' has shape " + Shape(t) + ", the model expects " +
                             Shape(kv.second));
     }
-    kv.second.copy_(t);
+    if (t.scalar_type() == torch::kHalf) meta.fp16 = true;
+    kv.second.copy_(t);  // float16 files: converted to the model's dtype here
   }
   return meta;
 }

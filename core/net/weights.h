@@ -8,7 +8,8 @@
 // `d3flow export --filter-thresh`; the SLAM runner uses it unless the user sets one), and likewise
 // "__d3flow_keyframe_thresh" = [k] and "__d3flow_motion_damping" = [d] (the SLAM's keyframe-removal threshold and
 // new-keyframe motion model calibrated with these weights, `d3flow export --keyframe-thresh / --motion-damping`;
-// absent = the preset's / SlamOptions' defaults). LoadCheckpoint is strict:
+// absent = the preset's / SlamOptions' defaults). Floating-point tensors are float32, or float16 with
+// CheckpointMeta::fp16 (converted back to float32 on load). LoadCheckpoint is strict:
 // every parameter present, shapes equal.
 //
 // DROID weights (LoadDroidStateDict): either a torch.save'd dict of tensors (droid.pth; torch.save's zip format,
@@ -30,6 +31,9 @@ struct CheckpointMeta {
   double filter_thresh = 0;  // motion-filter threshold calibrated for these weights; 0 = none recorded (DROID's)
   double keyframe_thresh = -1;  // SlamOptions::keyframe_thresh calibrated with them, >= 0; -1 = none recorded
   double motion_damping = -1;   // SlamOptions::motion_damping calibrated with them, [0, 1]; -1 = none recorded
+  // Floating-point tensors stored as float16 (half the file; `d3flow export --fp16`). LoadCheckpoint converts them
+  // to the model's float32 and reports here whether the file held any float16 tensor.
+  bool fp16 = false;
 };
 
 // Throws d3flow::IoError when the file cannot be written, d3flow::InvalidArgument for a negative or non-finite

@@ -334,6 +334,48 @@ TEST(SynthTest, DiversePresetIsDeterministicAndCoversTheOptions) {
   EXPECT_EQ(HashScene(o), HashScene(o2));
 }
 
+// --preset driving: forward drives in streets/outdoors whose per-frame camera motion, measured on the generator's
+// own ground-truth poses, spans KITTI's ~1.2 m per frame (10 Hz), with little rotation -- the range the diverse
+// preset reaches only in a few sequences.
+TEST(SynthTest, DrivingPresetDrivesFastStraightAhead) {
+  SynthOptions base = Small(0, 0);
+  base.num_frames = 20;
+  double lo = 1e9, hi = 0, max_rot = 0;
+  int outdoor = 0, with_movers = 0;
+  const int n = 24;
+  for (int k = 0; k < n; ++k) {
+    const SynthOptions o = RandomizeDrivingOptions(base, 2000 + uint64_t(k));
+    const SynthOptions d = RandomizeSynthOptions(base, 2000 + uint64_t(k));
+    EXPECT_EQ(o.num_dynamic_objects, d.num_dynamic_objects);  // the diverse draws stay (movers, blur, lighting)
+    EXPECT_EQ(o.blur_samples, d.blur_samples);
+    EXPECT_EQ(int(o.motion), int(SynthOptions::Motion::kForward));
+    ASSERT_NE(int(o.scene), int(SynthOptions::Scene::kRoom));
+    outdoor += o.scene == SynthOptions::Scene::kOutdoor;
+    with_movers += o.num_dynamic_objects > 0;
+    const SynthScene sc(o);
+    for (int t = 0; t + 1 < o.num_frames; ++t) {
+      const Eigen::Isometry3d rel = sc.CameraPose(t + 1) * sc.CameraPose(t).inverse();  // T_c(t+1) c(t)
+      const double step = rel.translation().norm();
+      lo = std::min(lo, step);
+      hi = std::max(hi, step);
+      // forward = camera +z: the motion of the camera centre, seen in frame t, points along +z
+      const Eigen::Vector3d c_move = -(rel.rotation().transpose() * rel.translation());
+      EXPECT_GT(c_move.z(), 0.9 * c_move.norm()) << "seed " << o.seed << " frame " << t;
+      max_rot = std::max(max_rot, Eigen::AngleAxisd(rel.rotation()).angle() * 180 / 3.14159265358979);
+    }
+  }
+  std::printf("driving preset over %d seeds: %.2f-%.2f m per frame, rotation <= %.2f deg per frame, %d outdoor, %d "
+              "with movers\n", n, lo, hi, max_rot, outdoor, with_movers);
+  EXPECT_GT(lo, 0.25);
+  EXPECT_LT(lo, 0.6);
+  EXPECT_GT(hi, 1.2);
+  EXPECT_LT(hi, 2.0);
+  EXPECT_LT(max_rot, 3.0);
+  EXPECT_GT(outdoor, 0);
+  EXPECT_LT(outdoor, n);
+  EXPECT_GT(with_movers, 0);
+}
+
 TEST(SynthTest, OptionsAreValidated) {
   SynthOptions o;
   o.width = 4;

@@ -6,6 +6,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 
 #include "common/error.h"
@@ -177,6 +178,39 @@ TEST(Weights, CheckpointRoundTrip) {
   for (const auto& p : pa) EXPECT_TRUE(p.value().equal(pb[p.key()])) << p.key();
   EXPECT_THROW(LoadCheckpoint(b, path + ".missing"), std::exception);
   std::remove(path.c_str());
+}
+
+// --fp16 storage: every floating tensor comes back as the float16 rounding of the original (to float32, within
+// float16's 2^-11 relative step), the file is about half the size, and the load says it was float16.
+TEST(Weights, Fp16CheckpointHalvesTheFileAndRoundsEachTensor) {
+  torch::manual_seed(3);
+  D3FlowNet a, b, c;
+  const std::string p32 = ::testing::TempDir() + "d3flow_ckpt_fp32.pt", p16 = ::testing::TempDir() + "d3flow_ckpt_fp16.pt";
+  CheckpointMeta m;
+  m.filter_thresh = 0.3;
+  SaveCheckpoint(a, p32, m);
+  m.fp16 = true;
+  SaveCheckpoint(a, p16, m);
+  const auto s32 = std::filesystem::file_size(p32), s16 = std::filesystem::file_size(p16);
+  EXPECT_LT(double(s16), 0.55 * double(s32)) << s16 << " vs " << s32;
+  EXPECT_FALSE(LoadCheckpoint(c, p32).fp16);
+  const CheckpointMeta back = LoadCheckpoint(b, p16);
+  EXPECT_TRUE(back.fp16);
+  EXPECT_DOUBLE_EQ(back.filter_thresh, 0.3);
+  auto pa = a->named_parameters(), pb = b->named_parameters();
+  int64_t changed = 0;
+  for (const auto& p : pa) {
+    const auto& x = p.value();
+    const auto& y = pb[p.key()];
+    ASSERT_EQ(y.scalar_type(), torch::kFloat) << p.key();
+    EXPECT_TRUE(y.equal(x.to(torch::kHalf).to(torch::kFloat))) << p.key();
+    // |y - x| <= 2^-11 |x| (round to nearest) or below float16's smallest normal step for tiny values
+    EXPECT_LE(((y - x).abs() - x.abs() * std::ldexp(1.0, -11) - 6e-8).max().item<double>(), 0.0) << p.key();
+    changed += (y != x).sum().item<int64_t>();
+  }
+  EXPECT_GT(changed, 0);  // the rounding really happened (the test can fail)
+  std::remove(p32.c_str());
+  std::remove(p16.c_str());
 }
 
 TEST(Weights, LoadsDroidStateDictIntoSharedNames) {
