@@ -10,6 +10,7 @@
 #   LIMIT=570 scripts/gpu_service_run.sh OUT [sequence dir (default .deps/data/tum_fr1_rpy)]
 # Env: PREBUILT (a .tgz of build-gpu/bin from an earlier call's gRPC build: no build if it runs), WEIGHTS (models/d3flow_h200_s161.pt), SIZE (240x320 = HxW working resolution), FRAMES (0 = all),
 #      PRESET (tum), BUILD_DIR (build-gpu), CONCURRENCY ("1 2 4"), WORK (/tmp/d3flow_service),
+#      DEVICE (cuda; cpu with USE_BUILT=1 BUILD_DIR=build for a dry run of this script on the CPU box),
 #      D3FLOW_CMAKE_ARGS (default: only the layers the service needs -- dataloader, evaluator, server; core ops, net,
 #      ba, slam -- so the build fits the call).
 set -uo pipefail
@@ -21,7 +22,7 @@ pack() { tar czf "$RESULTS/service_logs.tgz" -C "$(dirname "$OUT")" "$(basename 
 trap pack EXIT
 export D3FLOW_CMAKE_ARGS="${D3FLOW_CMAKE_ARGS:--DD3FLOW_LAYERS=dataloader;evaluator;server -DD3FLOW_CORE_PARTS=ops;net;ba;slam -DD3FLOW_BUILD_TESTS=OFF}"
 LIMIT=${LIMIT:-570}; WEIGHTS=${WEIGHTS:-models/d3flow_h200_s161.pt}; SIZE=${SIZE:-240x320}; FRAMES=${FRAMES:-0}
-PRESET=${PRESET:-tum}; BUILD_DIR=${BUILD_DIR:-build-gpu}; CONCURRENCY=${CONCURRENCY:-1 2 4}
+PRESET=${PRESET:-tum}; BUILD_DIR=${BUILD_DIR:-build-gpu}; DEV=${DEVICE:-cuda}; CONCURRENCY=${CONCURRENCY:-1 2 4}
 H=${SIZE%x*}; W=${SIZE#*x}
 T0=$(date +%s); el() { echo $(( $(date +%s) - T0 )); }
 left() { echo $(( LIMIT - $(el) )); }
@@ -41,6 +42,9 @@ if [ -n "${PREBUILT:-}" ] && [ -f "$PREBUILT" ]; then
   if "$BIN" serve --help > "$OUT/build.log" 2>&1; then BUILT=1; echo "prebuilt binary from $PREBUILT (no build) t=$(el)"
   else echo "prebuilt binary does not run: $(tail -1 "$OUT/build.log"); building"; fi
 fi
+if [ "$BUILT" = 0 ] && [ -n "${USE_BUILT:-}" ] && "$BIN" serve --help > /dev/null 2>&1; then
+  BUILT=1; echo "using the existing $BIN (USE_BUILT)"
+fi
 if [ "$BUILT" = 0 ]; then
   D3FLOW_BUILD_ARGS="--target d3flow" bash scripts/gpu_build.sh "$BUILD_DIR" > "$OUT/build.log" 2>&1
   echo "build rc=$? t=$(el)"; grep -E "gRPC pack|gpu_build|error" "$OUT/build.log" | head -20; pack
@@ -57,7 +61,7 @@ serve() {  # serve <log> <extra args...>: starts a server, sets ADDR and SPID
   local log=$1; shift
   rm -f "$OUT/port"
   "$BIN" serve --address 127.0.0.1:0 --metrics-host 127.0.0.1 --metrics-port 0 --port-file "$OUT/port" \
-    --device cuda --weights "$WEIGHTS" --memory-only --drain-grace 5 "$@" > "$log" 2>&1 &
+    --device "$DEV" --weights "$WEIGHTS" --memory-only --drain-grace 5 "$@" > "$log" 2>&1 &
   SPID=$!
   for _ in $(seq 1 300); do [ -s "$OUT/port" ] && break; kill -0 $SPID 2>/dev/null || break; sleep 0.2; done
   ADDR=$(cat "$OUT/port" 2>/dev/null)
@@ -81,15 +85,15 @@ gpumem "$OUT/mem1.txt" & MP=$!
 t=$(now)
 "$BIN" submit "$SEQ" --server "$ADDR" --mode mono "${FR[@]}" "${OPTS[@]}" --out "$OUT/trajectory.txt" \
   --timeout 600 > "$OUT/submit1.txt" 2>&1
-echo "submit rc=$? wall $(secs $t $(now)) s t=$(el)"; grep -E "ape_trans|fps|rmse|frames" "$OUT/submit1.txt" | head -8
-SUBMIT_S=$(secs $t $(now))
+SUBMIT_RC=$?; SUBMIT_S=$(secs $t $(now))
+echo "submit rc=$SUBMIT_RC wall $SUBMIT_S s t=$(el)"; grep -E "^submit:|ATE|scale correction" "$OUT/submit1.txt" | head -8
 stop; wait $MP 2>/dev/null
 echo "service job GPU memory peak: $(peak "$OUT/mem1.txt") MiB (nvidia-smi, whole process)"
 t=$(now)
-"$BIN" eval "$SEQ" --device cuda --weights "$WEIGHTS" --preset $PRESET --height $H --width $W "${EF[@]}" \
+"$BIN" eval "$SEQ" --device "$DEV" --weights "$WEIGHTS" --preset $PRESET --height $H --width $W "${EF[@]}" \
   --no-baseline --quiet --out "$OUT/eval" > "$OUT/eval.txt" 2>&1
-EVAL_S=$(secs $t $(now))
-echo "eval rc=$? wall $EVAL_S s t=$(el)"; cat "$OUT/eval.txt" | tail -5
+EVAL_RC=$?; EVAL_S=$(secs $t $(now))
+echo "eval rc=$EVAL_RC wall $EVAL_S s t=$(el)"; cat "$OUT/eval.txt" | tail -5
 echo "service overhead: submit $SUBMIT_S s vs eval $EVAL_S s = $(python3 -c "print('%+.1f %%' % (100 * ($SUBMIT_S / $EVAL_S - 1)))")" \
   | tee "$OUT/overhead.txt"
 
@@ -119,7 +123,7 @@ if [ $(left) -gt 60 ]; then
   done
   for p in "${pids[@]}"; do wait $p; done
   echo "queue limit: $(grep -l RESOURCE_EXHAUSTED "$OUT"/submitQ*.txt | wc -l) of 4 clients got RESOURCE_EXHAUSTED," \
-       "$(grep -l ape_trans "$OUT"/submitQ*.txt | wc -l) got a result" | tee "$OUT/queue.txt"
+       "$(grep -l "^trajectory (TUM" "$OUT"/submitQ*.txt | wc -l) got a result" | tee "$OUT/queue.txt"
   "$BIN" submit "$SEQ" --server "$ADDR" --mode mono --frames 10 "${OPTS[@]}" --out "$OUT/traj_after.txt" \
     > "$OUT/submit_after.txt" 2>&1 && echo "after the burst: a new job succeeds (the server keeps serving)"
   stop
