@@ -4,7 +4,8 @@
 # `d3flow submit` (trajectory + ATE), run `d3flow eval` in-process on the same frames and settings (service
 # overhead = submit wall time / eval wall time - 1), then N = 1, 2, 4 concurrent jobs on one GPU (jobs/hour, GPU
 # memory sampled with nvidia-smi), and the queue limit (--workers 1 --queue 1, 4 clients: RESOURCE_EXHAUSTED for
-# the rest, the server keeps serving). Logs go to a work folder and, packed, to OUT/service_logs.tgz (one file: the
+# the rest, the server keeps serving), and a job too large for the GPU (RESOURCE_EXHAUSTED, the server keeps
+# serving). Logs go to a work folder and, packed, to OUT/service_logs.tgz (one file: the
 # device tool returns at most 8); the summary lines are printed as they come.
 # Usage (GPU machine, repo root; .deps/ as in scripts/gpu_build.sh incl. .deps/grpc.tar.xz):
 #   LIMIT=570 scripts/gpu_service_run.sh OUT [sequence dir (default .deps/data/tum_fr1_rpy)]
@@ -126,6 +127,18 @@ if [ $(left) -gt 60 ]; then
        "$(grep -l "^trajectory (TUM" "$OUT"/submitQ*.txt | wc -l) got a result" | tee "$OUT/queue.txt"
   "$BIN" submit "$SEQ" --server "$ADDR" --mode mono --frames 10 "${OPTS[@]}" --out "$OUT/traj_after.txt" \
     > "$OUT/submit_after.txt" 2>&1 && echo "after the burst: a new job succeeds (the server keeps serving)"
+  stop
+fi
+# 4. A job too large for the GPU (issue 17 item 5): 3200x2400 working size -> the correlation volumes do not fit;
+#    the job must fail with RESOURCE_EXHAUSTED naming the device, and the same server must then run a normal job.
+#    (GPU only: on the CPU box this would ask the host for tens of GiB.)
+if [ "$DEV" != cpu ] && [ $(left) -gt 45 ]; then
+  serve "$OUT/serveOOM.log" --workers 1 --queue 2
+  "$BIN" submit "$SEQ" --server "$ADDR" --mode mono --frames 8 --option preset=$PRESET --option height=2400 \
+    --option width=3200 --out "$OUT/traj_oom.txt" --timeout 300 > "$OUT/submit_oom.txt" 2>&1
+  echo "oversized job: rc=$? $(grep -m1 -o 'RESOURCE_EXHAUSTED.*' "$OUT/submit_oom.txt" | cut -c1-200)" | tee "$OUT/oom.txt"
+  "$BIN" submit "$SEQ" --server "$ADDR" --mode mono --frames 10 "${OPTS[@]}" --out "$OUT/traj_after_oom.txt" \
+    > "$OUT/submit_after_oom.txt" 2>&1 && echo "after the oversized job: a normal job succeeds on the same server" | tee -a "$OUT/oom.txt"
   stop
 fi
 echo "done t=$(el)"
