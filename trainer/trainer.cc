@@ -5,8 +5,11 @@
 #include <csignal>
 #include <torch/torch.h>
 
+#include <cerrno>
 #include <chrono>
 #include <cmath>
+#include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <limits>
 #include <memory>
@@ -295,7 +298,13 @@ void Trainer::Impl::SetupData() {
   if (rank == 0 && !o.loss_log.empty()) {
     csv.open(o.loss_log, resume.empty() ? std::ios::trunc : std::ios::app);
     csv.precision(17);
-    if (!csv) throw IoError(o.loss_log, "cannot write the loss log");
+    if (!csv) {
+      const std::filesystem::path dir = std::filesystem::path(o.loss_log).parent_path();
+      throw IoError(o.loss_log, std::string("cannot write the loss log") +
+                                    (!dir.empty() && !std::filesystem::is_directory(dir)
+                                         ? " (its folder " + dir.string() + " does not exist)"
+                                         : std::string(": ") + std::strerror(errno)));
+    }
   }
   bar = std::make_unique<ProgressBar>("train", end - t0, o.progress && rank == 0);
   run_start = std::chrono::steady_clock::now();

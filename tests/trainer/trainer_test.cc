@@ -300,6 +300,24 @@ TEST(Learning, TotalLossDropsOnSyntheticShard) {
 // D3FlowNet's learning is measured against ground truth on one clip in tests/trainer/overfit_test.cc (static-flow
 // EPE, pose error); a loss-only check over 12 different clips was noise-dominated and was removed.
 
+// A loss log that cannot be opened is an IoError naming the file and, when that is the cause, the missing folder.
+TEST(Options, UnwritableLossLogNamesTheMissingFolder) {
+  ScratchDir dir("losslog");
+  const std::string shard = dir.path + "/s.h5";
+  WriteSynthShard(shard, {});
+  TrainOptions o = FastOptions(shard, dir.path + "/run");
+  o.steps = 1;
+  o.loss_log = dir.path + "/no_such_folder/loss.csv";
+  try {
+    RunTraining(o, Distributed::Local().get());
+    FAIL() << "expected an IoError";
+  } catch (const IoError& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("loss.csv"), std::string::npos) << m;
+    EXPECT_NE(m.find("no_such_folder does not exist"), std::string::npos) << m;
+  }
+}
+
 TEST(Guard, NonFiniteStepIsSkippedAndCounted) {
   ScratchDir dir("guard");
   const std::string shard = dir.path + "/s.h5";
