@@ -22,7 +22,26 @@ file(GLOB _pack_absl "${_pack}/lib/libabsl_*.so.*")  # inline code of grpc++'s h
 # A target another package already imported (LibTorch's Caffe2 config imports protobuf::libprotobuf and
 # protobuf::protoc from the system's protobuf when it has one) is pointed at the pack instead, every configuration
 # of it, so that one protobuf is linked and generated for.
+# The real target behind an ALIAS (on the GPU machine protobuf::libprotobuf is an ALIAS of the system protobuf's
+# own target, and properties can only be set on the real one); the name itself otherwise.
+function(_d3flow_pack_real out name)
+  set(_r "${name}")
+  if(TARGET ${name})
+    get_target_property(_aliased ${name} ALIASED_TARGET)
+    if(_aliased)
+      set(_r "${_aliased}")
+    endif()
+  endif()
+  set(${out} "${_r}" PARENT_SCOPE)
+endfunction()
+
+function(_d3flow_pack_links name)
+  _d3flow_pack_real(_r ${name})
+  set_property(TARGET ${_r} PROPERTY INTERFACE_LINK_LIBRARIES ${ARGN})
+endfunction()
+
 function(_d3flow_pack_retarget name location)
+  _d3flow_pack_real(name ${name})
   get_target_property(_cfgs ${name} IMPORTED_CONFIGURATIONS)
   if(_cfgs)
     foreach(_c ${_cfgs})
@@ -37,7 +56,8 @@ endfunction()
 function(_d3flow_pack_lib name file)
   if(TARGET ${name})
     _d3flow_pack_retarget(${name} "${_pack}/lib/${file}")
-    set_target_properties(${name} PROPERTIES INTERFACE_INCLUDE_DIRECTORIES "${_pack_inc}" INTERFACE_LINK_LIBRARIES "")
+    _d3flow_pack_real(_r ${name})
+    set_target_properties(${_r} PROPERTIES INTERFACE_INCLUDE_DIRECTORIES "${_pack_inc}" INTERFACE_LINK_LIBRARIES "")
   else()
     add_library(${name} SHARED IMPORTED GLOBAL)
     set_target_properties(${name} PROPERTIES IMPORTED_LOCATION "${_pack}/lib/${file}"
@@ -46,14 +66,14 @@ function(_d3flow_pack_lib name file)
 endfunction()
 
 _d3flow_pack_lib(protobuf::libprotobuf libprotobuf.so)
-set_property(TARGET protobuf::libprotobuf PROPERTY INTERFACE_LINK_LIBRARIES Threads::Threads)
+_d3flow_pack_links(protobuf::libprotobuf Threads::Threads)
 _d3flow_pack_lib(gRPC::gpr libgpr.so)
 _d3flow_pack_lib(gRPC::grpc libgrpc.so)
-set_property(TARGET gRPC::grpc PROPERTY INTERFACE_LINK_LIBRARIES gRPC::gpr ${_pack_absl} Threads::Threads)
+_d3flow_pack_links(gRPC::grpc gRPC::gpr ${_pack_absl} Threads::Threads)
 _d3flow_pack_lib(gRPC::grpc++ libgrpc++.so)
-set_property(TARGET gRPC::grpc++ PROPERTY INTERFACE_LINK_LIBRARIES gRPC::grpc protobuf::libprotobuf)
+_d3flow_pack_links(gRPC::grpc++ gRPC::grpc protobuf::libprotobuf)
 _d3flow_pack_lib(gRPC::grpc++_reflection libgrpc++_reflection.so)
-set_property(TARGET gRPC::grpc++_reflection PROPERTY INTERFACE_LINK_LIBRARIES gRPC::grpc++)
+_d3flow_pack_links(gRPC::grpc++_reflection gRPC::grpc++)
 _d3flow_pack_lib(SQLite::SQLite3 libsqlite3.so)
 
 if(TARGET protobuf::protoc)

@@ -105,3 +105,7 @@ if(D3FLOW_PROMTOOL)
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/check_deploy.sh ${PROJECT_SOURCE_DIR} ${D3FLOW_PROMTOOL})
   set_tests_properties(server/deploy_config_test PROPERTIES TIMEOUT 60)
 endif()
+
+# cmake/D3flowGrpcPack.cmake when protobuf's targets already exist as ALIASes (the GPU machine, session 13).
+add_test(NAME server/grpc_pack_alias_test COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/check_grpc_pack_alias.sh ${PROJECT_SOURCE_DIR})
+set_tests_properties(server/grpc_pack_alias_test PROPERTIES TIMEOUT 120)
