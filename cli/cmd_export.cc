@@ -46,7 +46,7 @@ int RunExport(const ExportArgs& a) {
     if (a.filter_thresh > 0) meta.filter_thresh = a.filter_thresh;
     if (a.keyframe_thresh >= 0) meta.keyframe_thresh = a.keyframe_thresh;
     if (a.motion_damping >= 0) meta.motion_damping = a.motion_damping;
-    meta.fp16 = a.fp16;
+    meta.fp16 = a.fp16 || old.fp16;  // a float16 file stays float16 (the bundled one is): same tensors
     net::SaveCheckpoint(model, a.out, meta);
     std::printf("export: network checkpoint %s (motion-filter threshold %g, keyframe threshold %g, motion damping %g) "
                 "-> %s (%s, thresholds %g / %g, damping %g; -1 = none recorded; %s)\n",
@@ -89,7 +89,7 @@ Registrar reg{"export", [](CLI::App& app, CommandFn* fn) {
                     ->check(CLI::Range(0.0, 1.0));
                 sub->add_flag("--fp16", a->fp16,
                               "Store the floating-point tensors as float16 (half the file; loading converts them back "
-                              "to float32)");
+                              "to float32). With --from-network a float16 input stays float16");
                 sub->add_flag("--from-network", a->from_network,
                               "The input is a network checkpoint (models/*.pt), not a training one: rewrite it with "
                               "--filter-thresh / --keyframe-thresh / --motion-damping");
