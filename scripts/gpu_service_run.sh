@@ -88,6 +88,14 @@ t=$(now)
   --timeout 600 > "$OUT/submit1.txt" 2>&1
 SUBMIT_RC=$?; SUBMIT_S=$(secs $t $(now))
 echo "submit rc=$SUBMIT_RC wall $SUBMIT_S s t=$(el)"; grep -E "^submit:|ATE|scale correction" "$OUT/submit1.txt" | head -8
+# The server's /metrics after the job (issue 19 item 3): the d3flow_gpu_* series of a CUDA build, process_*.
+MPORT=$(grep -o "metrics port [0-9]*" "$OUT/serve1.log" | grep -o "[0-9]*$" | head -1)
+if [ -n "$MPORT" ]; then
+  python3 -c "import urllib.request,sys; sys.stdout.write(urllib.request.urlopen('http://127.0.0.1:$MPORT/metrics', timeout=10).read().decode())" \
+    > "$OUT/metrics1.txt" 2>&1
+  echo "metrics (port $MPORT):"; grep -E "^(d3flow_gpu_|process_resident|process_cpu|process_open_fds|process_start)" "$OUT/metrics1.txt" | head -12
+  grep -E "^d3flow_slam_fps|^d3flow_eval_jobs|^d3flow_eval_job_seconds_(sum|count)|^d3flow_build_info" "$OUT/metrics1.txt" | head -10
+else echo "metrics: no port in serve1.log"; fi
 stop; wait $MP 2>/dev/null
 echo "service job GPU memory peak: $(peak "$OUT/mem1.txt") MiB (nvidia-smi, whole process)"
 t=$(now)
