@@ -66,6 +66,8 @@ Registrar reg{"prepare", [](CLI::App& app, CommandFn* fn) {
                 sub->add_option("--jpeg-quality", a->o.jpeg_quality, "JPEG quality 1..100 for --image-codec jpeg");
                 sub->add_option("--deflate", a->o.deflate_level, "Deflate level 0..9 of masks/raw images/gt");
                 sub->add_flag("--no-gt", a->no_gt, "Do not store ground truth under gt/");
+                sub->add_flag("--gt-half", a->o.gt_half,
+                              "Store gt/depth and gt/flow as float16 (half the size; readers see float32)");
                 sub->add_flag("--quiet", a->quiet, "No progress bar");
                 sub->callback([fn, a] { *fn = [a] { return RunPrepareCmd(*a); }; });
               }};

@@ -110,6 +110,13 @@ double ReadAttrDouble(hid_t obj, const std::string& name, const std::string& fil
   return v;
 }
 
+Id Float16Type() {
+  Id t(H5Tcopy(H5T_IEEE_F32LE));
+  if (!t.valid() || H5Tset_fields(t, 15, 10, 5, 0, 10) < 0 || H5Tset_size(t, 2) < 0 || H5Tset_ebias(t, 15) < 0)
+    throw IoError("(hdf5)", "cannot make the float16 type: " + LastError());
+  return t;
+}
+
 Id CreateDataset(hid_t loc, const std::string& name, hid_t type, const std::vector<hsize_t>& dims,
                  const std::vector<hsize_t>& chunk, int deflate_level, const std::string& file) {
   Id space(H5Screate_simple(int(dims.size()), dims.data(), nullptr));

@@ -52,6 +52,9 @@ class Id {
 };
 
 // Attribute helpers; `where` names the object in error messages (IoError(file, where + reason)).
+// IEEE binary16, little endian, as an HDF5 float type (HDF5 1.10 has no predefined one): sign bit 15, exponent
+// bits 10-14 (bias 15), mantissa bits 0-9. H5Dread into H5T_NATIVE_FLOAT converts it.
+Id Float16Type();
 void WriteAttr(hid_t obj, const std::string& name, const std::string& value);
 void WriteAttr(hid_t obj, const std::string& name, int64_t value);
 void WriteAttr(hid_t obj, const std::string& name, double value);

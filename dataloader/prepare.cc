@@ -162,6 +162,7 @@ PrepareStats RunPrepare(const PrepareOptions& o, const std::atomic<bool>* stop) 
   wo.deflate_level = o.deflate_level;
   wo.image_codec = ParseShardImageCodec(o.image_codec);
   wo.jpeg_quality = o.jpeg_quality;
+  wo.gt_half = o.gt_half;
   ShardWriter writer(o.output, DatasetKindName(o.kind) + ":" + o.input, wo);
   ProgressBar bar("prepare", total, o.progress);
   std::atomic<size_t> next{0};

@@ -25,6 +25,7 @@ struct PrepareOptions {
   int deflate_level = 3;
   std::string image_codec = "raw";  // "raw" (format version 1) | "jpeg" (version 2)
   int jpeg_quality = 90;
+  bool gt_half = false;        // gt/depth and gt/flow as float16 (ShardWriterOptions::gt_half)
   bool progress = true;        // progress bar on stderr
   // Throws InvalidArgument naming the field and the violated constraint.
   void Validate() const;

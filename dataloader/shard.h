@@ -36,6 +36,11 @@ struct ShardWriterOptions {
   int deflate_level = 3;                           // prior masks, raw images, ground truth (0..9)
   ShardImageCodec image_codec = ShardImageCodec::kRaw;
   int jpeg_quality = 90;                           // 1..100 (kJpeg)
+  // gt/depth and gt/flow stored as IEEE binary16 (an HDF5 16-bit float type; readers get float32 through HDF5's
+  // conversion, every reader of any version): half the bytes before deflate, ~3 significant digits (relative
+  // error <= 2^-11; depths above 65504 m become +inf = no disparity). For ground-truth shards that must travel
+  // (the supervised baseline on the GPU machine); evaluation shards keep float32.
+  bool gt_half = false;
   void Validate() const;
 };
 

@@ -74,10 +74,13 @@ struct ShardWriter::Impl {
   int level = 3;
   ShardImageCodec codec = ShardImageCodec::kRaw;
   int jpeg_quality = 90;
+  bool gt_half = false;
   h5::Id file, sequences;
   std::map<std::string, int> names;
   std::vector<std::unique_ptr<Seq>> seqs;
   bool committed = false, aborted = false;
+
+  void WriteFloatChunk(hid_t dset, int frame, const std::vector<float>& v, const std::string& what);
 
   void WriteChunk(hid_t dset, int frame, int ndims, const void* data, size_t bytes, const std::string& what,
                   int lvl = -1) {
@@ -89,6 +92,22 @@ struct ShardWriter::Impl {
       throw IoError(path, "cannot write " + what + " of frame " + std::to_string(frame) + ": " + h5::LastError());
   }
 };
+
+void ShardWriter::Impl::WriteFloatChunk(hid_t dset, int frame, const std::vector<float>& v, const std::string& what) {
+  // Float ground truth: the cheapest deflate level; as binary16 when asked, converted by HDF5 itself (the same
+  // conversion its readers use the other way), so the stored bits are HDF5's rounding of each value.
+  const int lvl = std::min(level, 1);
+  if (!gt_half) return WriteChunk(dset, frame, 0, v.data(), v.size() * 4, what, lvl);
+  std::vector<float> buf(v);  // converted in place: 4 bytes per value in, 2 out
+  {
+    std::lock_guard<std::mutex> lock(h5::Mutex());
+    h5::Id half = h5::Float16Type();
+    if (H5Tconvert(H5T_NATIVE_FLOAT, half, buf.size(), buf.data(), nullptr, H5P_DEFAULT) < 0)
+      throw IoError(path, "cannot convert " + what + " of frame " + std::to_string(frame) + " to float16: " +
+                              h5::LastError());
+  }
+  WriteChunk(dset, frame, 0, buf.data(), v.size() * 2, what, lvl);
+}
 
 ShardWriter::ShardWriter(const std::string& path, const std::string& source, int deflate_level)
     : ShardWriter(path, source, [deflate_level] {
@@ -106,6 +125,7 @@ ShardWriter::ShardWriter(const std::string& path, const std::string& source, con
   const int deflate_level = options.deflate_level;
   impl_->codec = options.image_codec;
   impl_->jpeg_quality = options.jpeg_quality;
+  impl_->gt_half = options.gt_half;
   const bool jpeg = options.image_codec == ShardImageCodec::kJpeg;
   const fs::path p = fs::absolute(fs::path(path));
   const fs::path dir = p.parent_path();
@@ -198,13 +218,15 @@ int ShardWriter::BeginSequence(const ShardSequenceMeta& m) {
     s->gt = h5::Id(H5Gcreate2(s->group, "gt", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT));
     // Float ground truth compresses poorly and is read only by evaluation: cheapest deflate level.
     const int flevel = std::min(impl_->level, 1);
-    if (m.gt_depth) s->depth = h5::CreateDataset(s->gt, "depth", H5T_IEEE_F32LE, {N, H, W}, {1, H, W}, flevel, f);
+    const h5::Id half = impl_->gt_half ? h5::Float16Type() : h5::Id();
+    const hid_t ftype = impl_->gt_half ? hid_t(half) : H5T_IEEE_F32LE;
+    if (m.gt_depth) s->depth = h5::CreateDataset(s->gt, "depth", ftype, {N, H, W}, {1, H, W}, flevel, f);
     if (m.gt_dynamic_mask)
       s->dyn = h5::CreateDataset(s->gt, "dynamic_mask", H5T_STD_U8LE, {N, H, W}, {1, H, W}, impl_->level, f);
     if (m.gt_object_mask)
       s->obj = h5::CreateDataset(s->gt, "object_mask", H5T_STD_U8LE, {N, H, W}, {1, H, W}, impl_->level, f);
     if (m.gt_flow && N > 1)
-      s->flow = h5::CreateDataset(s->gt, "flow", H5T_IEEE_F32LE, {N - 1, H, W, 2}, {1, H, W, 2}, flevel, f);
+      s->flow = h5::CreateDataset(s->gt, "flow", ftype, {N - 1, H, W, 2}, {1, H, W, 2}, flevel, f);
   }
   impl_->names[m.name] = int(impl_->seqs.size());
   impl_->seqs.push_back(std::move(s));
@@ -249,8 +271,7 @@ void ShardWriter::WriteFrame(int seq, int frame, const ImageU8& left, const Imag
   impl_->WriteChunk(s->prior, frame, 3, prior.data.data(), prior.size(), "prior_mask");
   if (m.gt_depth && gt.depth) {
     check(gt.depth->width, gt.depth->height, gt.depth->channels, W, H, 1, "gt depth");
-    impl_->WriteChunk(s->depth, frame, 3, gt.depth->data.data(), gt.depth->size() * 4, "gt/depth",
-                       std::min(impl_->level, 1));
+    impl_->WriteFloatChunk(s->depth, frame, gt.depth->data, "gt/depth");
   }
   if (m.gt_dynamic_mask && gt.dynamic_mask) {
     check(gt.dynamic_mask->width, gt.dynamic_mask->height, gt.dynamic_mask->channels, W, H, 1, "gt dynamic mask");
@@ -262,8 +283,7 @@ void ShardWriter::WriteFrame(int seq, int frame, const ImageU8& left, const Imag
   }
   if (s->flow.valid() && gt.flow && frame < m.num_frames - 1) {
     check(gt.flow->width, gt.flow->height, gt.flow->channels, W, H, 2, "gt flow");
-    impl_->WriteChunk(s->flow, frame, 4, gt.flow->data.data(), gt.flow->size() * 4, "gt/flow",
-                       std::min(impl_->level, 1));
+    impl_->WriteFloatChunk(s->flow, frame, gt.flow->data, "gt/flow");
   }
   std::lock_guard<std::mutex> lock(h5::Mutex());
   s->written[size_t(frame)] = 1;

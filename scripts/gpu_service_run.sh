@@ -9,7 +9,8 @@
 # device tool returns at most 8); the summary lines are printed as they come.
 # Usage (GPU machine, repo root; .deps/ as in scripts/gpu_build.sh incl. .deps/grpc.tar.xz):
 #   LIMIT=570 scripts/gpu_service_run.sh OUT [sequence dir (default .deps/data/tum_fr1_rpy)]
-# Env: PREBUILT (a .tgz of build-gpu/bin from an earlier call's gRPC build: no build if it runs), WEIGHTS (models/d3flow_h200_s161.pt), SIZE (240x320 = HxW working resolution), FRAMES (0 = all),
+# Env: CONC_FRAMES (100: frames per job of the N-concurrent and queue steps, so that the whole script fits one
+#      10-minute call with the build; 0 = FRAMES), PREBUILT (a .tgz of build-gpu/bin from an earlier call's gRPC build: no build if it runs), WEIGHTS (models/d3flow_h200_s161.pt), SIZE (240x320 = HxW working resolution), FRAMES (0 = all),
 #      PRESET (tum), BUILD_DIR (build-gpu), CONCURRENCY ("1 2 4"), WORK (/tmp/d3flow_service),
 #      DEVICE (cuda; cpu with USE_BUILT=1 BUILD_DIR=build for a dry run of this script on the CPU box),
 #      D3FLOW_CMAKE_ARGS (default: only the layers the service needs -- dataloader, evaluator, server; core ops, net,
@@ -79,6 +80,7 @@ peak() { sort -n "$1" 2>/dev/null | tail -1; }
 FR=(); [ "$FRAMES" -gt 0 ] && FR=(--frames "$FRAMES")
 EF=(); [ "$FRAMES" -gt 0 ] && EF=(--max-frames "$FRAMES")
 OPTS=(--option preset=$PRESET --option height=$H --option width=$W)
+CONC_FRAMES=${CONC_FRAMES:-100}; CF=("${FR[@]}"); [ "$CONC_FRAMES" -gt 0 ] && CF=(--frames "$CONC_FRAMES")
 
 # 1. One job through the service, then the same frames in-process.
 serve "$OUT/serve1.log" --workers 1 --queue 8
@@ -113,12 +115,13 @@ for N in $CONCURRENCY; do
   gpumem "$OUT/memN$N.txt" & MP=$!
   t=$(now); pids=()
   for k in $(seq 1 $N); do
-    "$BIN" submit "$SEQ" --server "$ADDR" --mode mono "${FR[@]}" "${OPTS[@]}" --out "$OUT/traj_N${N}_$k.txt" \
+    "$BIN" submit "$SEQ" --server "$ADDR" --mode mono "${CF[@]}" "${OPTS[@]}" --out "$OUT/traj_N${N}_$k.txt" \
       --timeout 600 > "$OUT/submitN${N}_$k.txt" 2>&1 & pids+=($!)
   done
   ok=0; for p in "${pids[@]}"; do wait $p && ok=$((ok + 1)); done
   S=$(secs $t $(now)); stop; wait $MP 2>/dev/null
-  echo "N=$N: $ok/$N succeeded in $S s -> $(python3 -c "print('%.0f' % ($ok * 3600 / $S))") jobs/hour," \
+  for k in $(seq 1 $N); do grep -q "^ATE (RMSE)" "$OUT/submitN${N}_$k.txt" || { echo "N=$N job $k failed:"; tail -3 "$OUT/submitN${N}_$k.txt"; grep -m2 "failed" "$OUT/serveN$N.log"; }; done
+  echo "N=$N (${CF[*]:-all frames}): $ok/$N succeeded in $S s -> $(python3 -c "print('%.0f' % ($ok * 3600 / $S))") jobs/hour," \
        "GPU memory peak $(peak "$OUT/memN$N.txt") MiB t=$(el)" | tee -a "$OUT/concurrency.txt"
 done
 

@@ -10,7 +10,9 @@
 #        SEQS_PER_SHARD (10), SEED0 (100000), QUALITY (90), JOBS (2), WINDOW (6, pair-selection window; 8 costs
 #        ~30 % more prepare time), REAL (1 = also the real shards),
 #        REAL_DIR (../shared/data/real next to the repository), PRESET (diverse; driving = fast forward drives in
-#        streets/outdoors, 0.35-1.5 m per frame), PREFIX (synth; the shard file names PREFIX_NNN.h5).
+#        streets/outdoors, 0.35-1.5 m per frame), PREFIX (synth; the shard file names PREFIX_NNN.h5),
+#        GT (0; 1 = keep ground truth poses, depth and dynamic masks -- not the flow -- as float16 (`prepare
+#        --gt-half`), for the supervised baseline `d3flow train --loss supervised`; ~4x larger shards).
 # Pair selection (OpenCV) runs here, on the CPU machine; the GPU machine only reads the shards.
 # Seeds SEED0.. are far from the held-out synthetic seeds (901-904) and from the earlier training seeds.
 # OUT_DIR/manifest.txt gets each sequence's drawn options (scene, motion, focal, movers, blur, lighting, textures).
@@ -58,9 +60,11 @@ for ((g = 0; g < NSHARD; ++g)); do
   fi
   grep '^synth seq_' "$TMP.log" | sed "s|^synth |$(basename "$shard") |" >> "$OUT_DIR/manifest.txt"
   rm -f "$TMP.log"
+  GTF=(--no-gt)
+  if [[ "${GT:-0}" == 1 ]]; then GTF=(--gt-half); find "$TMP" -maxdepth 2 -type d -name flow -exec rm -rf {} +; fi
   # --prior object: the generator's object mask (all boxes) as the static-background prior; --no-gt: training
   # shards carry no ground truth at all.
-  "$D3FLOW_BIN" prepare tartanair "$TMP" --out "$shard" --no-gt --image-codec jpeg --jpeg-quality "$QUALITY" \
+  "$D3FLOW_BIN" prepare tartanair "$TMP" --out "$shard" "${GTF[@]}" --image-codec jpeg --jpeg-quality "$QUALITY" \
     --prior object --window "$WINDOW" --jobs "$JOBS" --quiet | sed 's/^/  /'
   rm -rf "$TMP"
 done

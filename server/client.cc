@@ -7,8 +7,11 @@
 
 #include <algorithm>
 #include <chrono>
+#include <deque>
 #include <fstream>
+#include <future>
 #include <sstream>
+#include <thread>
 
 #include "common/error.h"
 #include "d3flow/v1/evaluation.grpc.pb.h"
@@ -146,17 +149,30 @@ JobSnapshot EvaluationClient::Submit(const data::Sequence& seq, const SubmitSpec
   v1::Job job;
   auto writer = impl_->stub->Submit(&ctx, &job);
   // A Write that fails means the server already answered (error, or a known idempotency key): Finish says which.
-  bool open = writer->Write(req);
-  for (int i = 0; open && i < n; ++i) {
+  // Each frame is read, decoded and PNG-encoded by one of up to 8 threads, a few frames ahead of the stream, and
+  // written in order: done on the calling thread, this was the upload's speed limit (22 frames/s for 640x480
+  // TUM frames with the stb codec; 14 s of a 73 s GPU job, H100, session 14).
+  auto encode = [&seq, &spec](int i) {
     v1::SubmitRequest fr;
     v1::Frame* f = fr.mutable_frame();
     f->set_index(i);
     f->set_left(EncodePngRgb(seq.Left(i)));
     if (spec.mode == slam::Mode::kStereo) f->set_right(EncodePngRgb(seq.Right(i)));
     if (spec.mode == slam::Mode::kRgbd) f->set_depth(EncodePngDepth(seq.Depth(i), spec.depth_scale));
+    return fr;
+  };
+  const int ahead_max = int(std::max(1u, std::min(8u, std::thread::hardware_concurrency())));
+  std::deque<std::future<v1::SubmitRequest>> ahead;
+  int queued = 0;
+  bool open = writer->Write(req);
+  for (int i = 0; open && i < n; ++i) {
+    while (queued < n && int(ahead.size()) < ahead_max) ahead.push_back(std::async(std::launch::async, encode, queued++));
+    v1::SubmitRequest fr = ahead.front().get();  // a reader's error (file, decode) is thrown here, in frame order
+    ahead.pop_front();
     open = writer->Write(fr);
     if (on_frame) on_frame(i + 1, n);
   }
+  for (auto& f : ahead) f.wait();  // frames encoded for a stream the server already closed
   if (open) writer->WritesDone();
   Check(writer->Finish(), "Submit");
   return FromProto(job);

@@ -1,8 +1,10 @@
 // Submit stream validation and assembly (moved out of the gRPC handler so the fuzz target runs the same code).
 #include "server/upload.h"
 
+#include <algorithm>
 #include <cmath>
 #include <sstream>
+#include <thread>
 #include <vector>
 
 #include "common/error.h"
@@ -15,9 +17,9 @@ namespace d3flow {
 namespace server {
 namespace {
 
-// Header size (PNG IHDR / JPEG SOF) -> INVALID_ARGUMENT when unreadable, OUT_OF_RANGE above the limits; then a
-// full decode must succeed and give the same size (the frame is decoded again, lazily, by the runner).
-void CheckImage(const std::string& bytes, const std::string& what, const ServerOptions& o, int* w, int* h) {
+// Header size (PNG IHDR / JPEG SOF) -> INVALID_ARGUMENT when unreadable, OUT_OF_RANGE above the limits. The full
+// decode that must then succeed with the same size is FullDecodeCheck, run off the stream's thread.
+void CheckImageHeader(const std::string& bytes, const std::string& what, const ServerOptions& o, int* w, int* h) {
   try {
     ProbeImageSize(bytes, what, w, h);
   } catch (const InvalidArgument& e) {
@@ -27,14 +29,18 @@ void CheckImage(const std::string& bytes, const std::string& what, const ServerO
     throw ServiceError(Code::kOutOfRange, what + " is " + Str(*w) + "x" + Str(*h) + ", above the server limit " +
                                               Str(o.max_image_width) + "x" + Str(o.max_image_height));
   }
+}
+
+// The frame is decoded here once to prove it decodes (and again, lazily, by the runner).
+void FullDecodeCheck(const std::string& bytes, const std::string& what, int w, int h) {
   int dw = 0, dh = 0;
   try {
     DecodedSize(bytes, what, &dw, &dh);
   } catch (const InvalidArgument& e) {
     Bad(e.what());
   }
-  if (dw != *w || dh != *h) {
-    Bad(what + ": header says " + Str(*w) + "x" + Str(*h) + " but the image decodes to " + Str(dw) + "x" + Str(dh));
+  if (dw != w || dh != h) {
+    Bad(what + ": header says " + Str(w) + "x" + Str(h) + " but the image decodes to " + Str(dw) + "x" + Str(dh));
   }
 }
 
@@ -136,6 +142,15 @@ UploadAssembler::UploadAssembler(const v1::SubmitRequest& first, const ServerOpt
 int UploadAssembler::frames_received() const { return frames_ ? int(frames_->left.size()) : 0; }
 
 void UploadAssembler::Add(v1::SubmitRequest* msg) {
+  try {
+    AddChecked(msg);
+  } catch (...) {
+    WaitDecodeChecks(0);  // an earlier frame that does not decode is the error to report, if there is one
+    throw;
+  }
+}
+
+void UploadAssembler::AddChecked(v1::SubmitRequest* msg) {
   if (!frames_) throw ServiceError(Code::kFailedPrecondition, "upload already finished");
   Frames& fr = *frames_;
   if (msg->payload_case() != v1::SubmitRequest::kFrame) {
@@ -150,7 +165,7 @@ void UploadAssembler::Add(v1::SubmitRequest* msg) {
   }
   if (f->index() != i) Bad("frame.index = " + Str(f->index()) + ", expected " + Str(i));
   int w = 0, h = 0;
-  CheckImage(f->left(), "frame " + Str(i) + " left", options_, &w, &h);
+  CheckImageHeader(f->left(), "frame " + Str(i) + " left", options_, &w, &h);
   if (i == 0) {
     width_ = w;
     height_ = h;
@@ -160,7 +175,7 @@ void UploadAssembler::Add(v1::SubmitRequest* msg) {
   if (mode == slam::Mode::kStereo) {
     if (f->right().empty()) Bad("frame " + Str(i) + ": frame.right is required for MODE_STEREO");
     int rw = 0, rh = 0;
-    CheckImage(f->right(), "frame " + Str(i) + " right", options_, &rw, &rh);
+    CheckImageHeader(f->right(), "frame " + Str(i) + " right", options_, &rw, &rh);
     if (rw != w || rh != h) Bad("frame " + Str(i) + " right is " + Str(rw) + "x" + Str(rh) + ", left " + Str(w) + "x" + Str(h));
   }
   if (mode == slam::Mode::kRgbd) {
@@ -180,14 +195,42 @@ void UploadAssembler::Add(v1::SubmitRequest* msg) {
       Bad(e.what());
     }
   }
-  // All checks passed: take the bytes.
+  // The full decodes of the left/right images run on up to 8 threads while the next frames arrive (one decode of
+  // a 640x480 PNG takes ~15 ms with the stb codec: done here, it capped uploads near 60 frames/s). The first
+  // failure, in frame order, is thrown by a later Add (once more than 8 are pending) or by Finish: the upload is
+  // refused before a job exists, as before.
+  WaitDecodeChecks(DecodeCheckWindow());
+  {
+    std::string left = f->left(), right = mode == slam::Mode::kStereo ? f->right() : std::string();
+    decode_checks_.push_back(std::async(std::launch::async, [i, w, h, left = std::move(left), right = std::move(right)] {
+      FullDecodeCheck(left, "frame " + Str(i) + " left", w, h);
+      if (!right.empty()) FullDecodeCheck(right, "frame " + Str(i) + " right", w, h);
+    }));
+  }
   if (mode == slam::Mode::kStereo) fr.right.push_back(std::move(*f->mutable_right()));
   if (mode == slam::Mode::kRgbd) fr.depth.push_back(std::move(*f->mutable_depth()));
   fr.left.push_back(std::move(*f->mutable_left()));
 }
 
+size_t UploadAssembler::DecodeCheckWindow() {
+  return size_t(std::max(1u, std::min(8u, std::thread::hardware_concurrency())));
+}
+
+void UploadAssembler::WaitDecodeChecks(size_t keep) {
+  while (decode_checks_.size() > keep) {
+    std::future<void> f = std::move(decode_checks_.front());
+    decode_checks_.pop_front();
+    f.get();  // rethrows the frame's ServiceError
+  }
+}
+
+UploadAssembler::~UploadAssembler() {
+  for (auto& f : decode_checks_) f.wait();  // a cancelled upload: let the pending checks end, ignore their result
+}
+
 ParsedHeader UploadAssembler::Finish() {
   if (!frames_) throw ServiceError(Code::kFailedPrecondition, "upload already finished");
+  WaitDecodeChecks(0);
   std::shared_ptr<Frames> frames = std::move(frames_);
   const int n = header_.spec.sequence.num_frames;
   if (int(frames->left.size()) != n) {

@@ -5,6 +5,8 @@
 // before anything is decoded.
 #pragma once
 
+#include <deque>
+#include <future>
 #include <memory>
 #include <string>
 
@@ -30,12 +32,17 @@ class UploadAssembler {
  public:
   // `first`: the stream's first message; FAILED_PRECONDITION when it is a frame, else as ParseHeader.
   UploadAssembler(const v1::SubmitRequest& first, const ServerOptions& options);
+  ~UploadAssembler();
+  UploadAssembler(const UploadAssembler&) = delete;
+  UploadAssembler& operator=(const UploadAssembler&) = delete;
   const ParsedHeader& header() const { return header_; }
   int frames_received() const;
 
   // One more message: a frame (its image bytes are moved out of *msg) or a misplaced header
-  // (FAILED_PRECONDITION). Frame checks: index order, count (OUT_OF_RANGE beyond num_frames), decodable image,
-  // size within the limits (OUT_OF_RANGE) and equal to frame 0's, right / depth present and matching per mode.
+  // (FAILED_PRECONDITION). Frame checks: index order, count (OUT_OF_RANGE beyond num_frames), size within the
+  // limits (OUT_OF_RANGE) and equal to frame 0's, right / depth present and matching per mode -- at once; that the
+  // left / right images decode to that size -- on worker threads, at most 8 frames behind: a failure is thrown by
+  // a later Add or by Finish, always the earliest failing frame's.
   void Add(v1::SubmitRequest* msg);
   // End of stream: the frame count must equal header.num_frames. Returns the job (frames decoded lazily by the
   // sequence's loaders, which own the encoded bytes). The assembler is empty afterwards.
@@ -43,6 +50,10 @@ class UploadAssembler {
 
  private:
   struct Frames;
+  void AddChecked(v1::SubmitRequest* msg);
+  static size_t DecodeCheckWindow();
+  void WaitDecodeChecks(size_t keep);  // until at most `keep` are pending; rethrows the first failure
+  std::deque<std::future<void>> decode_checks_;
   const ServerOptions options_;
   ParsedHeader header_;
   std::shared_ptr<Frames> frames_;

@@ -125,6 +125,7 @@ at::Tensor Damp(const at::Tensor& H, const Options& opts) {
 
 // Solves S x = y per batch by Cholesky; batches whose S is not positive definite get x = 0 (DROID).
 at::Tensor CholeskySolve(const at::Tensor& S, const at::Tensor& y) {
+  geo::EnsureCudaLinalgLoaded(S);
   auto res = at::linalg_cholesky_ex(S, /*upper=*/false, /*check_errors=*/false);
   auto ok = (std::get<1>(res) == 0).to(S.scalar_type());  // [B]
   auto eye = at::eye(S.size(-1), S.options()).expand_as(S);

@@ -13,12 +13,26 @@
 //   ToMatrix: M' = (I + d^) M                                   -> g_X = <G M^T, generators>
 #include "core/geometry/lie.h"
 
+#include <mutex>
+
 #include <torch/torch.h>
 
 #include <ATen/ExpandUtils.h>
 
 namespace d3flow {
 namespace geo {
+
+void EnsureCudaLinalgLoaded(const at::Tensor& like) {
+  if (!like.defined() || !like.is_cuda()) return;
+  static std::once_flag once;
+  std::call_once(once, [&] {
+    const auto opt = like.options().dtype(at::kDouble);
+    auto a = at::eye(2, opt) * 2.0;
+    auto l = std::get<0>(at::linalg_cholesky_ex(a, /*upper=*/false, /*check_errors=*/false));
+    auto x = at::cholesky_solve(at::ones({2, 1}, opt), l, /*upper=*/false) + at::linalg_solve(a, at::ones({2, 1}, opt));
+    (void)x.sum().item<double>();  // the solve has run (and loaded the library) before anyone else goes on
+  });
+}
 
 using torch::Tensor;
 using torch::autograd::AutogradContext;
@@ -202,6 +216,7 @@ Tensor LogImpl(Group g, const Tensor& x) {
   }
   auto sigma = p.s.log();
   auto wm = Sim3W(w, sigma);
+  EnsureCudaLinalgLoaded(wm);
   tau = at::linalg_solve(wm, p.t.unsqueeze(-1)).squeeze(-1);
   return torch::cat({tau, w, sigma}, -1).to(x.scalar_type());
 }
@@ -360,6 +375,7 @@ struct LogFn : public torch::autograd::Function<LogFn> {
     auto g = ToGroup(ctx->saved_data["g"].toInt());
     auto xi = ctx->get_saved_variables()[0];
     auto jl = LeftJacobianImpl(g, xi.to(torch::kDouble));
+    EnsureCudaLinalgLoaded(jl);
     auto gx = at::linalg_solve(jl.transpose(-1, -2), go[0].to(torch::kDouble).unsqueeze(-1)).squeeze(-1);
     return {Pad(gx.to(xi.scalar_type())), Tensor()};
   }

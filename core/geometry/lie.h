@@ -36,6 +36,13 @@ namespace geo {
 enum class Group { kSE3, kSim3 };
 
 // Storage size (7 / 8) and tangent size (6 / 7).
+// PyTorch loads its CUDA linear-algebra library (cusolver/magma wrappers) on the first CUDA solve of the process,
+// and that load is not thread-safe: two SLAM jobs of `d3flow serve --workers 2` reaching their first Cholesky at
+// the same time failed with "lazy wrapper should be called at most once" (H100, session 14). Called before every
+// CUDA linalg op of d3flow (DBA Cholesky, Sim(3) log, the Log backward): the first one runs alone, the others wait
+// for it; later calls cost one atomic load. No-op for CPU tensors.
+void EnsureCudaLinalgLoaded(const at::Tensor& like);
+
 int64_t EmbeddedDim(Group g);
 int64_t TangentDim(Group g);
 

@@ -2,6 +2,7 @@
 // truncated and foreign files, unwritable outputs.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <filesystem>
 #include <thread>
 
@@ -127,6 +128,87 @@ TEST(ShardTest, RoundTripRandomAccessAndGroundTruthDoor) {
   EXPECT_THROW(r.OpenGroundTruth(b), InvalidArgument);  // attempts are counted too
   EXPECT_EQ(ShardReader::GroundTruthAccessCount(), gt_before + 2);
   ShardReader::SetGroundTruthObserver(nullptr);
+}
+
+// gt/depth and gt/flow as float16 (ShardWriterOptions::gt_half): every value read back is a float16 number (10
+// mantissa bits: v * 2^(10 - floor(log2 |v|)) is an integer) within half a float16 step of what was written; 0
+// stays 0, signs stay, above 65504 becomes +inf; the float32 shard keeps the bits; the file is much smaller.
+TEST(ShardTest, HalfGroundTruthIsTheFloat16RoundingAndHalfTheSize) {
+  testing::ScratchDir dir("shard_half");
+  const int W = 64, H = 48, N = 6;
+  auto depth_at = [](int i, int x, int y) -> float {
+    if (x == 0 && y == 0) return 0.f;                 // invalid depth
+    if (x == 1 && y == 0) return 70000.f + float(i);  // beyond float16: +inf (no disparity)
+    return 0.37f + 0.173f * float(x) + 0.0519f * float(y * y) + 11.3f * float(i) + 1e-3f * float((x * 31 + y) % 17);
+  };
+  auto flow_at = [](int i, int x, int y, int c) -> float {
+    return (c ? -1.f : 1.f) * (0.01f * float(x * y % 97) + 3.7f * float(i)) + 0.123f * float(c);
+  };
+  std::vector<std::string> paths;
+  for (bool half : {false, true}) {
+    ShardWriterOptions o;
+    o.gt_half = half;
+    const std::string path = dir.path + (half ? "/half.h5" : "/f32.h5");
+    paths.push_back(path);
+    ShardWriter w(path, "test", o);
+    ShardSequenceMeta m;
+    m.name = "s";
+    m.num_frames = N;
+    m.width = W;
+    m.height = H;
+    m.prior = "object";
+    m.gt_poses = m.gt_depth = m.gt_flow = true;
+    const int h = w.BeginSequence(m);
+    for (int i = 0; i < N; ++i) {
+      ImageF32 depth(W, H, 1), flow(W, H, 2);
+      for (int y = 0; y < H; ++y)
+        for (int x = 0; x < W; ++x) {
+          depth.at(y, x) = depth_at(i, x, y);
+          for (int c = 0; c < 2; ++c) flow.at(y, x, c) = flow_at(i, x, y, c);
+        }
+      ShardGtFrame g;
+      g.depth = &depth;
+      g.flow = &flow;
+      w.WriteFrame(h, i, Pattern(W, H, 3, i), nullptr, Pattern(W, H, 1, 10 + i), g);
+    }
+    w.EndSequence(h, std::vector<Intrinsics>(N, Intrinsics{30, 31, 20, 15}), {0, .1, .2, .3, .4, .5}, ShardPairs{},
+                  std::vector<geo::Pose7>(N, geo::Pose7{0, 0, 0, 0, 0, 0, 1}));
+    w.Commit();
+  }
+  auto is_f16_near = [](float r, float v) {
+    if (v == 0) return r == 0;
+    if (std::fabs(v) > 65504.f) return std::isinf(r) && r > 0;
+    if (std::signbit(r) != std::signbit(v) || !std::isfinite(r)) return false;
+    const int e = int(std::floor(std::log2(std::fabs(double(r)))));
+    const double m = std::ldexp(std::fabs(double(r)), 10 - std::max(e, -14));
+    return m == std::floor(m) && std::fabs(double(r) - double(v)) <= std::ldexp(std::fabs(double(v)), -11) * 1.0001;
+  };
+  ShardReader f32(paths[0]), half(paths[1]);
+  const ShardGroundTruth g32 = f32.OpenGroundTruth(0), g16 = half.OpenGroundTruth(0);
+  int64_t checked = 0, inexact = 0;
+  for (int i = 0; i < N; ++i) {
+    const ImageF32 d32 = g32.Depth(i), d16 = g16.Depth(i);
+    for (int y = 0; y < H; ++y)
+      for (int x = 0; x < W; ++x) {
+        ASSERT_EQ(d32.at(y, x), depth_at(i, x, y));
+        ASSERT_TRUE(is_f16_near(d16.at(y, x), depth_at(i, x, y)))
+            << "depth frame " << i << " (" << x << "," << y << "): " << depth_at(i, x, y) << " -> " << d16.at(y, x);
+        inexact += d16.at(y, x) != depth_at(i, x, y);
+        ++checked;
+      }
+    if (i + 1 == N) continue;
+    const ImageF32 f32f = g32.Flow(i), f16f = g16.Flow(i);
+    for (int y = 0; y < H; ++y)
+      for (int x = 0; x < W; ++x)
+        for (int c = 0; c < 2; ++c) {
+          ASSERT_EQ(f32f.at(y, x, c), flow_at(i, x, y, c));
+          ASSERT_TRUE(is_f16_near(f16f.at(y, x, c), flow_at(i, x, y, c))) << "flow frame " << i;
+        }
+  }
+  EXPECT_GT(inexact, checked / 2);  // the values were rounded, not stored as float32
+  const auto s32 = fs::file_size(paths[0]), s16 = fs::file_size(paths[1]);
+  std::cout << "float32 gt shard " << s32 << " bytes, float16 " << s16 << " bytes\n";
+  EXPECT_LT(double(s16), 0.7 * double(s32));
 }
 
 TEST(ShardTest, AbortAndErrorsLeaveNoFile) {

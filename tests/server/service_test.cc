@@ -134,6 +134,16 @@ TEST(ServiceTest, InvalidArgumentNamesTheField) {
   const std::string png = TinyPng();
   ExpectCode(RawSubmit(stub.get(), {Header(1), FrameMsg(0, png.substr(0, png.size() / 3))}, &job),
              grpc::StatusCode::INVALID_ARGUMENT, "frame 0 left");
+  // The full decodes run behind the stream (upload.h): a truncated frame among good ones is still refused and
+  // named, and it is the error reported when a later frame fails a check of its own.
+  {
+    std::vector<v1::SubmitRequest> msgs = {Header(12)};
+    for (int i = 0; i < 12; ++i) msgs.push_back(FrameMsg(i, i == 3 ? png.substr(0, png.size() / 2) : png));
+    ExpectCode(RawSubmit(stub.get(), msgs, &job), grpc::StatusCode::INVALID_ARGUMENT, "frame 3 left");
+    ExpectCode(RawSubmit(stub.get(), {Header(2), FrameMsg(0, png.substr(0, png.size() / 2)), FrameMsg(1, TinyPng(32, 48))},
+                         &job),
+               grpc::StatusCode::INVALID_ARGUMENT, "frame 0 left");
+  }
   // Wrong index, fewer frames than declared, size change.
   ExpectCode(RawSubmit(stub.get(), {Header(2), FrameMsg(1, png)}, &job), grpc::StatusCode::INVALID_ARGUMENT,
              "frame.index = 1, expected 0");

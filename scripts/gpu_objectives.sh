@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# The supervised row of issue 16 item 5: DROID's supervised objective (`--loss supervised`, reads gt/) and the
+# paper's self-supervised one (`--loss self`, never reads gt/) trained side by side on one GPU from the same
+# weights, on the same ground-truth-carrying synthetic shards, for the same steps, batch and crop; both exported
+# (float16) and measured with the clip probe (scripts/heldout_probe.sh: flow EPE, pose error, flow magnitude ratio
+# against the generator's ground truth, on clips never trained on). Tells a self-supervision problem from a domain
+# gap: if supervision lengthens the flow on fast driving clips and self-supervision does not, the loss is at fault.
+# Usage (GPU machine, repo root): scripts/gpu_objectives.sh OUT INIT.pt SHARD[:weight] [SHARD[:weight] ...]
+# Env: BIN (build-gpu/bin/d3flow), STEPS (160), BATCH (8), CROP (224x160), ITERS (10), LR (2.5e-4), MAXS (240 s
+#      per run), PROBES ("driving:.gpu/dp heldout:.gpu/hp224": set:folder of probe shards, see heldout_probe.sh),
+#      OBJECTIVES ("self supervised").
+set -uo pipefail
+cd "$(dirname "$0")/.."
+O=${1:?output folder}; INIT=${2:?init weights}; shift 2
+[ $# -ge 1 ] || { echo "gpu_objectives: no shards" >&2; exit 2; }
+B=${BIN:-build-gpu/bin/d3flow}; mkdir -p "$O"
+SH=(); for s in "$@"; do SH+=(--shard "$s"); done
+t0=$(date +%s)
+pids=()
+for obj in ${OBJECTIVES:-self supervised}; do
+  "$B" train "${SH[@]}" --loss "$obj" --output "/tmp/obj_$obj" --init "$INIT" --device cuda --frames 6 \
+    --iters "${ITERS:-10}" --crop "${CROP:-224x160}" --batch "${BATCH:-8}" --lr "${LR:-2.5e-4}" --steps "${STEPS:-160}" \
+    --pct-start 0.05 --max-seconds "${MAXS:-240}" --checkpoint-every 100000 --no-progress --seed 14 \
+    --loss-log "$O/loss_$obj.csv" > "$O/train_$obj.log" 2>&1 &
+  pids+=($!)
+done
+for p in "${pids[@]}"; do wait "$p"; done
+echo "gpu_objectives: both trained in $(( $(date +%s) - t0 )) s"
+PW=("start=$INIT")
+for obj in ${OBJECTIVES:-self supervised}; do
+  grep -E "trained steps|loss first|non-finite" "$O/train_$obj.log" | sed "s/^/  $obj: /"
+  ck=$(ls -t /tmp/obj_$obj/ckpt-*.pt 2>/dev/null | head -1)
+  [ -n "$ck" ] || { echo "  $obj: no checkpoint"; tail -5 "$O/train_$obj.log"; continue; }
+  "$B" export "$ck" --fp16 --filter-thresh 0.3 --out "$O/${obj}16.pt" > "$O/export_$obj.log" 2>&1 \
+    && PW+=("$obj=$O/${obj}16.pt") || tail -3 "$O/export_$obj.log"
+done
+for pr in ${PROBES:-driving:.gpu/dp heldout:.gpu/hp224}; do
+  set_=${pr%%:*}; dir=${pr#*:}
+  mkdir -p "$O/probe_$set_"; cp "$dir"/h*.h5 "$O/probe_$set_/" 2>/dev/null
+  echo "probe $set_:"
+  PROBE_SET=$set_ SIZE=224x160 ITERS=10 BIN="$B" scripts/heldout_probe.sh cuda "$O/probe_$set_" "${PW[@]}" 2>&1 | sed 's/^/  /'
+  cp "$O/probe_$set_/heldout_probe.csv" "$O/probe_$set_.csv" 2>/dev/null; rm -f "$O/probe_$set_"/h*.h5
+done
+echo "gpu_objectives: done in $(( $(date +%s) - t0 )) s"
