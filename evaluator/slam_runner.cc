@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
+#include <limits>
 
 #include <torch/torch.h>
 
@@ -207,6 +208,16 @@ SequenceRun RunSequence(const data::Sequence& seq, const SlamRunOptions& options
   if (h < 16 || w < 16)
     throw InvalidArgument("sequence " + seq.name + ": image size " + std::to_string(seq.width) + "x" +
                           std::to_string(seq.height) + " is too small (>= 16x16 after rounding to 8)");
+  // The network's all-pairs correlation volume of one edge has (H/8 * W/8)^2 entries, and PyTorch's pooling
+  // kernels index it with int32: above 2^31 - 1 the run would fail deep inside torch ("integer out of range" at
+  // 3200x2400 on an H200, session 14) -- long before that it would not fit any GPU. Refused here, with the limit.
+  const int64_t cells = (h / 8) * (w / 8);
+  if (!o.oracle && cells * cells > int64_t(std::numeric_limits<int32_t>::max())) {
+    throw InvalidArgument("sequence " + seq.name + ": working size " + std::to_string(h) + "x" + std::to_string(w) +
+                          " (HxW) is too large for the network: one edge's correlation volume would have " +
+                          std::to_string(cells * cells) + " entries, above 2^31-1 (PyTorch indexes it with int32); " +
+                          "the 1/8 grid may have at most 46340 cells, e.g. 1488x1984 -- choose a smaller height/width");
+  }
   std::vector<int64_t> ids;
   const int64_t n = o.max_frames > 0 ? std::min<int64_t>(seq.num_frames, o.max_frames * o.stride) : seq.num_frames;
   for (int64_t i = 0; i < n; i += o.stride) ids.push_back(i);

@@ -9,7 +9,7 @@
 # device tool returns at most 8); the summary lines are printed as they come.
 # Usage (GPU machine, repo root; .deps/ as in scripts/gpu_build.sh incl. .deps/grpc.tar.xz):
 #   LIMIT=570 scripts/gpu_service_run.sh OUT [sequence dir (default .deps/data/tum_fr1_rpy)]
-# Env: CONC_FRAMES (100: frames per job of the N-concurrent and queue steps, so that the whole script fits one
+# Env: STEPS ("1 2 3 4": which of the steps below run), CONC_FRAMES (100: frames per job of the N-concurrent and queue steps, so that the whole script fits one
 #      10-minute call with the build; 0 = FRAMES), PREBUILT (a .tgz of build-gpu/bin from an earlier call's gRPC build: no build if it runs), WEIGHTS (models/d3flow_h200_s161.pt), SIZE (240x320 = HxW working resolution), FRAMES (0 = all),
 #      PRESET (tum), BUILD_DIR (build-gpu), CONCURRENCY ("1 2 4"), WORK (/tmp/d3flow_service),
 #      DEVICE (cuda; cpu with USE_BUILT=1 BUILD_DIR=build for a dry run of this script on the CPU box),
@@ -25,7 +25,8 @@ trap pack EXIT
 export D3FLOW_CMAKE_ARGS="${D3FLOW_CMAKE_ARGS:--DD3FLOW_LAYERS=dataloader;evaluator;server -DD3FLOW_CORE_PARTS=ops;net;ba;slam -DD3FLOW_BUILD_TESTS=OFF}"
 LIMIT=${LIMIT:-570}; WEIGHTS=${WEIGHTS:-models/d3flow_h200_s161.pt}; SIZE=${SIZE:-240x320}; FRAMES=${FRAMES:-0}
 PRESET=${PRESET:-tum}; BUILD_DIR=${BUILD_DIR:-build-gpu}; DEV=${DEVICE:-cuda}; CONCURRENCY=${CONCURRENCY:-1 2 4}
-H=${SIZE%x*}; W=${SIZE#*x}
+H=${SIZE%x*}; W=${SIZE#*x}; STEPS=${STEPS:-1 2 3 4}
+want() { [[ " $STEPS " == *" $1 "* ]]; }
 T0=$(date +%s); el() { echo $(( $(date +%s) - T0 )); }
 left() { echo $(( LIMIT - $(el) )); }
 now() { date +%s.%N; }
@@ -83,6 +84,7 @@ OPTS=(--option preset=$PRESET --option height=$H --option width=$W)
 CONC_FRAMES=${CONC_FRAMES:-100}; CF=("${FR[@]}"); [ "$CONC_FRAMES" -gt 0 ] && CF=(--frames "$CONC_FRAMES")
 
 # 1. One job through the service, then the same frames in-process.
+if want 1; then
 serve "$OUT/serve1.log" --workers 1 --queue 8
 gpumem "$OUT/mem1.txt" & MP=$!
 t=$(now)
@@ -107,8 +109,10 @@ EVAL_RC=$?; EVAL_S=$(secs $t $(now))
 echo "eval rc=$EVAL_RC wall $EVAL_S s t=$(el)"; cat "$OUT/eval.txt" | tail -5
 echo "service overhead: submit $SUBMIT_S s vs eval $EVAL_S s = $(python3 -c "print('%+.1f %%' % (100 * ($SUBMIT_S / $EVAL_S - 1)))")" \
   | tee "$OUT/overhead.txt"
+fi
 
 # 2. N concurrent jobs on one GPU (--workers N).
+want 2 || CONCURRENCY=""
 for N in $CONCURRENCY; do
   [ $(left) -lt 90 ] && { echo "skip N=$N (time)"; continue; }
   serve "$OUT/serveN$N.log" --workers $N --queue 8
@@ -126,7 +130,7 @@ for N in $CONCURRENCY; do
 done
 
 # 3. The queue limit: 1 worker, 1 queue slot, 4 clients at once.
-if [ $(left) -gt 60 ]; then
+if want 3 && [ $(left) -gt 60 ]; then
   serve "$OUT/serveQ.log" --workers 1 --queue 1
   pids=()
   for k in 1 2 3 4; do
@@ -140,14 +144,20 @@ if [ $(left) -gt 60 ]; then
     > "$OUT/submit_after.txt" 2>&1 && echo "after the burst: a new job succeeds (the server keeps serving)"
   stop
 fi
-# 4. A job too large for the GPU (issue 17 item 5): 3200x2400 working size -> the correlation volumes do not fit;
+# 4. A job too large for the GPU (issue 17 item 5): 1200x1600 working size (OOM_H x OOM_W) -> the correlation
+#    volumes (3.6 GB per edge) do not fit;
 #    the job must fail with RESOURCE_EXHAUSTED naming the device, and the same server must then run a normal job.
 #    (GPU only: on the CPU box this would ask the host for tens of GiB.)
-if [ "$DEV" != cpu ] && [ $(left) -gt 45 ]; then
+if want 4 && [ "$DEV" != cpu ] && [ $(left) -gt 45 ]; then
   serve "$OUT/serveOOM.log" --workers 1 --queue 2
-  "$BIN" submit "$SEQ" --server "$ADDR" --mode mono --frames 8 --option preset=$PRESET --option height=2400 \
-    --option width=3200 --out "$OUT/traj_oom.txt" --timeout 300 > "$OUT/submit_oom.txt" 2>&1
+  "$BIN" submit "$SEQ" --server "$ADDR" --mode mono --frames ${OOM_FRAMES:-8} --option preset=$PRESET --option height=${OOM_H:-1200} \
+    --option width=${OOM_W:-1600} --out "$OUT/traj_oom.txt" --timeout 300 > "$OUT/submit_oom.txt" 2>&1
   echo "oversized job: rc=$? $(grep -m1 -o 'RESOURCE_EXHAUSTED.*' "$OUT/submit_oom.txt" | cut -c1-200)" | tee "$OUT/oom.txt"
+  grep -m1 "failed" "$OUT/submit_oom.txt" | cut -c1-300 | tee -a "$OUT/oom.txt"
+  # Beyond what the network can index at all: refused before any allocation, with the limit.
+  "$BIN" submit "$SEQ" --server "$ADDR" --mode mono --frames 8 --option preset=$PRESET --option height=2400 \
+    --option width=3200 --out "$OUT/traj_huge.txt" --timeout 300 > "$OUT/submit_huge.txt" 2>&1
+  echo "3200x2400 job: rc=$? $(grep -m1 "failed" "$OUT/submit_huge.txt" | cut -c1-300)" | tee -a "$OUT/oom.txt"
   "$BIN" submit "$SEQ" --server "$ADDR" --mode mono --frames 10 "${OPTS[@]}" --out "$OUT/traj_after_oom.txt" \
     > "$OUT/submit_after_oom.txt" 2>&1 && echo "after the oversized job: a normal job succeeds on the same server" | tee -a "$OUT/oom.txt"
   stop

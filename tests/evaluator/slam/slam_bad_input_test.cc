@@ -43,6 +43,26 @@ TEST(SlamBadInput, EmptySequence) {
   ExpectInvalid([&] { RunSequence(s, TinyRun(slam::Mode::kMono)); }, {"no frames", "num_frames"});
 }
 
+// A working size whose correlation volume PyTorch cannot index (int32) is refused before anything is allocated
+// (the network is not even loaded), with the limit.
+TEST(SlamBadInput, WorkingSizeBeyondTheCorrelationIndexLimit) {
+  data::Sequence s = Scene(3);
+  SlamRunOptions o = TinyRun(slam::Mode::kMono);
+  o.oracle = false;
+  o.height = 2400;
+  o.width = 3200;
+  ExpectInvalid([&] { RunSequence(s, o); }, {"2400x3200", "too large for the network", "46340 cells"});
+  o.height = 1488;  // 186 x 248 = 46128 cells: passes this check (then fails on the missing weights, not here)
+  o.width = 1984;
+  o.weights = "/nonexistent/weights.pt";
+  try {
+    RunSequence(s, o);
+    ADD_FAILURE() << "ran without weights";
+  } catch (const std::exception& e) {
+    EXPECT_EQ(std::string(e.what()).find("too large for the network"), std::string::npos) << e.what();
+  }
+}
+
 TEST(SlamBadInput, OneFrameIsGraceful) {
   data::Sequence s = Scene(2);
   s.num_frames = 1;
