@@ -42,6 +42,9 @@ Sequence ReadPointOdyssey(const std::string& dir, const std::string& name = "");
 struct ImageFolderOptions {
   double focal_factor = 0.9;
   double fps = 30.0;
+  // A folder with one mask PNG per image (same stem; > 127 = moving object) -> the sequence's dynamic mask. Empty:
+  // the DAVIS layout's Annotations/<res>/<video> beside JPEGImages/<res>/<video> when it has a mask for every image.
+  std::string mask_dir;
 };
 Sequence ReadImageFolder(const std::string& dir, const std::string& name = "", const ImageFolderOptions& options = {});
 

@@ -32,7 +32,7 @@ if(TARGET d3flow_net)
   list(APPEND _tr_deps d3flow_net)
 endif()
 d3flow_add_library(NAME d3flow_trainer TORCH
-    SOURCES amp.cc distributed.cc checkpoint.cc data.cc model.cc trainer.cc overfit.cc
+    SOURCES amp.cc distributed.cc checkpoint.cc data.cc model.cc trainer.cc overfit.cc mask_iou.cc
     DEPS ${_tr_deps})
 if(TARGET d3flow_net)
   target_compile_definitions(d3flow_trainer PRIVATE D3FLOW_TRAINER_HAS_NET=1)

@@ -7,6 +7,7 @@
 
 #include "common/error.h"
 #include "dataloader/file_util.h"
+#include "dataloader/image_io.h"
 #include "dataloader/readers.h"
 #include "dataloader/synth_io.h"
 #include "tests/dataloader/test_util.h"
@@ -146,6 +147,45 @@ TEST(ReadersTest, ImageFolderAndSynthIntrinsics) {
   EXPECT_EQ(ParseDatasetKind("images"), DatasetKind::kImageFolder);
   EXPECT_THROW(ReadImageFolder(dir.path + "/ta"), IoError);  // no images directly inside
   EXPECT_THROW(FindSequences(DatasetKind::kImageFolder, dir.path + "/ta/depth_left"), IoError);
+  EXPECT_FALSE(a.has_dynamic_mask());
+}
+
+// DAVIS layout: Annotations/<res>/<video>/<stem>.png beside JPEGImages/<res>/<video>/<stem>.jpg become the dynamic
+// mask (object = 0 = dynamic, background = 1); a folder that lacks a mask for some image gives none; an explicit
+// mask_dir that lacks one is an error naming the file.
+TEST(ReadersTest, DavisAnnotationsBecomeTheDynamicMask) {
+  testing::ScratchDir dir("readers_davis");
+  const std::string img = dir.path + "/DAVIS/JPEGImages/480p/cows", ann = dir.path + "/DAVIS/Annotations/480p/cows";
+  std::filesystem::create_directories(img);
+  std::filesystem::create_directories(ann);
+  for (int i = 0; i < 3; ++i) {
+    ImageU8 rgb(16, 12, 3, uint8_t(40 * i)), m(16, 12, 1, 0);
+    for (int y = 2; y < 6; ++y)
+      for (int x = 3 + i; x < 9 + i; ++x) m.at(y, x) = 255;  // the object moves right by 1 px per frame
+    WriteTextFile(img + "/0000" + std::to_string(i) + ".png", EncodePng(rgb));
+    WriteTextFile(ann + "/0000" + std::to_string(i) + ".png", EncodePng(m));
+  }
+  const Sequence s = ReadImageFolder(img);
+  ASSERT_TRUE(s.has_dynamic_mask());
+  const ImageU8 m1 = s.load_dynamic_mask(1);
+  int dynamic = 0;
+  for (int y = 0; y < 12; ++y)
+    for (int x = 0; x < 16; ++x) {
+      const bool obj = y >= 2 && y < 6 && x >= 4 && x < 10;
+      EXPECT_EQ(m1.at(y, x), obj ? 0 : 1) << x << "," << y;
+      dynamic += m1.at(y, x) == 0;
+    }
+  EXPECT_EQ(dynamic, 24);
+  std::filesystem::remove(ann + "/00002.png");
+  EXPECT_FALSE(ReadImageFolder(img).has_dynamic_mask());
+  ImageFolderOptions o;
+  o.mask_dir = ann;
+  try {
+    ReadImageFolder(img, "", o);
+    ADD_FAILURE() << "no error for a missing mask";
+  } catch (const IoError& e) {
+    EXPECT_NE(std::string(e.what()).find("00002.png"), std::string::npos) << e.what();
+  }
 }
 
 }  // namespace

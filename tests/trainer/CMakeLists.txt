@@ -16,6 +16,8 @@ set_tests_properties(trainer/label_free_test trainer/learning_test trainer/metri
 
 # overfit_test: the learnability probe's GT measurements and a CPU overfit of D3FlowNet on one tiny clip.
 d3flow_add_test(NAME trainer/overfit_test TORCH SOURCES overfit_test.cc DEPS d3flow_trainer TIMEOUT 600)  # ~90 s alone; up to 300 s beside -j2 builds
+# mask_iou_test: `d3flow mask-iou` against brute force and with a model whose mask is known.
+d3flow_add_test(NAME trainer/mask_iou_test TORCH SOURCES mask_iou_test.cc DEPS d3flow_trainer TIMEOUT 300)
 
 add_executable(trainer_train_worker train_worker.cc)
 target_include_directories(trainer_train_worker PRIVATE ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/generated)
