@@ -8,7 +8,9 @@
 # Usage (GPU machine, repo root): scripts/gpu_objectives.sh OUT INIT.pt SHARD[:weight] [SHARD[:weight] ...]
 # Env: BIN (build-gpu/bin/d3flow), STEPS (160), BATCH (8), CROP (224x160), ITERS (10), LR (2.5e-4), MAXS (240 s
 #      per run), PROBES ("driving:.gpu/dp heldout:.gpu/hp224": set:folder of probe shards, see heldout_probe.sh),
-#      OBJECTIVES ("self supervised").
+#      DEVICE (cuda; cpu for a dry run), PROBE_SIZE (224x160), PROBE_ITERS (10),
+#      VARIANTS ("self:--loss self;supervised:--loss supervised": name:flags of each run, all side by side, e.g.
+#      add "selfdyn:--loss self --w-dyn 0.05" for the L1 prior on F_d).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 O=${1:?output folder}; INIT=${2:?init weights}; shift 2
@@ -16,18 +18,21 @@ O=${1:?output folder}; INIT=${2:?init weights}; shift 2
 B=${BIN:-build-gpu/bin/d3flow}; mkdir -p "$O"
 SH=(); for s in "$@"; do SH+=(--shard "$s"); done
 t0=$(date +%s)
-pids=()
-for obj in ${OBJECTIVES:-self supervised}; do
-  "$B" train "${SH[@]}" --loss "$obj" --output "/tmp/obj_$obj" --init "$INIT" --device cuda --frames 6 \
+pids=(); names=()
+IFS=';' read -ra VS <<< "${VARIANTS:-self:--loss self;supervised:--loss supervised}"
+for v in "${VS[@]}"; do
+  name=${v%%:*}; flags=${v#*:}; names+=("$name")
+  # shellcheck disable=SC2086
+  "$B" train "${SH[@]}" $flags --output "/tmp/obj_$name" --init "$INIT" --device "${DEVICE:-cuda}" --frames 6 \
     --iters "${ITERS:-10}" --crop "${CROP:-224x160}" --batch "${BATCH:-8}" --lr "${LR:-2.5e-4}" --steps "${STEPS:-160}" \
     --pct-start 0.05 --max-seconds "${MAXS:-240}" --checkpoint-every 100000 --no-progress --seed 14 \
-    --loss-log "$O/loss_$obj.csv" > "$O/train_$obj.log" 2>&1 &
+    --loss-log "$O/loss_$name.csv" > "$O/train_$name.log" 2>&1 &
   pids+=($!)
 done
 for p in "${pids[@]}"; do wait "$p"; done
-echo "gpu_objectives: both trained in $(( $(date +%s) - t0 )) s"
+echo "gpu_objectives: ${#names[@]} runs trained in $(( $(date +%s) - t0 )) s"
 PW=("start=$INIT")
-for obj in ${OBJECTIVES:-self supervised}; do
+for obj in "${names[@]}"; do
   grep -E "trained steps|loss first|non-finite" "$O/train_$obj.log" | sed "s/^/  $obj: /"
   ck=$(ls -t /tmp/obj_$obj/ckpt-*.pt 2>/dev/null | head -1)
   [ -n "$ck" ] || { echo "  $obj: no checkpoint"; tail -5 "$O/train_$obj.log"; continue; }
@@ -38,7 +43,7 @@ for pr in ${PROBES:-driving:.gpu/dp heldout:.gpu/hp224}; do
   set_=${pr%%:*}; dir=${pr#*:}
   mkdir -p "$O/probe_$set_"; cp "$dir"/h*.h5 "$O/probe_$set_/" 2>/dev/null
   echo "probe $set_:"
-  PROBE_SET=$set_ SIZE=224x160 ITERS=10 BIN="$B" scripts/heldout_probe.sh cuda "$O/probe_$set_" "${PW[@]}" 2>&1 | sed 's/^/  /'
+  PROBE_SET=$set_ SIZE=${PROBE_SIZE:-224x160} ITERS=${PROBE_ITERS:-10} BIN="$B" scripts/heldout_probe.sh "${DEVICE:-cuda}" "$O/probe_$set_" "${PW[@]}" 2>&1 | sed 's/^/  /'
   cp "$O/probe_$set_/heldout_probe.csv" "$O/probe_$set_.csv" 2>/dev/null; rm -f "$O/probe_$set_"/h*.h5
 done
 echo "gpu_objectives: done in $(( $(date +%s) - t0 )) s"
