@@ -45,10 +45,7 @@ MaskIouResult RunMaskIou(const MaskIouOptions& o_in, Model* model) {
   MaskIouOptions o = o_in;
   o.clip.augment.enabled = false;
   o.Validate();
-  if (o.threads > 0) torch::set_num_threads(o.threads);
-  const bool cuda = o.device == "cuda" || (o.device == "auto" && torch::cuda::is_available());
-  if (o.device == "cuda" && !torch::cuda::is_available()) throw InvalidArgument("--device cuda: no CUDA device");
-  const c10::Device device = cuda ? c10::Device(c10::kCUDA, 0) : c10::Device(c10::kCPU);
+  const c10::Device device = PickDevice(o.device, o.threads);
   MaskIouResult result;
   result.device = device.str();
 

@@ -22,6 +22,13 @@ void ModelOptions::Validate() const {
   D3FLOW_CHECK_OPTION(ba_fixed_frames >= 1, "ModelOptions", "ba_fixed_frames", std::to_string(ba_fixed_frames));
 }
 
+c10::Device PickDevice(const std::string& device, int threads, int index) {
+  if (threads > 0) torch::set_num_threads(threads);
+  const bool cuda = device == "cuda" || (device == "auto" && torch::cuda::is_available());
+  if (device == "cuda" && !torch::cuda::is_available()) throw InvalidArgument("--device cuda: no CUDA device");
+  return cuda ? c10::Device(c10::kCUDA, c10::DeviceIndex(index)) : c10::Device(c10::kCPU);
+}
+
 bool HaveD3FlowNet() {
 #ifdef D3FLOW_TRAINER_HAS_NET
   return true;

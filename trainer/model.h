@@ -44,5 +44,10 @@ std::unique_ptr<Model> MakeModel(const ModelOptions& options);
 // Whether D3FlowNet is compiled into this build.
 bool HaveD3FlowNet();
 
+// The compute device of a `--device auto | cpu | cuda` option (train, overfit, mask-iou): CUDA device `index` when
+// asked for or when auto finds one, else the CPU; `cuda` without a visible GPU is an InvalidArgument. threads > 0
+// also sets torch's intra-op threads.
+c10::Device PickDevice(const std::string& device, int threads, int index = 0);
+
 }  // namespace train
 }  // namespace d3flow

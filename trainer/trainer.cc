@@ -23,6 +23,7 @@
 #include "core/ops/device_memory.h"
 #include "trainer/amp.h"
 #include "trainer/checkpoint.h"
+#include "trainer/model.h"
 
 namespace d3flow {
 namespace train {
@@ -204,11 +205,8 @@ struct Trainer::Impl {
 };
 
 void Trainer::Impl::SetupDevice(Distributed* dist_in) {
-  if (o.threads > 0) torch::set_num_threads(o.threads);
-  const bool cuda = o.device == "cuda" || (o.device == "auto" && torch::cuda::is_available());
-  if (o.device == "cuda" && !torch::cuda::is_available()) throw InvalidArgument("--device cuda: no CUDA device");
   const WorldInfo env = WorldInfo::FromEnv();
-  device = cuda ? c10::Device(c10::kCUDA, c10::DeviceIndex(env.local_rank)) : c10::Device(c10::kCPU);
+  device = PickDevice(o.device, o.threads, env.local_rank);
   dist = dist_in;
   if (!dist) {
     owned = Distributed::FromEnv(o.dist, device);
