@@ -3,11 +3,22 @@
 
 #include <torch/torch.h>
 
+#include <cstdlib>
+#include <string>
+
 #include "core/ops/correlation.h"
 
 namespace d3flow {
 namespace ops {
 namespace {
+// D3FLOW_FUSED_CORR=0 turns the fused lookup off (the per-level path: for side-by-side benchmarks); read once.
+bool FusedLookupEnabled() {
+  static const bool enabled = [] {
+    const char* v = std::getenv("D3FLOW_FUSED_CORR");
+    return v == nullptr || std::string(v) != "0";
+  }();
+  return enabled;
+}
 void CheckPyramidOptions(int64_t num_levels, int64_t radius) {
   TORCH_CHECK(num_levels >= 1 && num_levels <= 8, "num_levels must be in [1, 8], got ", num_levels);
   TORCH_CHECK(radius >= 0 && radius <= 32, "radius must be in [0, 32], got ", radius);
@@ -73,7 +84,8 @@ AltCorrPyramid::AltCorrPyramid(const at::Tensor& fmaps, int64_t num_levels, int6
   const int64_t b = fmaps.size(0), n = fmaps.size(1), c = fmaps.size(2);
   auto f = fmaps.reshape({b * n, c, fmaps.size(3), fmaps.size(4)}) * kCorrFeatureScale;
   for (int64_t l = 0; l < num_levels_; ++l) {
-    levels_.push_back(f.permute({0, 2, 3, 1}).reshape({b, n, f.size(2), f.size(3), c}));
+    // Channels last, contiguous (the fused lookup reads the levels in place).
+    levels_.push_back(f.permute({0, 2, 3, 1}).reshape({b, n, f.size(2), f.size(3), c}).contiguous());
     // Pooling the target features equals pooling the volume over its target dims (the dot product is linear).
     if (l + 1 < num_levels_) f = Pool2(f);
   }
@@ -88,6 +100,15 @@ at::Tensor AltCorrPyramid::Lookup(const at::Tensor& coords, const at::Tensor& ii
               "AltCorrPyramid::Lookup: coords must be [", b, ", ", e, ", ", h, ", ", w, ", 2], got ",
               coords.sizes());
   auto iid = ii.to(l0.device(), at::kLong), jjd = jj.to(l0.device(), at::kLong);
+  // Without a gradient to carry (the SLAM), one fused kernel over all levels and edges (ops::AltCorrLevels:
+  // equal to the per-level path below, bit for bit on the CPU).
+  bool needs_grad = false;
+  for (const auto& lv : levels_) needs_grad = needs_grad || lv.requires_grad();
+  if (!(needs_grad && at::GradMode::is_enabled()) && FusedLookupEnabled() && radius_ <= kAltCorrLevelsMaxRadius &&
+      c <= kAltCorrLevelsMaxChannels) {
+    return AltCorrLevels(levels_, coords.to(l0.scalar_type()).contiguous(), iid.contiguous(), jjd.contiguous(),
+                         radius_);
+  }
   auto f1 = l0.index_select(1, iid).reshape({b * e, h, w, c});
   std::vector<at::Tensor> out;
   for (int64_t l = 0; l < num_levels_; ++l) {

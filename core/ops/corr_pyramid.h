@@ -42,6 +42,9 @@ class AltCorrPyramid {
   AltCorrPyramid(const at::Tensor& fmaps, int64_t num_levels = 4, int64_t radius = 3);
 
   // coords: [B, E, h, w, 2]; ii, jj: [E] int64 frame indices (source, target). returns [B, E, L*(2r+1)^2, h, w].
+  // Without a gradient to carry (grad mode off or no level requiring one) and within AltCorrLevels' limits it is
+  // one fused kernel (ops::AltCorrLevels); otherwise the per-level AltCorr ops with autograd. The environment
+  // variable D3FLOW_FUSED_CORR=0 forces the per-level path (for side-by-side benchmarks).
   at::Tensor Lookup(const at::Tensor& coords, const at::Tensor& ii, const at::Tensor& jj) const;
 
   int64_t num_channels() const { return num_levels_ * (2 * radius_ + 1) * (2 * radius_ + 1); }

@@ -14,6 +14,7 @@ TORCH_LIBRARY(d3flow, m) {
   m.def("corr_index_backward(Tensor grad, Tensor coords, int radius, int h2, int w2) -> Tensor");
   m.def("alt_corr(Tensor fmap1, Tensor fmap2, Tensor coords, int radius) -> Tensor");
   m.def("alt_corr_backward(Tensor grad, Tensor fmap1, Tensor fmap2, Tensor coords, int radius) -> (Tensor, Tensor)");
+  m.def("alt_corr_levels(Tensor[] levels, Tensor coords, Tensor ii, Tensor jj, int radius) -> Tensor");
 }
 
 void EnsureOpsRegistered() {
@@ -33,6 +34,15 @@ at::Tensor AltCorr(const at::Tensor& fmap1, const at::Tensor& fmap2, const at::T
                        .findSchemaOrThrow("d3flow::alt_corr", "")
                        .typed<at::Tensor(const at::Tensor&, const at::Tensor&, const at::Tensor&, int64_t)>();
   return op.call(fmap1, fmap2, coords, radius);
+}
+
+at::Tensor AltCorrLevels(at::TensorList levels, const at::Tensor& coords, const at::Tensor& ii, const at::Tensor& jj,
+                         int64_t radius) {
+  static auto op = c10::Dispatcher::singleton()
+                       .findSchemaOrThrow("d3flow::alt_corr_levels", "")
+                       .typed<at::Tensor(at::TensorList, const at::Tensor&, const at::Tensor&, const at::Tensor&,
+                                         int64_t)>();
+  return op.call(levels, coords, ii, jj, radius);
 }
 
 namespace detail {
@@ -88,6 +98,38 @@ void CheckAltCorrArgs(const at::Tensor& fmap1, const at::Tensor& fmap2, const at
               "fmap2 must be [N, h2, w2, C] with N, C of fmap1 ", fmap1.sizes(), ", got ", fmap2.sizes());
   TORCH_CHECK(radius >= 0 && radius <= 32, "radius must be in [0, 32], got ", radius);
   CheckCoords(coords, fmap1.size(0), fmap1.size(1), fmap1.size(2));
+}
+
+void CheckAltCorrLevelsArgs(at::TensorList levels, const at::Tensor& coords, const at::Tensor& ii,
+                            const at::Tensor& jj, int64_t radius) {
+  const int64_t nl = static_cast<int64_t>(levels.size());
+  TORCH_CHECK(nl >= 1 && nl <= kAltCorrLevelsMaxLevels, "alt_corr_levels: 1 to ", kAltCorrLevelsMaxLevels,
+              " levels, got ", nl);
+  TORCH_CHECK(radius >= 0 && radius <= kAltCorrLevelsMaxRadius, "alt_corr_levels: radius must be in [0, ",
+              kAltCorrLevelsMaxRadius, "], got ", radius);
+  const at::Tensor& l0 = levels[0];
+  CheckFloating(l0, "levels[0]");
+  TORCH_CHECK(l0.dim() == 5, "alt_corr_levels: levels[0] must be [B, N, h, w, C], got ", l0.sizes());
+  TORCH_CHECK(l0.size(4) <= kAltCorrLevelsMaxChannels, "alt_corr_levels: at most ", kAltCorrLevelsMaxChannels,
+              " channels, got ", l0.size(4));
+  for (int64_t l = 0; l < nl; ++l) {
+    const at::Tensor& lv = levels[l];
+    CheckFloating(lv, "levels[l]");
+    CheckSame(l0, "levels[0]", lv, "levels[l]");
+    TORCH_CHECK(lv.dim() == 5 && lv.size(0) == l0.size(0) && lv.size(1) == l0.size(1) && lv.size(4) == l0.size(4),
+                "alt_corr_levels: levels[", l, "] must be [B, N, h_l, w_l, C] with B, N, C of levels[0] ",
+                l0.sizes(), ", got ", lv.sizes());
+    TORCH_CHECK(lv.is_contiguous(), "alt_corr_levels: levels[", l, "] must be contiguous");
+  }
+  CheckFloating(coords, "coords");
+  CheckSame(l0, "levels[0]", coords, "coords");
+  TORCH_CHECK(ii.dim() == 1 && jj.dim() == 1 && ii.size(0) == jj.size(0) && ii.scalar_type() == at::kLong &&
+                  jj.scalar_type() == at::kLong && ii.device() == l0.device() && jj.device() == l0.device(),
+              "alt_corr_levels: ii, jj must be [E] int64 on the levels' device");
+  TORCH_CHECK(coords.dim() == 5 && coords.size(0) == l0.size(0) && coords.size(1) == ii.size(0) &&
+                  coords.size(2) == l0.size(2) && coords.size(3) == l0.size(3) && coords.size(4) == 2,
+              "alt_corr_levels: coords must be [B, E, h, w, 2] = [", l0.size(0), ", ", ii.size(0), ", ",
+              l0.size(2), ", ", l0.size(3), ", 2], got ", coords.sizes());
 }
 
 }  // namespace detail

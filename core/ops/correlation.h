@@ -13,6 +13,7 @@
 
 #include <cstdint>
 
+#include <ATen/core/ATen_fwd.h>
 #include <ATen/core/Tensor.h>
 
 namespace d3flow {
@@ -32,6 +33,20 @@ at::Tensor CorrIndex(const at::Tensor& volume, const at::Tensor& coords, int64_t
 //   fmap1: [N, h1, w1, C] float32/float64 (channels last), fmap2: [N, h2, w2, C] same dtype/device,
 //   coords: [N, 2, h1, w1] same dtype/device.  returns [N, 2r+1, 2r+1, h1, w1].
 at::Tensor AltCorr(const at::Tensor& fmap1, const at::Tensor& fmap2, const at::Tensor& coords, int64_t radius);
+
+// AltCorr over every level of a pyramid and every edge of a frame graph in one kernel (inference: no autograd
+// kernel, so callers use it only when no gradient is needed; AltCorrPyramid::Lookup does). Equal to, for each
+// level l, AltCorr(levels[0][b, ii[e]], levels[l][b, jj[e]], coords / 2^l, radius) stacked level-major -- without
+// gathering the per-edge feature maps, the per-level coordinate copies and the concatenation.
+//   levels: L tensors [B, N, h_l, w_l, C] float32/float64, same dtype/device, contiguous (channels last), h_0 x w_0
+//           the source grid; coords: [B, E, h_0, w_0, 2] (x, y) at level 0, same dtype; ii, jj: [E] int64 frame
+//           indices in [0, N). Limits: 1 <= L <= kAltCorrLevelsMaxLevels, radius <= kAltCorrLevelsMaxRadius,
+//           C <= kAltCorrLevelsMaxChannels.  returns [B, E, L * (2r+1)^2, h_0, w_0].
+constexpr int64_t kAltCorrLevelsMaxLevels = 8;
+constexpr int64_t kAltCorrLevelsMaxRadius = 4;
+constexpr int64_t kAltCorrLevelsMaxChannels = 256;
+at::Tensor AltCorrLevels(at::TensorList levels, const at::Tensor& coords, const at::Tensor& ii, const at::Tensor& jj,
+                         int64_t radius);
 
 }  // namespace ops
 }  // namespace d3flow

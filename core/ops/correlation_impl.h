@@ -4,6 +4,7 @@
 #include <cstdint>
 
 #include <ATen/core/Tensor.h>
+#include <ATen/core/ATen_fwd.h>
 
 namespace d3flow {
 namespace ops {
@@ -15,6 +16,8 @@ void CheckCorrIndexBackwardArgs(const at::Tensor& grad, const at::Tensor& coords
                                 int64_t w2);
 void CheckAltCorrArgs(const at::Tensor& fmap1, const at::Tensor& fmap2, const at::Tensor& coords,
                       int64_t radius);
+void CheckAltCorrLevelsArgs(at::TensorList levels, const at::Tensor& coords, const at::Tensor& ii,
+                            const at::Tensor& jj, int64_t radius);
 
 }  // namespace detail
 }  // namespace ops

@@ -3,6 +3,8 @@
 #include <torch/library.h>
 #include <torch/torch.h>
 
+#include <vector>
+
 #include "core/ops/correlation_impl.h"
 #include "core/ops/correlation_window.h"
 
@@ -209,6 +211,84 @@ std::tuple<at::Tensor, at::Tensor> AltCorrBackwardCpu(const at::Tensor& grad_in,
   return {g1, g2};
 }
 
+// All levels and edges in one pass. Each output entry is the same expression, in the same order, as ForwardPixel's
+// scatter into a zeroed window (so the result equals the per-level AltCorrCpu bit for bit): taps S[a][b] at the
+// (2r+2)^2 integer positions, out[i][j] = ((S[i][j]w00 + S[i][j+1]w01) + S[i+1][j]w10) + S[i+1][j+1]w11.
+at::Tensor AltCorrLevelsCpu(at::TensorList levels, const at::Tensor& coords_in, const at::Tensor& ii_in,
+                            const at::Tensor& jj_in, int64_t radius) {
+  detail::CheckAltCorrLevelsArgs(levels, coords_in, ii_in, jj_in, radius);
+  TORCH_CHECK(levels[0].device().is_cpu(), "alt_corr_levels (CPU): the levels must be CPU tensors");
+  const at::Tensor& l0 = levels[0];
+  const int64_t nb = l0.size(0), nf = l0.size(1), h = l0.size(2), w = l0.size(3), c = l0.size(4);
+  const int64_t ne = ii_in.size(0), nl = static_cast<int64_t>(levels.size()), plane = h * w;
+  const int rd = 2 * static_cast<int>(radius) + 1, np = rd + 1, r = static_cast<int>(radius);
+  auto out = at::empty({nb, ne, nl * rd * rd, h, w}, l0.options());
+  if (out.numel() == 0) return out;
+  auto coords = coords_in.contiguous();
+  auto ii = ii_in.contiguous(), jj = jj_in.contiguous();
+  const int64_t* iip = ii.data_ptr<int64_t>();
+  const int64_t* jjp = jj.data_ptr<int64_t>();
+  for (int64_t e = 0; e < ne; ++e) {
+    TORCH_CHECK(iip[e] >= 0 && iip[e] < nf && jjp[e] >= 0 && jjp[e] < nf, "alt_corr_levels: edge ", e, " (",
+                iip[e], ", ", jjp[e], ") outside the ", nf, " frames");
+  }
+  AT_DISPATCH_FLOATING_TYPES(l0.scalar_type(), "alt_corr_levels_cpu", [&] {
+    std::vector<const scalar_t*> lp;
+    std::vector<int> lh, lw;
+    for (const auto& lv : levels) {
+      lp.push_back(lv.data_ptr<scalar_t>());
+      lh.push_back(static_cast<int>(lv.size(2)));
+      lw.push_back(static_cast<int>(lv.size(3)));
+    }
+    const scalar_t* crd = coords.data_ptr<scalar_t>();
+    scalar_t* o = out.data_ptr<scalar_t>();
+    at::parallel_for(0, nb * ne * plane, 16, [&](int64_t begin, int64_t end) {
+      std::vector<scalar_t> taps(static_cast<size_t>(np * np));
+      for (int64_t p = begin; p < end; ++p) {
+        const int64_t be = p / plane, pix = p % plane, b = be / ne, e = be % ne;
+        const scalar_t* src = lp[0] + ((b * nf + iip[e]) * plane + pix) * c;
+        const scalar_t x0 = crd[p * 2], y0 = crd[p * 2 + 1];
+        for (int64_t l = 0; l < nl; ++l) {
+          const int h2 = lh[size_t(l)], w2 = lw[size_t(l)];
+          scalar_t* ol = o + (be * nl + l) * rd * rd * plane + pix;
+          const scalar_t sc = static_cast<scalar_t>(int64_t(1) << l);
+          int xf, yf;
+          scalar_t dx, dy;
+          if (!MakeWindow<scalar_t>(x0 / sc, y0 / sc, r, h2, w2, &xf, &yf, &dx, &dy)) {
+            for (int q = 0; q < rd * rd; ++q) ol[q * plane] = 0;
+            continue;
+          }
+          const scalar_t* tgt = lp[size_t(l)] + (b * nf + jjp[e]) * int64_t(h2) * w2 * c;
+          for (int a = 0; a < np; ++a) {
+            const int x1 = xf - r + a;
+            for (int bb = 0; bb < np; ++bb) {
+              const int y1 = yf - r + bb;
+              scalar_t s = 0;
+              if (x1 >= 0 && x1 < w2 && y1 >= 0 && y1 < h2) {
+                const scalar_t* t = tgt + (int64_t(y1) * w2 + x1) * c;
+                for (int64_t ch = 0; ch < c; ++ch) s += src[ch] * t[ch];
+              }
+              taps[size_t(a * np + bb)] = s;
+            }
+          }
+          const scalar_t ux = scalar_t(1) - dx, uy = scalar_t(1) - dy;
+          for (int i = 0; i < rd; ++i) {
+            for (int j = 0; j < rd; ++j) {
+              scalar_t acc = 0;
+              acc += taps[size_t(i * np + j)] * ux * uy;
+              acc += taps[size_t(i * np + j + 1)] * ux * dy;
+              acc += taps[size_t((i + 1) * np + j)] * dx * uy;
+              acc += taps[size_t((i + 1) * np + j + 1)] * dx * dy;
+              ol[(i * rd + j) * plane] = acc;
+            }
+          }
+        }
+      }
+    });
+  });
+  return out;
+}
+
 }  // namespace
 
 TORCH_LIBRARY_IMPL(d3flow, CPU, m) {
@@ -216,6 +296,7 @@ TORCH_LIBRARY_IMPL(d3flow, CPU, m) {
   m.impl("corr_index_backward", TORCH_FN(CorrIndexBackwardCpu));
   m.impl("alt_corr", TORCH_FN(AltCorrCpu));
   m.impl("alt_corr_backward", TORCH_FN(AltCorrBackwardCpu));
+  m.impl("alt_corr_levels", TORCH_FN(AltCorrLevelsCpu));
 }
 
 }  // namespace ops

@@ -1,4 +1,4 @@
-// CUDA kernels of d3flow::corr_index / alt_corr (forward and backward), registered for the CUDA dispatch key.
+// CUDA kernels of d3flow::corr_index / alt_corr (forward and backward) and alt_corr_levels (forward), registered for the CUDA dispatch key.
 // One thread per source pixel; same window arithmetic as the CPU kernels (correlation_window.h).
 #include <ATen/ATen.h>
 #include <ATen/Dispatch.h>
@@ -7,6 +7,7 @@
 #include <c10/cuda/CUDAGuard.h>
 #include <torch/library.h>
 
+#include "core/ops/correlation.h"
 #include "core/ops/correlation_impl.h"
 #include "core/ops/correlation_window.h"
 
@@ -205,6 +206,114 @@ std::tuple<at::Tensor, at::Tensor> AltCorrBackwardCuda(const at::Tensor& grad_in
   return {g1, g2};
 }
 
+
+// alt_corr_levels: one warp per (edge, source pixel), all levels in one launch. The lanes split the C channels
+// (coalesced 128-byte reads of each target pixel's features), a shuffle reduction gives each of the (2r+2)^2 taps,
+// the taps go to shared memory, and the lanes write the (2r+1)^2 bilinear window entries of the level directly
+// into the output's [B, E, L*(2r+1)^2, h, w] layout.
+constexpr int kLevelsWarps = 4;
+constexpr int kLevelsMaxTaps = (2 * kAltCorrLevelsMaxRadius + 2) * (2 * kAltCorrLevelsMaxRadius + 2);
+constexpr int kLevelsMaxPerLane = kAltCorrLevelsMaxChannels / 32;
+
+template <typename T>
+struct LevelTable {
+  const T* ptr[kAltCorrLevelsMaxLevels];
+  int h[kAltCorrLevelsMaxLevels];
+  int w[kAltCorrLevelsMaxLevels];
+};
+
+template <typename T>
+__global__ void AltCorrLevelsKernel(LevelTable<T> lv, int nl, const T* __restrict__ crd,
+                                    const int64_t* __restrict__ ii, const int64_t* __restrict__ jj,
+                                    T* __restrict__ out, int64_t ne, int64_t nf, int64_t plane, int c, int r,
+                                    int64_t total) {
+  __shared__ T taps[kLevelsWarps][kLevelsMaxTaps];
+  const int warp = threadIdx.x / 32, lane = threadIdx.x % 32;
+  const int64_t p = static_cast<int64_t>(blockIdx.x) * kLevelsWarps + warp;
+  if (p >= total) return;  // uniform per warp
+  const int64_t be = p / plane, pix = p % plane, b = be / ne, e = be % ne;
+  const int64_t fi = ii[e], fj = jj[e];
+  CUDA_KERNEL_ASSERT(fi >= 0 && fi < nf && fj >= 0 && fj < nf);
+  const int rd = 2 * r + 1, np = rd + 1, nk = (c + 31) / 32;
+  T f1[kLevelsMaxPerLane];
+  const T* src = lv.ptr[0] + ((b * nf + fi) * plane + pix) * c;
+#pragma unroll
+  for (int k = 0; k < kLevelsMaxPerLane; ++k) {
+    const int ch = lane + 32 * k;
+    f1[k] = (k < nk && ch < c) ? src[ch] : T(0);
+  }
+  const T x0 = crd[p * 2], y0 = crd[p * 2 + 1];
+  T* tp = taps[warp];
+  for (int l = 0; l < nl; ++l) {
+    const int h2 = lv.h[l], w2 = lv.w[l];
+    T* ol = out + (be * nl + l) * rd * rd * plane + pix;
+    const T sc = static_cast<T>(1 << l);
+    int xf = 0, yf = 0;
+    T dx = 0, dy = 0;
+    if (!MakeWindow<T>(x0 / sc, y0 / sc, r, h2, w2, &xf, &yf, &dx, &dy)) {
+      for (int q = lane; q < rd * rd; q += 32) ol[q * plane] = T(0);
+      continue;
+    }
+    const T* tgt = lv.ptr[l] + (b * nf + fj) * static_cast<int64_t>(h2) * w2 * c;
+    for (int q = 0; q < np * np; ++q) {
+      const int x1 = xf - r + q / np, y1 = yf - r + q % np;
+      T s = 0;
+      if (x1 >= 0 && x1 < w2 && y1 >= 0 && y1 < h2) {  // uniform per warp
+        const T* t = tgt + (static_cast<int64_t>(y1) * w2 + x1) * c;
+#pragma unroll
+        for (int k = 0; k < kLevelsMaxPerLane; ++k) {
+          const int ch = lane + 32 * k;
+          if (k < nk && ch < c) s += f1[k] * t[ch];
+        }
+#pragma unroll
+        for (int off = 16; off > 0; off >>= 1) s += __shfl_xor_sync(0xffffffffu, s, off);
+      }
+      if (lane == 0) tp[q] = s;
+    }
+    __syncwarp();
+    const T ux = T(1) - dx, uy = T(1) - dy;
+    for (int q = lane; q < rd * rd; q += 32) {
+      const int i = q / rd, j = q % rd;
+      T acc = tp[i * np + j] * ux * uy;
+      acc += tp[i * np + j + 1] * ux * dy;
+      acc += tp[(i + 1) * np + j] * dx * uy;
+      acc += tp[(i + 1) * np + j + 1] * dx * dy;
+      ol[q * plane] = acc;
+    }
+    __syncwarp();
+  }
+}
+
+at::Tensor AltCorrLevelsCuda(at::TensorList levels, const at::Tensor& coords_in, const at::Tensor& ii_in,
+                             const at::Tensor& jj_in, int64_t radius) {
+  detail::CheckAltCorrLevelsArgs(levels, coords_in, ii_in, jj_in, radius);
+  const at::Tensor& l0 = levels[0];
+  TORCH_CHECK(l0.is_cuda(), "alt_corr_levels (CUDA): the levels must be CUDA tensors");
+  c10::cuda::CUDAGuard guard(l0.device());
+  const int64_t nb = l0.size(0), nf = l0.size(1), h = l0.size(2), w = l0.size(3), c = l0.size(4);
+  const int64_t ne = ii_in.size(0), nl = static_cast<int64_t>(levels.size()), plane = h * w;
+  const int64_t rd = 2 * radius + 1;
+  auto out = at::empty({nb, ne, nl * rd * rd, h, w}, l0.options());
+  if (out.numel() == 0) return out;
+  auto coords = coords_in.contiguous(), ii = ii_in.contiguous(), jj = jj_in.contiguous();
+  const int64_t total = nb * ne * plane;
+  auto stream = at::cuda::getCurrentCUDAStream();
+  AT_DISPATCH_FLOATING_TYPES(l0.scalar_type(), "alt_corr_levels_cuda", [&] {
+    LevelTable<scalar_t> table{};
+    for (int64_t l = 0; l < nl; ++l) {
+      table.ptr[l] = levels[l].data_ptr<scalar_t>();
+      table.h[l] = static_cast<int>(levels[l].size(2));
+      table.w[l] = static_cast<int>(levels[l].size(3));
+    }
+    const int64_t blocks = (total + kLevelsWarps - 1) / kLevelsWarps;
+    AltCorrLevelsKernel<scalar_t><<<static_cast<unsigned>(blocks), kLevelsWarps * 32, 0, stream>>>(
+        table, static_cast<int>(nl), coords.data_ptr<scalar_t>(), ii.data_ptr<int64_t>(), jj.data_ptr<int64_t>(),
+        out.data_ptr<scalar_t>(), ne, nf, plane, static_cast<int>(c), static_cast<int>(radius), total);
+    C10_CUDA_KERNEL_LAUNCH_CHECK();
+  });
+  return out;
+}
+
 }  // namespace
 
 TORCH_LIBRARY_IMPL(d3flow, CUDA, m) {
@@ -212,6 +321,7 @@ TORCH_LIBRARY_IMPL(d3flow, CUDA, m) {
   m.impl("corr_index_backward", TORCH_FN(CorrIndexBackwardCuda));
   m.impl("alt_corr", TORCH_FN(AltCorrCuda));
   m.impl("alt_corr_backward", TORCH_FN(AltCorrBackwardCuda));
+  m.impl("alt_corr_levels", TORCH_FN(AltCorrLevelsCuda));
 }
 
 }  // namespace ops

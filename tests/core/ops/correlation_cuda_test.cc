@@ -36,6 +36,31 @@ TEST(CorrelationCuda, MatchesCpuForwardAndBackward) {
   EXPECT_EQ(empty.size(1), 7);
 }
 
+// The fused all-level kernel (the SLAM's lookup) on the GPU against the per-level CPU ops, at a test size and at the
+// frontend's real size (48 edges, 30x40 grid, 128 channels, 4 levels, radius 3).
+TEST(CorrelationCuda, FusedLevelsMatchCpuPerLevel) {
+  if (!torch::cuda::is_available()) GTEST_SKIP() << "no CUDA device";
+  torch::manual_seed(1);
+  struct Case { int64_t n, e, c, h, w; };
+  for (auto dtype : {torch::kFloat32, torch::kFloat64}) {
+    const double tol = dtype == torch::kFloat32 ? 2e-4 : 1e-10;
+    for (Case k : {Case{3, 5, 40, 9, 11}, Case{12, 48, 128, 30, 40}}) {
+      auto fmaps = torch::randn({1, k.n, k.c, k.h, k.w}, torch::dtype(dtype)) * 0.5;
+      auto ii = torch::randint(k.n, {k.e}, torch::kLong), jj = torch::randint(k.n, {k.e}, torch::kLong);
+      auto coords = (torch::rand({1, k.e, k.h, k.w, 2}, torch::dtype(dtype)) * (k.w + 10) - 5).contiguous();
+      coords[0][0][0][0][0] = std::nan("");
+      torch::NoGradGuard ng;
+      auto cpu = AltCorrPyramid(fmaps).Lookup(coords, ii, jj);
+      AltCorrPyramid gpu_pyr(fmaps.cuda());
+      auto gpu = gpu_pyr.Lookup(coords.cuda(), ii.cuda(), jj.cuda()).cpu();
+      ASSERT_EQ(cpu.sizes(), gpu.sizes());
+      EXPECT_LT((cpu - gpu).abs().max().item<double>(), tol * (1 + cpu.abs().max().item<double>()))
+          << "dtype " << dtype << " edges " << k.e;
+      EXPECT_EQ(gpu[0][0].select(1, 0).select(1, 0).abs().sum().item<double>(), 0.0);
+    }
+  }
+}
+
 }  // namespace
 }  // namespace ops
 }  // namespace d3flow

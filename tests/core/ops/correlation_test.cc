@@ -2,6 +2,11 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <functional>
+#include <limits>
+#include <string>
+#include <vector>
+
 #include "core/ops/corr_pyramid.h"
 #include "core/ops/correlation.h"
 
@@ -189,6 +194,103 @@ TEST(CorrIndex, NonContiguousEmptyAndBadInput) {
   EXPECT_THROW(CorrIndex(vol.to(torch::kInt32), coords.to(torch::kInt32), 1), c10::Error);
   EXPECT_THROW(AltCorr(torch::zeros({2, 3, 4, 8}), torch::zeros({2, 5, 6, 7}), torch::zeros({2, 2, 3, 4}), 1),
                c10::Error);  // channel mismatch
+}
+
+// The fused all-level lookup against the per-level AltCorr ops it replaces in the SLAM: the same pyramid levels,
+// per edge the source map of frame ii and the target maps of frame jj, coordinates halved per level.
+torch::Tensor PerLevelReference(const std::vector<torch::Tensor>& levels, const torch::Tensor& coords,
+                                const torch::Tensor& ii, const torch::Tensor& jj, int64_t r) {
+  const int64_t b = levels[0].size(0), e = ii.size(0), h = levels[0].size(2), w = levels[0].size(3);
+  const int64_t c = levels[0].size(4);
+  auto f1 = levels[0].index_select(1, ii).reshape({b * e, h, w, c});
+  std::vector<torch::Tensor> out;
+  for (size_t l = 0; l < levels.size(); ++l) {
+    auto f2 = levels[l].index_select(1, jj).reshape({b * e, levels[l].size(2), levels[l].size(3), c});
+    auto cl = (coords.permute({0, 1, 4, 2, 3}).reshape({b * e, 2, h, w}) / double(1 << l)).contiguous();
+    out.push_back(AltCorr(f1, f2, cl, r).reshape({b, e, -1, h, w}));
+  }
+  return torch::cat(out, 2);
+}
+
+std::vector<torch::Tensor> RandomLevels(int64_t b, int64_t n, int64_t c, int64_t h, int64_t w, int64_t nl,
+                                        torch::Dtype dtype) {
+  std::vector<torch::Tensor> lv;
+  for (int64_t l = 0; l < nl; ++l) lv.push_back(torch::randn({b, n, h >> l, w >> l, c}, torch::dtype(dtype)));
+  return lv;
+}
+
+TEST(AltCorrLevels, EqualsPerLevelAltCorrBitForBit) {
+  torch::manual_seed(5);
+  for (auto dtype : {torch::kFloat32, torch::kFloat64}) {
+    for (int64_t r : {0, 1, 3, 4}) {
+      for (int64_t nl : {1, 4}) {
+        const int64_t b = 2, n = 4, c = 40, h = 9, w = 11;  // odd sizes: 9x11 -> 4x5 -> 2x2 -> 1x1
+        auto lv = RandomLevels(b, n, c, h, w, nl, dtype);
+        auto ii = torch::tensor({0, 1, 2, 3, 2, 1}, torch::kLong), jj = torch::tensor({1, 0, 3, 3, 0, 2}, torch::kLong);
+        auto coords = (torch::rand({b, 6, h, w, 2}, torch::dtype(dtype)) * (w + 14) - 7).contiguous();
+        coords[0][0][0][0][0] = std::nan("");
+        coords[1][2][3][4][1] = std::numeric_limits<double>::infinity();
+        coords[0][3][1][1][0] = -100.0;  // window entirely left of every level
+        auto fused = AltCorrLevels(lv, coords, ii, jj, r), ref = PerLevelReference(lv, coords, ii, jj, r);
+        ASSERT_EQ(fused.sizes(), ref.sizes());
+        EXPECT_TRUE(torch::equal(fused, ref)) << "dtype " << dtype << " r " << r << " levels " << nl
+                                              << " max diff " << (fused - ref).abs().max().item<double>();
+        EXPECT_EQ(fused[0][0].select(1, 0).select(1, 0).abs().sum().item<double>(), 0.0);  // NaN -> all zero
+      }
+    }
+  }
+}
+
+TEST(AltCorrLevels, PyramidUsesItWithoutGradientAndKeepsAutogradWithIt) {
+  torch::manual_seed(6);
+  const int64_t b = 1, n = 3, c = 24, h = 8, w = 12, e = 4;
+  auto fmaps = torch::randn({b, n, c, h, w}, kD);
+  auto ii = torch::tensor({0, 1, 2, 0}, torch::kLong), jj = torch::tensor({1, 2, 0, 2}, torch::kLong);
+  auto coords = (torch::rand({b, e, h, w, 2}, kD) * 20 - 4).contiguous();
+  torch::Tensor no_grad;
+  {
+    torch::NoGradGuard ng;
+    no_grad = AltCorrPyramid(fmaps).Lookup(coords, ii, jj);
+  }
+  auto f = fmaps.clone().set_requires_grad(true);
+  auto with_grad = AltCorrPyramid(f).Lookup(coords, ii, jj);
+  ASSERT_TRUE(with_grad.requires_grad());
+  with_grad.sum().backward();
+  EXPECT_GT(f.grad().abs().sum().item<double>(), 0.0);
+  EXPECT_TRUE(torch::equal(no_grad, with_grad.detach()));
+  // The brute-force volume pyramid agrees with the fused path too.
+  CorrPyramid vol(fmaps.index_select(1, ii), fmaps.index_select(1, jj), 4, 3);
+  EXPECT_LT((vol.Lookup(coords) - no_grad).abs().max().item<double>(), 1e-10);
+}
+
+TEST(AltCorrLevels, BadInputIsNamed) {
+  auto lv = RandomLevels(1, 2, 8, 6, 6, 2, torch::kFloat64);
+  auto coords = torch::zeros({1, 1, 6, 6, 2}, kD);
+  auto ok = torch::tensor({0}, torch::kLong);
+  auto message = [](const std::function<void()>& f) {
+    try {
+      f();
+    } catch (const c10::Error& e) {
+      return std::string(e.what_without_backtrace());
+    }
+    return std::string("no error");
+  };
+  EXPECT_NE(message([&] { AltCorrLevels(lv, coords, ok, torch::tensor({2}, torch::kLong), 3); })
+                .find("edge 0 (0, 2) outside the 2 frames"),
+            std::string::npos);
+  EXPECT_NE(message([&] { AltCorrLevels(lv, coords, ok, ok, 5); }).find("radius must be in [0, 4]"),
+            std::string::npos);
+  EXPECT_NE(message([&] { AltCorrLevels({lv[0], lv[1].transpose(2, 3)}, coords, ok, ok, 3); })
+                .find("levels[1] must be contiguous"),
+            std::string::npos);
+  EXPECT_NE(message([&] { AltCorrLevels(lv, coords.slice(2, 0, 3), ok, ok, 3); }).find("coords must be [B, E, h, w, 2]"),
+            std::string::npos);
+  EXPECT_NE(message([&] { AltCorrLevels(RandomLevels(1, 2, 300, 4, 4, 1, torch::kFloat64), coords.slice(2, 0, 4).slice(3, 0, 4), ok, ok, 3); })
+                .find("at most 256 channels"),
+            std::string::npos);
+  auto empty = AltCorrLevels(lv, torch::zeros({1, 0, 6, 6, 2}, kD), torch::zeros({0}, torch::kLong),
+                             torch::zeros({0}, torch::kLong), 3);
+  EXPECT_EQ(empty.sizes(), torch::IntArrayRef({1, 0, 98, 6, 6}));
 }
 
 }  // namespace
