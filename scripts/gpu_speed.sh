@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# Issue 18 side by side in one GPU call: builds the SLAM (no trainer, no server) with the CUDA parity tests, runs
+# them, then times the per-level correlation lookup (D3FLOW_FUSED_CORR=0, the old path) against the fused one
+# (ops::AltCorrLevels, the default) on the same GPU, weights and frames:
+#   1. `d3flow bench-slam --profile` at SIZES (the synthetic bench sequence, a kept keyframe forced every 8 frames:
+#      the setting of the session-13 profile in docs/benchmarks.md), frames/s + the stage breakdown;
+#   2. `d3flow eval` of the real TUM fr1_rpy shard at 240x320 with the weights' motion filter (preset tum): wall
+#      time, frames/s and the ATE of both (a faster SLAM that is less accurate must say so).
+# Usage (GPU machine, repo root): scripts/gpu_speed.sh OUT
+# Env: BUILD_DIR (build-gpu), SKIP_BUILD (1: use BUILD_DIR as it is), WEIGHTS (models/d3flow_h200_s161.pt),
+#      SIZES (240x320,240x808), FRAMES (300), TUM (.gpu/val/val_tum.h5; "" = skip), VARIANTS ("0 1": values of
+#      D3FLOW_FUSED_CORR, each a full set of runs).
+set -uo pipefail
+cd "$(dirname "$0")/.."
+O=${1:?usage: gpu_speed.sh OUT}; mkdir -p "$O"
+BD=${BUILD_DIR:-build-gpu}; B=$BD/bin/d3flow; WTS=${WEIGHTS:-models/d3flow_h200_s161.pt}
+SIZES=${SIZES:-240x320,240x808}; FR=${FRAMES:-300}; TUM=${TUM-.gpu/val/val_tum.h5}
+t0=$(date +%s); stamp() { echo "[gpu_speed +$(( $(date +%s) - t0 )) s] $*"; }
+stamp "$(nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader)"
+if [ "${SKIP_BUILD:-0}" != 1 ]; then
+  D3FLOW_GRPC_PACK=/nonexistent \
+  D3FLOW_CMAKE_ARGS="-DD3FLOW_LAYERS=dataloader;evaluator -DD3FLOW_CORE_PARTS=ops;net;ba;slam ${D3FLOW_CMAKE_ARGS:-}" \
+  D3FLOW_BUILD_ARGS="--target d3flow core_ops_correlation_cuda_test core_ops_correlation_test core_ba_dba_cuda_threads_test" \
+    scripts/gpu_build.sh "$BD" > "$O/build.log" 2>&1 || { tail -40 "$O/build.log"; stamp "build failed"; exit 1; }
+  stamp "built"
+fi
+(cd "$BD" && ctest -R "core/ops/correlation|core/ba/dba_cuda_threads" --output-on-failure --timeout 300) \
+  > "$O/ctest.log" 2>&1
+stamp "tests: $(grep -E "tests passed|tests failed" "$O/ctest.log")"
+grep -E "^ *[0-9]+/[0-9]+ Test" "$O/ctest.log"
+for v in ${VARIANTS:-0 1}; do
+  D3FLOW_FUSED_CORR=$v "$B" bench-slam --device cuda --sizes "$SIZES" --frames "$FR" --profile --profile-frames "$FR" \
+    --keyframe-every 8 --max-keyframes 64 --weights "$WTS" > "$O/bench_fused$v.txt" 2>&1
+  stamp "bench-slam D3FLOW_FUSED_CORR=$v rc=$?"
+  grep -E "^\||^profile" "$O/bench_fused$v.txt" | head -60
+done
+if [ -n "$TUM" ] && [ -f "$TUM" ]; then
+  for v in ${VARIANTS:-0 1}; do
+    s=$(date +%s.%N)
+    D3FLOW_FUSED_CORR=$v "$B" eval "$TUM" --device cuda --weights "$WTS" --preset tum --height 240 --width 320 \
+      --no-baseline --quiet --out "$O/tum$v" > "$O/tum_fused$v.txt" 2>&1
+    rc=$?; e=$(python3 -c "print('%.2f' % ($(date +%s.%N) - $s))")
+    stamp "TUM eval D3FLOW_FUSED_CORR=$v rc=$rc wall $e s"; tail -6 "$O/tum_fused$v.txt"
+  done
+fi
+stamp "done"
