@@ -36,6 +36,7 @@ struct BenchArgs {
   bool oracle = false;
   std::string weights;
   int64_t max_keyframes = 64;
+  int64_t filler_batch = 16;     // SlamOptions::filler_batch
   int64_t keyframe_every = 4;
   int64_t samples = 4;
   bool profile = false;          // a second, synchronised run per size with the stage breakdown
@@ -128,6 +129,7 @@ int RunBench(const BenchArgs& a) {
     ro.weights = a.weights;
     ro.slam.device = a.device;
     ro.slam.max_keyframes = a.max_keyframes;
+    ro.slam.filler_batch = a.filler_batch;
     ro.slam.filter_thresh = a.filter_thresh;
     // Forced keyframes are kept (no removal of near-duplicates, which an untrained network's near-zero flow would
     // trigger every time), so the buffer fills and the oldest keyframes are evicted: the bounded-memory path runs.
@@ -195,6 +197,9 @@ Registrar reg{"bench-slam", [](CLI::App& app, CommandFn* fn) {
                 sub->add_flag("--oracle", a->oracle, "Ground-truth operator instead of the network");
                 sub->add_option("--weights", a->weights, "D3FlowNet checkpoint (default: random weights)");
                 sub->add_option("--max-keyframes", a->max_keyframes, "Frame-buffer slots")->capture_default_str();
+                sub->add_option("--filler-batch", a->filler_batch, "Non-keyframes the trajectory filler refines together")
+                    ->capture_default_str()
+                    ->check(CLI::PositiveNumber);
                 sub->add_option("--samples", a->samples, "Memory samples along the run (table and stderr lines)")
                     ->capture_default_str()
                     ->check(CLI::Range(int64_t{1}, int64_t{1000}));

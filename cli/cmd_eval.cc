@@ -63,6 +63,7 @@ struct EvalCommandOptions {
   bool oracle = false, oracle_no_mask = false;
   std::string mode = "mono", preset, device = "cpu", out_dir, variant = "auto";
   int64_t height = 0, width = 0, max_frames = 0, stride = 1, max_keyframes = 0;
+  int64_t filler_batch = 0;        // 0: SlamOptions' default
   double filter_thresh = 0;
   double filler_info_thresh = -1;  // < 0: SlamOptions' default
   double eta_mask = -1;            // < 0: the network's
@@ -83,6 +84,7 @@ int RunDatasetEval(const EvalCommandOptions& o) {
     r.weights_filter_thresh = false;
   }
   if (o.max_keyframes > 0) r.slam.max_keyframes = o.max_keyframes;
+  if (o.filler_batch > 0) r.slam.filler_batch = o.filler_batch;
   if (o.filler_info_thresh >= 0) r.slam.filler_info_thresh = o.filler_info_thresh;
   if (o.keyframe_thresh >= 0) {
     r.slam.keyframe_thresh = o.keyframe_thresh;
@@ -319,6 +321,11 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                                 "stored with the weights, else 0)")
                     ->check(CLI::Range(0.0, 1.0));
                 sub->add_option("--max-keyframes", opts->max_keyframes, "Override the frame-buffer size");
+                sub->add_option("--filler-batch", opts->filler_batch,
+                                "Trajectory filler: non-keyframes refined together (SlamOptions::filler_batch, default "
+                                "16; each pose is its own motion-only problem, but the update operator averages its "
+                                "hidden state over the edges that share a keyframe, so the poses can move slightly)")
+                    ->check(CLI::PositiveNumber);
                 sub->add_option("--filler-info-thresh", opts->filler_info_thresh,
                                 "Trajectory filler: keyframe pixels with less summed keyframe-edge weight than this "
                                 "pull less (SlamOptions::filler_info_thresh, default 0.1; 0 = off)");
