@@ -51,16 +51,18 @@ void PrintProfile(int h, int w, int64_t frames, int64_t keyframes, double wall_s
   std::printf("\nprofile %dx%d: %lld frames, %lld keyframes, %.2f fps with a device synchronisation at every stage "
               "boundary (inclusive times; children indented)\n",
               h, w, (long long)frames, (long long)keyframes, frames / wall_s);
-  std::printf("| stage | calls | ms / frame | ms / call | share of wall |\n|---|---|---|---|---|\n");
+  std::printf("| stage | calls | ms / frame | ms / call | share of wall | ops / call | host syncs / call |\n"
+              "|---|---|---|---|---|---|---|\n");
   std::vector<slam::profile::StageTime> sorted = stages;
   std::stable_sort(sorted.begin(), sorted.end(),
                    [](const auto& x, const auto& y) { return x.stage < y.stage; });  // parents before children
   for (const auto& st : sorted) {
     const size_t depth = size_t(std::count(st.stage.begin(), st.stage.end(), '/'));
     const std::string leaf = st.stage.substr(st.stage.rfind('/') == std::string::npos ? 0 : st.stage.rfind('/') + 1);
-    std::printf("| %s%s | %lld | %.2f | %.3f | %.1f %% |\n", std::string(depth * 4, ' ').c_str(), leaf.c_str(),
-                (long long)st.calls, 1e3 * st.seconds / double(frames), 1e3 * st.seconds / double(std::max<int64_t>(1, st.calls)),
-                100.0 * st.seconds / wall_s);
+    const double calls = double(std::max<int64_t>(1, st.calls));
+    std::printf("| %s%s | %lld | %.2f | %.3f | %.1f %% | %.0f | %.1f |\n", std::string(depth * 4, ' ').c_str(),
+                leaf.c_str(), (long long)st.calls, 1e3 * st.seconds / double(frames), 1e3 * st.seconds / calls,
+                100.0 * st.seconds / wall_s, double(st.ops) / calls, double(st.host_syncs) / calls);
   }
 }
 

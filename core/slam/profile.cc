@@ -1,10 +1,13 @@
 #include "core/slam/profile.h"
 
 #include <atomic>
+#include <cstring>
+#include <memory>
 #include <chrono>
 #include <map>
 #include <mutex>
 
+#include <ATen/record_function.h>
 #include <torch/cuda.h>
 
 namespace d3flow {
@@ -18,6 +21,36 @@ std::mutex g_mu;
 std::vector<StageTime> g_stages;          // order of first use
 std::map<std::string, size_t> g_index;    // stage -> position in g_stages
 thread_local std::vector<std::string> t_stack;
+thread_local int64_t t_ops = 0, t_syncs = 0;
+
+bool IsCuda(const c10::IValue& v) { return v.isTensor() && v.toTensor().defined() && v.toTensor().is_cuda(); }
+bool IsUnpinnedHost(const c10::IValue& v) {
+  return v.isTensor() && v.toTensor().defined() && v.toTensor().device().is_cpu() && !v.toTensor().is_pinned();
+}
+
+// Counts the ops of threads that have an open Scope (the observer is installed once and stays; it returns at once
+// while profiling is off or outside every Scope).
+std::unique_ptr<at::ObserverContext> OnOp(const at::RecordFunction& fn) {
+  if (!g_on.load(std::memory_order_relaxed) || t_stack.empty()) return nullptr;
+  ++t_ops;
+  const char* name = fn.name();
+  if (std::strcmp(name, "aten::_local_scalar_dense") == 0) {
+    const auto in = fn.inputs();
+    if (!in.empty() && IsCuda(in[0])) ++t_syncs;
+  } else if (std::strcmp(name, "aten::copy_") == 0) {
+    const auto in = fn.inputs();  // (self, src, non_blocking)
+    if (in.size() >= 2 && ((IsCuda(in[0]) && IsUnpinnedHost(in[1])) || (IsUnpinnedHost(in[0]) && IsCuda(in[1]))))
+      ++t_syncs;
+  }
+  return nullptr;
+}
+
+void InstallObserver() {
+  static std::once_flag once;
+  std::call_once(once, [] {
+    at::addGlobalCallback(at::RecordFunctionCallback(&OnOp).needsInputs(true).scopes({at::RecordScope::FUNCTION}));
+  });
+}
 
 double Now() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
@@ -30,6 +63,7 @@ void Sync() {
 }  // namespace
 
 void Enable(bool sync_cuda) {
+  InstallObserver();
   g_sync = sync_cuda && torch::cuda::is_available();
   g_on = true;
 }
@@ -53,11 +87,14 @@ Scope::Scope(const char* stage) {
   t_stack.push_back(t_stack.empty() ? std::string(stage) : t_stack.back() + "/" + stage);
   depth_ = t_stack.size();
   Sync();
+  ops0_ = t_ops;
+  syncs0_ = t_syncs;
   t0_ = Now();
 }
 
 Scope::~Scope() {
   if (!on_) return;
+  const int64_t ops = t_ops - ops0_, syncs = t_syncs - syncs0_;  // before Sync(): its own ops are not the stage's
   Sync();
   const double dt = Now() - t0_;
   if (t_stack.size() != depth_) return;  // unbalanced (cannot happen with scopes); drop rather than misattribute
@@ -71,6 +108,8 @@ Scope::~Scope() {
   }
   g_stages[it->second].seconds += dt;
   g_stages[it->second].calls += 1;
+  g_stages[it->second].ops += ops;
+  g_stages[it->second].host_syncs += syncs;
 }
 
 }  // namespace profile

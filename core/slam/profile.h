@@ -4,6 +4,9 @@
 // and at exit (torch::cuda::synchronize), so GPU work is charged to the stage that queued it; the synchronisations
 // slow the run down, which is why the profiled run is reported beside an unprofiled one. Stages nest: a Scope
 // opened inside another is named "outer/inner" (per thread), and the report gives inclusive times.
+// While on, a RecordFunction observer also counts, per stage, the tensor ops that went through the dispatcher and
+// the host synchronisations among them (a scalar read of a CUDA tensor; a copy between the host and a CUDA device
+// from or to unpinned memory): launch and sync overhead is what a small-shape GPU pipeline loses its time to.
 #pragma once
 
 #include <cstdint>
@@ -23,6 +26,8 @@ struct StageTime {
   std::string stage;  // "track/frontend/update/net"
   double seconds = 0;
   int64_t calls = 0;
+  int64_t ops = 0;        // dispatcher ops inside the stage (inclusive), this thread
+  int64_t host_syncs = 0; // of them: scalar reads of CUDA tensors and unpinned host<->CUDA copies
 };
 // The stages so far, in order of first use; Reset clears them.
 std::vector<StageTime> Snapshot();
@@ -39,6 +44,7 @@ class Scope {
   bool on_ = false;
   double t0_ = 0;
   size_t depth_ = 0;
+  int64_t ops0_ = 0, syncs0_ = 0;
 };
 
 }  // namespace profile

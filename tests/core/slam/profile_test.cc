@@ -8,6 +8,8 @@
 #include <map>
 #include <thread>
 
+#include <torch/torch.h>
+
 namespace d3flow {
 namespace slam {
 namespace {
@@ -74,6 +76,36 @@ TEST(Profile, ThreadsKeepTheirOwnStacks) {
   EXPECT_TRUE(m.count("worker")) << "a scope on another thread must not nest under this thread's";
   EXPECT_TRUE(m.count("main"));
   EXPECT_FALSE(m.count("main/worker"));
+}
+
+// The op counter against a known count: n additions and one scalar read per iteration inside the stage; ops
+// outside every stage are not counted; CPU tensors make no host synchronisation.
+TEST(Profile, CountsDispatcherOpsPerStage) {
+  profile::Reset();
+  profile::Enable(false);
+  auto x = torch::ones({4});
+  (void)(x + x);  // outside any stage
+  for (int k = 0; k < 2; ++k) {
+    D3FLOW_PROFILE("adds");
+    for (int i = 0; i < 5; ++i) x = at::add(x, x);
+  }
+  {
+    D3FLOW_PROFILE("read");
+    (void)x.sum().item<double>();
+  }
+  profile::Disable();
+  {
+    D3FLOW_PROFILE("off");
+    (void)(x + x);
+  }
+  auto m = ByName();
+  ASSERT_TRUE(m.count("adds") && m.count("read"));
+  EXPECT_FALSE(m.count("off"));
+  EXPECT_EQ(m["adds"].calls, 2);
+  EXPECT_EQ(m["adds"].ops, 10);  // at::add is one dispatcher op (its kernel calls no other op through it)
+  EXPECT_GE(m["read"].ops, 2);   // sum, item (-> _local_scalar_dense)
+  EXPECT_EQ(m["adds"].host_syncs, 0);
+  EXPECT_EQ(m["read"].host_syncs, 0);  // a CPU tensor's scalar read waits for nothing
 }
 
 }  // namespace
