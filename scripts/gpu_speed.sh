@@ -8,8 +8,10 @@
 #      time, frames/s and the ATE of both (a faster SLAM that is less accurate must say so).
 # Usage (GPU machine, repo root): scripts/gpu_speed.sh OUT
 # Env: BUILD_DIR (build-gpu), SKIP_BUILD (1: use BUILD_DIR as it is), WEIGHTS (models/d3flow_h200_s161.pt),
-#      SIZES (240x320,240x808), FRAMES (300), TUM (.gpu/val/val_tum.h5; "" = skip), VARIANTS ("name:ENV=V:flags;...",
-#      each a full set of runs; default "old:D3FLOW_FUSED_CORR=0:;fused::;fusedfb64::--filler-batch 64").
+#      SIZES (240x320,240x808), FRAMES (300), TUM (.gpu/val/val_tum.h5; "" = skip), VARIANTS
+#      ("name:ENV=V:flags[:binary];...", each a full set of runs; default
+#      "old:D3FLOW_FUSED_CORR=0:;fused::;fusedfb64::--filler-batch 64"; a fourth field runs another binary, e.g. an
+#      earlier call's build), PROFILE ("all" or the variant names that get --profile; default all).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 O=${1:?usage: gpu_speed.sh OUT}; mkdir -p "$O"
@@ -30,19 +32,20 @@ stamp "tests: $(grep -E "tests passed|tests failed" "$O/ctest.log")"
 grep -E "^ *[0-9]+/[0-9]+ Test" "$O/ctest.log"
 IFS=';' read -ra VS <<< "${VARIANTS:-old:D3FLOW_FUSED_CORR=0:;fused::;fusedfb64::--filler-batch 64}"
 for v in "${VS[@]}"; do
-  IFS=':' read -r n env flags <<< "$v"
+  IFS=':' read -r n env flags bin <<< "$v"
+  PF=(); [[ "${PROFILE:-all}" == all || " ${PROFILE:-} " == *" $n "* ]] && PF=(--profile --profile-frames "$FR")
   # shellcheck disable=SC2086
-  env $env "$B" bench-slam --device cuda --sizes "$SIZES" --frames "$FR" --profile --profile-frames "$FR" \
+  env $env "${bin:-$B}" bench-slam --device cuda --sizes "$SIZES" --frames "$FR" "${PF[@]}" \
     --keyframe-every 8 --max-keyframes 64 --weights "$WTS" $flags > "$O/bench_$n.txt" 2>&1
   stamp "bench-slam $n ($env $flags) rc=$?"
   grep -E "^\||^profile" "$O/bench_$n.txt" | head -60
 done
 if [ -n "$TUM" ] && [ -f "$TUM" ]; then
   for v in "${VS[@]}"; do
-    IFS=':' read -r n env flags <<< "$v"
+    IFS=':' read -r n env flags bin <<< "$v"
     s=$(date +%s.%N)
     # shellcheck disable=SC2086
-    env $env "$B" eval "$TUM" --device cuda --weights "$WTS" --preset tum --height 240 --width 320 $flags \
+    env $env "${bin:-$B}" eval "$TUM" --device cuda --weights "$WTS" --preset tum --height 240 --width 320 $flags \
       --no-baseline --quiet --out "$O/tum_$n" > "$O/tum_$n.txt" 2>&1
     rc=$?; e=$(python3 -c "print('%.2f' % ($(date +%s.%N) - $s))")
     stamp "TUM eval $n ($env $flags) rc=$rc wall $e s"; tail -4 "$O/tum_$n.txt"

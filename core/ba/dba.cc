@@ -12,6 +12,7 @@
 #include "common/error.h"
 #include "core/geometry/lie.h"
 #include "core/geometry/projective.h"
+#include "core/ops/device_memory.h"
 
 namespace d3flow {
 namespace ba {
@@ -64,11 +65,29 @@ void CheckInputs(const at::Tensor& target, const at::Tensor& weight, const at::T
     TORCH_CHECK(t->scalar_type() == disps.scalar_type() && t->device() == disps.device(),
                 "DBA: all float inputs must share disps' dtype ", disps.scalar_type(), " and device ", disps.device());
   }
-  if (e > 0) {
-    TORCH_CHECK(ii.min().item<int64_t>() >= 0 && ii.max().item<int64_t>() < n && jj.min().item<int64_t>() >= 0 &&
-                    jj.max().item<int64_t>() < n,
-                "DBA: edge indices must be in [0, N = ", n, ")");
+  (void)n;  // the index range is checked on the host copies (EdgeIndices), without a device synchronisation
+}
+
+// The edge lists on the host (int64, contiguous; checked to lie in [0, n)) and on disps' device. Host inputs (the
+// SLAM's) move with one non-blocking pinned copy each; device inputs (the trainer's) are read back once.
+struct EdgeIndices {
+  at::Tensor ii_host, jj_host, ii, jj;
+};
+EdgeIndices MakeEdgeIndices(const at::Tensor& ii_in, const at::Tensor& jj_in, int64_t n, const c10::Device& dev) {
+  EdgeIndices r;
+  r.ii_host = ii_in.to(at::kCPU, at::kLong).contiguous();
+  r.jj_host = jj_in.to(at::kCPU, at::kLong).contiguous();
+  TORCH_CHECK(r.ii_host.dim() == 1 && r.jj_host.dim() == 1 && r.ii_host.size(0) == r.jj_host.size(0),
+              "DBA: ii, jj must be [E], got ", r.ii_host.sizes(), " and ", r.jj_host.sizes());
+  const int64_t* pi = r.ii_host.data_ptr<int64_t>();
+  const int64_t* pj = r.jj_host.data_ptr<int64_t>();
+  for (int64_t k = 0; k < r.ii_host.size(0); ++k) {
+    TORCH_CHECK(pi[k] >= 0 && pi[k] < n && pj[k] >= 0 && pj[k] < n, "DBA: edge indices must be in [0, N = ", n,
+                "), edge ", k, " is (", pi[k], ", ", pj[k], ")");
   }
+  r.ii = ii_in.device() == dev && ii_in.scalar_type() == at::kLong ? ii_in : ops::HostToDevice(r.ii_host, dev);
+  r.jj = jj_in.device() == dev && jj_in.scalar_type() == at::kLong ? jj_in : ops::HostToDevice(r.jj_host, dev);
+  return r;
 }
 
 System AssembleDense(const at::Tensor& target, const at::Tensor& weight, const at::Tensor& poses, const at::Tensor& disps,
@@ -155,12 +174,12 @@ struct SparseLayout {
 };
 
 at::Tensor ToDevice(const std::vector<int64_t>& v, const at::Device& dev) {
-  return at::tensor(v, at::TensorOptions().dtype(at::kLong)).to(dev);
+  return ops::HostToDevice(at::tensor(v, at::TensorOptions().dtype(at::kLong)), dev);
 }
 
-SparseLayout MakeLayout(const at::Tensor& ii_dev, const at::Tensor& jj_dev, int64_t n, int64_t fixedp) {
-  const auto dev = ii_dev.device();
-  auto ii_c = ii_dev.to(at::kCPU).contiguous(), jj_c = jj_dev.to(at::kCPU).contiguous();
+// ii_c, jj_c: the host edge lists (EdgeIndices); the index tensors go to `dev`.
+SparseLayout MakeLayout(const at::Tensor& ii_c, const at::Tensor& jj_c, int64_t n, int64_t fixedp,
+                        const c10::Device& dev) {
   const int64_t e = ii_c.numel();
   const int64_t* ii = ii_c.data_ptr<int64_t>();
   const int64_t* jj = jj_c.data_ptr<int64_t>();
@@ -263,9 +282,10 @@ EdgeTerms AssembleEdges(bool kernel, const at::Tensor& target, const at::Tensor&
 std::pair<at::Tensor, at::Tensor> SparseStep(const at::Tensor& target, const at::Tensor& weight, const at::Tensor& eta,
                                              const at::Tensor& poses, const at::Tensor& disps,
                                              const at::Tensor& intrinsics, const at::Tensor& ii, const at::Tensor& jj,
-                                             const Options& opts, bool kernel) {
+                                             const at::Tensor& ii_host, const at::Tensor& jj_host, const Options& opts,
+                                             bool kernel) {
   const int64_t b = disps.size(0), h = disps.size(2), wd = disps.size(3), hw = h * wd, e = ii.size(0);
-  const SparseLayout L = MakeLayout(ii, jj, disps.size(1), opts.fixedp);
+  const SparseLayout L = MakeLayout(ii_host, jj_host, disps.size(1), opts.fixedp, disps.device());
   const EdgeTerms t = AssembleEdges(kernel, target, weight, poses, disps, intrinsics, ii, jj, opts, true);
   auto opt = disps.options();
   auto C = at::zeros({b, L.M, hw}, opt).index_add(1, L.kk, t.C) + 1e-7;
@@ -344,8 +364,10 @@ std::pair<at::Tensor, at::Tensor> DenseBAStep(const at::Tensor& target, const at
                                               const at::Tensor& disps, const at::Tensor& intrinsics,
                                               const at::Tensor& ii_in, const at::Tensor& jj_in, const Options& opts,
                                               Backend backend) {
-  auto ii = ii_in.to(disps.device(), at::kLong), jj = jj_in.to(disps.device(), at::kLong);
-  CheckInputs(target, weight, poses, disps, intrinsics, ii, jj, opts);
+  CheckInputs(target, weight, poses, disps, intrinsics, ii_in, jj_in, opts);
+  const EdgeIndices ix = MakeEdgeIndices(ii_in, jj_in, disps.size(1), disps.device());
+  const at::Tensor& ii = ix.ii;
+  const at::Tensor& jj = ix.jj;
   if (ii.numel() == 0) return {poses, disps};
   if (eta.defined()) {
     TORCH_CHECK(eta.sizes() == disps.sizes(), "DBA: eta must be [B, N, h, w] like disps, got ", eta.sizes());
@@ -353,7 +375,7 @@ std::pair<at::Tensor, at::Tensor> DenseBAStep(const at::Tensor& target, const at
   if (backend == Backend::kDenseReference)
     return DenseReferenceStep(target, weight, eta, poses, disps, intrinsics, ii, jj, opts);
   const bool kernel = UseKernel(backend, disps, NeedsGrad({&target, &weight, &eta, &poses, &disps, &intrinsics}));
-  return SparseStep(target, weight, eta, poses, disps, intrinsics, ii, jj, opts, kernel);
+  return SparseStep(target, weight, eta, poses, disps, intrinsics, ii, jj, ix.ii_host, ix.jj_host, opts, kernel);
 }
 
 std::pair<at::Tensor, at::Tensor> DenseBAStep(const at::Tensor& target, const at::Tensor& weight,
@@ -374,8 +396,10 @@ std::pair<at::Tensor, at::Tensor> DenseBAStepReference(const at::Tensor& target,
 at::Tensor MotionOnlyBAStep(const at::Tensor& target, const at::Tensor& weight, const at::Tensor& poses,
                             const at::Tensor& disps, const at::Tensor& intrinsics, const at::Tensor& ii_in,
                             const at::Tensor& jj_in, const Options& opts, Backend backend) {
-  auto ii = ii_in.to(disps.device(), at::kLong), jj = jj_in.to(disps.device(), at::kLong);
-  CheckInputs(target, weight, poses, disps, intrinsics, ii, jj, opts);
+  CheckInputs(target, weight, poses, disps, intrinsics, ii_in, jj_in, opts);
+  const EdgeIndices ix = MakeEdgeIndices(ii_in, jj_in, disps.size(1), disps.device());
+  const at::Tensor& ii = ix.ii;
+  const at::Tensor& jj = ix.jj;
   if (ii.numel() == 0) return poses;
   if (backend == Backend::kDenseReference) {
     System s = AssembleDense(target, weight, poses, disps, intrinsics, ii, jj, opts, /*with_depth=*/false);

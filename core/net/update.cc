@@ -4,6 +4,8 @@
 
 #include <torch/torch.h>
 
+#include "core/ops/device_memory.h"
+
 namespace d3flow {
 namespace net {
 namespace {
@@ -75,9 +77,9 @@ GraphAggOutput GraphAggImpl::forward(const at::Tensor& net, const at::Tensor& ii
   const int64_t b = net.size(0), e = net.size(1), ch = net.size(2), h = net.size(3), w = net.size(4);
   GraphAggOutput out;
   auto uniq = at::_unique2(ii.to(at::kLong), /*sorted=*/true, /*return_inverse=*/true, /*return_counts=*/true);
-  out.frames = std::get<0>(uniq);
-  out.inverse = std::get<1>(uniq).to(net.device());
-  auto counts = std::get<2>(uniq).to(net.device(), net.scalar_type());
+  out.frames = ops::HostToDevice(std::get<0>(uniq), net.device());  // host ii (the SLAM): no synchronisation
+  out.inverse = ops::HostToDevice(std::get<1>(uniq), net.device());
+  auto counts = ops::HostToDevice(std::get<2>(uniq).to(net.scalar_type()), net.device());
   const int64_t m = out.frames.size(0);
   auto x = at::relu(conv1_->forward(net.reshape({b * e, ch, h, w}))).reshape({b, e, 128, h, w});
   // scatter_mean over the edges leaving each frame.

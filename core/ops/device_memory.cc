@@ -156,5 +156,10 @@ bool RegisterGpuMetrics(metrics::Registry* registry, int device) {
   return true;
 }
 
+at::Tensor HostToDevice(const at::Tensor& t, const c10::Device& device) {
+  if (!device.is_cuda() || !t.device().is_cpu()) return t.to(device);
+  return t.contiguous().pin_memory().to(device, /*non_blocking=*/true);
+}
+
 }  // namespace ops
 }  // namespace d3flow

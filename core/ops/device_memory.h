@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <string>
 
+#include <ATen/core/Tensor.h>
 #include <c10/core/Device.h>
 #include <c10/util/Exception.h>
 
@@ -55,6 +56,12 @@ void EmptyCudaCache();
 //   d3flow_gpu_info{device="0", name="NVIDIA H100 ..."} 1
 // Returns whether it registered anything (false on CPU builds / no GPU). Idempotent per registry.
 bool RegisterGpuMetrics(metrics::Registry* registry, int device = 0);
+
+// A host tensor on `device` without a host synchronisation: to a CUDA device through pinned memory (PyTorch's
+// caching host allocator) with a non-blocking copy, so the host keeps queuing work while the GPU runs (a copy from
+// pageable memory waits for the whole stream first). Anything else (already there, a CPU target, a CUDA source) is
+// Tensor::to(device). For the small index lists the SLAM builds on the host every update.
+at::Tensor HostToDevice(const at::Tensor& t, const c10::Device& device);
 
 }  // namespace ops
 }  // namespace d3flow

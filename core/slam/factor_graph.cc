@@ -14,6 +14,7 @@
 #include "core/ba/dba.h"
 #include "core/geometry/lie.h"
 #include "core/geometry/projective.h"
+#include "core/ops/device_memory.h"
 
 namespace d3flow {
 namespace slam {
@@ -31,7 +32,7 @@ at::Tensor TranslationX(double x, const c10::TensorOptions& o) {
 
 // Rows of a [E, ...] tensor (undefined or empty-safe).
 at::Tensor Rows(const at::Tensor& t, const std::vector<int64_t>& idx) {
-  return t.index_select(0, ToTensor(idx).to(t.device()));
+  return t.index_select(0, ops::HostToDevice(ToTensor(idx), t.device()));
 }
 
 at::Tensor CatRows(const at::Tensor& a, const at::Tensor& b) {
@@ -84,14 +85,14 @@ at::Tensor FactorGraph::InducedCoords(const std::vector<int64_t>& ii, const std:
   }
   // Two frames per edge: (source pose, target pose) with the target replaced by the right camera for stereo.
   const auto dev = buf_->options().device();
-  auto ti = ToTensor(ii).to(dev), tj = ToTensor(jj).to(dev);
+  auto ti = ops::HostToDevice(ToTensor(ii), dev), tj = ops::HostToDevice(ToTensor(jj), dev);
   auto Pi = buf_->poses.index_select(0, ti);
   auto Pj = buf_->poses.index_select(0, tj);
   std::vector<int64_t> stereo;
   for (int64_t k = 0; k < e; ++k)
     if (ii[size_t(k)] == jj[size_t(k)]) stereo.push_back(k);
   if (!stereo.empty()) {
-    auto s = ToTensor(stereo).to(dev);
+    auto s = ops::HostToDevice(ToTensor(stereo), dev);
     auto Tr = TranslationX(-cfg_.baseline, buf_->options()).to(dev);
     Pj.index_copy_(0, s, geo::Mul(geo::Group::kSE3, Tr.expand({int64_t(stereo.size()), 7}), Pi.index_select(0, s)));
   }
@@ -113,7 +114,7 @@ std::vector<double> FactorGraph::Distance(const std::vector<int64_t>& ii, const 
   for (int64_t a = 0; a < e; a += chunk) {
     const int64_t b = std::min(e, a + chunk), m = b - a;
     std::vector<int64_t> si(ii.begin() + a, ii.begin() + b), sj(jj.begin() + a, jj.begin() + b);
-    auto ti = ToTensor(si).to(dev), tj = ToTensor(sj).to(dev);
+    auto ti = ops::HostToDevice(ToTensor(si), dev), tj = ops::HostToDevice(ToTensor(sj), dev);
     auto G = geo::RelativePoses(buf_->poses.unsqueeze(0), ti, tj)[0];  // [m, 7] T_j T_i^-1
     auto Gt = G.clone();
     Gt.slice(1, 3, 7).zero_();
@@ -358,17 +359,17 @@ void FactorGraph::OperatorPass(const std::vector<int64_t>& sel) {
   }();
   D3FLOW_PROFILE("graph_bookkeeping");
   const auto dev = target_.device();
-  auto tdev = tsel.to(dev);
+  auto tdev = ops::HostToDevice(tsel, dev);
   target_.index_copy_(0, tdev, r.target.to(target_.dtype()));
   weight_.index_copy_(0, tdev, r.weight.to(weight_.dtype()));
   for (size_t k = 0; k < state_.size(); ++k)
-    if (state_[k].defined()) state_[k].index_copy_(0, tsel.to(state_[k].device()), st[k]);
+    if (state_[k].defined()) state_[k].index_copy_(0, ops::HostToDevice(tsel, state_[k].device()), st[k]);
   // Damping of the sources and the mean mask over each source's outgoing edges.
   std::set<int64_t> srcs(si.begin(), si.end());
-  auto src = ToTensor(std::vector<int64_t>(srcs.begin(), srcs.end())).to(dev);
+  auto src = ops::HostToDevice(ToTensor(std::vector<int64_t>(srcs.begin(), srcs.end())), dev);
   eta_.index_copy_(0, src, r.eta.index_select(0, src));
   if (r.mask.defined()) {
-    auto ti = ToTensor(si).to(dev);
+    auto ti = ops::HostToDevice(ToTensor(si), dev);
     auto acc = at::zeros({buf_->capacity(), buf_->ht(), buf_->wd()}, buf_->options()).index_add_(0, ti, r.mask.to(at::kFloat));
     auto cnt = at::zeros({buf_->capacity()}, buf_->options()).index_add_(0, ti, at::ones({ti.size(0)}, buf_->options()));
     buf_->masks.index_copy_(0, src, (acc.index_select(0, src) / cnt.index_select(0, src).view({-1, 1, 1})));
@@ -482,7 +483,7 @@ void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const s
   // Source slot of every row, relative to lo.
   std::vector<int64_t> src_rel;
   for (int64_t k : rows) src_rel.push_back(ii[size_t(k)] - lo);
-  auto tsrc = ToTensor(src_rel).to(dev);
+  auto tsrc = ops::HostToDevice(ToTensor(src_rel), dev);
   at::Tensor info;  // [nf, h, w] depth information of this BA's source slots (see FrameBuffer::depth_info)
   if (!motion_only) {
     // The operator's weights (before the stereo rows become priors below), mean over (x, y), summed per source.
@@ -498,7 +499,7 @@ void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const s
       if (ii[size_t(rows[r])] == jj[size_t(rows[r])]) srows.push_back(int64_t(r));
     if (!srows.empty()) {
       // x - f b d_s with d_s = (x - x_r) / (f b)  ->  target at the virtual baseline: x - (B / b) (x - x_r).
-      auto sr = ToTensor(srows).to(dev);
+      auto sr = ops::HostToDevice(ToTensor(srows), dev);
       auto grid = geo::CoordsGrid(h, w, o);
       auto t = tgt.index_select(0, sr);
       auto gx = grid.select(-1, 0).unsqueeze(0);
@@ -510,7 +511,7 @@ void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const s
     }
   }
   if (!prior_slots.empty()) {
-    auto ps = ToTensor(prior_slots).to(dev);
+    auto ps = ops::HostToDevice(ToTensor(prior_slots), dev);
     auto ds = buf_->disps_sens.index_select(0, ps);                   // [P, h, w]
     auto f = buf_->intrinsics.index_select(0, ps).select(1, 0).view({-1, 1, 1});
     auto grid = geo::CoordsGrid(h, w, o).unsqueeze(0).repeat({int64_t(prior_slots.size()), 1, 1, 1});
@@ -528,7 +529,7 @@ void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const s
     }
   }
   // Local tensors: [virtual..., slots lo..t1).
-  auto vs = ToTensor(vslot).to(dev);
+  auto vs = ops::HostToDevice(ToTensor(vslot), dev);
   auto vb = torch::tensor(vbase, torch::kDouble).to(o);
   auto ties = at::zeros({nv, 7}, o);
   ties.select(1, 0).copy_(-vb);
@@ -554,7 +555,7 @@ void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const s
   bo.fixedp = nv + std::clamp<int64_t>(t0 - lo, 0, nf);
   bo.lm = lm;
   bo.ep = ep;
-  auto ti = ToTensor(ei).to(dev), tj = ToTensor(ej).to(dev);
+  auto ti = ops::HostToDevice(ToTensor(ei), dev), tj = ops::HostToDevice(ToTensor(ej), dev);
   poses = poses.unsqueeze(0);
   disps = disps.unsqueeze(0);
   intr = intr.unsqueeze(0);
@@ -579,7 +580,7 @@ void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const s
     for (int64_t s : prior_slots) srcs.push_back(s - lo);
     std::sort(srcs.begin(), srcs.end());
     srcs.erase(std::unique(srcs.begin(), srcs.end()), srcs.end());
-    auto us = ToTensor(srcs).to(dev);
+    auto us = ops::HostToDevice(ToTensor(srcs), dev);
     buf_->depth_info.slice(0, lo, t1).index_copy_(0, us, info.index_select(0, us));
   }
 }

@@ -9,6 +9,7 @@
 #include "core/ba/dba.h"
 #include "core/geometry/projective.h"
 #include "core/ops/corr_pyramid.h"
+#include "core/ops/device_memory.h"
 #include "core/slam/frame_buffer.h"
 #include "core/slam/profile.h"
 
@@ -99,7 +100,7 @@ UpdateResult NetUpdateOperator::Update(const FrameBuffer& buffer, const at::Tens
   const int64_t nl = int64_t(order_l.size());
   for (auto& v : lj)
     if (v < 0) v = nl + (-1 - v);
-  auto idx = [&](const std::vector<int64_t>& v) { return torch::tensor(v, torch::kLong).to(dev); };
+  auto idx = [&](const std::vector<int64_t>& v) { return ops::HostToDevice(torch::tensor(v, torch::kLong), dev); };
   std::optional<profile::Scope> corr_scope(std::in_place, "corr");
   std::vector<at::Tensor> fm{buffer.Feature("fmap").index_select(0, idx(order_l))};
   if (!order_r.empty()) fm.push_back(buffer.Feature("fmap_right").index_select(0, idx(order_r)));
@@ -118,10 +119,11 @@ UpdateResult NetUpdateOperator::Update(const FrameBuffer& buffer, const at::Tens
   auto dyn = at::cat({static_flow.clamp(-64.0, 64.0), at::sigmoid(mask_logits)}, -1).permute({0, 3, 1, 2});
   corr_scope.reset();
   D3FLOW_PROFILE("net");
-  auto ii_dev = ii.to(dev);
+  auto ii_dev = ops::HostToDevice(ii, dev);
   auto inp = buffer.Feature("inp").index_select(0, ii_dev).to(at::kFloat);
+  // The host ii: the update's graph aggregation finds its unique frames on the host (no device synchronisation).
   auto up = net_->update()->forward(net.unsqueeze(0), inp.unsqueeze(0), corr, motion.unsqueeze(0), dyn.unsqueeze(0),
-                                    ii_dev);
+                                    ii.device().is_cpu() ? ii : ii_dev);
   net = up.net[0];
   if (opt.dynamic_branch) {
     dyn_flow = up.dyn_flow[0];
@@ -131,7 +133,8 @@ UpdateResult NetUpdateOperator::Update(const FrameBuffer& buffer, const at::Tens
   r.target = c1 + up.delta[0];
   auto m = opt.dynamic_branch ? at::sigmoid(mask_logits) : at::ones_like(mask_logits);
   r.weight = ba::MaskedWeight(up.weight[0], m, eta_mask_);
-  r.eta = at::zeros({buffer.capacity(), h, w}, o).index_copy(0, up.agg.frames.to(dev), 0.2 * up.agg.eta[0]);
+  r.eta = at::zeros({buffer.capacity(), h, w}, o).index_copy(0, ops::HostToDevice(up.agg.frames, dev),
+                                                              0.2 * up.agg.eta[0]);
   r.mask = m.mean(-1);
   return r;
 }
