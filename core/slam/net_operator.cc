@@ -39,9 +39,18 @@ EncodedFrame NetUpdateOperator::Encode(const FrameInput& f) {
 void NetUpdateOperator::Store(const EncodedFrame& e, FrameBuffer& buffer, int64_t slot) {
   const auto shape = e.tensors[0].sizes();
   buffer.Feature("fmap", shape)[slot].copy_(e.tensors[0]);
-  buffer.Feature("net", e.tensors[1].sizes())[slot].copy_(e.tensors[1]);
-  buffer.Feature("inp", e.tensors[2].sizes())[slot].copy_(e.tensors[2]);
-  if (stereo_) buffer.Feature("fmap_right", shape)[slot].copy_(e.tensors[3]);
+  // ForFiller's frames carry the feature map only.
+  if (e.tensors.size() > 1 && e.tensors[1].defined()) buffer.Feature("net", e.tensors[1].sizes())[slot].copy_(e.tensors[1]);
+  if (e.tensors.size() > 2 && e.tensors[2].defined()) buffer.Feature("inp", e.tensors[2].sizes())[slot].copy_(e.tensors[2]);
+  if (stereo_ && e.tensors.size() > 3 && e.tensors[3].defined())
+    buffer.Feature("fmap_right", shape)[slot].copy_(e.tensors[3]);
+}
+
+EncodedFrame NetUpdateOperator::ForFiller(const EncodedFrame& e) const {
+  EncodedFrame f;
+  f.index = e.index;
+  f.tensors = {e.tensors[0]};
+  return f;
 }
 
 double NetUpdateOperator::MotionMagnitude(const FrameBuffer& buffer, int64_t ref_slot, const EncodedFrame& e) {

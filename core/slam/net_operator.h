@@ -26,6 +26,8 @@ class NetUpdateOperator : public UpdateOperator {
 
   EncodedFrame Encode(const FrameInput& f) override;
   void Store(const EncodedFrame& e, FrameBuffer& buffer, int64_t slot) override;
+  // The feature map alone: the filler's frame is only ever an edge target (its context features are not read).
+  EncodedFrame ForFiller(const EncodedFrame& e) const override;
   double MotionMagnitude(const FrameBuffer& buffer, int64_t ref_slot, const EncodedFrame& e) override;
   EdgeState InitEdges(const FrameBuffer& buffer, const at::Tensor& ii, const at::Tensor& jj) override;
   UpdateResult Update(const FrameBuffer& buffer, const at::Tensor& ii, const at::Tensor& jj, const at::Tensor& coords1,

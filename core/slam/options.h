@@ -66,6 +66,11 @@ struct SlamOptions {
   bool filler = true;             // motion-only refinement (else SE3 interpolation only)
   int64_t filler_batch = 16;      // >= 1
   int64_t filler_iters = 6;       // >= 1
+  // Host memory (MiB) for what the filler needs of each tracked frame (UpdateOperator::ForFiller: the network's
+  // feature map, in the frame buffer's dtype), kept when the frame is encoded for the motion filter, so the filler
+  // neither re-reads nor re-encodes the non-keyframes; frames beyond the budget go through the FrameProvider as
+  // before. The poses do not depend on it (the same features either way). 0 = off, >= 0.
+  int64_t filler_cache_mb = 2048;
   // The filler scales the weights of a keyframe pixel by min(1, info / filler_info_thresh), info = the pixel's
   // summed weight over the keyframe edges of the latest DBA that updated that keyframe's depths
   // (FrameBuffer::depth_info): a pixel no keyframe edge constrained keeps its initial depth and must not pull the

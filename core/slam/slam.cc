@@ -126,6 +126,7 @@ bool Slam::Track(const FrameInput& f) {
     D3FLOW_PROFILE("motion_filter");
     kf = op_->MotionMagnitude(*buf_, buf_->size() - 1, enc) > opt_.filter_thresh;
   }
+  CacheForFiller(f, enc);
   last_index_ = f.index;
   last_time_ = f.timestamp;
   frames_.push_back(f.index);
@@ -279,6 +280,31 @@ void Slam::Backend(int64_t steps) {
   }
 }
 
+void Slam::CacheForFiller(const FrameInput& f, const EncodedFrame& enc) {
+  if (!opt_.filler || opt_.filler_cache_mb <= 0) return;
+  EncodedFrame keep = op_->ForFiller(enc);
+  const auto dt = buf_->feature_dtype();
+  int64_t bytes = 0;
+  for (const auto& t : keep.tensors)
+    if (t.defined()) bytes += t.numel() * int64_t(c10::elementSize(t.is_floating_point() ? dt : t.scalar_type()));
+  if (filler_cache_bytes_ + bytes > (opt_.filler_cache_mb << 20)) return;  // the provider's job then
+  for (auto& t : keep.tensors) {
+    if (!t.defined()) continue;
+    // The buffer's dtype (what Store would keep of it anyway), on the host: through pinned memory without a host
+    // synchronisation on a GPU; Store later copies it back, ordered on the same stream.
+    auto src = t.is_floating_point() ? t.to(dt) : t;
+    if (src.is_cuda()) {
+      auto h = at::empty(src.sizes(), src.options().device(at::kCPU).pinned_memory(true));
+      h.copy_(src, /*non_blocking=*/true);
+      t = h;
+    } else {
+      t = src.data_ptr() == t.data_ptr() ? src.clone() : src;  // never alias the operator's own tensors
+    }
+  }
+  filler_cache_[f.index] = {std::move(keep), f.fx, f.fy, f.cx, f.cy};
+  filler_cache_bytes_ += bytes;
+}
+
 void Slam::Fill(const FrameProvider& provider, SlamResult* r) {
   // All keyframes (archived + in the buffer), by frame index.
   struct Kf {
@@ -313,7 +339,7 @@ void Slam::Fill(const FrameProvider& provider, SlamResult* r) {
     auto lo = std::prev(hi);
     if (hi == kfs.end()) hi = lo;
     r->poses_cw[k] = geo::InterpolatePoseAt(lo->second.pose, lo->second.t, hi->second.pose, hi->second.t, times_[k]);
-    if (provider && opt_.filler && lo->second.slot >= 0 && hi->second.slot >= 0)
+    if ((provider || filler_cache_.count(frames_[k])) && opt_.filler && lo->second.slot >= 0 && hi->second.slot >= 0)
       todo.push_back({k, lo->second.slot, hi->second.slot, FromPose7(r->poses_cw[k])});
   }
   const int64_t M = buf_->size();
@@ -326,11 +352,20 @@ void Slam::Fill(const FrameProvider& provider, SlamResult* r) {
     std::vector<int64_t> ii, jj;
     for (size_t q = b; q < e; ++q) {
       const auto& t = todo[q];
-      FrameInput f = provider(frames_[t.k]);
       const int64_t s = buf_->Append(frames_[t.k], times_[t.k]);
       buf_->poses[s].copy_(t.pose.to(at::kFloat));
-      buf_->intrinsics[s].copy_(torch::tensor({f.fx / 8, f.fy / 8, f.cx / 8, f.cy / 8}, buf_->options()));
-      op_->Store(op_->Encode(f), *buf_, s);
+      auto cached = filler_cache_.find(frames_[t.k]);
+      if (cached != filler_cache_.end()) {
+        const FillerFrame& c = cached->second;
+        buf_->intrinsics[s].copy_(torch::tensor({c.fx / 8, c.fy / 8, c.cx / 8, c.cy / 8}, buf_->options()));
+        op_->Store(c.enc, *buf_, s);
+        ++stats_.filler_cached;
+      } else {
+        FrameInput f = provider(frames_[t.k]);
+        buf_->intrinsics[s].copy_(torch::tensor({f.fx / 8, f.fy / 8, f.cx / 8, f.cy / 8}, buf_->options()));
+        op_->Store(op_->Encode(f), *buf_, s);
+        ++stats_.filler_reread;
+      }
       ii.insert(ii.end(), {t.s0, t.s1});
       jj.insert(jj.end(), {s, s});
     }
@@ -342,6 +377,8 @@ void Slam::Fill(const FrameProvider& provider, SlamResult* r) {
     buf_->Truncate(M);
     if (progress_) progress_({"filler", int64_t(e), int64_t(todo.size()), num_keyframes()});
   }
+  filler_cache_.clear();
+  filler_cache_bytes_ = 0;
 }
 
 SlamResult Slam::Finish(const FrameProvider& provider) {

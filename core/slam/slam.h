@@ -16,6 +16,7 @@
 #include <atomic>
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <memory>
 #include <stdexcept>
 #include <string>
@@ -61,6 +62,7 @@ struct KeyframeOutput {
 struct SlamStats {
   int64_t frames = 0, keyframes = 0, evicted = 0;
   double seconds_track = 0, seconds_backend = 0, seconds_filler = 0;
+  int64_t filler_cached = 0, filler_reread = 0;  // filler frames taken from the cache / re-read via the provider
   int64_t buffer_bytes = 0;       // frame buffer tensors (fixed after the first frame)
   int64_t peak_device_bytes = 0;  // CUDA: peak allocated by the caching allocator; CPU: peak RSS of the process
 };
@@ -95,7 +97,8 @@ class Slam {
   // (sizes differ from the first frame, bad intrinsics, timestamps / indices not increasing, missing right image
   // or depth for the mode). A rejected frame leaves the state unchanged.
   bool Track(const FrameInput& f);
-  // Backend + filler; `provider` re-reads frames for the filler's motion-only refinement (null: interpolation).
+  // Backend + filler; the filler's motion-only refinement takes each non-keyframe's features from the host cache
+  // (SlamOptions::filler_cache_mb) and re-reads only the others through `provider` (null: those are interpolated).
   SlamResult Finish(const FrameProvider& provider = nullptr);
 
   int64_t num_keyframes() const;
@@ -127,10 +130,18 @@ class Slam {
   std::vector<int64_t> frames_;
   std::vector<double> times_;
   std::vector<KeyframeOutput> archive_;
+  // The filler's per-frame data (SlamOptions::filler_cache_mb), by frame index, on the host.
+  struct FillerFrame {
+    EncodedFrame enc;
+    double fx = 0, fy = 0, cx = 0, cy = 0;
+  };
+  std::map<int64_t, FillerFrame> filler_cache_;
+  int64_t filler_cache_bytes_ = 0;
+  void CacheForFiller(const FrameInput& f, const EncodedFrame& enc);
   SlamStats stats_;
 };
 
-// Track every frame 0..num_frames-1 from `provider`, then Finish(provider).
+// Track every frame 0..num_frames-1 from `provider`, then Finish(provider) (stats in the result's SlamStats).
 SlamResult RunSlam(const SlamOptions& options, std::shared_ptr<UpdateOperator> op, int64_t num_frames,
                    const FrameProvider& provider, const ProgressFn& progress = nullptr,
                    const std::atomic<bool>* stop = nullptr);

@@ -59,6 +59,11 @@ class UpdateOperator {
   virtual EncodedFrame Encode(const FrameInput& f) = 0;
   // Stores an encoded frame's data into buffer slot `slot` (features the operator reads later).
   virtual void Store(const EncodedFrame& e, FrameBuffer& buffer, int64_t slot) = 0;
+  // What of an encoded frame the trajectory filler needs once the frame is the target of its edges (ii = the
+  // neighbouring keyframes, jj = this frame): the Slam keeps it on the host for the filler (SlamOptions::
+  // filler_cache_mb) instead of re-reading and re-encoding the frame. Store must accept it (undefined tensors are
+  // left out). Default: all of it.
+  virtual EncodedFrame ForFiller(const EncodedFrame& e) const { return e; }
   // The motion filter's measure: mean flow magnitude (1/8-resolution pixels) of the new frame `e` against the
   // frame in buffer slot `ref_slot`, assuming no motion (DROID: |delta| of one GRU pass at coords0).
   virtual double MotionMagnitude(const FrameBuffer& buffer, int64_t ref_slot, const EncodedFrame& e) = 0;

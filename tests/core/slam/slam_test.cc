@@ -342,6 +342,76 @@ TEST(Slam, NetOperatorRunsEndToEnd) {
   }
 }
 
+// Makes every third frame a keyframe candidate (random weights have no meaningful motion filter), else forwards.
+class EveryThird : public UpdateOperator {
+ public:
+  explicit EveryThird(std::shared_ptr<UpdateOperator> op) : op_(std::move(op)) {}
+  std::string name() const override { return op_->name(); }
+  EncodedFrame Encode(const FrameInput& f) override { return op_->Encode(f); }
+  void Store(const EncodedFrame& e, FrameBuffer& b, int64_t s) override { op_->Store(e, b, s); }
+  EncodedFrame ForFiller(const EncodedFrame& e) const override { return op_->ForFiller(e); }
+  double MotionMagnitude(const FrameBuffer& b, int64_t ref, const EncodedFrame& e) override {
+    (void)op_->MotionMagnitude(b, ref, e);
+    return e.index % 3 == 0 ? 1e9 : 0.0;
+  }
+  EdgeState InitEdges(const FrameBuffer& b, const at::Tensor& ii, const at::Tensor& jj) override {
+    return op_->InitEdges(b, ii, jj);
+  }
+  UpdateResult Update(const FrameBuffer& b, const at::Tensor& ii, const at::Tensor& jj, const at::Tensor& c1,
+                      const at::Tensor& prev, EdgeState& st) override {
+    return op_->Update(b, ii, jj, c1, prev, st);
+  }
+
+ private:
+  std::shared_ptr<UpdateOperator> op_;
+};
+
+// The filler's host feature cache: the same poses as re-reading + re-encoding every non-keyframe (bit for bit),
+// without calling the provider again for cached frames; past the budget the remaining frames are re-read.
+TEST(Slam, FillerCacheGivesTheSamePosesWithoutRereading) {
+  net::D3FlowNet model = TinyNet();
+  const int64_t n = 24, H = 64, W = 96;
+  struct Run {
+    std::vector<double> poses;
+    int64_t provider_calls = 0;
+    SlamStats stats;
+  };
+  auto run = [&](int64_t cache_mb) {
+    SlamOptions o = TinySlamOptions();
+    o.filter_thresh = 0.5;
+    o.keyframe_thresh = 0;  // keep every candidate
+    o.filler_cache_mb = cache_mb;
+    Run r;
+    auto provider = [&](int64_t i) {
+      ++r.provider_calls;
+      auto f = Frame(i, H, W);
+      torch::manual_seed(200 + uint64_t(i));
+      f.image = (torch::rand({3, H, W}) * 255).to(at::kByte);
+      return f;
+    };
+    auto res = RunSlam(o, std::make_shared<EveryThird>(std::make_shared<NetUpdateOperator>(model, false, "cpu")), n,
+                       provider);
+    for (const auto& p : res.poses_cw) r.poses.insert(r.poses.end(), p.begin(), p.end());
+    r.stats = res.stats;
+    return r;
+  };
+  const Run off = run(0), on = run(2048), tight = run(1);
+  ASSERT_EQ(off.poses.size(), size_t(7 * n));
+  // 8 keyframes (0, 3, ..., 21), 16 non-keyframes; 22 and 23 follow the last keyframe (no keyframe after them).
+  EXPECT_GT(off.stats.filler_reread, 10);
+  EXPECT_EQ(off.stats.filler_cached, 0);
+  EXPECT_EQ(off.provider_calls, n + off.stats.filler_reread);
+  EXPECT_EQ(on.stats.filler_reread, 0);
+  EXPECT_EQ(on.stats.filler_cached, off.stats.filler_reread);
+  EXPECT_EQ(on.provider_calls, n);
+  EXPECT_EQ(on.poses, off.poses);
+  // 1 MiB holds 21 of the 24 frames' 8x12x128 float feature maps (48 KiB each): the last ones are re-read.
+  EXPECT_GT(tight.stats.filler_cached, 0);
+  EXPECT_GT(tight.stats.filler_reread, 0);
+  EXPECT_EQ(tight.stats.filler_cached + tight.stats.filler_reread, off.stats.filler_reread);
+  EXPECT_EQ(tight.poses, off.poses);
+}
+
 TEST(Slam, NetOperatorEtaMaskOverride) {
   // eta_mask < 0 keeps the network's eta (10); an explicit 10 must give the same run, 0 (the BA ignores M_d, which
   // starts at sigmoid(0) = 0.5 everywhere) a different one.
