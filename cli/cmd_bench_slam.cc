@@ -37,6 +37,7 @@ struct BenchArgs {
   std::string weights;
   int64_t max_keyframes = 64;
   int64_t filler_batch = 16;     // SlamOptions::filler_batch
+  int64_t filler_cache_mb = 2048; // SlamOptions::filler_cache_mb (0: the filler re-renders and re-encodes)
   int64_t keyframe_every = 4;
   int64_t samples = 4;
   bool profile = false;          // a second, synchronised run per size with the stage breakdown
@@ -74,6 +75,7 @@ class EveryK : public slam::UpdateOperator {
   std::string name() const override { return op_->name(); }
   slam::EncodedFrame Encode(const slam::FrameInput& f) override { return op_->Encode(f); }
   void Store(const slam::EncodedFrame& e, slam::FrameBuffer& b, int64_t s) override { op_->Store(e, b, s); }
+  slam::EncodedFrame ForFiller(const slam::EncodedFrame& e) const override { return op_->ForFiller(e); }
   double MotionMagnitude(const slam::FrameBuffer& b, int64_t ref, const slam::EncodedFrame& e) override {
     (void)op_->MotionMagnitude(b, ref, e);  // keep its cost in the measurement
     return (e.index % k_ == 0) ? 1e9 : 0.0;
@@ -132,6 +134,7 @@ int RunBench(const BenchArgs& a) {
     ro.slam.device = a.device;
     ro.slam.max_keyframes = a.max_keyframes;
     ro.slam.filler_batch = a.filler_batch;
+    ro.slam.filler_cache_mb = a.filler_cache_mb;
     ro.slam.filter_thresh = a.filter_thresh;
     // Forced keyframes are kept (no removal of near-duplicates, which an untrained network's near-zero flow would
     // trigger every time), so the buffer fills and the oldest keyframes are evicted: the bounded-memory path runs.
@@ -202,6 +205,11 @@ Registrar reg{"bench-slam", [](CLI::App& app, CommandFn* fn) {
                 sub->add_option("--filler-batch", a->filler_batch, "Non-keyframes the trajectory filler refines together")
                     ->capture_default_str()
                     ->check(CLI::PositiveNumber);
+                sub->add_option("--filler-cache-mb", a->filler_cache_mb,
+                                "Host MiB of feature maps the filler reuses (0 = re-render and re-encode every "
+                                "non-keyframe, the behaviour before)")
+                    ->capture_default_str()
+                    ->check(CLI::NonNegativeNumber);
                 sub->add_option("--samples", a->samples, "Memory samples along the run (table and stderr lines)")
                     ->capture_default_str()
                     ->check(CLI::Range(int64_t{1}, int64_t{1000}));

@@ -64,6 +64,7 @@ struct EvalCommandOptions {
   std::string mode = "mono", preset, device = "cpu", out_dir, variant = "auto";
   int64_t height = 0, width = 0, max_frames = 0, stride = 1, max_keyframes = 0;
   int64_t filler_batch = 0;        // 0: SlamOptions' default
+  int64_t filler_cache_mb = -1;    // < 0: SlamOptions' default
   double filter_thresh = 0;
   double filler_info_thresh = -1;  // < 0: SlamOptions' default
   double eta_mask = -1;            // < 0: the network's
@@ -85,6 +86,7 @@ int RunDatasetEval(const EvalCommandOptions& o) {
   }
   if (o.max_keyframes > 0) r.slam.max_keyframes = o.max_keyframes;
   if (o.filler_batch > 0) r.slam.filler_batch = o.filler_batch;
+  if (o.filler_cache_mb >= 0) r.slam.filler_cache_mb = o.filler_cache_mb;
   if (o.filler_info_thresh >= 0) r.slam.filler_info_thresh = o.filler_info_thresh;
   if (o.keyframe_thresh >= 0) {
     r.slam.keyframe_thresh = o.keyframe_thresh;
@@ -114,7 +116,7 @@ int RunDatasetEval(const EvalCommandOptions& o) {
 #endif
   if (!o.oracle && !o.baseline_only && o.weights.empty())
     std::fprintf(stderr, "d3flow eval: no --weights given: the network runs with random weights (the bundled "
-                         "model: --weights models/d3flow_h200_s161.pt, see models/README.md)\n");
+                         "model: --weights models/d3flow_h100_run9.pt, see models/README.md)\n");
   std::string detected;
   auto seqs = eval::OpenDataset(o.dataset, o.kind, &detected);
   // A TUM RGB-D or EuRoC folder gets DROID-SLAM's defaults for that dataset unless --preset says otherwise.
@@ -326,6 +328,11 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                                 "16; each pose is its own motion-only problem, but the update operator averages its "
                                 "hidden state over the edges that share a keyframe, so the poses can move slightly)")
                     ->check(CLI::PositiveNumber);
+                sub->add_option("--filler-cache-mb", opts->filler_cache_mb,
+                                "Host memory for the non-keyframes' feature maps the filler reuses instead of re-reading "
+                                "and re-encoding the frames (SlamOptions::filler_cache_mb, default 2048; 0 = off; the "
+                                "poses are the same)")
+                    ->check(CLI::NonNegativeNumber);
                 sub->add_option("--filler-info-thresh", opts->filler_info_thresh,
                                 "Trajectory filler: keyframe pixels with less summed keyframe-edge weight than this "
                                 "pull less (SlamOptions::filler_info_thresh, default 0.1; 0 = off)");
