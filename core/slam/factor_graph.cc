@@ -8,6 +8,7 @@
 #include <numeric>
 #include <optional>
 #include <set>
+#include <unordered_map>
 
 #include <torch/torch.h>
 
@@ -45,7 +46,16 @@ at::Tensor CatRows(const at::Tensor& a, const at::Tensor& b) {
 
 EdgeState SelectEdges(const EdgeState& s, const at::Tensor& idx) {
   EdgeState out;
-  for (const auto& t : s) out.push_back(t.defined() ? t.index_select(0, idx.to(t.device())) : t);
+  std::unordered_map<c10::Device, at::Tensor> on;  // one copy of the index per device
+  for (const auto& t : s) {
+    if (!t.defined()) {
+      out.push_back(t);
+      continue;
+    }
+    auto it = on.find(t.device());
+    if (it == on.end()) it = on.emplace(t.device(), ops::HostToDevice(idx, t.device())).first;
+    out.push_back(t.index_select(0, it->second));
+  }
   return out;
 }
 
@@ -530,7 +540,7 @@ void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const s
   }
   // Local tensors: [virtual..., slots lo..t1).
   auto vs = ops::HostToDevice(ToTensor(vslot), dev);
-  auto vb = torch::tensor(vbase, torch::kDouble).to(o);
+  auto vb = ops::HostToDevice(torch::tensor(vbase, torch::kDouble), dev).to(o.dtype());
   auto ties = at::zeros({nv, 7}, o);
   ties.select(1, 0).copy_(-vb);
   ties.select(1, 6).fill_(1.0);
@@ -555,7 +565,8 @@ void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const s
   bo.fixedp = nv + std::clamp<int64_t>(t0 - lo, 0, nf);
   bo.lm = lm;
   bo.ep = ep;
-  auto ti = ops::HostToDevice(ToTensor(ei), dev), tj = ops::HostToDevice(ToTensor(ej), dev);
+  // Host edge lists: the DBA checks them and builds its layout on the host, then copies them without a sync.
+  auto ti = ToTensor(ei), tj = ToTensor(ej);
   poses = poses.unsqueeze(0);
   disps = disps.unsqueeze(0);
   intr = intr.unsqueeze(0);
