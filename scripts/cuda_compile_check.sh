@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Compile-only check of every CUDA kernel file (*.cu) on a machine without a GPU: nvcc (CUDA 13 here) against the
+# LibTorch headers of this machine (Debian's 1.13.1, which ship ATen/cuda and c10/cuda but not the generated
+# c10/cuda/impl/cuda_cmake_macros.h -- an empty stand-in is written to a temporary folder). Catches syntax and type
+# errors of the kernels before a GPU call spends device time on the build; it does not link or run anything (the
+# CUDA parity tests, `ctest -L cuda`, run on the GPU machine). Skips with a message when nvcc or the headers are
+# missing. Usage: scripts/cuda_compile_check.sh [file.cu ...]   Env: NVCC (nvcc on PATH, else /usr/local/cuda/bin/nvcc),
+# CUDA_ARCH (sm_90: H100 / H200).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+NVCC=${NVCC:-$(command -v nvcc || echo /usr/local/cuda/bin/nvcc)}
+if [ ! -x "$NVCC" ]; then echo "cuda_compile_check: no nvcc (skipped)"; exit 0; fi
+if [ ! -f /usr/include/ATen/cuda/CUDAContext.h ]; then echo "cuda_compile_check: no ATen CUDA headers (skipped)"; exit 0; fi
+shim=$(mktemp -d); trap 'rm -rf "$shim"' EXIT
+mkdir -p "$shim/c10/cuda/impl" && echo '#pragma once' > "$shim/c10/cuda/impl/cuda_cmake_macros.h"
+files=("$@")
+[ ${#files[@]} -gt 0 ] || mapfile -t files < <(git ls-files '*.cu')
+rc=0
+for f in "${files[@]}"; do
+  t0=$(date +%s)
+  if "$NVCC" -std=c++17 -arch="${CUDA_ARCH:-sm_90}" -c "$f" -I. -I"$shim" -o "$shim/out.o" > "$shim/log" 2>&1; then
+    echo "cuda_compile_check: $f ok ($(( $(date +%s) - t0 )) s)"
+  else
+    echo "cuda_compile_check: $f FAILED" >&2; grep -E "error" "$shim/log" | head -20 >&2; rc=1
+  fi
+done
+exit $rc
