@@ -65,7 +65,7 @@ void CheckInputs(const at::Tensor& target, const at::Tensor& weight, const at::T
     TORCH_CHECK(t->scalar_type() == disps.scalar_type() && t->device() == disps.device(),
                 "DBA: all float inputs must share disps' dtype ", disps.scalar_type(), " and device ", disps.device());
   }
-  (void)n;  // the index range is checked on the host copies (EdgeIndices), without a device synchronisation
+  // The index range is checked on the host copies (MakeEdgeIndices), without a device synchronisation.
 }
 
 // The edge lists on the host (int64, contiguous; checked to lie in [0, n)) and on disps' device. Host inputs (the
@@ -76,9 +76,7 @@ struct EdgeIndices {
 EdgeIndices MakeEdgeIndices(const at::Tensor& ii_in, const at::Tensor& jj_in, int64_t n, const c10::Device& dev) {
   EdgeIndices r;
   r.ii_host = ii_in.to(at::kCPU, at::kLong).contiguous();
-  r.jj_host = jj_in.to(at::kCPU, at::kLong).contiguous();
-  TORCH_CHECK(r.ii_host.dim() == 1 && r.jj_host.dim() == 1 && r.ii_host.size(0) == r.jj_host.size(0),
-              "DBA: ii, jj must be [E], got ", r.ii_host.sizes(), " and ", r.jj_host.sizes());
+  r.jj_host = jj_in.to(at::kCPU, at::kLong).contiguous();  // shapes: CheckInputs
   const int64_t* pi = r.ii_host.data_ptr<int64_t>();
   const int64_t* pj = r.jj_host.data_ptr<int64_t>();
   for (int64_t k = 0; k < r.ii_host.size(0); ++k) {

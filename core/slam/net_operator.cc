@@ -142,8 +142,7 @@ UpdateResult NetUpdateOperator::Update(const FrameBuffer& buffer, const at::Tens
   r.target = c1 + up.delta[0];
   auto m = opt.dynamic_branch ? at::sigmoid(mask_logits) : at::ones_like(mask_logits);
   r.weight = ba::MaskedWeight(up.weight[0], m, eta_mask_);
-  r.eta = at::zeros({buffer.capacity(), h, w}, o).index_copy(0, ops::HostToDevice(up.agg.frames, dev),
-                                                              0.2 * up.agg.eta[0]);
+  r.eta = at::zeros({buffer.capacity(), h, w}, o).index_copy(0, up.agg.frames, 0.2 * up.agg.eta[0]);
   r.mask = m.mean(-1);
   return r;
 }
