@@ -8,7 +8,7 @@
 # Usage (GPU machine, repo root): scripts/gpu_objectives.sh OUT INIT.pt SHARD[:weight] [SHARD[:weight] ...]
 # Env: BIN (build-gpu/bin/d3flow), STEPS (160), BATCH (8), CROP (224x160), ITERS (10), LR (2.5e-4), MAXS (240 s
 #      per run), PROBES ("driving:.gpu/dp heldout:.gpu/hp224": set:folder of probe shards, see heldout_probe.sh),
-#      DEVICE (cuda; cpu for a dry run), PROBE_SIZE (224x160), PROBE_ITERS (10),
+#      DEVICE (cuda; cpu for a dry run), SEED (14: the clip order; run 8/9 used 14), PROBE_SIZE (224x160), PROBE_ITERS (10),
 #      VARIANTS ("self:--loss self;supervised:--loss supervised": name:flags of each run, all side by side, e.g.
 #      add "selfdyn:--loss self --w-dyn 0.05" for the L1 prior on F_d).
 set -uo pipefail
@@ -25,7 +25,7 @@ for v in "${VS[@]}"; do
   # shellcheck disable=SC2086
   "$B" train "${SH[@]}" $flags --output "/tmp/obj_$name" --init "$INIT" --device "${DEVICE:-cuda}" --frames 6 \
     --iters "${ITERS:-10}" --crop "${CROP:-224x160}" --batch "${BATCH:-8}" --lr "${LR:-2.5e-4}" --steps "${STEPS:-160}" \
-    --pct-start 0.05 --max-seconds "${MAXS:-240}" --checkpoint-every 100000 --no-progress --seed 14 \
+    --pct-start 0.05 --max-seconds "${MAXS:-240}" --checkpoint-every 100000 --no-progress --seed "${SEED:-14}" \
     --loss-log "$O/loss_$name.csv" > "$O/train_$name.log" 2>&1 &
   pids+=($!)
 done
