@@ -70,6 +70,7 @@ struct EvalCommandOptions {
   double eta_mask = -1;            // < 0: the network's
   double keyframe_thresh = -1;     // < 0: the preset's / SlamOptions' default
   double motion_damping = -1;      // < 0: SlamOptions' default
+  std::vector<int64_t> frontend_iters;  // empty: SlamOptions' default; {n1} or {n1, n2}
   bool no_baseline = false, baseline_only = false, quiet = false;
 };
 
@@ -95,6 +96,12 @@ int RunDatasetEval(const EvalCommandOptions& o) {
   if (o.motion_damping >= 0) {
     r.slam.motion_damping = o.motion_damping;
     r.weights_motion_damping = false;
+  }
+  if (!o.frontend_iters.empty()) {
+    if (o.frontend_iters.size() > 2 || o.frontend_iters[0] < 1 || (o.frontend_iters.size() == 2 && o.frontend_iters[1] < 0))
+      throw InvalidArgument("d3flow eval: --frontend-iters takes N1[,N2] with N1 >= 1 and N2 >= 0");
+    r.slam.frontend_iters1 = o.frontend_iters[0];
+    if (o.frontend_iters.size() == 2) r.slam.frontend_iters2 = o.frontend_iters[1];
   }
   r.eta_mask = o.eta_mask;
   r.slam.device = o.device;
@@ -322,6 +329,10 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                                 "constant velocity damped by d (DPVO: 0.5) (SlamOptions::motion_damping; default: the one "
                                 "stored with the weights, else 0)")
                     ->check(CLI::Range(0.0, 1.0));
+                sub->add_option("--frontend-iters", opts->frontend_iters,
+                                "N1[,N2]: frontend updates per new keyframe, then further ones when it is kept "
+                                "(SlamOptions::frontend_iters1/2; DROID: 4,2)")
+                    ->delimiter(',');
                 sub->add_option("--max-keyframes", opts->max_keyframes, "Override the frame-buffer size");
                 sub->add_option("--filler-batch", opts->filler_batch,
                                 "Trajectory filler: non-keyframes refined together (SlamOptions::filler_batch, default "
