@@ -117,6 +117,21 @@ at::Tensor FactorGraph::InducedCoords(const std::vector<int64_t>& ii, const std:
 
 std::vector<double> FactorGraph::Distance(const std::vector<int64_t>& ii, const std::vector<int64_t>& jj,
                                           double beta, bool bidirectional) const {
+  if (!bidirectional) return DistanceOneWay(ii, jj, beta);
+  // Both directions in one batch (one pass of the projective transform and one device-to-host copy instead of
+  // two): the edges are independent, so the numbers are those of two separate calls.
+  std::vector<int64_t> a(ii), b(jj);
+  a.insert(a.end(), jj.begin(), jj.end());
+  b.insert(b.end(), ii.begin(), ii.end());
+  const auto both = DistanceOneWay(a, b, beta);
+  const size_t e = ii.size();
+  std::vector<double> out(e);
+  for (size_t k = 0; k < e; ++k) out[k] = 0.5 * (both[k] + both[e + k]);
+  return out;
+}
+
+std::vector<double> FactorGraph::DistanceOneWay(const std::vector<int64_t>& ii, const std::vector<int64_t>& jj,
+                                                double beta) const {
   const int64_t e = int64_t(ii.size()), h = buf_->ht(), w = buf_->wd();
   std::vector<double> out(size_t(e), 0.0);
   const auto dev = buf_->options().device();
@@ -147,10 +162,6 @@ std::vector<double> FactorGraph::Distance(const std::vector<int64_t>& ii, const 
     auto d = at::where(vs > 0.75 * double(h * w), acc / vs.clamp_min(1.0), at::full_like(acc, 1000.0));
     d = at::nan_to_num(d, 1000.0, 1000.0, 1000.0).to(at::kCPU, at::kDouble).contiguous();
     for (int64_t k = 0; k < m; ++k) out[size_t(a + k)] = d.data_ptr<double>()[k];
-  }
-  if (bidirectional) {
-    auto back = Distance(jj, ii, beta, false);
-    for (size_t k = 0; k < out.size(); ++k) out[k] = 0.5 * (out[k] + back[k]);
   }
   return out;
 }

@@ -75,6 +75,7 @@ class FactorGraph {
                            at::Tensor* valid = nullptr) const;
 
  private:
+  std::vector<double> DistanceOneWay(const std::vector<int64_t>& ii, const std::vector<int64_t>& jj, double beta) const;
   void OperatorPass(const std::vector<int64_t>& sel);  // updates target_/weight_/state_ rows `sel`
   void Ba(const at::Tensor& target, const at::Tensor& weight, const std::vector<int64_t>& ii,
           const std::vector<int64_t>& jj, int64_t t0, int64_t t1, bool motion_only, double lm, double ep,

@@ -184,6 +184,16 @@ TEST(FactorGraph, NeighborhoodProximityAndRemoval) {
   EXPECT_EQ(g.num_edges(), 26);
   auto d = g.Distance({0, 0}, {1, 5}, 0.5, true);
   EXPECT_GT(d[1], d[0]);
+  {  // the bidirectional distance (one batch of both directions) is the mean of the two one-way distances
+    b.disps.slice(0, 0, 8).uniform_(0.2, 1.0);
+    const std::vector<int64_t> ii{0, 2, 7, 3}, jj{1, 5, 4, 3 + 1};
+    const auto both = g.Distance(ii, jj, 0.3, true), fwd = g.Distance(ii, jj, 0.3, false), back = g.Distance(jj, ii, 0.3, false);
+    for (size_t k = 0; k < ii.size(); ++k) {
+      EXPECT_NEAR(both[k], 0.5 * (fwd[k] + back[k]), 1e-9 * std::max(1.0, both[k])) << k;
+      EXPECT_GT(std::abs(fwd[k] - back[k]), 0.0) << k;  // asymmetric depths: the two directions differ
+    }
+    b.disps.fill_(1.0);
+  }
   g.Update(1, -1, false, false, 1e-4, 0.1, 1);
   g.RemoveKeyframe(3);
   EXPECT_EQ(b.size(), 7);
