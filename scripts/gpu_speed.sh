@@ -11,7 +11,9 @@
 #      SIZES (240x320,240x808), FRAMES (300), TUM (.gpu/val/val_tum.h5; "" = skip), VARIANTS
 #      ("name:ENV=V:flags[:binary];...", each a full set of runs; default
 #      "old:D3FLOW_FUSED_CORR=0:;fused::;fusedfb64::--filler-batch 64"; a fourth field runs another binary, e.g. an
-#      earlier call's build), PROFILE ("all" or the variant names that get --profile; default all).
+#      earlier call's build), PROFILE ("all" or the variant names that get --profile; default all), BENCH_MODES
+#      ("name:bench-slam flags;...", default "kf8:--keyframe-every 8"; the weights' motion filter instead:
+#      "filter:--keyframe-every 0 --filter-thresh 0.3", the setting issue 18 item 2 asks for).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 O=${1:?usage: gpu_speed.sh OUT}; mkdir -p "$O"
@@ -31,14 +33,18 @@ fi
 stamp "tests: $(grep -E "tests passed|tests failed" "$O/ctest.log")"
 grep -E "^ *[0-9]+/[0-9]+ Test" "$O/ctest.log"
 IFS=';' read -ra VS <<< "${VARIANTS:-old:D3FLOW_FUSED_CORR=0:;fused::;fusedfb64::--filler-batch 64}"
-for v in "${VS[@]}"; do
-  IFS=':' read -r n env flags bin <<< "$v"
-  PF=(); [[ "${PROFILE:-all}" == all || " ${PROFILE:-} " == *" $n "* ]] && PF=(--profile --profile-frames "$FR")
-  # shellcheck disable=SC2086
-  env $env "${bin:-$B}" bench-slam --device cuda --sizes "$SIZES" --frames "$FR" "${PF[@]}" \
-    --keyframe-every 8 --max-keyframes 64 --weights "$WTS" $flags > "$O/bench_$n.txt" 2>&1
-  stamp "bench-slam $n ($env $flags) rc=$?"
-  grep -E "^\||^profile" "$O/bench_$n.txt" | head -60
+IFS=';' read -ra MODES <<< "${BENCH_MODES:-kf8:--keyframe-every 8}"
+for md in "${MODES[@]}"; do
+  mn=${md%%:*}; mflags=${md#*:}
+  for v in "${VS[@]}"; do
+    IFS=':' read -r n env flags bin <<< "$v"
+    PF=(); [[ "${PROFILE:-all}" == all || " ${PROFILE:-} " == *" $n "* ]] && PF=(--profile --profile-frames "$FR")
+    # shellcheck disable=SC2086
+    env $env "${bin:-$B}" bench-slam --device cuda --sizes "$SIZES" --frames "$FR" "${PF[@]}" \
+      $mflags --max-keyframes 64 --weights "$WTS" $flags > "$O/bench_${mn}_$n.txt" 2>&1
+    stamp "bench-slam $mn $n ($env $flags) rc=$?"
+    grep -E "^\||^profile" "$O/bench_${mn}_$n.txt" | head -60
+  done
 done
 if [ -n "$TUM" ] && [ -f "$TUM" ]; then
   for v in "${VS[@]}"; do
