@@ -52,8 +52,8 @@ void PrintProfile(int h, int w, int64_t frames, int64_t keyframes, double wall_s
   std::printf("\nprofile %dx%d: %lld frames, %lld keyframes, %.2f fps with a device synchronisation at every stage "
               "boundary (inclusive times; children indented)\n",
               h, w, (long long)frames, (long long)keyframes, frames / wall_s);
-  std::printf("| stage | calls | ms / frame | ms / call | share of wall | ops / call | host syncs / call |\n"
-              "|---|---|---|---|---|---|---|\n");
+  std::printf("| stage | calls | ms / frame | ms / call | share of wall | ops / call | host syncs / call | peak CUDA MB |\n"
+              "|---|---|---|---|---|---|---|---|\n");
   std::vector<slam::profile::StageTime> sorted = stages;
   std::stable_sort(sorted.begin(), sorted.end(),
                    [](const auto& x, const auto& y) { return x.stage < y.stage; });  // parents before children
@@ -61,9 +61,10 @@ void PrintProfile(int h, int w, int64_t frames, int64_t keyframes, double wall_s
     const size_t depth = size_t(std::count(st.stage.begin(), st.stage.end(), '/'));
     const std::string leaf = st.stage.substr(st.stage.rfind('/') == std::string::npos ? 0 : st.stage.rfind('/') + 1);
     const double calls = double(std::max<int64_t>(1, st.calls));
-    std::printf("| %s%s | %lld | %.2f | %.3f | %.1f %% | %.0f | %.1f |\n", std::string(depth * 4, ' ').c_str(),
+    std::printf("| %s%s | %lld | %.2f | %.3f | %.1f %% | %.0f | %.1f | %.1f |\n", std::string(depth * 4, ' ').c_str(),
                 leaf.c_str(), (long long)st.calls, 1e3 * st.seconds / double(frames), 1e3 * st.seconds / calls,
-                100.0 * st.seconds / wall_s, double(st.ops) / calls, double(st.host_syncs) / calls);
+                100.0 * st.seconds / wall_s, double(st.ops) / calls, double(st.host_syncs) / calls,
+                double(st.peak_bytes) / 1048576.0);
   }
 }
 
@@ -146,7 +147,7 @@ int RunBench(const BenchArgs& a) {
       if (cuda) ops::ResetCudaPeak(dev_index);
       if (profiled) {
         slam::profile::Reset();
-        slam::profile::Enable(cuda);
+        slam::profile::Enable(cuda, cuda ? int(dev_index) : -1);
       }
       slam::Slam s(ro.slam, op);
       double slam_s = 0;

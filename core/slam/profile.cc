@@ -10,6 +10,8 @@
 #include <ATen/record_function.h>
 #include <torch/cuda.h>
 
+#include "core/ops/device_memory.h"
+
 namespace d3flow {
 namespace slam {
 namespace profile {
@@ -17,11 +19,13 @@ namespace {
 
 std::atomic<bool> g_on{false};
 std::atomic<bool> g_sync{false};
+std::atomic<int> g_mem_device{-1};          // >= 0: track the CUDA peak of every stage on this device
 std::mutex g_mu;
 std::vector<StageTime> g_stages;          // order of first use
 std::map<std::string, size_t> g_index;    // stage -> position in g_stages
 thread_local std::vector<std::string> t_stack;
 thread_local int64_t t_ops = 0, t_syncs = 0;
+thread_local std::vector<int64_t> t_peak;  // running peak of each open scope (memory tracking on)
 
 bool IsCuda(const c10::IValue& v) { return v.isTensor() && v.toTensor().defined() && v.toTensor().is_cuda(); }
 bool IsUnpinnedHost(const c10::IValue& v) {
@@ -62,9 +66,13 @@ void Sync() {
 
 }  // namespace
 
-void Enable(bool sync_cuda) {
+void Enable(bool sync_cuda, int memory_device) {
   InstallObserver();
   g_sync = sync_cuda && torch::cuda::is_available();
+  g_mem_device = (memory_device >= 0 && ops::CudaMemoryStatsBuilt() && torch::cuda::is_available() &&
+                  memory_device < int(torch::cuda::device_count()))
+                     ? memory_device
+                     : -1;
   g_on = true;
 }
 void Disable() { g_on = false; }
@@ -89,6 +97,14 @@ Scope::Scope(const char* stage) {
   Sync();
   ops0_ = t_ops;
   syncs0_ = t_syncs;
+  const int dev = g_mem_device.load(std::memory_order_relaxed);
+  if (dev >= 0) {
+    // The enclosing scope's peak so far is folded into its running maximum before the reset.
+    if (!t_peak.empty()) t_peak.back() = std::max(t_peak.back(), ops::CudaMemory(dev).allocated_peak);
+    ops::ResetCudaPeak(dev);
+    t_peak.push_back(ops::CudaMemory(dev).allocated);
+    mem_ = true;
+  }
   t0_ = Now();
 }
 
@@ -97,6 +113,17 @@ Scope::~Scope() {
   const int64_t ops = t_ops - ops0_, syncs = t_syncs - syncs0_;  // before Sync(): its own ops are not the stage's
   Sync();
   const double dt = Now() - t0_;
+  int64_t peak = 0;
+  if (mem_ && !t_peak.empty()) {
+    const int dev = g_mem_device.load(std::memory_order_relaxed);
+    peak = t_peak.back();
+    t_peak.pop_back();
+    if (dev >= 0) {
+      peak = std::max(peak, ops::CudaMemory(dev).allocated_peak);
+      ops::ResetCudaPeak(dev);
+    }
+    if (!t_peak.empty()) t_peak.back() = std::max(t_peak.back(), peak);
+  }
   if (t_stack.size() != depth_) return;  // unbalanced (cannot happen with scopes); drop rather than misattribute
   const std::string name = t_stack.back();
   t_stack.pop_back();
@@ -110,6 +137,7 @@ Scope::~Scope() {
   g_stages[it->second].calls += 1;
   g_stages[it->second].ops += ops;
   g_stages[it->second].host_syncs += syncs;
+  g_stages[it->second].peak_bytes = std::max(g_stages[it->second].peak_bytes, peak);
 }
 
 }  // namespace profile

@@ -18,7 +18,11 @@ namespace slam {
 namespace profile {
 
 // sync_cuda: synchronise the CUDA device at every scope boundary (turn on when the SLAM runs on a GPU).
-void Enable(bool sync_cuda);
+// memory_device >= 0 (a CUDA build, that device visible): also the peak allocated CUDA bytes of every stage -- the
+// caching allocator's peak is reset at every scope boundary and folded into the enclosing scopes, so a stage's peak
+// includes its children's. The allocator's peak is per device, not per thread: meaningful for a SLAM that runs its
+// stages on one thread (the profiled runs do).
+void Enable(bool sync_cuda, int memory_device = -1);
 void Disable();
 bool Enabled();
 
@@ -28,6 +32,7 @@ struct StageTime {
   int64_t calls = 0;
   int64_t ops = 0;        // dispatcher ops inside the stage (inclusive), this thread
   int64_t host_syncs = 0; // of them: scalar reads of CUDA tensors and unpinned host<->CUDA copies
+  int64_t peak_bytes = 0; // peak CUDA bytes allocated while the stage ran (max over its calls); 0 when not tracked
 };
 // The stages so far, in order of first use; Reset clears them.
 std::vector<StageTime> Snapshot();
@@ -45,6 +50,7 @@ class Scope {
   double t0_ = 0;
   size_t depth_ = 0;
   int64_t ops0_ = 0, syncs0_ = 0;
+  bool mem_ = false;  // pushed a running peak (memory tracking was on at entry)
 };
 
 }  // namespace profile

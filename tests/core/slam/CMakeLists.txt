@@ -3,4 +3,7 @@
 if(TARGET d3flow_slam)
   d3flow_add_test(NAME core/slam/slam_test TORCH SOURCES slam_test.cc DEPS d3flow_slam TIMEOUT 300)
   d3flow_add_test(NAME core/slam/profile_test TORCH SOURCES profile_test.cc DEPS d3flow_slam TIMEOUT 60)
+  # The per-stage CUDA peak (skipped without a GPU).
+  d3flow_add_test(NAME core/slam/profile_cuda_test TORCH SOURCES profile_test.cc DEPS d3flow_slam TIMEOUT 60
+                  DEFINES D3FLOW_TEST_CUDA=1 LABELS cuda)
 endif()

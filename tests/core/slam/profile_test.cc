@@ -8,6 +8,7 @@
 #include <map>
 #include <thread>
 
+#include <torch/cuda.h>
 #include <torch/torch.h>
 
 namespace d3flow {
@@ -107,6 +108,47 @@ TEST(Profile, CountsDispatcherOpsPerStage) {
   EXPECT_EQ(m["adds"].host_syncs, 0);
   EXPECT_EQ(m["read"].host_syncs, 0);  // a CPU tensor's scalar read waits for nothing
 }
+
+TEST(Profile, PeakMemoryPerStageIsZeroWithoutTracking) {
+  profile::Reset();
+  profile::Enable(false);  // no memory device
+  {
+    D3FLOW_PROFILE("alloc");
+    auto big = torch::ones({1 << 20});
+    (void)big.sum();
+  }
+  profile::Disable();
+  EXPECT_EQ(ByName()["alloc"].peak_bytes, 0);
+}
+
+#ifdef D3FLOW_TEST_CUDA
+TEST(Profile, PeakCudaMemoryPerStageNestsAndResets) {
+  if (!torch::cuda::is_available()) GTEST_SKIP() << "no CUDA device (runs with ctest -L cuda on a GPU)";
+  const auto cuda = torch::TensorOptions().device(torch::kCUDA).dtype(torch::kFloat);
+  const int64_t mib = 1 << 20;
+  profile::Reset();
+  profile::Enable(true, 0);
+  for (int k = 0; k < 2; ++k) {
+    D3FLOW_PROFILE("outer");
+    {
+      D3FLOW_PROFILE("big");
+      auto t = torch::ones({64 * mib / 4}, cuda);  // 64 MiB, freed at the end of the scope
+      (void)t.sum();
+    }
+    {
+      D3FLOW_PROFILE("small");  // after "big": its peak must not include big's 64 MiB
+      auto t = torch::ones({mib / 4}, cuda);
+      (void)t.sum();
+    }
+  }
+  profile::Disable();
+  auto m = ByName();
+  EXPECT_GE(m["outer/big"].peak_bytes, 64 * mib);
+  EXPECT_LT(m["outer/small"].peak_bytes, 32 * mib);
+  EXPECT_GE(m["outer/small"].peak_bytes, mib);
+  EXPECT_GE(m["outer"].peak_bytes, m["outer/big"].peak_bytes);  // a stage's peak includes its children's
+}
+#endif
 
 }  // namespace
 }  // namespace slam
