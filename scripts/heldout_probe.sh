@@ -37,7 +37,7 @@ for spec in "${SPECS[@]}"; do
     --flow-lo 0.5 --min-parallax 0.1 --min-inliers 20 > "$OUTD/prepare_$seed.log" 2>&1
   rm -rf "$OUTD/s$seed"
 done
-echo "model,seed,init_epe8,epe8,epe_px,init_rot_deg,rot_deg,init_trans_rel,trans_rel,mask_iou,dynamic_fraction,flow_ratio" \
+echo "model,seed,init_epe8,epe8,epe_px,init_rot_deg,rot_deg,init_trans_rel,trans_rel,mask_iou,dynamic_fraction,flow_ratio,target_ratio8,static_ratio8" \
   > "$OUTD/heldout_probe.csv"
 for mw in "$@"; do
   m=${mw%%=*}; w=${mw#*=}
@@ -47,9 +47,9 @@ for mw in "$@"; do
       --iters "${ITERS:-4}" --steps 1 --measure-every 1 "${INIT[@]}" ${EXTRA:-} --no-progress --log "$OUTD/${m}_$s.csv" \
       > "$OUTD/${m}_$s.txt" 2>&1 || { echo "$m $s failed: $(tail -1 "$OUTD/${m}_$s.txt")" >&2; continue; }
     # CSV columns: step,loss,geo,flow,prior_mask,art_mask,dyn_l1,epe8,epe_px,rot_deg,trans_m,trans_rel,mask_iou,...
-    awk -F, -v m="$m" -v s="$s" '$1=="init"{e0=$8; r0=$10; t0=$12} $1=="0"{print m","s","e0","$8","$9","r0","$10","t0","$12","$13","$14","$16}' \
+    awk -F, -v m="$m" -v s="$s" '$1=="init"{e0=$8; r0=$10; t0=$12} $1=="0"{print m","s","e0","$8","$9","r0","$10","t0","$12","$13","$14","$16","$17","$18}' \
       "$OUTD/${m}_$s.csv" >> "$OUTD/heldout_probe.csv"
   done
 done
-awk -F, 'NR>1{n[$1]++; e[$1]+=$4; r[$1]+=$7; t[$1]+=$9; f[$1]+=$12} END{for (m in n) printf "%s: mean EPE %.3f px (1/8 grid), rotation %.2f deg, translation %.1f %% of |t|, flow magnitude x%.3f of GT over %d clips\n", m, e[m]/n[m], r[m]/n[m], 100*t[m]/n[m], f[m]/n[m], n[m]}' \
+awk -F, 'NR>1{n[$1]++; e[$1]+=$4; r[$1]+=$7; t[$1]+=$9; f[$1]+=$12; g[$1]+=$13; h[$1]+=$14} END{for (m in n) printf "%s: mean EPE %.3f px (1/8 grid), rotation %.2f deg, translation %.1f %% of |t|, flow magnitude x%.3f of GT (1/8 grid: target x%.3f, induced x%.3f) over %d clips\n", m, e[m]/n[m], r[m]/n[m], 100*t[m]/n[m], f[m]/n[m], g[m]/n[m], h[m]/n[m], n[m]}' \
   "$OUTD/heldout_probe.csv" | sort

@@ -51,7 +51,8 @@ at::Tensor RelativeToFirst(const at::Tensor& poses_b) {  // [N, 7]
 LearnMeasure MeasureAgainstGroundTruth(const at::Tensor& poses_in, const at::Tensor& disps_in,
                                        const at::Tensor& mask_logits, const at::Tensor& intrinsics_in,
                                        const at::Tensor& ii_in, const at::Tensor& jj_in, const at::Tensor& gt_poses_in,
-                                       const at::Tensor& gt_disps_in, const at::Tensor& gt_dynamic_in) {
+                                       const at::Tensor& gt_disps_in, const at::Tensor& gt_dynamic_in,
+                                       const at::Tensor& target_flow8, const at::Tensor& static_flow8) {
   torch::NoGradGuard no_grad;
   const auto cpu = [](const at::Tensor& t) { return t.defined() ? t.detach().to(at::kCPU, at::kDouble) : t; };
   const at::Tensor poses = cpu(poses_in), disps = cpu(disps_in), K = cpu(intrinsics_in);
@@ -83,6 +84,18 @@ LearnMeasure MeasureAgainstGroundTruth(const at::Tensor& poses_in, const at::Ten
   const double gt_mag = (fg.norm(2, -1) * w).sum().item<double>();
   m.flow_ratio = gt_mag > 0 ? (fe.norm(2, -1) * w).sum().item<double>() / gt_mag
                             : std::numeric_limits<double>::quiet_NaN();
+  // At the 1/8 grid: the GT flow and weights at the cell centres (full-res pixel 8y + 4, 8x + 4), in 1/8-grid px.
+  auto ratio8 = [&](const at::Tensor& f8_in) {
+    if (!f8_in.defined() || f8_in.dim() != 5 || f8_in.size(2) * 8 != H || f8_in.size(3) * 8 != W)
+      return std::numeric_limits<double>::quiet_NaN();
+    const at::Tensor f8 = cpu(f8_in);
+    const at::Tensor g8 = fg.slice(2, 4, H, 8).slice(3, 4, W, 8) / 8.0;  // [B,E,h,w,2]
+    const at::Tensor w8 = w.slice(2, 4, H, 8).slice(3, 4, W, 8);
+    const double den = (g8.norm(2, -1) * w8).sum().item<double>();
+    return den > 0 ? (f8.norm(2, -1) * w8).sum().item<double>() / den : std::numeric_limits<double>::quiet_NaN();
+  };
+  m.target_ratio8 = ratio8(target_flow8);
+  m.static_ratio8 = ratio8(static_flow8);
 
   // Poses relative to frame 0, the estimate scaled by the GT baseline of frames 0-1.
   double rot = 0, tr = 0, tr_rel = 0;
@@ -179,9 +192,9 @@ OverfitResult RunOverfit(const OverfitOptions& o_in) {
     csv.open(o.log_csv, std::ios::trunc);
     if (!csv) throw IoError(o.log_csv, "cannot write the overfit log");
     csv << "step,loss,geo,flow,prior_mask,art_mask,dyn_l1,epe8,epe_px,rot_deg,trans_m,trans_rel,mask_iou,dynamic_fraction,"
-           "lr,flow_ratio\n";
+           "lr,flow_ratio,target_ratio8,static_ratio8\n";
     csv << "init,,,,,,," << result.init.epe8 << "," << result.init.epe_px << "," << result.init.rot_deg << ","
-        << result.init.trans_m << "," << result.init.trans_rel << ",,,," << result.init.flow_ratio << "\n";
+        << result.init.trans_m << "," << result.init.trans_rel << ",,,," << result.init.flow_ratio << ",,\n";
   }
   ProgressBar bar("overfit", o.steps, o.progress);
   const auto t0 = std::chrono::steady_clock::now();
@@ -200,7 +213,8 @@ OverfitResult RunOverfit(const OverfitOptions& o_in) {
       for (auto& kv : r.terms) rec.terms[kv.first] = kv.second.item<double>();
       const losses::Estimate& e = est.back();
       rec.m = MeasureAgainstGroundTruth(e.poses, e.disps, mo.static_flow_only ? at::Tensor() : e.mask_logits, K,
-                                        batch.clip.ii, batch.clip.jj, gt.gt_poses, gt.gt_disps, gt.gt_dynamic);
+                                        batch.clip.ii, batch.clip.jj, gt.gt_poses, gt.gt_disps, gt.gt_dynamic,
+                                        e.target_flow8, e.static_flow8);
     }
     if (std::isfinite(loss)) {
       r.total.backward();
@@ -213,7 +227,7 @@ OverfitResult RunOverfit(const OverfitOptions& o_in) {
         csv << t << "," << loss << "," << term("geo") << "," << term("flow") << "," << term("prior_mask") << ","
             << term("art_mask") << "," << term("dyn_l1") << "," << rec.m.epe8 << "," << rec.m.epe_px << "," << rec.m.rot_deg << ","
             << rec.m.trans_m << "," << rec.m.trans_rel << "," << rec.m.mask_iou << "," << rec.m.dynamic_fraction
-            << "," << lr << "," << rec.m.flow_ratio << "\n";
+            << "," << lr << "," << rec.m.flow_ratio << "," << rec.m.target_ratio8 << "," << rec.m.static_ratio8 << "\n";
         csv.flush();
       }
       result.records.push_back(rec);

@@ -16,6 +16,8 @@
 //     the edges' source frames (NaN when the clip has no GT mover).
 #pragma once
 
+#include <limits>
+
 #include <cstdint>
 #include <map>
 #include <string>
@@ -60,6 +62,12 @@ struct LearnMeasure {
   // Magnitude of the estimate's static flow against the GT's over the same pixels: sum |F_s| / sum |F_s,gt|
   // (1 = right size; < 1: the estimate moves too little -- what the EPE, a mean error, does not tell apart).
   double flow_ratio = 0;
+  // The same ratio at the update's 1/8 grid (GT sampled at the centres of the 8x8 cells, same GT weights): of the
+  // update's target flow (the correspondences the network asks for) and of the DBA's induced static flow (what the
+  // poses and depths deliver). target_ratio8 near 1 with static_ratio8 well below: the DBA, not the matching, keeps
+  // the flow short. NaN when the estimate carries no 1/8 diagnostics (the tiny model).
+  double target_ratio8 = std::numeric_limits<double>::quiet_NaN();
+  double static_ratio8 = std::numeric_limits<double>::quiet_NaN();
 };
 
 struct OverfitRecord {
@@ -80,10 +88,13 @@ struct OverfitResult {
 // The measurements of one set of estimates against ground truth (exposed for tests).
 //   poses [B,N,7], disps [B,N,H,W] at the images' resolution, mask_logits [B,E,H,W,C] (may be undefined),
 //   gt_poses [B,N,7], gt_disps [B,N,H,W] (0 invalid), gt_dynamic [B,N,H,W] (1 dynamic; may be undefined).
+//   target_flow8 / static_flow8 [B,E,H/8,W/8,2] (1/8-grid px; optional): the *_ratio8 fields.
 LearnMeasure MeasureAgainstGroundTruth(const at::Tensor& poses, const at::Tensor& disps, const at::Tensor& mask_logits,
                                        const at::Tensor& intrinsics, const at::Tensor& ii, const at::Tensor& jj,
                                        const at::Tensor& gt_poses, const at::Tensor& gt_disps,
-                                       const at::Tensor& gt_dynamic);
+                                       const at::Tensor& gt_dynamic,
+                                       const at::Tensor& target_flow8 = at::Tensor(),
+                                       const at::Tensor& static_flow8 = at::Tensor());
 
 OverfitResult RunOverfit(const OverfitOptions& options);
 

@@ -68,6 +68,11 @@ struct Estimate {
   // for D3FlowNet that induced flow of the upsampled depth differs from the convex-upsampled F_s by more than
   // mu at depth edges, which marked static pixels "dynamic" (measured with `d3flow overfit`).
   at::Tensor dynamic_flow;
+  // Diagnostics at the update's 1/8 grid, optional and never used by a loss (detached): the update's target
+  // correspondence minus the pixel grid (what the network asks the DBA for) and the static flow the DBA's poses and
+  // depths induce (what it got), both in 1/8-grid px, [B, E, h, w, 2]. Read by trainer::MeasureAgainstGroundTruth.
+  at::Tensor target_flow8;
+  at::Tensor static_flow8;
 };
 
 struct LossResult {

@@ -9,6 +9,7 @@
 #include <cstdio>
 
 #include "core/geometry/lie.h"
+#include "core/geometry/projective.h"
 #include "tests/trainer/train_test_util.h"
 #include "trainer/overfit.h"
 
@@ -72,6 +73,35 @@ TEST(OverfitMeasure, GroundTruthScoresZeroAndPerturbationsScore) {
   LearnMeasure r = MeasureAgainstGroundTruth(rot, b.gt_disps, at::Tensor(), c.intrinsics, c.ii, c.jj, gp, b.gt_disps,
                                              b.gt_dynamic);
   EXPECT_NEAR(r.rot_deg, a * 180.0 / M_PI / 3.0, 1e-3);  // one of frames 1..3 off by a
+}
+
+TEST(OverfitMeasure, OneEighthGridRatiosOfTargetAndInducedFlow) {
+  ScratchDir dir("ovm8");
+  const std::string shard = dir.path + "/s.h5";
+  testing::ShardFixtureOptions f;
+  f.dynamic_objects = 0;
+  WriteSynthShard(shard, f);
+  Batch b = GtClip(shard, 4);
+  const auto& c = b.clip;
+  const int64_t H = c.images.size(3), W = c.images.size(4);
+  ASSERT_EQ(H % 8, 0);
+  ASSERT_EQ(W % 8, 0);
+  // The GT static flow at the 1/8 cell centres, in 1/8-grid px: ratio 1; half of it: 0.5; none given: NaN.
+  const at::Tensor gd = torch::where(b.gt_disps > 0, b.gt_disps, torch::ones_like(b.gt_disps));
+  const at::Tensor fg = std::get<0>(geo::InducedFlow(b.gt_poses, gd, c.intrinsics, c.ii, c.jj));
+  const at::Tensor g8 = fg.slice(2, 4, H, 8).slice(3, 4, W, 8) / 8.0;
+  LearnMeasure m = MeasureAgainstGroundTruth(b.gt_poses, b.gt_disps, at::Tensor(), c.intrinsics, c.ii, c.jj,
+                                             b.gt_poses, b.gt_disps, b.gt_dynamic, g8 * 0.5, g8);
+  EXPECT_NEAR(m.target_ratio8, 0.5, 1e-5);
+  EXPECT_NEAR(m.static_ratio8, 1.0, 1e-5);
+  LearnMeasure n = MeasureAgainstGroundTruth(b.gt_poses, b.gt_disps, at::Tensor(), c.intrinsics, c.ii, c.jj,
+                                             b.gt_poses, b.gt_disps, b.gt_dynamic);
+  EXPECT_TRUE(std::isnan(n.target_ratio8));
+  EXPECT_TRUE(std::isnan(n.static_ratio8));
+  // A map of the wrong size is not measured (NaN), not misread.
+  LearnMeasure s8 = MeasureAgainstGroundTruth(b.gt_poses, b.gt_disps, at::Tensor(), c.intrinsics, c.ii, c.jj,
+                                              b.gt_poses, b.gt_disps, b.gt_dynamic, g8.slice(2, 0, 1));
+  EXPECT_TRUE(std::isnan(s8.target_ratio8));
 }
 
 TEST(Overfit, D3FlowNetLearnsOneClipLabelFree) {
