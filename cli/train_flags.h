@@ -38,6 +38,9 @@ inline void AddObjectiveFlags(CLI::App* cmd, losses::LossOptions* l, train::Mode
   cmd->add_option("--art-threshold", l->art_threshold_px,
                   "mu of M_art = [|F_d| <= mu], px of the estimates' (image) resolution");
   cmd->add_option("--w-dyn", l->w_dyn, "L1 prior on the dynamic flow (not in the paper; 0 = off)");
+  cmd->add_option("--w-target", l->w_target,
+                  "Flow photometric loss on the update's target correspondences, a gradient for the matching that "
+                  "bypasses the DBA (not in the paper; 0 = off)");
   cmd->add_option("--mask-logit-init", m->initial_mask_logit, "D3FlowNet: mask logits at iteration 0");
   cmd->add_flag("!--random-dynamic-heads", m->zero_init_dynamic_heads,
                 "Random (not zero) last layers of the F_d / mask heads at initialisation");

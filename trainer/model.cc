@@ -139,7 +139,7 @@ class D3FlowModel : public Model {
       if (!o_.static_flow_only && o_.art_from_dynamic_flow) e.dynamic_flow = it.dynamic_flow_up;
       if (it.target.defined()) {
         const at::Tensor grid = geo::CoordsGrid(it.target.size(2), it.target.size(3), it.target.options());
-        e.target_flow8 = (it.target - grid).detach();
+        e.target_flow8 = it.target - grid;  // attached: L_target (w_target) trains the update through it
       }
       if (it.static_flow.defined()) e.static_flow8 = it.static_flow.detach();
       est.push_back(std::move(e));

@@ -37,6 +37,7 @@ void LossOptions::Validate() const {
   D3FLOW_CHECK_OPTION(w_prior >= 0, o, "w_prior", std::to_string(w_prior));
   D3FLOW_CHECK_OPTION(w_art >= 0, o, "w_art", std::to_string(w_art));
   D3FLOW_CHECK_OPTION(w_dyn >= 0, o, "w_dyn", std::to_string(w_dyn));
+  D3FLOW_CHECK_OPTION(w_target >= 0, o, "w_target", std::to_string(w_target));
   D3FLOW_CHECK_OPTION(gamma > 0 && gamma <= 1, o, "gamma", std::to_string(gamma));
   D3FLOW_CHECK_OPTION(ssim_alpha >= 0 && ssim_alpha <= 1, o, "ssim_alpha", std::to_string(ssim_alpha));
   D3FLOW_CHECK_OPTION(art_threshold_px > 0, o, "art_threshold_px", std::to_string(art_threshold_px));
@@ -86,6 +87,16 @@ at::Tensor GeometricPhotometricLoss(const ClipInputs& clip, const at::Tensor& po
   return PerClipMean(pe, mask.detach(), B);
 }
 
+at::Tensor UpsampleFlow8(const at::Tensor& flow8, int64_t H, int64_t W) {
+  TORCH_CHECK(flow8.dim() == 5 && flow8.size(-1) == 2 && flow8.size(2) * 8 == H && flow8.size(3) * 8 == W,
+              "UpsampleFlow8: flow must be [B, E, H/8, W/8, 2] for images of ", H, "x", W, ", got ", flow8.sizes());
+  const int64_t B = flow8.size(0), E = flow8.size(1), h = flow8.size(2), w = flow8.size(3);
+  const at::Tensor x = flow8.reshape({B * E, h, w, 2}).permute({0, 3, 1, 2});
+  const at::Tensor up = F::interpolate(
+      x, F::InterpolateFuncOptions().size(std::vector<int64_t>{H, W}).mode(torch::kBilinear).align_corners(false));
+  return (8.0 * up).permute({0, 2, 3, 1}).reshape({B, E, H, W, 2});
+}
+
 at::Tensor FlowPhotometricLoss(const ClipInputs& clip, const at::Tensor& flow) {
   CheckClip(clip);
   const int64_t B = clip.images.size(0), H = clip.images.size(3), W = clip.images.size(4), E = clip.ii.numel();
@@ -131,10 +142,16 @@ LossResult SelfSupervisedLoss(const ClipInputs& clip, const std::vector<Estimate
 
   at::Tensor geo_sum = torch::zeros({}, clip.images.options()), flow_sum = geo_sum.clone();
   at::Tensor prior_sum = geo_sum.clone(), art_sum = geo_sum.clone(), dyn_sum = geo_sum.clone();
+  at::Tensor target_sum = geo_sum.clone();
+  bool have_target = false;
   for (int64_t k = 0; k < K; ++k) {
     const Estimate& e = estimates[size_t(k)];
     const double w = std::pow(options.gamma, double(K - 1 - k));
     geo_sum = geo_sum + w * GeometricPhotometricLoss(clip, e.poses, e.disps, options.ssim_alpha, prior).mean();
+    if (options.w_target > 0 && e.target_flow8.defined()) {
+      target_sum = target_sum + w * FlowPhotometricLoss(clip, UpsampleFlow8(e.target_flow8, H, W)).mean();
+      have_target = true;
+    }
     if (!dual) {
       // SF: the only flow is the static flow induced by (poses, disps).
       at::Tensor fs = std::get<0>(geo::InducedFlow(e.poses, e.disps, clip.intrinsics, clip.ii, clip.jj));
@@ -170,10 +187,12 @@ LossResult SelfSupervisedLoss(const ClipInputs& clip, const std::vector<Estimate
   r.terms["prior_mask"] = prior_sum;
   r.terms["art_mask"] = art_sum;
   if (dual && options.w_dyn > 0) r.terms["dyn_l1"] = dyn_sum;
+  if (have_target) r.terms["target"] = target_sum;
   r.total = options.w_geo * geo_sum + options.w_flow * flow_sum;
   if (prior) r.total = r.total + options.w_prior * prior_sum;
   if (dual) r.total = r.total + options.w_art * art_sum;
   if (dual && options.w_dyn > 0) r.total = r.total + options.w_dyn * dyn_sum;
+  if (have_target) r.total = r.total + options.w_target * target_sum;
   return r;
 }
 

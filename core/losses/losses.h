@@ -7,7 +7,10 @@
 //   L_geo_ph   = sum_p pe(I_i, I_j<Pi(G_ij Pi^-1(p, d_i))>) M_i / sum_p M_i,   pe = a/2 (1-SSIM) + (1-a) L1
 //   L_flow_ph  = mean_p |I_i - I_j<p + F_o>|_1
 //   L_dino     = BCE(M_d, M_prior_i),   L_art = BCE(M_d, M_art),   M_art = [|p_cam - p_flow|_2 <= mu]
-// Optional (not in the paper, off by default): + w_dyn L_dyn, L_dyn = mean_p |F_o - F_s| (term "dyn_l1").
+// Optional (not in the paper, off by default): + w_dyn L_dyn, L_dyn = mean_p |F_o - F_s| (term "dyn_l1");
+// + w_target L_target, L_target = mean_p |I_i - I_j<p + up8(T - p)>|_1 (term "target"): the flow photometric loss
+// on the update's own target correspondences T (bilinearly upsampled from the 1/8 grid), so the matching gets a
+// gradient that does not pass through the DBA.
 // Every mean is taken per clip and then averaged over the batch, so the gradient of a batch of B clips is the
 // mean of the per-clip gradients -- what the data-parallel trainer's averaged all-reduce needs to match one
 // process with the combined batch. M_i (prior 1 = static background) is multiplied by the validity of the
@@ -42,6 +45,9 @@ struct LossOptions {
   // Not in the paper: an L1 prior on the dynamic flow, w_dyn mean_p |F_o - F_s| (px, F_s held fixed), so that
   // "everything moves" (F_d explaining the whole flow, M_d = dynamic everywhere) is not free. 0 = off (paper).
   double w_dyn = 0.0;
+  // Not in the paper: the flow photometric loss on the update's target flow (Estimate::target_flow8; estimates
+  // without it contribute nothing). 0 = off (paper).
+  double w_target = 0.0;
   double gamma = 0.9;            // iteration weight gamma^(K-1-k), in (0, 1]
   double ssim_alpha = 0.85;      // alpha of pe(), in [0, 1]
   double art_threshold_px = 0.5; // mu of M_art, pixels at the estimates' resolution, > 0
@@ -68,9 +74,9 @@ struct Estimate {
   // for D3FlowNet that induced flow of the upsampled depth differs from the convex-upsampled F_s by more than
   // mu at depth edges, which marked static pixels "dynamic" (measured with `d3flow overfit`).
   at::Tensor dynamic_flow;
-  // Diagnostics at the update's 1/8 grid, optional and never used by a loss (detached): the update's target
-  // correspondence minus the pixel grid (what the network asks the DBA for) and the static flow the DBA's poses and
-  // depths induce (what it got), both in 1/8-grid px, [B, E, h, w, 2]. Read by trainer::MeasureAgainstGroundTruth.
+  // At the update's 1/8 grid, optional, [B, E, h, w, 2] in 1/8-grid px: the update's target correspondence minus the
+  // pixel grid (what the network asks the DBA for; attached to the graph: L_target, w_target) and the static flow the
+  // DBA's poses and depths induce (what it got; detached). Also read by trainer::MeasureAgainstGroundTruth.
   at::Tensor target_flow8;
   at::Tensor static_flow8;
 };
@@ -87,6 +93,9 @@ struct LossResult {
 at::Tensor GeometricPhotometricLoss(const ClipInputs& clip, const at::Tensor& poses, const at::Tensor& disps,
                                     double alpha, bool use_prior);
 // L_flow_ph with L1 (alpha = 0) of I_i vs I_j warped by the flow [B, E, H, W, 2].
+// A flow of the 1/8 grid [B, E, H/8, W/8, 2] (1/8-grid px) at the images' resolution [B, E, H, W, 2] (image px):
+// bilinear (align_corners = false, pixel centres), values times 8.
+at::Tensor UpsampleFlow8(const at::Tensor& flow8, int64_t H, int64_t W);
 at::Tensor FlowPhotometricLoss(const ClipInputs& clip, const at::Tensor& flow);
 // Mean binary cross-entropy of sigmoid(mask_logits) [B,E,H,W,C] against a target [B,E,H,W] in {0,1}.
 at::Tensor MaskBce(const at::Tensor& mask_logits, const at::Tensor& target);

@@ -172,6 +172,52 @@ TEST(Variants, StaticFlowIgnoresMasksAndDualFlowUsesArtificialMask) {
   EXPECT_THROW(o.Validate(), std::exception);
 }
 
+TEST(TargetLoss, UpsampledTargetFlowOfAShiftedPairAndItsGradient) {
+  // Frame 1 = frame 0 shifted right by 8 px (a smooth image, so the bilinear warp is nearly exact inside):
+  // the right target flow (1 px of the 1/8 grid along x for edge 0 -> 1, -1 for 1 -> 0) scores lower than none.
+  const int H = 32, W = 48;
+  auto xs = torch::arange(W, torch::kFloat64).view({1, W}).expand({H, W});
+  auto ys = torch::arange(H, torch::kFloat64).view({H, 1}).expand({H, W});
+  auto pattern = [&](double dx) {
+    auto v = 127.0 + 60.0 * torch::sin((xs - dx) * 0.21) + 50.0 * torch::cos(ys * 0.17 + (xs - dx) * 0.05);
+    return v.unsqueeze(0).expand({3, H, W}).unsqueeze(0);  // [1, 3, H, W]
+  };
+  ClipInputs c = StaticPair(H, W, torch::kFloat64);
+  c.images = torch::stack({pattern(0.0), pattern(8.0)}, 1);  // [1, 2, 3, H, W]
+  // UpsampleFlow8: a constant 1/8-grid flow becomes 8x that flow at every pixel.
+  auto right = torch::zeros({1, 2, H / 8, W / 8, 2}, torch::kFloat64);
+  right.select(-1, 0).select(1, 0).fill_(1.0);
+  right.select(-1, 0).select(1, 1).fill_(-1.0);
+  auto up = UpsampleFlow8(right, H, W);
+  ASSERT_EQ(up.sizes(), (at::IntArrayRef{1, 2, H, W, 2}));
+  EXPECT_NEAR(up.select(1, 0).select(-1, 0).min().item<double>(), 8.0, 1e-9);
+  EXPECT_NEAR(up.select(1, 1).select(-1, 0).max().item<double>(), -8.0, 1e-9);
+  EXPECT_THROW(UpsampleFlow8(right, H, W + 8), std::exception);
+  std::vector<Estimate> est(1);
+  est[0].poses = geo::Identity(geo::Group::kSE3, {1, 2}, torch::dtype(torch::kFloat64));
+  est[0].disps = torch::ones({1, 2, H, W}, torch::kFloat64);
+  est[0].optical_flow = torch::zeros({1, 2, H, W, 2}, torch::kFloat64);
+  est[0].mask_logits = torch::zeros({1, 2, H, W, 2}, torch::kFloat64);
+  LossOptions o;
+  const double base = SelfSupervisedLoss(c, est, o).total.item<double>();
+  EXPECT_FALSE(SelfSupervisedLoss(c, est, o).terms.count("target"));  // w_target = 0: no term
+  auto zero = torch::zeros_like(right).requires_grad_(true);
+  est[0].target_flow8 = right;
+  EXPECT_NEAR(SelfSupervisedLoss(c, est, o).total.item<double>(), base, 1e-12);  // still off at w_target = 0
+  o.w_target = 2.0;
+  LossResult good = SelfSupervisedLoss(c, est, o);
+  est[0].target_flow8 = zero;
+  LossResult none = SelfSupervisedLoss(c, est, o);
+  ASSERT_TRUE(good.terms.count("target") && none.terms.count("target"));
+  EXPECT_LT(good.terms["target"].item<double>(), 0.25 * none.terms["target"].item<double>());
+  EXPECT_NEAR(none.total.item<double>() - base, 2.0 * none.terms["target"].item<double>(), 1e-9);
+  none.total.backward();
+  ASSERT_TRUE(zero.grad().defined());
+  EXPECT_GT(zero.grad().abs().sum().item<double>(), 0.0);  // the gradient reaches the target flow
+  o.w_target = -1;
+  EXPECT_THROW(o.Validate(), std::exception);
+}
+
 TEST(Supervised, ZeroAtGroundTruthPositiveOtherwise) {
   torch::manual_seed(7);
   const int H = 6, W = 8;
