@@ -24,11 +24,11 @@ stamp "$(nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,no
 if [ "${SKIP_BUILD:-0}" != 1 ]; then
   D3FLOW_GRPC_PACK=/nonexistent \
   D3FLOW_CMAKE_ARGS="-DD3FLOW_LAYERS=dataloader;evaluator -DD3FLOW_CORE_PARTS=ops;net;ba;slam ${D3FLOW_CMAKE_ARGS:-}" \
-  D3FLOW_BUILD_ARGS="--target d3flow core_ops_correlation_cuda_test core_ops_correlation_test core_ba_dba_cuda_threads_test" \
+  D3FLOW_BUILD_ARGS="--target d3flow core_ops_correlation_cuda_test core_ops_correlation_test core_ba_dba_cuda_threads_test core_slam_profile_cuda_test" \
     scripts/gpu_build.sh "$BD" > "$O/build.log" 2>&1 || { tail -40 "$O/build.log"; stamp "build failed"; exit 1; }
   stamp "built"
 fi
-(cd "$BD" && ctest -R "core/ops/correlation|core/ba/dba_cuda_threads" --output-on-failure --timeout 300) \
+(cd "$BD" && ctest -R "core/ops/correlation|core/ba/dba_cuda_threads|core/slam/profile_cuda" --output-on-failure --timeout 300) \
   > "$O/ctest.log" 2>&1
 stamp "tests: $(grep -E "tests passed|tests failed" "$O/ctest.log")"
 grep -E "^ *[0-9]+/[0-9]+ Test" "$O/ctest.log"
