@@ -29,13 +29,18 @@ Batch GtClip(const std::string& shard, int frames) {
   return l.Load({0});
 }
 
+// Writes the synthetic fixture shard (with `dynamic_objects` movers) into `dir` and loads its first GT clip.
+Batch FixtureClip(const std::string& dir, int dynamic_objects, int frames) {
+  const std::string shard = dir + "/s.h5";
+  testing::ShardFixtureOptions f;
+  f.dynamic_objects = dynamic_objects;
+  WriteSynthShard(shard, f);
+  return GtClip(shard, frames);
+}
+
 TEST(OverfitMeasure, GroundTruthScoresZeroAndPerturbationsScore) {
   ScratchDir dir("ovm");
-  const std::string shard = dir.path + "/s.h5";
-  testing::ShardFixtureOptions f;
-  f.dynamic_objects = 2;
-  WriteSynthShard(shard, f);
-  Batch b = GtClip(shard, 4);
+  Batch b = FixtureClip(dir.path, 2, 4);
   ASSERT_TRUE(b.gt_dynamic.defined());
   ASSERT_GT(b.gt_dynamic.sum().item<double>(), 0) << "the fixture should contain moving pixels";
   const auto& c = b.clip;
@@ -77,11 +82,7 @@ TEST(OverfitMeasure, GroundTruthScoresZeroAndPerturbationsScore) {
 
 TEST(OverfitMeasure, OneEighthGridRatiosOfTargetAndInducedFlow) {
   ScratchDir dir("ovm8");
-  const std::string shard = dir.path + "/s.h5";
-  testing::ShardFixtureOptions f;
-  f.dynamic_objects = 0;
-  WriteSynthShard(shard, f);
-  Batch b = GtClip(shard, 4);
+  Batch b = FixtureClip(dir.path, 0, 4);
   const auto& c = b.clip;
   const int64_t H = c.images.size(3), W = c.images.size(4);
   ASSERT_EQ(H % 8, 0);
