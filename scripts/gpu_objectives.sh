@@ -7,10 +7,10 @@
 # gap: if supervision lengthens the flow on fast driving clips and self-supervision does not, the loss is at fault.
 # Usage (GPU machine, repo root): scripts/gpu_objectives.sh OUT INIT.pt SHARD[:weight] [SHARD[:weight] ...]
 # Env: BIN (build-gpu/bin/d3flow), STEPS (160), BATCH (8), CROP (224x160), ITERS (10), LR (2.5e-4), MAXS (240 s
-#      per run), PROBES ("driving:.gpu/dp heldout:.gpu/hp224": set:folder of probe shards, see heldout_probe.sh),
+#      per run), PROBES ("driving:.gpu/dp heldout:.gpu/hp224": set:folder of probe shards, see heldout_probe.sh; empty: none),
 #      DEVICE (cuda; cpu for a dry run), SEED (14: the clip order; run 8/9 used 14), PROBE_SIZE (224x160), PROBE_ITERS (10),
 #      VARIANTS ("self:--loss self;supervised:--loss supervised": name:flags of each run, all side by side, e.g.
-#      add "selfdyn:--loss self --w-dyn 0.05" for the L1 prior on F_d).
+#      add "selfdyn:--loss self --w-dyn 0.05" for the L1 prior on F_d; a variant's own --lr replaces LR).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 O=${1:?output folder}; INIT=${2:?init weights}; shift 2
@@ -22,9 +22,10 @@ pids=(); names=()
 IFS=';' read -ra VS <<< "${VARIANTS:-self:--loss self;supervised:--loss supervised}"
 for v in "${VS[@]}"; do
   name=${v%%:*}; flags=${v#*:}; names+=("$name")
+  lr=(--lr "${LR:-2.5e-4}"); [[ " $flags " == *" --lr "* ]] && lr=()  # a variant may set its own --lr
   # shellcheck disable=SC2086
   "$B" train "${SH[@]}" $flags --output "/tmp/obj_$name" --init "$INIT" --device "${DEVICE:-cuda}" --frames 6 \
-    --iters "${ITERS:-10}" --crop "${CROP:-224x160}" --batch "${BATCH:-8}" --lr "${LR:-2.5e-4}" --steps "${STEPS:-160}" \
+    --iters "${ITERS:-10}" --crop "${CROP:-224x160}" --batch "${BATCH:-8}" "${lr[@]}" --steps "${STEPS:-160}" \
     --pct-start 0.05 --max-seconds "${MAXS:-240}" --checkpoint-every 100000 --no-progress --seed "${SEED:-14}" \
     --loss-log "$O/loss_$name.csv" > "$O/train_$name.log" 2>&1 &
   pids+=($!)
@@ -39,7 +40,7 @@ for obj in "${names[@]}"; do
   "$B" export "$ck" --fp16 --filter-thresh 0.3 --out "$O/${obj}16.pt" > "$O/export_$obj.log" 2>&1 \
     && PW+=("$obj=$O/${obj}16.pt") || tail -3 "$O/export_$obj.log"
 done
-for pr in ${PROBES:-driving:.gpu/dp heldout:.gpu/hp224}; do
+for pr in ${PROBES-driving:.gpu/dp heldout:.gpu/hp224}; do
   set_=${pr%%:*}; dir=${pr#*:}
   mkdir -p "$O/probe_$set_"; cp "$dir"/h*.h5 "$O/probe_$set_/" 2>/dev/null
   echo "probe $set_:"

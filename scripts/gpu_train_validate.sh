@@ -10,7 +10,9 @@
 #      gpu_objectives.sh), VAL_DIR, OLD ("name=weights ..." validated beside the new ones; default bundled=INIT),
 #      BUILD_DEADLINE (380 s after the start), CALL_LIMIT (570 s: the validation's per-eval timeout is cut to fit).
 # Back in OUT: res.tgz (logs, loss curves, probe and validation tables, trajectories), the new weights
-# (NAME16.pt) and gpubin_new.tgz (the new binary: bin/d3flow and its libraries, RUNPATH relative).
+# (NAME16.pt), gpubin_new.tgz (the new binary: bin/d3flow and its libraries, RUNPATH relative) and, unless
+# TRAINER_BUILD=0, gpubin_train.tgz (the same tree with the trainer layer, built while validation runs: the next
+# call's PREBUILT).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 O=${1:?output folder}; INIT=${2:?init weights}; shift 2
@@ -18,7 +20,7 @@ mkdir -p "$O/r" build-old; t0=$(date +%s); stamp() { echo "[train_validate +$(( 
 tar xzf "${PREBUILT:?PREBUILT: the gpubin .tgz of an earlier call}" -C build-old
 stamp "$(nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader)"
 ( D3FLOW_GRPC_PACK=/nonexistent \
-  D3FLOW_CMAKE_ARGS="-DD3FLOW_LAYERS=dataloader;evaluator -DD3FLOW_CORE_PARTS=ops;net;ba;slam" \
+  D3FLOW_CMAKE_ARGS="-DD3FLOW_LAYERS=dataloader;evaluator -DD3FLOW_CORE_PARTS=ops;net;ba;slam -DD3FLOW_BUILD_TESTS=OFF" \
   D3FLOW_BUILD_ARGS="--target d3flow" nice -n 15 scripts/gpu_build.sh build-gpu > "$O/r/build.log" 2>&1
   echo $? > "$O/r/build.rc"; ) &
 BIN=build-old/bin/d3flow scripts/gpu_objectives.sh "$O/r" "$INIT" "$@" 2>&1 | tee "$O/r/objectives.log"
@@ -28,6 +30,17 @@ VB=build-gpu/bin/d3flow; VD=${VAL_DIR:-.gpu/val}
 if [ "$(cat "$O/r/build.rc" 2>/dev/null)" = 0 ]; then
   stamp "new binary built"
   (cd build-gpu && tar czf "$O/gpubin_new.tgz" bin/d3flow $(find . -name '*.so*' -not -path './_deps/*'))
+  mkdir -p build-val && tar xzf "$O/gpubin_new.tgz" -C build-val && VB=build-val/bin/d3flow
+  if [ -n "${TRAINER_BUILD:-1}" ] && [ "${TRAINER_BUILD:-1}" != 0 ]; then
+    # The same tree with the trainer layer, incrementally in the same folder, while the copy above validates:
+    # the next call's PREBUILT (trainer flags of this tree). Waited for until CALL_LIMIT at the end.
+    ( D3FLOW_GRPC_PACK=/nonexistent \
+      D3FLOW_CMAKE_ARGS="-DD3FLOW_LAYERS=dataloader;evaluator;trainer -DD3FLOW_CORE_PARTS=ops;net;ba;slam;losses -DD3FLOW_BUILD_TESTS=OFF" \
+      D3FLOW_BUILD_ARGS="--target d3flow" nice -n 15 scripts/gpu_build.sh build-gpu > "$O/r/build_trainer.log" 2>&1
+      rc=$?; [ $rc = 0 ] && (cd build-gpu && tar czf "$O/gpubin_train.tgz" bin/d3flow \
+        $(find . -name '*.so*' -not -path './_deps/*'))
+      echo $rc > "$O/r/build_trainer.rc"; ) &
+  fi
 else
   stamp "no new binary ($(cat "$O/r/build.rc" 2>/dev/null || echo 'not ready')): the old one validates, without float16-GT shards"
   tail -5 "$O/r/build.log"; VB=build-old/bin/d3flow
@@ -40,5 +53,9 @@ left=$(( ${CALL_LIMIT:-570} - ($(date +%s) - t0) - 15 )); [ "$left" -gt 240 ] &&
 stamp "validation of ${W[*]} (per-eval timeout $left s)"
 BIN=$VB VAL_DIR=$VD SETTINGS="${SETTINGS:-droid:}" VAL_TIMEOUT=$left scripts/gpu_validate.sh "$O/r/val" "${W[@]}" \
   2>&1 | tee "$O/r/validate.log"
+if [ -f "$O/r/build_trainer.log" ]; then
+  while [ ! -f "$O/r/build_trainer.rc" ] && [ $(( $(date +%s) - t0 )) -lt $(( ${CALL_LIMIT:-570} - 10 )) ]; do sleep 2; done
+  stamp "trainer build: rc $(cat "$O/r/build_trainer.rc" 2>/dev/null || echo 'not ready')"; tail -3 "$O/r/build_trainer.log"
+fi
 stamp "done"
 (cd "$O" && tar czf res.tgz r && rm -rf r)
