@@ -8,7 +8,8 @@
 # Usage (GPU machine, repo root): scripts/gpu_train_validate.sh OUT INIT.pt SHARD [SHARD ...]
 # Env: PREBUILT (gpubin .tgz with bin/d3flow and its libraries), VARIANTS, STEPS, MAXS, SEED, PROBES (as
 #      gpu_objectives.sh), VAL_DIR, OLD ("name=weights ..." validated beside the new ones; default bundled=INIT),
-#      BUILD_DEADLINE (380 s after the start), CALL_LIMIT (570 s: the validation's per-eval timeout is cut to fit).
+#      BUILD_DEADLINE (380 s after the start), CALL_LIMIT (570 s: the validation's per-eval timeout is cut to fit),
+#      VARIANTS_BIG / STEPS_BIG (used instead on a GPU of >= 120 GB, e.g. three runs side by side on an H200).
 # Back in OUT: res.tgz (logs, loss curves, probe and validation tables, trajectories), the new weights
 # (NAME16.pt), gpubin_new.tgz (the new binary: bin/d3flow and its libraries, RUNPATH relative) and, unless
 # TRAINER_BUILD=0, gpubin_train.tgz (the same tree with the trainer layer, built while validation runs: the next
@@ -19,6 +20,11 @@ O=${1:?output folder}; INIT=${2:?init weights}; shift 2
 mkdir -p "$O/r" build-old; t0=$(date +%s); stamp() { echo "[train_validate +$(( $(date +%s) - t0 )) s] $*"; }
 tar xzf "${PREBUILT:?PREBUILT: the gpubin .tgz of an earlier call}" -C build-old
 stamp "$(nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader)"
+# A GPU of >= 120 GB (H200) holds three 36-GB runs: VARIANTS_BIG / STEPS_BIG replace VARIANTS / STEPS there.
+mem=$(nvidia-smi --query-gpu=memory.total --format=csv,noheader,nounits | head -1)
+if [ -n "${VARIANTS_BIG:-}" ] && [ "${mem:-0}" -ge 120000 ]; then
+  export VARIANTS=$VARIANTS_BIG STEPS=${STEPS_BIG:-${STEPS:-160}}; stamp "big GPU: VARIANTS=$VARIANTS STEPS=$STEPS"
+fi
 ( D3FLOW_GRPC_PACK=/nonexistent \
   D3FLOW_CMAKE_ARGS="-DD3FLOW_LAYERS=dataloader;evaluator -DD3FLOW_CORE_PARTS=ops;net;ba;slam -DD3FLOW_BUILD_TESTS=OFF" \
   D3FLOW_BUILD_ARGS="--target d3flow" nice -n 15 scripts/gpu_build.sh build-gpu > "$O/r/build.log" 2>&1
