@@ -38,6 +38,7 @@ struct BenchArgs {
   int64_t max_keyframes = 64;
   int64_t filler_batch = 16;     // SlamOptions::filler_batch
   int64_t filler_cache_mb = 2048; // SlamOptions::filler_cache_mb (0: the filler re-renders and re-encodes)
+  int64_t edge_chunk = 0;         // SlamOptions::operator_edge_chunk
   int64_t keyframe_every = 4;
   int64_t samples = 4;
   bool profile = false;          // a second, synchronised run per size with the stage breakdown
@@ -136,6 +137,7 @@ int RunBench(const BenchArgs& a) {
     ro.slam.max_keyframes = a.max_keyframes;
     ro.slam.filler_batch = a.filler_batch;
     ro.slam.filler_cache_mb = a.filler_cache_mb;
+    ro.slam.operator_edge_chunk = a.edge_chunk;
     ro.slam.filter_thresh = a.filter_thresh;
     // Forced keyframes are kept (no removal of near-duplicates, which an untrained network's near-zero flow would
     // trigger every time), so the buffer fills and the oldest keyframes are evicted: the bounded-memory path runs.
@@ -209,6 +211,11 @@ Registrar reg{"bench-slam", [](CLI::App& app, CommandFn* fn) {
                 sub->add_option("--filler-cache-mb", a->filler_cache_mb,
                                 "Host MiB of feature maps the filler reuses (0 = re-render and re-encode every "
                                 "non-keyframe, the behaviour before)")
+                    ->capture_default_str()
+                    ->check(CLI::NonNegativeNumber);
+                sub->add_option("--edge-chunk", a->edge_chunk,
+                                "The update network over at most this many edges at a time (0 = all at once; the "
+                                "same poses, a lower peak memory)")
                     ->capture_default_str()
                     ->check(CLI::NonNegativeNumber);
                 sub->add_option("--samples", a->samples, "Memory samples along the run (table and stderr lines)")

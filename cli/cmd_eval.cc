@@ -65,6 +65,7 @@ struct EvalCommandOptions {
   int64_t height = 0, width = 0, max_frames = 0, stride = 1, max_keyframes = 0;
   int64_t filler_batch = 0;        // 0: SlamOptions' default
   int64_t filler_cache_mb = -1;    // < 0: SlamOptions' default
+  int64_t edge_chunk = 0;          // SlamOptions::operator_edge_chunk (0: all edges at once)
   double filter_thresh = 0;
   double filler_info_thresh = -1;  // < 0: SlamOptions' default
   double eta_mask = -1;            // < 0: the network's
@@ -88,6 +89,7 @@ int RunDatasetEval(const EvalCommandOptions& o) {
   if (o.max_keyframes > 0) r.slam.max_keyframes = o.max_keyframes;
   if (o.filler_batch > 0) r.slam.filler_batch = o.filler_batch;
   if (o.filler_cache_mb >= 0) r.slam.filler_cache_mb = o.filler_cache_mb;
+  r.slam.operator_edge_chunk = o.edge_chunk;
   if (o.filler_info_thresh >= 0) r.slam.filler_info_thresh = o.filler_info_thresh;
   if (o.keyframe_thresh >= 0) {
     r.slam.keyframe_thresh = o.keyframe_thresh;
@@ -343,6 +345,10 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                                 "Host memory for the non-keyframes' feature maps the filler reuses instead of re-reading "
                                 "and re-encoding the frames (SlamOptions::filler_cache_mb, default 2048; 0 = off; the "
                                 "poses are the same)")
+                    ->check(CLI::NonNegativeNumber);
+                sub->add_option("--edge-chunk", opts->edge_chunk,
+                                "The update network over at most this many edges at a time (SlamOptions::"
+                                "operator_edge_chunk: the same poses, a lower peak GPU memory; 0 = all at once)")
                     ->check(CLI::NonNegativeNumber);
                 sub->add_option("--filler-info-thresh", opts->filler_info_thresh,
                                 "Trajectory filler: keyframe pixels with less summed keyframe-edge weight than this "

@@ -150,8 +150,10 @@ std::shared_ptr<slam::UpdateOperator> MakeOperator(const data::Sequence& seq, co
       CheckVariant(o.weights, o.variant, model->options().dynamic_branch);
     }
   }
-  return std::make_shared<slam::NetUpdateOperator>(model, o.slam.mode == slam::Mode::kStereo, o.slam.device,
-                                                   o.eta_mask);
+  auto op = std::make_shared<slam::NetUpdateOperator>(model, o.slam.mode == slam::Mode::kStereo, o.slam.device,
+                                                      o.eta_mask);
+  op->SetEdgeChunk(o.slam.operator_edge_chunk);
+  return op;
 }
 
 Trajectory EstimateTrajectory(const slam::SlamResult& result) {

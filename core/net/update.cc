@@ -2,8 +2,13 @@
 // semantics plus the D3Flow heads).
 #include "core/net/update.h"
 
+#include <algorithm>
+#include <string>
+#include <vector>
+
 #include <torch/torch.h>
 
+#include "common/error.h"
 #include "core/ops/device_memory.h"
 
 namespace d3flow {
@@ -116,18 +121,39 @@ UpdateOutput UpdateModuleImpl::forward(const at::Tensor& net, const at::Tensor& 
               net.sizes());
   const int64_t b = net.size(0), e = net.size(1), h = net.size(3), w = net.size(4);
   TORCH_CHECK(ii.numel() == e, "UpdateModule: ii must have E = ", e, " entries, got ", ii.numel());
-  auto flat = [&](const at::Tensor& t) { return t.reshape({b * e, t.size(2), h, w}); };
-  auto c = corr_encoder_->forward(flat(corr));
-  auto f = flow_encoder_->forward(flat(motion)) + dyn_encoder_->forward(flat(dyn));
-  auto n = gru_->forward(flat(net), {flat(inp), c, f});
   UpdateOutput out;
-  out.delta = ToEdgeVectors(delta_->forward(n), b, e);
-  out.weight = ToEdgeVectors(weight_->forward(n), b, e);
-  out.dyn_flow = ToEdgeVectors(dyn_flow_->forward(n), b, e);
-  out.mask_delta = ToEdgeVectors(mask_->forward(n), b, e);
-  out.net = n.reshape({b, e, kHiddenDim, h, w});
+  const int64_t k = edge_chunk_ > 0 ? std::min(edge_chunk_, e) : e;
+  std::vector<at::Tensor> nets, deltas, weights, dyn_flows, mask_deltas;
+  for (int64_t s = 0; s < e; s += k) {
+    const int64_t n_e = std::min(k, e - s);
+    // One chunk of edges (all of them when k = e): [B, n_e, C, h, w] -> [B * n_e, C, h, w].
+    auto flat = [&](const at::Tensor& t) {
+      return (n_e == e ? t : t.narrow(1, s, n_e)).reshape({b * n_e, t.size(2), h, w});
+    };
+    auto c = corr_encoder_->forward(flat(corr));
+    auto f = flow_encoder_->forward(flat(motion)) + dyn_encoder_->forward(flat(dyn));
+    auto n = gru_->forward(flat(net), {flat(inp), c, f});
+    c = at::Tensor();
+    f = at::Tensor();
+    deltas.push_back(ToEdgeVectors(delta_->forward(n), b, n_e));
+    weights.push_back(ToEdgeVectors(weight_->forward(n), b, n_e));
+    dyn_flows.push_back(ToEdgeVectors(dyn_flow_->forward(n), b, n_e));
+    mask_deltas.push_back(ToEdgeVectors(mask_->forward(n), b, n_e));
+    nets.push_back(n.reshape({b, n_e, kHiddenDim, h, w}));
+  }
+  auto join = [](std::vector<at::Tensor>& v) { return v.size() == 1 ? v[0] : at::cat(v, 1); };
+  out.delta = join(deltas);
+  out.weight = join(weights);
+  out.dyn_flow = join(dyn_flows);
+  out.mask_delta = join(mask_deltas);
+  out.net = join(nets);
   out.agg = agg_->forward(out.net, ii);
   return out;
+}
+
+void UpdateModuleImpl::SetEdgeChunk(int64_t edges) {
+  if (edges < 0) throw InvalidArgument("UpdateModule: edge chunk must be >= 0 (0 = all edges at once), got " + std::to_string(edges));
+  edge_chunk_ = edges;
 }
 
 }  // namespace net

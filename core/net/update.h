@@ -78,6 +78,12 @@ class UpdateModuleImpl : public torch::nn::Module {
   // = (F_s clamped to +-64, M_d); ii: [E] int64. All float tensors share dtype and device.
   UpdateOutput forward(const at::Tensor& net, const at::Tensor& inp, const at::Tensor& corr,
                        const at::Tensor& motion, const at::Tensor& dyn, const at::Tensor& ii);
+  // Inference memory: run the per-edge part (encoders, GRU, heads) over at most `edges` edges at a time (0 = all at
+  // once). Every edge's computation is independent of the others there, so the outputs are the same; only the graph
+  // aggregation needs all edges and runs once. Bounds the transient activations (the SLAM's peak GPU memory at
+  // 240x808 is the update network over the frontend's or the backend's edges). Throws InvalidArgument for < 0.
+  void SetEdgeChunk(int64_t edges);
+  int64_t edge_chunk() const { return edge_chunk_; }
   // Zeroes dyn_encoder's last conv: the module then ignores (F_s, M_d) and behaves as DROID's.
   void ZeroDynamicEncoderOutput();
   // Zeroes the last convolution of the dynamic-flow and mask heads: F_d = 0 and mask_delta = 0 until training moves
@@ -89,6 +95,7 @@ class UpdateModuleImpl : public torch::nn::Module {
   torch::nn::Sequential weight_{nullptr}, delta_{nullptr}, dyn_flow_{nullptr}, mask_{nullptr};
   ConvGRU gru_{nullptr};
   GraphAgg agg_{nullptr};
+  int64_t edge_chunk_ = 0;
 };
 TORCH_MODULE(UpdateModule);
 

@@ -23,6 +23,8 @@ class NetUpdateOperator : public UpdateOperator {
   // inference-time "no mask" ablation); < 0 keeps the network's (paper: 10).
   NetUpdateOperator(net::D3FlowNet net, bool stereo, const std::string& device, double eta_mask = -1);
   std::string name() const override { return "d3flow-net"; }
+  // The update network's edge chunk (SlamOptions::operator_edge_chunk; 0 = all edges at once).
+  void SetEdgeChunk(int64_t edges) { net_->update()->SetEdgeChunk(edges); }
 
   EncodedFrame Encode(const FrameInput& f) override;
   void Store(const EncodedFrame& e, FrameBuffer& buffer, int64_t slot) override;

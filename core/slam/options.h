@@ -77,6 +77,10 @@ struct SlamOptions {
   // non-keyframe poses. In units of one full-confidence edge (weight 1). 0 = off (DROID), >= 0.
   double filler_info_thresh = 0.1;
   // Memory.
+  // The update network runs over at most this many edges at a time (net::UpdateModule::SetEdgeChunk: the same
+  // outputs, smaller transient activations; the peak GPU memory at 240x808 is the update network over the
+  // frontend's 48 edges). 0 = all edges at once (default), >= 0. Only the network operator reads it.
+  int64_t operator_edge_chunk = 0;
   int64_t max_keyframes = 512;    // buffer slots; the oldest keyframes are evicted beyond this, >= frontend_window + 8
   bool keep_keyframe_depths = true;  // keep evicted keyframes' 1/8 depths for the outputs (CPU, ~h*w*9 bytes each)
   // Stereo / RGB-D.

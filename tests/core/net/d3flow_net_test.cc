@@ -280,6 +280,38 @@ TEST(D3FlowNet, ZeroInitialisedDynamicHeadsStartAtRest) {
   auto o2 = m2->forward(c.images, c.poses, c.disps, c.intrinsics, c.ii, c.jj, 1);
   EXPECT_GT(o2.back().dynamic_flow.abs().max().item<double>(), 0.0);
 }
+// UpdateModule::SetEdgeChunk: the per-edge part over chunks of edges gives the outputs of one pass over all edges
+// (including the graph aggregation over edges that share a source frame across chunk borders); < 0 is refused.
+TEST(UpdateModule, EdgeChunksGiveTheSameOutputs) {
+  torch::manual_seed(11);
+  UpdateModule up;
+  up->eval();
+  const int64_t e = 7, h = 6, w = 8;
+  auto net = torch::randn({1, e, 128, h, w}), inp = torch::randn({1, e, 128, h, w});
+  auto corr = torch::randn({1, e, 196, h, w}), motion = torch::randn({1, e, 4, h, w});
+  auto dyn = torch::rand({1, e, 4, h, w});
+  auto ii = torch::tensor({0, 0, 1, 2, 2, 2, 3}, torch::kLong);
+  torch::NoGradGuard ng;
+  const auto ref = up->forward(net, inp, corr, motion, dyn, ii);
+  for (int64_t k : {1, 3, 6, 7, 100}) {
+    up->SetEdgeChunk(k);
+    EXPECT_EQ(up->edge_chunk(), k);
+    const auto got = up->forward(net, inp, corr, motion, dyn, ii);
+    auto same = [&](const at::Tensor& a, const at::Tensor& b, const char* what) {
+      ASSERT_EQ(a.sizes(), b.sizes()) << what << " chunk " << k;
+      EXPECT_LT((a - b).abs().max().item<double>(), 1e-5) << what << " chunk " << k;
+    };
+    same(got.net, ref.net, "net");
+    same(got.delta, ref.delta, "delta");
+    same(got.weight, ref.weight, "weight");
+    same(got.dyn_flow, ref.dyn_flow, "dyn_flow");
+    same(got.mask_delta, ref.mask_delta, "mask_delta");
+    same(got.agg.eta, ref.agg.eta, "agg.eta");
+    same(got.agg.upmask, ref.agg.upmask, "agg.upmask");
+  }
+  EXPECT_GT(ref.delta.abs().max().item<double>(), 0.0);  // random weights: the outputs are not all zero
+  EXPECT_THROW(up->SetEdgeChunk(-1), InvalidArgument);
+}
 }  // namespace
 }  // namespace net
 }  // namespace d3flow

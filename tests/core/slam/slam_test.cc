@@ -1,5 +1,6 @@
 // Unit tests of core/slam: SlamOptions::Validate names the field, presets, FrameBuffer slot shifting, factor-graph
 // edges, Slam::Track rejecting bad frames, the stop flag, and the D3FlowNet update operator end to end.
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <limits>
@@ -44,6 +45,9 @@ TEST(SlamOptions, ValidateNamesTheField) {
   o = SlamOptions();
   o.filler_info_thresh = -1;
   EXPECT_NE(InvalidMessage([&] { o.Validate(); }).find("SlamOptions::filler_info_thresh"), std::string::npos);
+  o = SlamOptions();
+  o.operator_edge_chunk = -1;
+  EXPECT_NE(InvalidMessage([&] { o.Validate(); }).find("SlamOptions::operator_edge_chunk"), std::string::npos);
   o = SlamOptions();
   o.motion_damping = 1.5;
   EXPECT_NE(InvalidMessage([&] { o.Validate(); }).find("SlamOptions::motion_damping"), std::string::npos);
@@ -420,6 +424,43 @@ TEST(Slam, FillerCacheGivesTheSamePosesWithoutRereading) {
   EXPECT_GT(tight.stats.filler_reread, 0);
   EXPECT_EQ(tight.stats.filler_cached + tight.stats.filler_reread, off.stats.filler_reread);
   EXPECT_EQ(tight.poses, off.poses);
+}
+
+// The update network over chunks of edges (SlamOptions::operator_edge_chunk): the same run as all edges at once --
+// the frontend's, backend's and filler's updates all go through it -- up to float rounding of the smaller
+// convolution batches.
+TEST(Slam, EdgeChunkGivesTheSamePoses) {
+  net::D3FlowNet model = TinyNet();
+  const int64_t n = 18, H = 64, W = 96;
+  auto run = [&](int64_t chunk) {
+    SlamOptions o = TinySlamOptions();
+    o.filter_thresh = 0.5;
+    o.keyframe_thresh = 0;
+    o.operator_edge_chunk = chunk;
+    auto provider = [&](int64_t i) {
+      auto f = Frame(i, H, W);
+      torch::manual_seed(300 + uint64_t(i));
+      f.image = (torch::rand({3, H, W}) * 255).to(at::kByte);
+      return f;
+    };
+    auto op = std::make_shared<NetUpdateOperator>(model, false, "cpu");
+    op->SetEdgeChunk(o.operator_edge_chunk);
+    auto res = RunSlam(o, std::make_shared<EveryThird>(op), n, provider);
+    std::vector<double> v;
+    for (const auto& p : res.poses_cw) v.insert(v.end(), p.begin(), p.end());
+    return v;
+  };
+  const auto all = run(0), by5 = run(5), by1 = run(1);
+  ASSERT_EQ(all.size(), size_t(7 * n));
+  ASSERT_EQ(by5.size(), all.size());
+  ASSERT_EQ(by1.size(), all.size());
+  double moved = 0;
+  for (size_t k = 0; k < all.size(); ++k) {
+    EXPECT_NEAR(by5[k], all[k], 1e-4) << "pose value " << k;
+    EXPECT_NEAR(by1[k], all[k], 1e-4) << "pose value " << k;
+    if (k % 7 < 3) moved = std::max(moved, std::abs(all[k]));
+  }
+  EXPECT_GT(moved, 1e-4);  // the run is not trivially at rest (else equal poses prove nothing)
 }
 
 TEST(Slam, NetOperatorEtaMaskOverride) {
