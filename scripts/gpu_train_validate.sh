@@ -37,7 +37,7 @@ if [ "$(cat "$O/r/build.rc" 2>/dev/null)" = 0 ]; then
   stamp "new binary built"
   (cd build-gpu && tar czf "$O/gpubin_new.tgz" bin/d3flow $(find . -name '*.so*' -not -path './_deps/*'))
   mkdir -p build-val && tar xzf "$O/gpubin_new.tgz" -C build-val && VB=build-val/bin/d3flow
-  if [ -n "${TRAINER_BUILD:-1}" ] && [ "${TRAINER_BUILD:-1}" != 0 ]; then
+  if [ "${TRAINER_BUILD:-1}" != 0 ]; then
     # The same tree with the trainer layer, incrementally in the same folder, while the copy above validates:
     # the next call's PREBUILT (trainer flags of this tree). Waited for until CALL_LIMIT at the end.
     ( D3FLOW_GRPC_PACK=/nonexistent \
