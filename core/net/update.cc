@@ -152,7 +152,9 @@ UpdateOutput UpdateModuleImpl::forward(const at::Tensor& net, const at::Tensor& 
 }
 
 void UpdateModuleImpl::SetEdgeChunk(int64_t edges) {
-  if (edges < 0) throw InvalidArgument("UpdateModule: edge chunk must be >= 0 (0 = all edges at once), got " + std::to_string(edges));
+  if (edges < 0)
+    throw InvalidArgument("UpdateModule: edge chunk must be >= 0 (0 = all edges at once), got " +
+                          std::to_string(edges));
   edge_chunk_ = edges;
 }
 
