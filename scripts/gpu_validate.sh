@@ -7,7 +7,7 @@
 # threshold, DROID's keyframe threshold and motion model) and "kf1d05:--keyframe-thresh 1.0 --motion-damping 0.5".
 # Usage (GPU machine, repo root): scripts/gpu_validate.sh OUT name=weights.pt [name=weights.pt ...]
 # Env: BIN (build-gpu/bin/d3flow), VAL_DIR, FILTER (0.3; "" = the weights' own), SETTINGS, HELDOUT_FRAMES (64),
-#      VAL_TIMEOUT (240 s per eval), SKIP_SYNTH (1 = only the VAL_DIR shards), DEVICE (cuda), JOBS (32 runs at once).
+#      SMALL (120x160: TUM also at this HxW, the CPU demo's size; "" = not), VAL_TIMEOUT (240 s per eval), SKIP_SYNTH (1 = only the VAL_DIR shards), DEVICE (cuda), JOBS (32 runs at once).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 O="${1:?output folder}"; shift; mkdir -p "$O/ev"
@@ -21,6 +21,9 @@ for f in ${VAL_DIR:-}/*.h5; do
   n=$(basename "$f" .h5)
   SEQ+=("${n}_mono|$f|--mode mono")
   if "$B" shard info "$f" 2>/dev/null | grep -qi "stereo"; then SEQ+=("${n}_stereo|$f|--mode stereo"); fi
+  # TUM also at the CPU demo's working size (160x120), where run 12t lost to #9 on the CPU box.
+  SM=${SMALL-120x160}
+  case "$n" in *tum*) [ -n "$SM" ] && SEQ+=("${n}_mono${SM}|$f|--mode mono --height ${SM%x*} --width ${SM#*x}");; esac
 done
 if [ "${SKIP_SYNTH:-0}" != 1 ]; then
   SEQ+=("val950|synth:scene=room,dynamic=0,frames=32,width=256,height=192,seed=950,mono=1|"
