@@ -73,9 +73,12 @@ int RunSubmit(SubmitArgs a) {
   std::printf("submit: %s (%d frames, %dx%d, %s) -> job %s\n", seq.name.c_str(), n, seq.width, seq.height,
               a.mode.c_str(), job.id.c_str());
   std::fflush(stdout);
+  double last_fps = 0;  // the last Progress.fps of WatchJob while frames were processed (issue 18 item 4)
+  int last_fps_frames = 0;
   {
     ProgressBar bar("slam", n, !a.quiet);
     job = client.Watch(job.id, false, [&](const server::JobSnapshot& s, const eval::Trajectory&) {
+      if (s.frames_processed > 0 && s.fps > 0) last_fps = s.fps, last_fps_frames = s.frames_processed;
       char fps[32];
       std::snprintf(fps, sizeof(fps), "%.2f fps", s.fps);
       bar.Update(s.frames_processed, std::string(server::ToString(s.state)) + " " + s.stage + " " + fps);
@@ -90,6 +93,7 @@ int RunSubmit(SubmitArgs a) {
   const server::ClientResult r = client.Result(job.id);
   eval::WriteTrajectory(a.out, r.trajectory, eval::TrajectoryFormat::kTum);
   std::printf("run: %.2f s on the server (%.2f frames/s)\n", r.run_seconds, r.run_seconds > 0 ? n / r.run_seconds : 0.0);
+  std::printf("progress: last WatchJob Progress.fps %.2f at frame %d of %d\n", last_fps, last_fps_frames, n);
   if (r.evaluated) {
     std::printf("\nATE/RPE of job %s (%d poses associated, %s alignment, scale %.6f):\n\n", job.id.c_str(),
                 r.associated_poses, r.alignment_method.c_str(), r.alignment.s);

@@ -91,7 +91,7 @@ t=$(now)
 "$BIN" submit "$SEQ" --server "$ADDR" --mode mono "${FR[@]}" "${OPTS[@]}" --out "$OUT/trajectory.txt" \
   --timeout 600 > "$OUT/submit1.txt" 2>&1
 SUBMIT_RC=$?; SUBMIT_S=$(secs $t $(now))
-echo "submit rc=$SUBMIT_RC wall $SUBMIT_S s t=$(el)"; grep -E "^submit:|ATE|scale correction" "$OUT/submit1.txt" | head -8
+echo "submit rc=$SUBMIT_RC wall $SUBMIT_S s t=$(el)"; grep -E "^submit:|^run:|^progress:|ATE|scale correction" "$OUT/submit1.txt" | head -10
 # The server's /metrics after the job (issue 19 item 3): the d3flow_gpu_* series of a CUDA build, process_*.
 MPORT=$(grep -o "metrics port [0-9]*" "$OUT/serve1.log" | grep -o "[0-9]*$" | head -1)
 if [ -n "$MPORT" ]; then
