@@ -38,6 +38,17 @@ TEST(SubmitCliTest, SynthSubmitPrintsAteAndWritesTrajectory) {
   ASSERT_EQ(RunCommand(submit + " --token tok", &out), 0) << out;
   EXPECT_NE(out.find("ATE (RMSE) = "), std::string::npos) << out;
   EXPECT_NE(out.find("ape_trans"), std::string::npos) << out;
+  // Issue 18 item 4: the speed seen through WatchJob (Progress.fps of the last report with frames processed).
+  double fps = -1;
+  int at = -1, of = -1;
+  const size_t p = out.find("progress: last WatchJob Progress.fps ");
+  ASSERT_NE(p, std::string::npos) << out;
+  ASSERT_EQ(std::sscanf(out.c_str() + p, "progress: last WatchJob Progress.fps %lf at frame %d of %d", &fps, &at, &of), 3)
+      << out;
+  EXPECT_GT(fps, 0) << out;
+  EXPECT_GE(at, 1) << out;
+  EXPECT_LE(at, 10) << out;
+  EXPECT_EQ(of, 10) << out;
   const eval::Trajectory t = eval::ReadTrajectory(dir + "/traj.txt", eval::TrajectoryFormat::kTum);
   EXPECT_EQ(t.size(), 10u);
   EXPECT_TRUE(std::ifstream(dir + "/plot.png").good());
