@@ -10,7 +10,8 @@
 #      per run), PROBES ("driving:.gpu/dp heldout:.gpu/hp224": set:folder of probe shards, see heldout_probe.sh; empty: none),
 #      DEVICE (cuda; cpu for a dry run), SEED (14: the clip order; run 8/9 used 14), PROBE_SIZE (224x160), PROBE_ITERS (10),
 #      VARIANTS ("self:--loss self;supervised:--loss supervised": name:flags of each run, all side by side, e.g.
-#      add "selfdyn:--loss self --w-dyn 0.05" for the L1 prior on F_d; a variant's own --lr replaces LR).
+#      add "selfdyn:--loss self --w-dyn 0.05" for the L1 prior on F_d; a variant's own --lr, --crop, --iters,
+#      --batch, --frames, --steps, --pct-start, --max-seconds or --seed replaces the script's).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 O=${1:?output folder}; INIT=${2:?init weights}; shift 2
@@ -22,12 +23,16 @@ pids=(); names=()
 IFS=';' read -ra VS <<< "${VARIANTS:-self:--loss self;supervised:--loss supervised}"
 for v in "${VS[@]}"; do
   name=${v%%:*}; flags=${v#*:}; names+=("$name")
-  lr=(--lr "${LR:-2.5e-4}"); [[ " $flags " == *" --lr "* ]] && lr=()  # a variant may set its own --lr
+  # The script's settings, each left out where the variant sets its own (the trainer takes an option once:
+  # "--crop: At Most 1 required but received 2" killed run 13c of session 18).
+  defs=()
+  for kv in "--frames=6" "--iters=${ITERS:-10}" "--crop=${CROP:-224x160}" "--batch=${BATCH:-8}" "--lr=${LR:-2.5e-4}" \
+            "--steps=${STEPS:-160}" "--pct-start=0.05" "--max-seconds=${MAXS:-240}" "--seed=${SEED:-14}"; do
+    k=${kv%%=*}; [[ " $flags " == *" $k "* ]] || defs+=("$k" "${kv#*=}")
+  done
   # shellcheck disable=SC2086
-  "$B" train "${SH[@]}" $flags --output "/tmp/obj_$name" --init "$INIT" --device "${DEVICE:-cuda}" --frames 6 \
-    --iters "${ITERS:-10}" --crop "${CROP:-224x160}" --batch "${BATCH:-8}" "${lr[@]}" --steps "${STEPS:-160}" \
-    --pct-start 0.05 --max-seconds "${MAXS:-240}" --checkpoint-every 100000 --no-progress --seed "${SEED:-14}" \
-    --loss-log "$O/loss_$name.csv" > "$O/train_$name.log" 2>&1 &
+  "$B" train "${SH[@]}" $flags --output "/tmp/obj_$name" --init "$INIT" --device "${DEVICE:-cuda}" "${defs[@]}" \
+    --checkpoint-every 100000 --no-progress --loss-log "$O/loss_$name.csv" > "$O/train_$name.log" 2>&1 &
   pids+=($!)
 done
 for p in "${pids[@]}"; do wait "$p"; done
