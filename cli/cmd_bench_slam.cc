@@ -67,6 +67,17 @@ void PrintProfile(int h, int w, int64_t frames, int64_t keyframes, double wall_s
                 100.0 * st.seconds / wall_s, double(st.ops) / calls, double(st.host_syncs) / calls,
                 double(st.peak_bytes) / 1048576.0);
   }
+  // Where the host syncs of the table come from (the op chain: outermost op > direct parent > the sync).
+  const auto sources = slam::profile::SyncSources();
+  if (sources.empty()) {
+    std::printf("\nhost syncs %dx%d: none counted\n", h, w);
+    return;
+  }
+  std::printf("\nhost syncs %dx%d by op chain (under the innermost stage; outermost op > direct parent > sync)\n"
+              "| stage | op chain | syncs | per frame |\n|---|---|---|---|\n", h, w);
+  for (const auto& src : sources)
+    std::printf("| %s | %s | %lld | %.2f |\n", src.stage.c_str(), src.ops.c_str(), (long long)src.count,
+                double(src.count) / double(frames));
 }
 
 // Makes every k-th frame a keyframe candidate (a random-weight or untrained network has no meaningful motion

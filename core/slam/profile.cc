@@ -1,11 +1,14 @@
 #include "core/slam/profile.h"
 
+#include <algorithm>
 #include <atomic>
 #include <cstring>
 #include <memory>
 #include <chrono>
 #include <map>
 #include <mutex>
+#include <string>
+#include <utility>
 
 #include <ATen/record_function.h>
 #include <torch/cuda.h>
@@ -26,11 +29,29 @@ std::map<std::string, size_t> g_index;    // stage -> position in g_stages
 thread_local std::vector<std::string> t_stack;
 thread_local int64_t t_ops = 0, t_syncs = 0;
 thread_local std::vector<int64_t> t_peak;  // running peak of each open scope (memory tracking on)
+thread_local std::vector<const char*> t_op_stack;  // the dispatcher ops running on this thread, outermost first
+std::atomic<bool> g_host_as_device{false};         // CountHostAsDeviceForTesting
+std::map<std::pair<std::string, std::string>, int64_t> g_sync_sources;  // (innermost stage, op chain) -> count
 
-bool IsCuda(const c10::IValue& v) { return v.isTensor() && v.toTensor().defined() && v.toTensor().is_cuda(); }
+bool IsDevice(const c10::IValue& v) {
+  if (!v.isTensor() || !v.toTensor().defined()) return false;
+  return v.toTensor().is_cuda() || (g_host_as_device.load(std::memory_order_relaxed) && v.toTensor().device().is_cpu());
+}
 bool IsUnpinnedHost(const c10::IValue& v) {
   return v.isTensor() && v.toTensor().defined() && v.toTensor().device().is_cpu() && !v.toTensor().is_pinned();
 }
+
+// The op chain of a sync: the outermost running op, the direct parent, the sync op ("a>b>c"; shorter when the
+// stack is).
+std::string OpChain(const char* self) {
+  std::string s;
+  const size_t n = t_op_stack.size();
+  if (n >= 1) s += std::string(t_op_stack[0]) + ">";
+  if (n >= 2) s += std::string(t_op_stack[n - 1]) + ">";
+  return s + self;
+}
+
+struct PushedOp : at::ObserverContext {};  // marks an op the start callback pushed, so the end callback pops it
 
 // Counts the ops of threads that have an open Scope (the observer is installed once and stays; it returns at once
 // while profiling is off or outside every Scope).
@@ -38,21 +59,33 @@ std::unique_ptr<at::ObserverContext> OnOp(const at::RecordFunction& fn) {
   if (!g_on.load(std::memory_order_relaxed) || t_stack.empty()) return nullptr;
   ++t_ops;
   const char* name = fn.name();
+  bool sync = false;
   if (std::strcmp(name, "aten::_local_scalar_dense") == 0) {
     const auto in = fn.inputs();
-    if (!in.empty() && IsCuda(in[0])) ++t_syncs;
+    sync = !in.empty() && IsDevice(in[0]);
   } else if (std::strcmp(name, "aten::copy_") == 0) {
     const auto in = fn.inputs();  // (self, src, non_blocking)
-    if (in.size() >= 2 && ((IsCuda(in[0]) && IsUnpinnedHost(in[1])) || (IsUnpinnedHost(in[0]) && IsCuda(in[1]))))
-      ++t_syncs;
+    sync = in.size() >= 2 && ((IsDevice(in[0]) && IsUnpinnedHost(in[1])) || (IsUnpinnedHost(in[0]) && IsDevice(in[1])));
   }
-  return nullptr;
+  if (sync) {
+    ++t_syncs;
+    const std::string chain = OpChain(name);
+    std::lock_guard<std::mutex> l(g_mu);  // syncs are rare: a lock each is cheap next to the sync itself
+    ++g_sync_sources[{t_stack.back(), chain}];
+  }
+  t_op_stack.push_back(name);
+  return std::make_unique<PushedOp>();
+}
+
+void OnOpEnd(const at::RecordFunction&, at::ObserverContext* ctx) {
+  if (ctx != nullptr && !t_op_stack.empty()) t_op_stack.pop_back();
 }
 
 void InstallObserver() {
   static std::once_flag once;
   std::call_once(once, [] {
-    at::addGlobalCallback(at::RecordFunctionCallback(&OnOp).needsInputs(true).scopes({at::RecordScope::FUNCTION}));
+    at::addGlobalCallback(
+        at::RecordFunctionCallback(&OnOp, &OnOpEnd).needsInputs(true).scopes({at::RecordScope::FUNCTION}));
   });
 }
 
@@ -87,7 +120,22 @@ void Reset() {
   std::lock_guard<std::mutex> l(g_mu);
   g_stages.clear();
   g_index.clear();
+  g_sync_sources.clear();
 }
+
+std::vector<SyncSource> SyncSources() {
+  std::vector<SyncSource> v;
+  {
+    std::lock_guard<std::mutex> l(g_mu);
+    for (const auto& [key, n] : g_sync_sources) v.push_back({key.first, key.second, n});
+  }
+  std::stable_sort(v.begin(), v.end(), [](const SyncSource& a, const SyncSource& b) {
+    return a.stage != b.stage ? a.stage < b.stage : a.count > b.count;
+  });
+  return v;
+}
+
+void CountHostAsDeviceForTesting(bool on) { g_host_as_device = on; }
 
 Scope::Scope(const char* stage) {
   if (!g_on.load(std::memory_order_relaxed)) return;

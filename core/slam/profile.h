@@ -38,6 +38,20 @@ struct StageTime {
 std::vector<StageTime> Snapshot();
 void Reset();
 
+// Where the counted host synchronisations come from: per innermost stage, the dispatcher-op chain that made each
+// one ("aten::cholesky_solve>aten::item>aten::_local_scalar_dense": the outermost op, the direct parent, the sync
+// itself), with its count. Exclusive: a sync is listed under the stage that was innermost when it happened. Sorted
+// by stage, then by count (largest first). Reset clears them.
+struct SyncSource {
+  std::string stage, ops;
+  int64_t count = 0;
+};
+std::vector<SyncSource> SyncSources();
+
+// Tests only: count scalar reads and copies of host tensors as if they were the device's, so that the sync
+// accounting can be exercised on a machine without a GPU.
+void CountHostAsDeviceForTesting(bool on);
+
 class Scope {
  public:
   explicit Scope(const char* stage);

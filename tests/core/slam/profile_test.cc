@@ -109,6 +109,48 @@ TEST(Profile, CountsDispatcherOpsPerStage) {
   EXPECT_EQ(m["read"].host_syncs, 0);  // a CPU tensor's scalar read waits for nothing
 }
 
+// Where the syncs come from: with host tensors counted as the device's, a scalar read inside a stage is one sync
+// whose op chain names the op that made it (item -> _local_scalar_dense), listed under the innermost stage only; an
+// unpinned copy is one too; Reset clears the list.
+TEST(Profile, SyncSourcesNameTheOpChainAndTheInnermostStage) {
+  profile::Reset();
+  profile::CountHostAsDeviceForTesting(true);
+  profile::Enable(false);
+  auto x = torch::ones({4});
+  {
+    D3FLOW_PROFILE("outer");
+    (void)x.sum().item<double>();
+    {
+      D3FLOW_PROFILE("inner");
+      for (int k = 0; k < 3; ++k) (void)x.max().item<float>();
+    }
+  }
+  profile::Disable();
+  profile::CountHostAsDeviceForTesting(false);
+  auto m = ByName();
+  EXPECT_EQ(m["outer/inner"].host_syncs, 3);
+  EXPECT_EQ(m["outer"].host_syncs, 4);  // inclusive, as the table
+  const auto src = profile::SyncSources();
+  ASSERT_EQ(src.size(), 2u);
+  std::map<std::string, profile::SyncSource> by_stage;
+  for (const auto& s : src) by_stage[s.stage] = s;
+  ASSERT_TRUE(by_stage.count("outer") && by_stage.count("outer/inner"));
+  EXPECT_EQ(by_stage["outer"].count, 1);  // exclusive: the inner stage's three are not here
+  EXPECT_EQ(by_stage["outer/inner"].count, 3);
+  EXPECT_EQ(by_stage["outer"].ops, "aten::item>aten::_local_scalar_dense");
+  EXPECT_EQ(by_stage["outer/inner"].ops, "aten::item>aten::_local_scalar_dense");
+  profile::Reset();
+  EXPECT_TRUE(profile::SyncSources().empty());
+  // Without the testing switch, host tensors make no syncs and no sources.
+  profile::Enable(false);
+  {
+    D3FLOW_PROFILE("host");
+    (void)x.sum().item<double>();
+  }
+  profile::Disable();
+  EXPECT_TRUE(profile::SyncSources().empty());
+}
+
 TEST(Profile, PeakMemoryPerStageIsZeroWithoutTracking) {
   profile::Reset();
   profile::Enable(false);  // no memory device
