@@ -141,13 +141,19 @@ at::Tensor Damp(const at::Tensor& H, const Options& opts) {
 }
 
 // Solves S x = y per batch by Cholesky; batches whose S is not positive definite get x = 0 (DROID).
+// The two triangular solves are written out instead of at::cholesky_solve: that op reads its info flag back to the
+// host (`bench-slam --profile` named it as the source of the DBA's host syncs: "aten::cholesky_solve>aten::item>
+// aten::_local_scalar_dense", one per step), while the triangular solves check nothing -- the failed factorisations
+// are already handled by `ok` -- and so never wait for the device.
 at::Tensor CholeskySolve(const at::Tensor& S, const at::Tensor& y) {
   geo::EnsureCudaLinalgLoaded(S);
   auto res = at::linalg_cholesky_ex(S, /*upper=*/false, /*check_errors=*/false);
   auto ok = (std::get<1>(res) == 0).to(S.scalar_type());  // [B]
   auto eye = at::eye(S.size(-1), S.options()).expand_as(S);
   auto L = at::where(ok.view({-1, 1, 1}) > 0, std::get<0>(res), eye);
-  return at::cholesky_solve(y.unsqueeze(-1), L, /*upper=*/false).squeeze(-1) * ok.view({-1, 1});
+  auto z = at::linalg_solve_triangular(L, y.unsqueeze(-1), /*upper=*/false);     // L z = y
+  auto x = at::linalg_solve_triangular(L.transpose(-1, -2), z, /*upper=*/true);  // L^T x = z
+  return x.squeeze(-1) * ok.view({-1, 1});
 }
 
 at::Tensor RetractPoses(const at::Tensor& poses, const at::Tensor& dx, int64_t P) {

@@ -131,6 +131,30 @@ TEST(MotionOnlyBA, RecoversPosesWithKnownDepth) {
   EXPECT_LT(PoseError(poses, s.poses), 1e-6);
 }
 
+// A batch whose pose system is not positive definite (no weight, no damping: S = 0) gets no step (DROID), and its
+// failed factorisation does not leak into the other batch, which still converges (the Cholesky solve is two
+// triangular solves after a checked-free factorisation; the failed batch's factor is replaced by the identity).
+TEST(MotionOnlyBA, SingularBatchGetsNoStepAndTheOtherStillConverges) {
+  Scene s = MakeScene(3, 10, 12);
+  auto target = geo::ProjectiveTransform(s.poses, s.disps, s.intrinsics, s.ii, s.jj).coords;
+  Options opts;
+  opts.fixedp = 1;
+  opts.ep = 0;
+  opts.lm = 0;
+  torch::manual_seed(3);
+  auto noise = 0.02 * torch::randn({1, 3, 6}, kD);
+  noise.slice(1, 0, 1).zero_();
+  auto start = geo::Retr(Group::kSE3, s.poses, noise);
+  auto two = [](const torch::Tensor& t) { return torch::cat({t, t}, 0); };
+  auto weight = torch::cat({torch::zeros_like(target), torch::ones_like(target)}, 0);  // batch 0: S = 0
+  auto poses = two(start);
+  for (int k = 0; k < 5; ++k)
+    poses = MotionOnlyBAStep(two(target), weight, poses, two(s.disps), two(s.intrinsics), s.ii, s.jj, opts);
+  EXPECT_TRUE(torch::isfinite(poses).all().item<bool>());
+  EXPECT_EQ((poses[0] - start[0]).abs().max().item<double>(), 0.0);
+  EXPECT_LT(PoseError(poses.slice(0, 1, 2), s.poses), 1e-6);
+}
+
 TEST(DenseBA, OneStepMatchesFiniteDifferences) {
   const int64_t n = 3, h = 4, w = 5;
   Scene s = MakeScene(n, h, w);
