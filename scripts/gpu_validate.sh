@@ -7,7 +7,8 @@
 # threshold, DROID's keyframe threshold and motion model) and "kf1d05:--keyframe-thresh 1.0 --motion-damping 0.5".
 # Usage (GPU machine, repo root): scripts/gpu_validate.sh OUT name=weights.pt [name=weights.pt ...]
 # Env: BIN (build-gpu/bin/d3flow), VAL_DIR, FILTER (0.3; "" = the weights' own), SETTINGS, HELDOUT_FRAMES (64),
-#      SMALL (120x160: TUM also at this HxW, the CPU demo's size; "" = not), VAL_TIMEOUT (240 s per eval), SKIP_SYNTH (1 = only the VAL_DIR shards), DEVICE (cuda), JOBS (32 runs at once).
+#      SMALL (120x160: TUM also at this HxW, the CPU demo's size; "" = not), VAL_TIMEOUT (240 s per eval),
+#      SKIP_SYNTH (1 = only the VAL_DIR shards), DEVICE (cuda), JOBS (32 runs at once).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 O="${1:?output folder}"; shift; mkdir -p "$O/ev"

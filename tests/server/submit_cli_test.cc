@@ -43,7 +43,9 @@ TEST(SubmitCliTest, SynthSubmitPrintsAteAndWritesTrajectory) {
   int at = -1, of = -1;
   const size_t p = out.find("progress: last WatchJob Progress.fps ");
   ASSERT_NE(p, std::string::npos) << out;
-  ASSERT_EQ(std::sscanf(out.c_str() + p, "progress: last WatchJob Progress.fps %lf at frame %d of %d", &fps, &at, &of), 3)
+  ASSERT_EQ(std::sscanf(out.c_str() + p, "progress: last WatchJob Progress.fps %lf at frame %d of %d", &fps, &at,
+                        &of),
+            3)
       << out;
   EXPECT_GT(fps, 0) << out;
   EXPECT_GE(at, 1) << out;
