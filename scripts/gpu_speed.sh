@@ -23,7 +23,7 @@ t0=$(date +%s); stamp() { echo "[gpu_speed +$(( $(date +%s) - t0 )) s] $*"; }
 stamp "$(nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader)"
 if [ "${SKIP_BUILD:-0}" != 1 ]; then
   D3FLOW_GRPC_PACK=/nonexistent \
-  D3FLOW_CMAKE_ARGS="-DD3FLOW_LAYERS=dataloader;evaluator -DD3FLOW_CORE_PARTS=ops;net;ba;slam ${D3FLOW_CMAKE_ARGS:-}" \
+  D3FLOW_CMAKE_ARGS="-DD3FLOW_LAYERS=dataloader;evaluator -DD3FLOW_CORE_PARTS=ops;net;ba;slam -DD3FLOW_BUILD_TESTS=ON ${D3FLOW_CMAKE_ARGS:-}" \
   D3FLOW_BUILD_ARGS="--target d3flow core_ops_correlation_cuda_test core_ops_correlation_test core_ba_dba_cuda_threads_test core_slam_profile_cuda_test" \
     scripts/gpu_build.sh "$BD" > "$O/build.log" 2>&1 || { tail -40 "$O/build.log"; stamp "build failed"; exit 1; }
   stamp "built"

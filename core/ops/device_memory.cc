@@ -3,12 +3,14 @@
 
 #include <cstdio>
 #include <fstream>
+#include <mutex>
 #include <regex>
 #include <sstream>
 
 #include "common/metrics.h"
 
 #ifdef D3FLOW_HAVE_CUDA
+#include <ATen/ATen.h>
 #include <ATen/cuda/CUDAContext.h>
 #include <c10/cuda/CUDACachingAllocator.h>
 #include <c10/cuda/CUDAFunctions.h>
@@ -36,7 +38,13 @@ int Index(const c10::Device& d) { return d.has_index() ? d.index() : 0; }
 
 bool DeviceVisible(int device) {
 #ifdef D3FLOW_HAVE_CUDA
-  return device >= 0 && device < int(c10::cuda::device_count());
+  if (device < 0 || device >= int(c10::cuda::device_count())) return false;
+  // The caching allocator is created with the first CUDA tensor; before that its statistics calls throw "Invalid
+  // device argument" (LibTorch 2.11: profile_cuda_test's first stage ran before any allocation). One tiny tensor
+  // the first time creates it, in both LibTorch versions.
+  static std::once_flag once;
+  std::call_once(once, [] { (void)at::empty({1}, at::TensorOptions().device(at::kCUDA)); });
+  return true;
 #else
   (void)device;
   return false;

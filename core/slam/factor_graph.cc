@@ -447,6 +447,10 @@ void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const s
                      const std::vector<int64_t>& jj, int64_t t0, int64_t t1, bool motion_only, double lm,
                      double ep, int64_t steps) {
   D3FLOW_PROFILE("dba");
+  // Three parts, so that a profile names which one a host sync is in: the host-side edge and prior layout
+  // ("setup"), the BA steps ("steps") and the write-back into the buffer ("write").
+  std::optional<profile::Scope> part;
+  part.emplace("setup");
   const auto o = buf_->options();
   const auto dev = o.device();
   const int64_t h = buf_->ht(), w = buf_->wd();
@@ -584,6 +588,8 @@ void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const s
   eta = eta.unsqueeze(0);
   tgt = tgt.unsqueeze(0);
   wgt = wgt.unsqueeze(0);
+  part.reset();
+  part.emplace("steps");
   for (int64_t s = 0; s < steps; ++s) {
     if (motion_only) {
       poses = ba::MotionOnlyBAStep(tgt, wgt, poses, disps, intr, ti, tj, bo);
@@ -595,6 +601,8 @@ void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const s
       poses = at::cat({tie(kf), kf}, 0).unsqueeze(0);
     }
   }
+  part.reset();
+  part.emplace("write");
   buf_->poses.slice(0, lo, t1).copy_(poses[0].slice(0, nv));
   if (!motion_only) {
     buf_->disps.slice(0, lo, t1).copy_(disps[0].slice(0, nv));

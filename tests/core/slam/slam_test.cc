@@ -4,6 +4,7 @@
 #include <atomic>
 #include <cmath>
 #include <limits>
+#include <map>
 
 #include <gtest/gtest.h>
 #include <torch/torch.h>
@@ -14,6 +15,7 @@
 #include "core/slam/frame_buffer.h"
 #include "core/slam/net_operator.h"
 #include "core/slam/options.h"
+#include "core/slam/profile.h"
 #include "core/slam/slam.h"
 
 namespace d3flow {
@@ -461,6 +463,46 @@ TEST(Slam, EdgeChunkGivesTheSamePoses) {
     if (k % 7 < 3) moved = std::max(moved, std::abs(all[k]));
   }
   EXPECT_GT(moved, 1e-4);  // the run is not trivially at rest (else equal poses prove nothing)
+}
+
+// `bench-slam --profile` splits every DBA call into its host-side layout, its steps and the write-back, so that a
+// host sync is charged to one of them; the parts run at most once per call and lie inside the call's time.
+TEST(Slam, ProfileSplitsEveryDbaCallIntoSetupStepsAndWrite) {
+  net::D3FlowNet model = TinyNet();
+  const int64_t n = 12, H = 64, W = 96;
+  SlamOptions o = TinySlamOptions();
+  o.filter_thresh = 0.5;
+  o.keyframe_thresh = 0;
+  auto provider = [&](int64_t i) {
+    auto f = Frame(i, H, W);
+    torch::manual_seed(300 + uint64_t(i));
+    f.image = (torch::rand({3, H, W}) * 255).to(at::kByte);
+    return f;
+  };
+  auto op = std::make_shared<NetUpdateOperator>(model, false, "cpu");
+  profile::Reset();
+  profile::Enable(false);
+  RunSlam(o, std::make_shared<EveryThird>(op), n, provider);
+  profile::Disable();
+  int checked = 0;
+  std::map<std::string, profile::StageTime> m;
+  for (const auto& st : profile::Snapshot()) m[st.stage] = st;
+  for (const auto& [name, st] : m) {
+    if (name.size() < 4 || name.compare(name.size() - 4, 4, "/dba") != 0) continue;
+    for (const char* part : {"/setup", "/steps", "/write"}) {
+      auto it = m.find(name + part);
+      ASSERT_NE(it, m.end()) << name << part << " missing";
+      // setup runs in every call; steps and write not in a call that found no edges inside its window
+      if (std::string(part) == "/setup") EXPECT_EQ(it->second.calls, st.calls) << name << part;
+      EXPECT_GT(it->second.calls, 0) << name << part;
+      EXPECT_LE(it->second.calls, st.calls) << name << part;
+      EXPECT_LE(it->second.seconds, st.seconds + 1e-9) << name << part;
+      EXPECT_GT(it->second.ops, 0) << name << part;
+    }
+    ++checked;
+  }
+  EXPECT_GT(checked, 0) << "no dba stage was profiled";
+  profile::Reset();
 }
 
 TEST(Slam, NetOperatorEtaMaskOverride) {
