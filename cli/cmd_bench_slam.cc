@@ -39,6 +39,7 @@ struct BenchArgs {
   int64_t filler_batch = 16;     // SlamOptions::filler_batch
   int64_t filler_cache_mb = 2048; // SlamOptions::filler_cache_mb (0: the filler re-renders and re-encodes)
   int64_t edge_chunk = 0;         // SlamOptions::operator_edge_chunk
+  int64_t edge_pixels = 0;        // SlamOptions::operator_edge_pixels
   int64_t keyframe_every = 4;
   int64_t samples = 4;
   bool profile = false;          // a second, synchronised run per size with the stage breakdown
@@ -149,6 +150,7 @@ int RunBench(const BenchArgs& a) {
     ro.slam.filler_batch = a.filler_batch;
     ro.slam.filler_cache_mb = a.filler_cache_mb;
     ro.slam.operator_edge_chunk = a.edge_chunk;
+    ro.slam.operator_edge_pixels = a.edge_pixels;
     ro.slam.filter_thresh = a.filter_thresh;
     // Forced keyframes are kept (no removal of near-duplicates, which an untrained network's near-zero flow would
     // trigger every time), so the buffer fills and the oldest keyframes are evicted: the bounded-memory path runs.
@@ -227,6 +229,11 @@ Registrar reg{"bench-slam", [](CLI::App& app, CommandFn* fn) {
                 sub->add_option("--edge-chunk", a->edge_chunk,
                                 "The update network over at most this many edges at a time (0 = all at once; the "
                                 "same poses, a lower peak memory)")
+                    ->capture_default_str()
+                    ->check(CLI::NonNegativeNumber);
+                sub->add_option("--edge-pixels", a->edge_pixels,
+                                "The same by size: at most this many edges x (H/8) x (W/8) at a time (e.g. 76800: "
+                                "whole at 240x320, 25 edges at 240x808; 0 = off)")
                     ->capture_default_str()
                     ->check(CLI::NonNegativeNumber);
                 sub->add_option("--samples", a->samples, "Memory samples along the run (table and stderr lines)")

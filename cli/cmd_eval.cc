@@ -66,6 +66,7 @@ struct EvalCommandOptions {
   int64_t filler_batch = 0;        // 0: SlamOptions' default
   int64_t filler_cache_mb = -1;    // < 0: SlamOptions' default
   int64_t edge_chunk = 0;          // SlamOptions::operator_edge_chunk (0: all edges at once)
+  int64_t edge_pixels = 0;         // SlamOptions::operator_edge_pixels (0: off)
   double filter_thresh = 0;
   double filler_info_thresh = -1;  // < 0: SlamOptions' default
   double eta_mask = -1;            // < 0: the network's
@@ -90,6 +91,7 @@ int RunDatasetEval(const EvalCommandOptions& o) {
   if (o.filler_batch > 0) r.slam.filler_batch = o.filler_batch;
   if (o.filler_cache_mb >= 0) r.slam.filler_cache_mb = o.filler_cache_mb;
   r.slam.operator_edge_chunk = o.edge_chunk;
+  r.slam.operator_edge_pixels = o.edge_pixels;
   if (o.filler_info_thresh >= 0) r.slam.filler_info_thresh = o.filler_info_thresh;
   if (o.keyframe_thresh >= 0) {
     r.slam.keyframe_thresh = o.keyframe_thresh;
@@ -349,6 +351,10 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                 sub->add_option("--edge-chunk", opts->edge_chunk,
                                 "The update network over at most this many edges at a time (SlamOptions::"
                                 "operator_edge_chunk: the same poses, a lower peak GPU memory; 0 = all at once)")
+                    ->check(CLI::NonNegativeNumber);
+                sub->add_option("--edge-pixels", opts->edge_pixels,
+                                "The same by size: at most this many edges x (H/8) x (W/8) at a time (SlamOptions::"
+                                "operator_edge_pixels, e.g. 76800: whole at 240x320, 25 edges at 240x808; 0 = off)")
                     ->check(CLI::NonNegativeNumber);
                 sub->add_option("--filler-info-thresh", opts->filler_info_thresh,
                                 "Trajectory filler: keyframe pixels with less summed keyframe-edge weight than this "

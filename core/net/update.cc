@@ -122,7 +122,7 @@ UpdateOutput UpdateModuleImpl::forward(const at::Tensor& net, const at::Tensor& 
   const int64_t b = net.size(0), e = net.size(1), h = net.size(3), w = net.size(4);
   TORCH_CHECK(ii.numel() == e, "UpdateModule: ii must have E = ", e, " entries, got ", ii.numel());
   UpdateOutput out;
-  const int64_t k = edge_chunk_ > 0 ? std::min(edge_chunk_, e) : e;
+  const int64_t k = ChunkFor(e, h, w);
   std::vector<at::Tensor> nets, deltas, weights, dyn_flows, mask_deltas;
   for (int64_t s = 0; s < e; s += k) {
     const int64_t n_e = std::min(k, e - s);
@@ -149,6 +149,19 @@ UpdateOutput UpdateModuleImpl::forward(const at::Tensor& net, const at::Tensor& 
   out.net = join(nets);
   out.agg = agg_->forward(out.net, ii);
   return out;
+}
+
+int64_t UpdateModuleImpl::ChunkFor(int64_t e, int64_t h, int64_t w) const {
+  int64_t k = edge_chunk_ > 0 ? std::min(edge_chunk_, e) : e;
+  if (edge_pixels_ > 0) k = std::min(k, std::max<int64_t>(1, edge_pixels_ / std::max<int64_t>(1, h * w)));
+  return std::max<int64_t>(1, k);
+}
+
+void UpdateModuleImpl::SetEdgePixels(int64_t edge_pixels) {
+  if (edge_pixels < 0)
+    throw InvalidArgument("UpdateModule: edge-pixel budget must be >= 0 (0 = off), got " +
+                          std::to_string(edge_pixels));
+  edge_pixels_ = edge_pixels;
 }
 
 void UpdateModuleImpl::SetEdgeChunk(int64_t edges) {

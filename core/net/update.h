@@ -84,6 +84,12 @@ class UpdateModuleImpl : public torch::nn::Module {
   // 240x808 is the update network over the frontend's or the backend's edges). Throws InvalidArgument for < 0.
   void SetEdgeChunk(int64_t edges);
   int64_t edge_chunk() const { return edge_chunk_; }
+  // The chunk by size instead: at most `edge_pixels` edges x h x w at a time (max(1, edge_pixels / (h w)) edges;
+  // the smaller chunk when both are set; 0 = off). Throws InvalidArgument for < 0.
+  void SetEdgePixels(int64_t edge_pixels);
+  int64_t edge_pixels() const { return edge_pixels_; }
+  // The number of edges the per-edge part runs at a time for E edges on an h x w grid (E when nothing is set).
+  int64_t ChunkFor(int64_t e, int64_t h, int64_t w) const;
   // Zeroes dyn_encoder's last conv: the module then ignores (F_s, M_d) and behaves as DROID's.
   void ZeroDynamicEncoderOutput();
   // Zeroes the last convolution of the dynamic-flow and mask heads: F_d = 0 and mask_delta = 0 until training moves
@@ -96,6 +102,7 @@ class UpdateModuleImpl : public torch::nn::Module {
   ConvGRU gru_{nullptr};
   GraphAgg agg_{nullptr};
   int64_t edge_chunk_ = 0;
+  int64_t edge_pixels_ = 0;
 };
 TORCH_MODULE(UpdateModule);
 

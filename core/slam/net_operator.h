@@ -25,6 +25,8 @@ class NetUpdateOperator : public UpdateOperator {
   std::string name() const override { return "d3flow-net"; }
   // The update network's edge chunk (SlamOptions::operator_edge_chunk; 0 = all edges at once).
   void SetEdgeChunk(int64_t edges) { net_->update()->SetEdgeChunk(edges); }
+  // The chunk by size (SlamOptions::operator_edge_pixels; 0 = off).
+  void SetEdgePixels(int64_t edge_pixels) { net_->update()->SetEdgePixels(edge_pixels); }
 
   EncodedFrame Encode(const FrameInput& f) override;
   void Store(const EncodedFrame& e, FrameBuffer& buffer, int64_t slot) override;

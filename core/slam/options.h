@@ -81,6 +81,11 @@ struct SlamOptions {
   // outputs, smaller transient activations; the peak GPU memory at 240x808 is the update network over the
   // frontend's 48 edges). 0 = all edges at once (default), >= 0. Only the network operator reads it.
   int64_t operator_edge_chunk = 0;
+  // The same by size: at most this many edge-pixels of the 1/8 grid at a time (edges x h/8 x w/8; chunk =
+  // max(1, budget / (h/8 x w/8)), and the smaller of the two when both are set). One value then leaves the small
+  // sizes whole and chunks the large ones: 76800 (64 edges at 240x320) keeps the frontend's 48 edges whole at
+  // 240x320 and runs 25 at a time at 240x808. 0 = off (default), >= 0.
+  int64_t operator_edge_pixels = 0;
   int64_t max_keyframes = 512;    // buffer slots; the oldest keyframes are evicted beyond this, >= frontend_window + 8
   bool keep_keyframe_depths = true;  // keep evicted keyframes' 1/8 depths for the outputs (CPU, ~h*w*9 bytes each)
   // Stereo / RGB-D.

@@ -312,6 +312,38 @@ TEST(UpdateModule, EdgeChunksGiveTheSameOutputs) {
   EXPECT_GT(ref.delta.abs().max().item<double>(), 0.0);  // random weights: the outputs are not all zero
   EXPECT_THROW(up->SetEdgeChunk(-1), InvalidArgument);
 }
+
+// The chunk by size (SetEdgePixels, SlamOptions::operator_edge_pixels): edges = budget / (h w), at least 1, the
+// smaller of the two settings when both are set, all edges when neither is.
+TEST(UpdateModule, EdgePixelBudgetSetsTheChunkBySize) {
+  UpdateModule up;
+  EXPECT_EQ(up->ChunkFor(48, 30, 40), 48);           // nothing set
+  up->SetEdgePixels(76800);                           // 64 edges at 240x320
+  EXPECT_EQ(up->ChunkFor(48, 30, 40), 48);            // 240x320: the frontend's 48 edges stay whole
+  EXPECT_EQ(up->ChunkFor(48, 30, 101), 25);           // 240x808: 76800 / 3030 = 25
+  EXPECT_EQ(up->ChunkFor(48, 300, 400), 1);           // a budget below one edge still runs one at a time
+  up->SetEdgeChunk(10);
+  EXPECT_EQ(up->ChunkFor(48, 30, 40), 10);            // both set: the smaller
+  EXPECT_EQ(up->ChunkFor(48, 30, 101), 10);
+  up->SetEdgeChunk(0);
+  up->SetEdgePixels(0);
+  EXPECT_EQ(up->ChunkFor(48, 30, 101), 48);
+  EXPECT_THROW(up->SetEdgePixels(-1), InvalidArgument);
+  // The outputs with a budget equal those without (the chunks are EdgeChunksGiveTheSameOutputs' case).
+  torch::manual_seed(12);
+  up->eval();
+  const int64_t e = 5, h = 4, w = 6;
+  auto net = torch::randn({1, e, 128, h, w}), inp = torch::randn({1, e, 128, h, w});
+  auto corr = torch::randn({1, e, 196, h, w}), motion = torch::randn({1, e, 4, h, w});
+  auto dyn = torch::rand({1, e, 4, h, w});
+  auto ii = torch::tensor({0, 1, 1, 2, 3}, torch::kLong);
+  torch::NoGradGuard ng;
+  const auto ref = up->forward(net, inp, corr, motion, dyn, ii);
+  up->SetEdgePixels(2 * h * w);  // two edges at a time
+  const auto got = up->forward(net, inp, corr, motion, dyn, ii);
+  EXPECT_LT((got.delta - ref.delta).abs().max().item<double>(), 1e-5);
+  EXPECT_LT((got.net - ref.net).abs().max().item<double>(), 1e-5);
+}
 }  // namespace
 }  // namespace net
 }  // namespace d3flow

@@ -51,6 +51,9 @@ TEST(SlamOptions, ValidateNamesTheField) {
   o.operator_edge_chunk = -1;
   EXPECT_NE(InvalidMessage([&] { o.Validate(); }).find("SlamOptions::operator_edge_chunk"), std::string::npos);
   o = SlamOptions();
+  o.operator_edge_pixels = -1;
+  EXPECT_NE(InvalidMessage([&] { o.Validate(); }).find("SlamOptions::operator_edge_pixels"), std::string::npos);
+  o = SlamOptions();
   o.motion_damping = 1.5;
   EXPECT_NE(InvalidMessage([&] { o.Validate(); }).find("SlamOptions::motion_damping"), std::string::npos);
   EXPECT_NE(InvalidMessage([] { ParseMode("quad"); }).find("mono | stereo | rgbd"), std::string::npos);
@@ -438,7 +441,8 @@ TEST(Slam, EdgeChunkGivesTheSamePoses) {
     SlamOptions o = TinySlamOptions();
     o.filter_thresh = 0.5;
     o.keyframe_thresh = 0;
-    o.operator_edge_chunk = chunk;
+    o.operator_edge_chunk = chunk >= 0 ? chunk : 0;
+    o.operator_edge_pixels = chunk >= 0 ? 0 : -chunk;  // < 0: an edge-pixel budget of -chunk
     auto provider = [&](int64_t i) {
       auto f = Frame(i, H, W);
       torch::manual_seed(300 + uint64_t(i));
@@ -447,19 +451,23 @@ TEST(Slam, EdgeChunkGivesTheSamePoses) {
     };
     auto op = std::make_shared<NetUpdateOperator>(model, false, "cpu");
     op->SetEdgeChunk(o.operator_edge_chunk);
+    op->SetEdgePixels(o.operator_edge_pixels);
     auto res = RunSlam(o, std::make_shared<EveryThird>(op), n, provider);
     std::vector<double> v;
     for (const auto& p : res.poses_cw) v.insert(v.end(), p.begin(), p.end());
     return v;
   };
-  const auto all = run(0), by5 = run(5), by1 = run(1);
+  // 64x96 frames: a 8x12 grid of 96 cells, so a budget of 5 * 96 + 50 edge-pixels runs 5 edges at a time.
+  const auto all = run(0), by5 = run(5), by1 = run(1), by_px = run(-(5 * 96 + 50));
   ASSERT_EQ(all.size(), size_t(7 * n));
   ASSERT_EQ(by5.size(), all.size());
   ASSERT_EQ(by1.size(), all.size());
+  ASSERT_EQ(by_px.size(), all.size());
   double moved = 0;
   for (size_t k = 0; k < all.size(); ++k) {
     EXPECT_NEAR(by5[k], all[k], 1e-4) << "pose value " << k;
     EXPECT_NEAR(by1[k], all[k], 1e-4) << "pose value " << k;
+    EXPECT_EQ(by_px[k], by5[k]) << "pose value " << k;  // the same chunks, so the same floats
     if (k % 7 < 3) moved = std::max(moved, std::abs(all[k]));
   }
   EXPECT_GT(moved, 1e-4);  // the run is not trivially at rest (else equal poses prove nothing)
