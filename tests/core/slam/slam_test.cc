@@ -177,6 +177,16 @@ FrameInput Frame(int64_t i, int64_t h = 32, int64_t w = 48) {
   return f;
 }
 
+// Frames of uniform random pixels, seeded by their index (the same sequence on every call).
+FrameProvider RandomFrames(int64_t h, int64_t w) {
+  return [h, w](int64_t i) {
+    auto f = Frame(i, h, w);
+    torch::manual_seed(300 + uint64_t(i));
+    f.image = (torch::rand({3, h, w}) * 255).to(at::kByte);
+    return f;
+  };
+}
+
 TEST(FactorGraph, NeighborhoodProximityAndRemoval) {
   FrameBuffer b(12, 4, 6, torch::TensorOptions(), at::kFloat);
   NullOperator op;
@@ -443,12 +453,7 @@ TEST(Slam, EdgeChunkGivesTheSamePoses) {
     o.keyframe_thresh = 0;
     o.operator_edge_chunk = chunk >= 0 ? chunk : 0;
     o.operator_edge_pixels = chunk >= 0 ? 0 : -chunk;  // < 0: an edge-pixel budget of -chunk
-    auto provider = [&](int64_t i) {
-      auto f = Frame(i, H, W);
-      torch::manual_seed(300 + uint64_t(i));
-      f.image = (torch::rand({3, H, W}) * 255).to(at::kByte);
-      return f;
-    };
+    const FrameProvider provider = RandomFrames(H, W);
     auto op = std::make_shared<NetUpdateOperator>(model, false, "cpu");
     op->SetEdgeChunk(o.operator_edge_chunk);
     op->SetEdgePixels(o.operator_edge_pixels);
@@ -481,12 +486,7 @@ TEST(Slam, ProfileSplitsEveryDbaCallIntoSetupStepsAndWrite) {
   SlamOptions o = TinySlamOptions();
   o.filter_thresh = 0.5;
   o.keyframe_thresh = 0;
-  auto provider = [&](int64_t i) {
-    auto f = Frame(i, H, W);
-    torch::manual_seed(300 + uint64_t(i));
-    f.image = (torch::rand({3, H, W}) * 255).to(at::kByte);
-    return f;
-  };
+  const FrameProvider provider = RandomFrames(H, W);
   auto op = std::make_shared<NetUpdateOperator>(model, false, "cpu");
   profile::Reset();
   profile::Enable(false);
