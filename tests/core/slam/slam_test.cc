@@ -447,12 +447,12 @@ TEST(Slam, FillerCacheGivesTheSamePosesWithoutRereading) {
 TEST(Slam, EdgeChunkGivesTheSamePoses) {
   net::D3FlowNet model = TinyNet();
   const int64_t n = 18, H = 64, W = 96;
-  auto run = [&](int64_t chunk) {
+  auto run = [&](int64_t chunk, int64_t edge_pixels = 0) {
     SlamOptions o = TinySlamOptions();
     o.filter_thresh = 0.5;
     o.keyframe_thresh = 0;
-    o.operator_edge_chunk = chunk >= 0 ? chunk : 0;
-    o.operator_edge_pixels = chunk >= 0 ? 0 : -chunk;  // < 0: an edge-pixel budget of -chunk
+    o.operator_edge_chunk = chunk;
+    o.operator_edge_pixels = edge_pixels;
     const FrameProvider provider = RandomFrames(H, W);
     auto op = std::make_shared<NetUpdateOperator>(model, false, "cpu");
     op->SetEdgeChunk(o.operator_edge_chunk);
@@ -463,7 +463,7 @@ TEST(Slam, EdgeChunkGivesTheSamePoses) {
     return v;
   };
   // 64x96 frames: a 8x12 grid of 96 cells, so a budget of 5 * 96 + 50 edge-pixels runs 5 edges at a time.
-  const auto all = run(0), by5 = run(5), by1 = run(1), by_px = run(-(5 * 96 + 50));
+  const auto all = run(0), by5 = run(5), by1 = run(1), by_px = run(0, 5 * 96 + 50);
   ASSERT_EQ(all.size(), size_t(7 * n));
   ASSERT_EQ(by5.size(), all.size());
   ASSERT_EQ(by1.size(), all.size());
