@@ -1,13 +1,18 @@
 // `d3flow export <training checkpoint> --out model.pt [--filter-thresh t]`: extract the D3FlowNet weights of a
 // `d3flow train` checkpoint (model + optimizer + schedule) into the plain network checkpoint that `d3flow eval
 // --weights`, `d3flow serve --weights` and models/ use, optionally with the motion-filter threshold the weights are
-// calibrated for. `--from-network` rewrites an existing network checkpoint instead (same tensors, new threshold).
+// calibrated for. `--from-network` rewrites an existing network checkpoint instead (same tensors, new threshold), or,
+// with `--average B.pt[:W] ...`, writes the weighted mean of it and the other network checkpoints (a model soup).
 // d3flow-cli-requires: d3flow_trainer d3flow_net
 #include <CLI/CLI.hpp>
 #include <torch/torch.h>
 
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
+#include <string>
+#include <utility>
+#include <vector>
 
 #include "cli/commands.h"
 #include "common/error.h"
@@ -25,7 +30,20 @@ struct ExportArgs {
   double keyframe_thresh = -1, motion_damping = -1;  // -1: none given (keep / record none)
   bool from_network = false;
   bool fp16 = false;
+  std::vector<std::string> average;  // FILE[:W]: network checkpoints averaged with the input (--from-network)
+  double input_weight = 1;
 };
+
+// "model.pt" -> {model.pt, 1}; "model.pt:0.5" -> {model.pt, 0.5} (a suffix that is not a number stays in the path).
+std::pair<std::string, double> SplitWeight(const std::string& spec) {
+  const auto colon = spec.rfind(':');
+  if (colon != std::string::npos && colon + 1 < spec.size()) {
+    char* end = nullptr;
+    const double w = std::strtod(spec.c_str() + colon + 1, &end);
+    if (end != nullptr && *end == '\0') return {spec.substr(0, colon), w};
+  }
+  return {spec, 1.0};
+}
 
 int RunExport(const ExportArgs& a) {
   if (a.input.empty()) throw InvalidArgument("export: a training checkpoint (ckpt-*.pt or a folder) is required");
@@ -40,8 +58,26 @@ int RunExport(const ExportArgs& a) {
   net::D3FlowNetOptions no;
   no.dynamic_branch = a.variant != "sf";  // stored in the network checkpoint; eval/serve then run SF weights as SF
   net::D3FlowNet model(no);
+  if (!a.average.empty() && !a.from_network)
+    throw InvalidArgument("export: --average mixes network checkpoints; add --from-network (the input is one too)");
   if (a.from_network) {  // same tensors and dynamic-branch flag (the file's, not --variant), new threshold
-    const net::CheckpointMeta old = net::LoadCheckpoint(model, path);
+    net::CheckpointMeta old;
+    if (a.average.empty()) {
+      old = net::LoadCheckpoint(model, path);
+    } else {  // a weighted mean of the input and the --average files; the input's meta is kept
+      std::vector<std::string> paths{path};
+      std::vector<double> weights{a.input_weight};
+      for (const auto& spec : a.average) {
+        const auto pw = SplitWeight(spec);
+        paths.push_back(pw.first);
+        weights.push_back(pw.second);
+      }
+      old = net::AverageCheckpoints(model, paths, weights);
+      double total = 0;
+      for (double w : weights) total += w;
+      for (size_t i = 0; i < paths.size(); ++i)
+        std::printf("export: average %s x %.4g\n", paths[i].c_str(), weights[i] / total);
+    }
     net::CheckpointMeta meta = old;
     if (a.filter_thresh > 0) meta.filter_thresh = a.filter_thresh;
     if (a.keyframe_thresh >= 0) meta.keyframe_thresh = a.keyframe_thresh;
@@ -87,6 +123,12 @@ Registrar reg{"export", [](CLI::App& app, CommandFn* fn) {
                                 "SLAM new-keyframe motion model to store with the weights (SlamOptions::motion_damping, "
                                 "0-1; eval/serve use it)")
                     ->check(CLI::Range(0.0, 1.0));
+                sub->add_option("--average", a->average,
+                                "With --from-network: a network checkpoint FILE[:W] averaged into the output (repeat "
+                                "for several; W = 1 unless given): every float tensor becomes the weighted mean of the "
+                                "input and these files (a \"model soup\" of continuations of one parent)");
+                sub->add_option("--input-weight", a->input_weight, "The input's weight in --average (default 1)")
+                    ->check(CLI::NonNegativeNumber);
                 sub->add_flag("--fp16", a->fp16,
                               "Store the floating-point tensors as float16 (half the file; loading converts them back "
                               "to float32). With --from-network a float16 input stays float16");

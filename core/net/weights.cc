@@ -149,6 +149,49 @@ CheckpointMeta LoadCheckpoint(D3FlowNet& model, const std::string& path) {
   return meta;
 }
 
+CheckpointMeta AverageCheckpoints(D3FlowNet& model, const std::vector<std::string>& paths,
+                                  const std::vector<double>& weights) {
+  if (paths.empty()) throw InvalidArgument("AverageCheckpoints: no checkpoint to average");
+  if (weights.size() != paths.size())
+    throw InvalidArgument("AverageCheckpoints: " + std::to_string(paths.size()) + " checkpoints but " +
+                          std::to_string(weights.size()) + " weights");
+  double total = 0;
+  for (size_t i = 0; i < weights.size(); ++i) {
+    if (!std::isfinite(weights[i]) || weights[i] < 0)
+      throw InvalidArgument(paths[i] + ": averaging weight must be finite and >= 0, got " + std::to_string(weights[i]));
+    total += weights[i];
+  }
+  if (!(total > 0)) throw InvalidArgument("AverageCheckpoints: the weights sum to 0");
+  torch::NoGradGuard ng;
+  std::map<std::string, at::Tensor> sum;
+  CheckpointMeta first;
+  bool dynamic_branch = true;
+  for (size_t i = 0; i < paths.size(); ++i) {
+    D3FlowNet one(model->options());
+    const CheckpointMeta meta = LoadCheckpoint(one, paths[i]);
+    if (i == 0) {
+      first = meta;
+      dynamic_branch = one->options().dynamic_branch;
+    } else if (one->options().dynamic_branch != dynamic_branch) {
+      throw InvalidArgument(paths[i] + ": " + (dynamic_branch ? "SF-ablation weights (no dynamic branch)" : "dual-flow weights") +
+                            " cannot be averaged with " + paths[0]);
+    }
+    for (const auto& kv : NamedState(one)) {
+      if (!kv.second.is_floating_point()) {
+        if (i == 0) sum[kv.first] = kv.second.clone();
+        continue;
+      }
+      at::Tensor w = kv.second.to(torch::kDouble) * (weights[i] / total);
+      auto it = sum.find(kv.first);
+      if (it == sum.end()) sum[kv.first] = w;
+      else it->second.add_(w);
+    }
+  }
+  model->set_dynamic_branch(dynamic_branch);
+  for (auto& kv : NamedState(model)) kv.second.copy_(sum.at(kv.first));
+  return first;
+}
+
 DroidLoadReport LoadDroidStateDict(D3FlowNet& model, const std::string& path) {
   auto file = ReadNamedTensors(path);
   auto ours = NamedState(model);

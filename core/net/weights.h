@@ -43,6 +43,16 @@ void SaveCheckpoint(D3FlowNet& model, const std::string& path, const CheckpointM
 // parameter or shape mismatch, naming the parameter).
 CheckpointMeta LoadCheckpoint(D3FlowNet& model, const std::string& path);
 
+// A weighted mean of network checkpoints trained from one start ("model soup" / WiSE-FT: a continuation averaged
+// with the weights it started from, or several continuations of one parent): every floating-point parameter and
+// buffer of `model` becomes sum_i w_i * file_i / sum_i w_i (accumulated in float64), integer buffers come from the
+// first file. Returns the first file's meta. Throws d3flow::InvalidArgument for no files, a size mismatch of
+// `paths` and `weights`, a negative / non-finite weight or an all-zero sum, or files that disagree on the dynamic
+// branch (SF-ablation weights do not mix with dual-flow ones; the message names the file), and whatever
+// LoadCheckpoint throws for an unreadable file or a missing / misshapen parameter.
+CheckpointMeta AverageCheckpoints(D3FlowNet& model, const std::vector<std::string>& paths,
+                                  const std::vector<double>& weights);
+
 struct DroidLoadReport {
   std::vector<std::string> loaded;      // our parameter names set from the file
   std::vector<std::string> unused;      // file entries with no counterpart in our model

@@ -213,6 +213,53 @@ TEST(Weights, Fp16CheckpointHalvesTheFileAndRoundsEachTensor) {
   std::remove(p16.c_str());
 }
 
+// A model soup: every parameter of the average is the weighted mean of the files' (checked element by element
+// against the three models in memory), the first file's meta comes back, and bad input is refused by name.
+TEST(Weights, AverageCheckpointsIsTheWeightedMeanOfTheFiles) {
+  torch::manual_seed(5);
+  D3FlowNet a, b, c, avg;
+  const std::string d = ::testing::TempDir();
+  const std::string pa = d + "soup_a.pt", pb = d + "soup_b.pt", pc = d + "soup_c.pt";
+  CheckpointMeta ma;
+  ma.filter_thresh = 0.3;
+  ma.keyframe_thresh = 2.5;
+  SaveCheckpoint(a, pa, ma);
+  SaveCheckpoint(b, pb);
+  SaveCheckpoint(c, pc);
+  const CheckpointMeta back = AverageCheckpoints(avg, {pa, pb, pc}, {2.0, 1.0, 1.0});
+  EXPECT_DOUBLE_EQ(back.filter_thresh, 0.3);
+  EXPECT_DOUBLE_EQ(back.keyframe_thresh, 2.5);
+  auto qa = a->named_parameters(), qb = b->named_parameters(), qc = c->named_parameters();
+  int64_t differs = 0;
+  for (const auto& p : avg->named_parameters()) {
+    const at::Tensor want = 0.5 * qa[p.key()] + 0.25 * qb[p.key()] + 0.25 * qc[p.key()];
+    EXPECT_LE((p.value() - want).abs().max().item<double>(), 1e-6 * (1 + want.abs().max().item<double>())) << p.key();
+    differs += (p.value() != qa[p.key()]).sum().item<int64_t>();
+  }
+  EXPECT_GT(differs, 0);  // the inputs were different weights: the mean is not one of them
+  // One file with weight 1 gives that file back.
+  D3FlowNet one;
+  AverageCheckpoints(one, {pb}, {1.0});
+  for (const auto& p : one->named_parameters()) EXPECT_TRUE(p.value().equal(qb[p.key()])) << p.key();
+  // Refused: sizes, weights, mixing SF-ablation weights with dual-flow ones.
+  EXPECT_THROW(AverageCheckpoints(avg, {}, {}), InvalidArgument);
+  EXPECT_THROW(AverageCheckpoints(avg, {pa, pb}, {1.0}), InvalidArgument);
+  EXPECT_THROW(AverageCheckpoints(avg, {pa, pb}, {1.0, -1.0}), InvalidArgument);
+  EXPECT_THROW(AverageCheckpoints(avg, {pa, pb}, {0.0, 0.0}), InvalidArgument);
+  D3FlowNetOptions sf;
+  sf.dynamic_branch = false;
+  D3FlowNet s(sf);
+  const std::string ps = d + "soup_sf.pt";
+  SaveCheckpoint(s, ps);
+  try {
+    AverageCheckpoints(avg, {pa, ps}, {1.0, 1.0});
+    ADD_FAILURE() << "SF and dual-flow weights were averaged";
+  } catch (const InvalidArgument& e) {
+    EXPECT_NE(std::string(e.what()).find(ps), std::string::npos) << e.what();
+  }
+  for (const auto& p : {pa, pb, pc, ps}) std::remove(p.c_str());
+}
+
 TEST(Weights, LoadsDroidStateDictIntoSharedNames) {
   torch::manual_seed(2);
   D3FlowNet ref;
