@@ -173,8 +173,8 @@ CheckpointMeta AverageCheckpoints(D3FlowNet& model, const std::vector<std::strin
       first = meta;
       dynamic_branch = one->options().dynamic_branch;
     } else if (one->options().dynamic_branch != dynamic_branch) {
-      throw InvalidArgument(paths[i] + ": " + (dynamic_branch ? "SF-ablation weights (no dynamic branch)" : "dual-flow weights") +
-                            " cannot be averaged with " + paths[0]);
+      const char* kind = dynamic_branch ? "SF-ablation weights (no dynamic branch)" : "dual-flow weights";
+      throw InvalidArgument(paths[i] + ": " + kind + " cannot be averaged with " + paths[0]);
     }
     for (const auto& kv : NamedState(one)) {
       if (!kv.second.is_floating_point()) {
