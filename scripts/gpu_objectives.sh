@@ -11,7 +11,8 @@
 #      DEVICE (cuda; cpu for a dry run), SEED (14: the clip order; run 8/9 used 14), PROBE_SIZE (224x160), PROBE_ITERS (10),
 #      VARIANTS ("self:--loss self;supervised:--loss supervised": name:flags of each run, all side by side, e.g.
 #      add "selfdyn:--loss self --w-dyn 0.05" for the L1 prior on F_d; a variant's own --lr, --crop, --iters,
-#      --batch, --frames, --steps, --pct-start, --max-seconds or --seed replaces the script's).
+#      --batch, --frames, --steps, --pct-start, --max-seconds or --seed replaces the script's), EXPORT_KF / EXPORT_DAMP
+#      (1.0 / 0.5: the SLAM settings recorded with each export, the bundled model's since session 20).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 O=${1:?output folder}; INIT=${2:?init weights}; shift 2
@@ -42,7 +43,8 @@ for obj in "${names[@]}"; do
   grep -E "trained steps|loss first|non-finite" "$O/train_$obj.log" | sed "s/^/  $obj: /"
   ck=$(ls -t /tmp/obj_$obj/ckpt-*.pt 2>/dev/null | head -1)
   [ -n "$ck" ] || { echo "  $obj: no checkpoint"; tail -5 "$O/train_$obj.log"; continue; }
-  "$B" export "$ck" --fp16 --filter-thresh 0.3 --out "$O/${obj}16.pt" > "$O/export_$obj.log" 2>&1 \
+  "$B" export "$ck" --fp16 --filter-thresh 0.3 --keyframe-thresh "${EXPORT_KF:-1.0}" \
+    --motion-damping "${EXPORT_DAMP:-0.5}" --out "$O/${obj}16.pt" > "$O/export_$obj.log" 2>&1 \
     && PW+=("$obj=$O/${obj}16.pt") || tail -3 "$O/export_$obj.log"
 done
 for pr in ${PROBES-driving:.gpu/dp heldout:.gpu/hp224}; do

@@ -7,8 +7,8 @@
 # VARIANTS_SMALL train (one 36-GB run leaves room for the validation).
 # Usage (GPU machine, repo root): scripts/gpu_train_sweep.sh OUT INIT.pt SHARD[:weight] [SHARD[:weight] ...]
 # Env: PREBUILT (gpubin .tgz: bin/d3flow + libraries), VARIANTS / VARIANTS_SMALL (name:flags;...), STEPS, MAXS,
-#      SEED, LR (as gpu_objectives.sh), OLD ("name=weights ..."), VAL_DIR, SWEEP_SETTINGS ("droid:"),
-#      NEW_SETTINGS ("droid:"), JOBS (30; 20 below 120 GB), CALL_LIMIT (570 s).
+#      SEED, LR (as gpu_objectives.sh), OLD ("name=weights ..."), VAL_DIR, SWEEP_SETTINGS ("rec:": the weights' recorded settings),
+#      NEW_SETTINGS ("rec:": the weights' recorded settings), JOBS (30; 20 below 120 GB), CALL_LIMIT (570 s).
 # Back in OUT: t/ (training logs, loss curves; NAME16.pt moved to OUT), v/ (the OLD weights' table), vn/ (the new
 # weights' table), both validate.csv + traj.tgz.
 set -uo pipefail
@@ -25,7 +25,7 @@ if [ "${mem:-0}" -lt 120000 ]; then V=${VARIANTS_SMALL:-${V%%;*}}; J=${JOBS_SMAL
 tp=$!
 if [ -n "${OLD:-}" ]; then
   # shellcheck disable=SC2086
-  BIN=$B VAL_DIR=${VAL_DIR:-.gpu/val} JOBS=$J VAL_TIMEOUT=${SWEEP_TIMEOUT:-330} SETTINGS="${SWEEP_SETTINGS:-droid:}" \
+  BIN=$B VAL_DIR=${VAL_DIR:-.gpu/val} JOBS=$J VAL_TIMEOUT=${SWEEP_TIMEOUT:-330} SETTINGS="${SWEEP_SETTINGS:-rec:}" \
     scripts/gpu_validate.sh "$O/v" $OLD > "$O/v.log" 2>&1
   stamp "sweep of OLD done"
 fi
@@ -35,7 +35,7 @@ for f in "$O"/t/*16.pt; do [ -f "$f" ] || continue; n=$(basename "$f" 16.pt); mv
 left=$(( ${CALL_LIMIT:-570} - ($(date +%s) - t0) - 15 )); [ "$left" -gt 300 ] && left=300
 if [ ${#W[@]} -gt 0 ] && [ "$left" -gt 40 ]; then
   stamp "validation of ${W[*]} (per-eval timeout $left s)"
-  BIN=$B VAL_DIR=${VAL_DIR:-.gpu/val} JOBS=$J VAL_TIMEOUT=$left SETTINGS="${NEW_SETTINGS:-droid:}" \
+  BIN=$B VAL_DIR=${VAL_DIR:-.gpu/val} JOBS=$J VAL_TIMEOUT=$left SETTINGS="${NEW_SETTINGS:-rec:}" \
     scripts/gpu_validate.sh "$O/vn" "${W[@]}" > "$O/vn.log" 2>&1
 fi
 stamp "done"

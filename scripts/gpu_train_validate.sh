@@ -57,7 +57,7 @@ W=(${OLD:-bundled=$INIT})
 for f in "$O"/r/*16.pt; do [ -f "$f" ] || continue; n=$(basename "$f" 16.pt); mv "$f" "$O/${n}16.pt"; W+=("$n=$O/${n}16.pt"); done
 left=$(( ${CALL_LIMIT:-570} - ($(date +%s) - t0) - 15 )); [ "$left" -gt 240 ] && left=240
 stamp "validation of ${W[*]} (per-eval timeout $left s)"
-BIN=$VB VAL_DIR=$VD SETTINGS="${SETTINGS:-droid:}" VAL_TIMEOUT=$left scripts/gpu_validate.sh "$O/r/val" "${W[@]}" \
+BIN=$VB VAL_DIR=$VD SETTINGS="${SETTINGS:-rec:}" VAL_TIMEOUT=$left scripts/gpu_validate.sh "$O/r/val" "${W[@]}" \
   2>&1 | tee "$O/r/validate.log"
 if [ -f "$O/r/build_trainer.log" ]; then
   while [ ! -f "$O/r/build_trainer.rc" ] && [ $(( $(date +%s) - t0 )) -lt $(( ${CALL_LIMIT:-570} - 10 )) ]; do sleep 2; done

@@ -3,8 +3,9 @@
 # setting) is one `d3flow eval`, all run concurrently, and one table comes out (OUT/validate.csv + a text summary).
 # Sequences: synthetic val 950/951 (32 frames, never trained on), the held-out set 901-904 (HELDOUT_FRAMES, 64),
 # and the GT-carrying shards of VAL_DIR (TUM fr1_rpy at its shard size; KITTI excerpt mono and, when the shard is
-# stereo, stereo). SLAM settings (SETTINGS, "name:flags;..."): default "droid:" (the weights' recorded filter
-# threshold, DROID's keyframe threshold and motion model) and "kf1d05:--keyframe-thresh 1.0 --motion-damping 0.5".
+# stereo, stereo). SLAM settings (SETTINGS, "name:flags;..."): default "rec:" (the weights' recorded settings: the
+# bundled model and gpu_objectives.sh's exports record keyframe threshold 1.0 + motion damping 0.5 since session 20)
+# and "droid:--keyframe-thresh 4.0 --motion-damping 0" (DROID's keyframe removal, no motion model).
 # Usage (GPU machine, repo root): scripts/gpu_validate.sh OUT name=weights.pt [name=weights.pt ...]
 # Env: BIN (build-gpu/bin/d3flow), VAL_DIR, FILTER (0.3; "" = the weights' own), SETTINGS, HELDOUT_FRAMES (64),
 #      SMALL (120x160: TUM also at this HxW, the CPU demo's size; "" = not), VAL_TIMEOUT (240 s per eval),
@@ -34,7 +35,7 @@ if [ "${SKIP_SYNTH:-0}" != 1 ]; then
         "ho903|synth:scene=street,dynamic=3,frames=$F,width=256,height=192,seed=903,mono=1|"
         "ho904|synth:scene=room,dynamic=0,frames=$F,width=256,height=192,seed=904,mono=1|")
 fi
-IFS=';' read -ra SET <<< "${SETTINGS:-droid:;kf1d05:--keyframe-thresh 1.0 --motion-damping 0.5}"
+IFS=';' read -ra SET <<< "${SETTINGS:-rec:;droid:--keyframe-thresh 4.0 --motion-damping 0}"
 n=0
 for sq in "${SEQ[@]}"; do
   IFS='|' read -r sn spec sflags <<< "$sq"
