@@ -7,8 +7,8 @@
 # VARIANTS_SMALL train (one 36-GB run leaves room for the validation).
 # Usage (GPU machine, repo root): scripts/gpu_train_sweep.sh OUT INIT.pt SHARD[:weight] [SHARD[:weight] ...]
 # Env: PREBUILT (gpubin .tgz: bin/d3flow + libraries), VARIANTS / VARIANTS_SMALL (name:flags;...), STEPS, MAXS,
-#      SEED, LR (as gpu_objectives.sh), OLD ("name=weights ..."), VAL_DIR, SWEEP_SETTINGS ("rec:": the weights' recorded settings),
-#      NEW_SETTINGS ("rec:": the weights' recorded settings), JOBS (30; 20 below 120 GB), CALL_LIMIT (570 s).
+#      SEED, LR (as gpu_objectives.sh), OLD ("name=weights ..."), VAL_DIR, SWEEP_SETTINGS and NEW_SETTINGS ("rec:":
+#      the weights' recorded SLAM settings), JOBS (30; JOBS_SMALL 20 below 120 GB), CALL_LIMIT (570 s).
 # Back in OUT: t/ (training logs, loss curves; NAME16.pt moved to OUT), v/ (the OLD weights' table), vn/ (the new
 # weights' table), both validate.csv + traj.tgz.
 set -uo pipefail
