@@ -44,8 +44,14 @@ struct BenchArgs {
   int64_t samples = 4;
   bool profile = false;          // a second, synchronised run per size with the stage breakdown
   int64_t profile_frames = 300;  // frames of that run (at most --frames)
-  double filter_thresh = 2.4;    // motion filter (mean flow, px at 1/8) when --keyframe-every 0
+  // With --keyframe-every 0 the SLAM's own keyframe decisions run: each of these < 0 means the value recorded with
+  // the weights (`d3flow export --filter-thresh / --keyframe-thresh / --motion-damping`, as `d3flow eval` applies
+  // them), else SlamOptions' default (filter 2.4, DROID's keyframe removal 4.0, no motion model).
+  double filter_thresh = -1;     // motion filter (mean flow, px at 1/8)
+  double keyframe_thresh = -1;   // SlamOptions::keyframe_thresh
+  double motion_damping = -1;    // SlamOptions::motion_damping
 };
+
 
 // The stage breakdown of a profiled run (core/slam/profile.h): inclusive ms per frame of every stage, its calls,
 // and its share of the run's wall time. Stages nest ("track/frontend/update/operator/net").
@@ -151,20 +157,34 @@ int RunBench(const BenchArgs& a) {
     ro.slam.filler_cache_mb = a.filler_cache_mb;
     ro.slam.operator_edge_chunk = a.edge_chunk;
     ro.slam.operator_edge_pixels = a.edge_pixels;
-    ro.slam.filter_thresh = a.filter_thresh;
     // Forced keyframes are kept (no removal of near-duplicates, which an untrained network's near-zero flow would
     // trigger every time), so the buffer fills and the oldest keyframes are evicted: the bounded-memory path runs.
     if (a.keyframe_every > 0) ro.slam.keyframe_thresh = 0;
     // One run over n frames: the table row (profiled = false) or the stage breakdown (profiled = true).
     auto run = [&](int64_t n, bool profiled) {
-      auto op = eval::MakeOperator(seq, ro, h, w);
-      if (a.keyframe_every > 0) op = std::make_shared<EveryK>(op, a.keyframe_every);
+      net::CheckpointMeta meta;
+      auto op = eval::MakeOperator(seq, ro, h, w, &meta);
+      slam::SlamOptions so = ro.slam;
+      if (a.keyframe_every > 0) {
+        op = std::make_shared<EveryK>(op, a.keyframe_every);
+      } else {
+        eval::SlamRunOptions ko = ro;  // the flags given, else the weights' recorded settings, else the defaults
+        if (a.filter_thresh >= 0) ko.slam.filter_thresh = a.filter_thresh;
+        if (a.keyframe_thresh >= 0) ko.slam.keyframe_thresh = a.keyframe_thresh;
+        if (a.motion_damping >= 0) ko.slam.motion_damping = a.motion_damping;
+        ko.weights_filter_thresh = a.filter_thresh < 0;
+        ko.weights_keyframe_thresh = a.keyframe_thresh < 0;
+        ko.weights_motion_damping = a.motion_damping < 0;
+        const std::string d = eval::ApplyRecordedSettings(meta, &ko);
+        so = ko.slam;
+        if (!profiled) std::fprintf(stderr, "bench-slam %dx%d: motion filter and keyframes: %s\n", h, w, d.c_str());
+      }
       if (cuda) ops::ResetCudaPeak(dev_index);
       if (profiled) {
         slam::profile::Reset();
         slam::profile::Enable(cuda, cuda ? int(dev_index) : -1);
       }
-      slam::Slam s(ro.slam, op);
+      slam::Slam s(so, op);
       double slam_s = 0;
       std::string rss;
       for (int64_t i = 0; i < n; ++i) {
@@ -243,8 +263,16 @@ Registrar reg{"bench-slam", [](CLI::App& app, CommandFn* fn) {
                                 "Force a keyframe every N frames, kept (0 = the operator's motion filter)")
                     ->capture_default_str();
                 sub->add_option("--filter-thresh", a->filter_thresh,
-                                "Motion filter threshold (mean flow, px at 1/8) used with --keyframe-every 0")
-                    ->capture_default_str();
+                                "Motion filter threshold (mean flow, px at 1/8) used with --keyframe-every 0 "
+                                "(default: the weights' recorded one, else 2.4)");
+                sub->add_option("--keyframe-thresh", a->keyframe_thresh,
+                                "Keyframe-removal threshold used with --keyframe-every 0 (default: the weights' "
+                                "recorded one, else 4.0)")
+                    ->check(CLI::NonNegativeNumber);
+                sub->add_option("--motion-damping", a->motion_damping,
+                                "New-keyframe motion model in [0, 1] used with --keyframe-every 0 (default: the "
+                                "weights' recorded one, else 0)")
+                    ->check(CLI::Range(0.0, 1.0));
                 sub->add_flag("--profile", a->profile,
                               "After each size's row, a second run with a device synchronisation at every stage "
                               "boundary and the ms per frame of every stage");

@@ -3,6 +3,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <limits>
 
@@ -129,6 +130,26 @@ slam::FrameInput LoadFrame(const data::Sequence& seq, int64_t i, int64_t h, int6
   return f;
 }
 
+std::string ApplyRecordedSettings(const net::CheckpointMeta& meta, SlamRunOptions* o) {
+  std::string d;
+  auto one = [&](const char* name, bool allowed, bool recorded, double value, double* field) {
+    const char* from = allowed ? "default" : "given";
+    if (allowed && recorded) {
+      *field = value;
+      from = "weights";
+    }
+    char b[96];
+    std::snprintf(b, sizeof(b), "%s%s %g (%s)", d.empty() ? "" : ", ", name, *field, from);
+    d += b;
+  };
+  one("filter", o->weights_filter_thresh, meta.filter_thresh > 0, meta.filter_thresh, &o->slam.filter_thresh);
+  one("keyframe_thresh", o->weights_keyframe_thresh, meta.keyframe_thresh >= 0, meta.keyframe_thresh,
+      &o->slam.keyframe_thresh);
+  one("motion_damping", o->weights_motion_damping, meta.motion_damping >= 0, meta.motion_damping,
+      &o->slam.motion_damping);
+  return d;
+}
+
 std::shared_ptr<slam::UpdateOperator> MakeOperator(const data::Sequence& seq, const SlamRunOptions& o, int64_t h,
                                                    int64_t w, net::CheckpointMeta* meta) {
   if (o.oracle) {
@@ -228,9 +249,7 @@ SequenceRun RunSequence(const data::Sequence& seq, const SlamRunOptions& options
   run.name = seq.name;
   net::CheckpointMeta meta;
   auto op = MakeOperator(seq, o, h, w, &meta);
-  if (o.weights_filter_thresh && meta.filter_thresh > 0) o.slam.filter_thresh = meta.filter_thresh;
-  if (o.weights_keyframe_thresh && meta.keyframe_thresh >= 0) o.slam.keyframe_thresh = meta.keyframe_thresh;
-  if (o.weights_motion_damping && meta.motion_damping >= 0) o.slam.motion_damping = meta.motion_damping;
+  ApplyRecordedSettings(meta, &o);
   run.filter_thresh = o.slam.filter_thresh;
   run.keyframe_thresh = o.slam.keyframe_thresh;
   run.motion_damping = o.slam.motion_damping;

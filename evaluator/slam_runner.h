@@ -81,6 +81,14 @@ SequenceRun RunSequence(const data::Sequence& seq, const SlamRunOptions& options
 
 // Builds the SLAM's update operator for the options (oracle or network; throws InvalidArgument / IoError). meta
 // (optional) receives what our checkpoint records besides its tensors (left default for the oracle / DROID weights).
+// The SLAM settings recorded with the weights (`d3flow export --filter-thresh / --keyframe-thresh /
+// --motion-damping`) written into options->slam where options allow it (weights_filter_thresh, ...; a caller that
+// set a field explicitly turns its flag off) and the weights have one. Every run with weights goes through here
+// (RunSequence, `d3flow bench-slam --keyframe-every 0`). Returns what the run uses and where each value came from,
+// e.g. "filter 0.3 (weights), keyframe_thresh 1 (weights), motion_damping 0.5 (weights)"; "(given)" is a value the
+// caller chose, "(default)" one neither chose nor recorded.
+std::string ApplyRecordedSettings(const net::CheckpointMeta& meta, SlamRunOptions* options);
+
 std::shared_ptr<slam::UpdateOperator> MakeOperator(const data::Sequence& seq, const SlamRunOptions& options,
                                                    int64_t height, int64_t width, net::CheckpointMeta* meta = nullptr);
 

@@ -12,8 +12,9 @@
 #      ("name:ENV=V:flags[:binary];...", each a full set of runs; default
 #      "old:D3FLOW_FUSED_CORR=0:;fused::;fusedfb64::--filler-batch 64"; a fourth field runs another binary, e.g. an
 #      earlier call's build), PROFILE ("all" or the variant names that get --profile; default all), BENCH_MODES
-#      ("name:bench-slam flags;...", default "kf8:--keyframe-every 8"; the weights' motion filter instead:
-#      "filter:--keyframe-every 0 --filter-thresh 0.3", the setting issue 18 item 2 asks for).
+#      ("name:bench-slam flags;...", default "kf8:--keyframe-every 8"; the weights' recorded motion filter and
+#      keyframe settings instead, the setting issue 18 item 2 asks for: "rec:--keyframe-every 0" -- since session 21
+#      bench-slam applies them as eval does; before, "--filter-thresh 0.3" gave the filter and DROID's keyframes).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 O=${1:?usage: gpu_speed.sh OUT}; mkdir -p "$O"

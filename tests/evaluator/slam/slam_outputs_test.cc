@@ -229,6 +229,30 @@ TEST(SlamWeights, StoredFilterThresholdIsUsedUnlessOverridden) {
   std::remove(path.c_str());
 }
 
+// The one place that applies the recorded settings (RunSequence and `d3flow bench-slam --keyframe-every 0` both call
+// it): a recorded value wins only where the caller left the field to the weights, and the description names where
+// every value came from.
+TEST(SlamWeights, ApplyRecordedSettingsSaysWhereEachValueCameFrom) {
+  SlamRunOptions o;
+  net::CheckpointMeta none;  // weights that record nothing: SlamOptions' defaults stay
+  EXPECT_EQ(ApplyRecordedSettings(none, &o), "filter 2.4 (default), keyframe_thresh 4 (default), motion_damping 0 (default)");
+  net::CheckpointMeta meta;
+  meta.filter_thresh = 0.3;
+  meta.keyframe_thresh = 1.0;
+  meta.motion_damping = 0.5;
+  EXPECT_EQ(ApplyRecordedSettings(meta, &o),
+            "filter 0.3 (weights), keyframe_thresh 1 (weights), motion_damping 0.5 (weights)");
+  EXPECT_EQ(o.slam.filter_thresh, 0.3);
+  EXPECT_EQ(o.slam.keyframe_thresh, 1.0);
+  EXPECT_EQ(o.slam.motion_damping, 0.5);
+  SlamRunOptions g;
+  g.slam.keyframe_thresh = 2.4;  // e.g. `--keyframe-thresh 2.4`: the caller's value stays
+  g.weights_keyframe_thresh = false;
+  EXPECT_EQ(ApplyRecordedSettings(meta, &g),
+            "filter 0.3 (weights), keyframe_thresh 2.4 (given), motion_damping 0.5 (weights)");
+  EXPECT_EQ(g.slam.keyframe_thresh, 2.4);
+}
+
 TEST(SlamWeights, RandomWeightsAreSeeded) {
   const data::Sequence seq = SynthSequence(testing::TinyScene(6, 0, 5), "seeded");
   SlamRunOptions o = testing::TinyRun(slam::Mode::kMono);
