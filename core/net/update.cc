@@ -78,7 +78,8 @@ GraphAggImpl::GraphAggImpl() {
   upmask_ = register_module("upmask", torch::nn::Sequential(Conv(128, kUpmaskChannels, 1)));
 }
 
-GraphAggOutput GraphAggImpl::forward(const at::Tensor& net, const at::Tensor& ii) {
+GraphAggOutput GraphAggImpl::forward(const at::Tensor& net, const at::Tensor& ii, int64_t edge_chunk) {
+  TORCH_CHECK(edge_chunk >= 0, "GraphAgg: edge_chunk must be >= 0 (0 = all edges at once), got ", edge_chunk);
   const int64_t b = net.size(0), e = net.size(1), ch = net.size(2), h = net.size(3), w = net.size(4);
   GraphAggOutput out;
   auto uniq = at::_unique2(ii.to(at::kLong), /*sorted=*/true, /*return_inverse=*/true, /*return_counts=*/true);
@@ -86,9 +87,23 @@ GraphAggOutput GraphAggImpl::forward(const at::Tensor& net, const at::Tensor& ii
   out.inverse = ops::HostToDevice(std::get<1>(uniq), net.device());
   auto counts = ops::HostToDevice(std::get<2>(uniq).to(net.scalar_type()), net.device());
   const int64_t m = out.frames.size(0);
-  auto x = at::relu(conv1_->forward(net.reshape({b * e, ch, h, w}))).reshape({b, e, 128, h, w});
-  // scatter_mean over the edges leaving each frame.
-  x = at::zeros({b, m, 128, h, w}, x.options()).index_add(1, out.inverse, x) / counts.view({1, m, 1, 1, 1});
+  const int64_t k = edge_chunk > 0 ? std::min(edge_chunk, e) : e;
+  at::Tensor x;
+  if (k >= e) {
+    x = at::relu(conv1_->forward(net.reshape({b * e, ch, h, w}))).reshape({b, e, 128, h, w});
+    // scatter_mean over the edges leaving each frame.
+    x = at::zeros({b, m, 128, h, w}, x.options()).index_add(1, out.inverse, x);
+  } else {
+    // The same sum accumulated chunk by chunk, in place (autograd records index_add_ on the fresh zeros): only one
+    // chunk's conv1 output and one [B, M, 128, h, w] sum exist at a time.
+    x = at::zeros({b, m, 128, h, w}, net.options());
+    for (int64_t s = 0; s < e; s += k) {
+      const int64_t n = std::min(k, e - s);
+      auto y = at::relu(conv1_->forward(net.narrow(1, s, n).reshape({b * n, ch, h, w}))).reshape({b, n, 128, h, w});
+      x.index_add_(1, out.inverse.narrow(0, s, n), y);
+    }
+  }
+  x = x / counts.view({1, m, 1, 1, 1});
   x = at::relu(conv2_->forward(x.reshape({b * m, 128, h, w})));
   out.eta = 0.01 * eta_->forward(x).reshape({b, m, h, w});
   out.upmask = upmask_->forward(x).reshape({b, m, kUpmaskChannels, h, w});
@@ -115,39 +130,67 @@ void UpdateModuleImpl::ZeroDynamicHeads() {
   ZeroLastConv(mask_, 2);
 }
 
+UpdateOutput UpdateModuleImpl::ForwardEdges(const at::Tensor& net, const at::Tensor& inp, const at::Tensor& corr,
+                                            const at::Tensor& motion, const at::Tensor& dyn) {
+  TORCH_CHECK(net.dim() == 5 && net.size(2) == kHiddenDim, "UpdateModule: net must be [B, E, 128, h, w], got ",
+              net.sizes());
+  const int64_t b = net.size(0), n_e = net.size(1), h = net.size(3), w = net.size(4);
+  // [B, n_e, C, h, w] -> [B * n_e, C, h, w] (a view for contiguous inputs).
+  auto flat = [&](const at::Tensor& t) { return t.reshape({b * n_e, t.size(2), h, w}); };
+  UpdateOutput out;
+  auto c = corr_encoder_->forward(flat(corr));
+  auto f = flow_encoder_->forward(flat(motion)) + dyn_encoder_->forward(flat(dyn));
+  auto n = gru_->forward(flat(net), {flat(inp), c, f});
+  c = at::Tensor();
+  f = at::Tensor();
+  out.delta = ToEdgeVectors(delta_->forward(n), b, n_e);
+  out.weight = ToEdgeVectors(weight_->forward(n), b, n_e);
+  out.dyn_flow = ToEdgeVectors(dyn_flow_->forward(n), b, n_e);
+  out.mask_delta = ToEdgeVectors(mask_->forward(n), b, n_e);
+  out.net = n.reshape({b, n_e, kHiddenDim, h, w});
+  return out;
+}
+
+GraphAggOutput UpdateModuleImpl::Aggregate(const at::Tensor& net, const at::Tensor& ii) {
+  TORCH_CHECK(net.dim() == 5 && net.size(2) == kHiddenDim, "UpdateModule: net must be [B, E, 128, h, w], got ",
+              net.sizes());
+  const int64_t e = net.size(1);
+  TORCH_CHECK(ii.numel() == e, "UpdateModule: ii must have E = ", e, " entries, got ", ii.numel());
+  const int64_t k = ChunkFor(e, net.size(3), net.size(4));
+  return agg_->forward(net, ii, k < e ? k : 0);
+}
+
 UpdateOutput UpdateModuleImpl::forward(const at::Tensor& net, const at::Tensor& inp, const at::Tensor& corr,
                                        const at::Tensor& motion, const at::Tensor& dyn, const at::Tensor& ii) {
   TORCH_CHECK(net.dim() == 5 && net.size(2) == kHiddenDim, "UpdateModule: net must be [B, E, 128, h, w], got ",
               net.sizes());
-  const int64_t b = net.size(0), e = net.size(1), h = net.size(3), w = net.size(4);
+  const int64_t e = net.size(1), h = net.size(3), w = net.size(4);
   TORCH_CHECK(ii.numel() == e, "UpdateModule: ii must have E = ", e, " entries, got ", ii.numel());
-  UpdateOutput out;
   const int64_t k = ChunkFor(e, h, w);
+  if (k >= e) {
+    UpdateOutput out = ForwardEdges(net, inp, corr, motion, dyn);
+    out.agg = Aggregate(out.net, ii);
+    return out;
+  }
   std::vector<at::Tensor> nets, deltas, weights, dyn_flows, mask_deltas;
   for (int64_t s = 0; s < e; s += k) {
     const int64_t n_e = std::min(k, e - s);
-    // One chunk of edges (all of them when k = e): [B, n_e, C, h, w] -> [B * n_e, C, h, w].
-    auto flat = [&](const at::Tensor& t) {
-      return (n_e == e ? t : t.narrow(1, s, n_e)).reshape({b * n_e, t.size(2), h, w});
-    };
-    auto c = corr_encoder_->forward(flat(corr));
-    auto f = flow_encoder_->forward(flat(motion)) + dyn_encoder_->forward(flat(dyn));
-    auto n = gru_->forward(flat(net), {flat(inp), c, f});
-    c = at::Tensor();
-    f = at::Tensor();
-    deltas.push_back(ToEdgeVectors(delta_->forward(n), b, n_e));
-    weights.push_back(ToEdgeVectors(weight_->forward(n), b, n_e));
-    dyn_flows.push_back(ToEdgeVectors(dyn_flow_->forward(n), b, n_e));
-    mask_deltas.push_back(ToEdgeVectors(mask_->forward(n), b, n_e));
-    nets.push_back(n.reshape({b, n_e, kHiddenDim, h, w}));
+    auto part = [&](const at::Tensor& t) { return t.narrow(1, s, n_e); };
+    auto o = ForwardEdges(part(net), part(inp), part(corr), part(motion), part(dyn));
+    nets.push_back(o.net);
+    deltas.push_back(o.delta);
+    weights.push_back(o.weight);
+    dyn_flows.push_back(o.dyn_flow);
+    mask_deltas.push_back(o.mask_delta);
   }
-  auto join = [](std::vector<at::Tensor>& v) { return v.size() == 1 ? v[0] : at::cat(v, 1); };
-  out.delta = join(deltas);
-  out.weight = join(weights);
-  out.dyn_flow = join(dyn_flows);
-  out.mask_delta = join(mask_deltas);
-  out.net = join(nets);
-  out.agg = agg_->forward(out.net, ii);
+  UpdateOutput out;
+  out.delta = at::cat(deltas, 1);
+  out.weight = at::cat(weights, 1);
+  out.dyn_flow = at::cat(dyn_flows, 1);
+  out.mask_delta = at::cat(mask_deltas, 1);
+  out.net = at::cat(nets, 1);
+  nets.clear();
+  out.agg = Aggregate(out.net, ii);
   return out;
 }
 

@@ -52,8 +52,11 @@ struct GraphAggOutput {
 class GraphAggImpl : public torch::nn::Module {
  public:
   GraphAggImpl();
-  // net: [B, E, 128, h, w] hidden states of the edges; ii: [E] int64 source frames (any device).
-  GraphAggOutput forward(const at::Tensor& net, const at::Tensor& ii);
+  // net: [B, E, 128, h, w] hidden states of the edges; ii: [E] int64 source frames (any device). edge_chunk > 0:
+  // conv1 and the scatter over the source frames run over at most that many edges at a time, accumulated into the
+  // [B, M, 128, h, w] sum (the same outputs up to float summation order; conv1's O(E) activation becomes one
+  // chunk's); 0 = all edges at once.
+  GraphAggOutput forward(const at::Tensor& net, const at::Tensor& ii, int64_t edge_chunk = 0);
 
  private:
   torch::nn::Conv2d conv1_{nullptr}, conv2_{nullptr};
@@ -67,7 +70,7 @@ struct UpdateOutput {
   at::Tensor weight;      // [B, E, h, w, 2] confidence logits w
   at::Tensor dyn_flow;    // [B, E, h, w, 2] dynamic flow F_d (assigned, not accumulated)
   at::Tensor mask_delta;  // [B, E, h, w, 2] increment of the mask logits
-  GraphAggOutput agg;
+  GraphAggOutput agg;  // left empty by UpdateModule::ForwardEdges
 };
 
 class UpdateModuleImpl : public torch::nn::Module {
@@ -76,12 +79,27 @@ class UpdateModuleImpl : public torch::nn::Module {
   // net, inp: [B, E, 128, h, w]; corr: [B, E, corr_channels, h, w]; motion: [B, E, 4, h, w] = (F_o, target -
   // coords) clamped to +-64 (DROID's flow_encoder input with F_o in place of the static flow); dyn: [B, E, 4, h, w]
   // = (F_s clamped to +-64, M_d); ii: [E] int64. All float tensors share dtype and device.
+  // The per-edge part (ForwardEdges) over chunks of ChunkFor(E, h, w) edges, then Aggregate on the joined hidden
+  // state. Carries autograd (training).
   UpdateOutput forward(const at::Tensor& net, const at::Tensor& inp, const at::Tensor& corr,
                        const at::Tensor& motion, const at::Tensor& dyn, const at::Tensor& ii);
-  // Inference memory: run the per-edge part (encoders, GRU, heads) over at most `edges` edges at a time (0 = all at
-  // once). Every edge's computation is independent of the others there, so the outputs are the same; only the graph
-  // aggregation needs all edges and runs once. Bounds the transient activations (the SLAM's peak GPU memory at
-  // 240x808 is the update network over the frontend's or the backend's edges). Throws InvalidArgument for < 0.
+  // The per-edge part alone (encoders, GRU, heads) over the n edges it is given, in one pass (no chunking here):
+  // inputs as forward's with n in place of E; returns net, delta, weight, dyn_flow, mask_delta over those n edges
+  // and an empty agg. Every edge's result depends on that edge's inputs only, so a caller may run the edges in
+  // chunks (NetUpdateOperator computes each chunk's correlation and features just before it).
+  UpdateOutput ForwardEdges(const at::Tensor& net, const at::Tensor& inp, const at::Tensor& corr,
+                            const at::Tensor& motion, const at::Tensor& dyn);
+  // GraphAgg over the joined new hidden state net [B, E, 128, h, w] with ii [E], conv1 + scatter over chunks of
+  // ChunkFor(E, h, w) edges.
+  GraphAggOutput Aggregate(const at::Tensor& net, const at::Tensor& ii);
+  // Inference memory: run the per-edge part (encoders, GRU, heads) and GraphAgg's conv1 + scatter over at most
+  // `edges` edges at a time (0 = all at once). Every edge's computation is independent of the others there, so the
+  // outputs are the same up to float summation order; only GraphAgg's per-frame sum needs all edges and is
+  // accumulated chunk by chunk. NetUpdateOperator also computes the correlation lookup and the per-edge inputs one
+  // chunk at a time, so the transient O(E) memory of an update (corr [E, 196, h, w], the context features, the
+  // activations) becomes one chunk's; what stays O(E) is the hidden state (old and new) and the small per-edge
+  // outputs. The SLAM's peak GPU memory at 240x808 is the update over the frontend's or the backend's edges.
+  // Throws InvalidArgument for < 0.
   void SetEdgeChunk(int64_t edges);
   int64_t edge_chunk() const { return edge_chunk_; }
   // The chunk by size instead: at most `edge_pixels` edges x h x w at a time (max(1, edge_pixels / (h w)) edges;

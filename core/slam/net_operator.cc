@@ -1,6 +1,7 @@
 // NetUpdateOperator: D3FlowNet's update module as the SLAM's update operator.
 #include "core/slam/net_operator.h"
 
+#include <algorithm>
 #include <map>
 #include <optional>
 
@@ -121,18 +122,73 @@ UpdateResult NetUpdateOperator::Update(const FrameBuffer& buffer, const at::Tens
   auto& mask_logits = state.at(2);
   auto coords0 = geo::CoordsGrid(h, w, o);
   auto c1 = coords1.to(o.dtype());
-  auto static_flow = c1 - coords0;
-  auto optical_flow = static_flow + dyn_flow;
-  auto corr = alt.Lookup((coords0 + optical_flow).unsqueeze(0), idx(li), idx(lj));
-  auto motion = at::cat({optical_flow, prev_target.to(o.dtype()) - c1}, -1).permute({0, 3, 1, 2}).clamp(-64.0, 64.0);
-  auto dyn = at::cat({static_flow.clamp(-64.0, 64.0), at::sigmoid(mask_logits)}, -1).permute({0, 3, 1, 2});
-  corr_scope.reset();
-  D3FLOW_PROFILE("net");
+  auto prev = prev_target.to(o.dtype());
+  auto li_dev = idx(li), lj_dev = idx(lj);
   auto ii_dev = ops::HostToDevice(ii, dev);
-  auto inp = buffer.Feature("inp").index_select(0, ii_dev).to(at::kFloat);
-  // The host ii: the update's graph aggregation finds its unique frames on the host (no device synchronisation).
-  auto up = net_->update()->forward(net.unsqueeze(0), inp.unsqueeze(0), corr, motion.unsqueeze(0), dyn.unsqueeze(0),
-                                    ii.device().is_cpu() ? ii : ii_dev);
+  auto update = net_->update();
+  // The per-edge inputs of edges [s, s + n): the correlation lookup at coords1 + F_d and the motion and dynamic
+  // features (narrowed views of the state, so the whole range is the unchunked computation); the context features
+  // are read with the network (the "net" profile stage, as before).
+  struct Inputs {
+    at::Tensor corr, motion, dyn;
+  };
+  auto part = [&](const at::Tensor& t, int64_t s, int64_t n) { return n == e ? t : t.narrow(0, s, n); };
+  auto inputs = [&](int64_t s, int64_t n) {
+    auto static_flow = part(c1, s, n) - coords0;
+    auto optical_flow = static_flow + part(dyn_flow, s, n);
+    Inputs in;
+    in.corr = alt.Lookup((coords0 + optical_flow).unsqueeze(0), part(li_dev, s, n), part(lj_dev, s, n));
+    in.motion =
+        at::cat({optical_flow, part(prev, s, n) - part(c1, s, n)}, -1).permute({0, 3, 1, 2}).clamp(-64.0, 64.0);
+    in.dyn = at::cat({static_flow.clamp(-64.0, 64.0), at::sigmoid(part(mask_logits, s, n))}, -1)
+                 .permute({0, 3, 1, 2});
+    return in;
+  };
+  // Takes the inputs by value: a chunk's correlation volume is freed when its network pass returns.
+  auto run = [&](int64_t s, int64_t n, Inputs in) {
+    auto inp = buffer.Feature("inp").index_select(0, part(ii_dev, s, n)).to(at::kFloat);
+    return update->ForwardEdges(part(net, s, n).unsqueeze(0), inp.unsqueeze(0), in.corr, in.motion.unsqueeze(0),
+                                in.dyn.unsqueeze(0));
+  };
+  // The edge chunk (UpdateModule::SetEdgeChunk / SetEdgePixels) bounds the correlation volume and the context
+  // features as well as the network's activations: each chunk's inputs are computed just before the network runs
+  // on them, and its outputs are written into the [1, E, ...] results. Chunked, the lookups run inside the "net"
+  // stage (interleaved with the network); "corr" is then the pyramid alone.
+  const int64_t k = update->ChunkFor(e, h, w);
+  net::UpdateOutput up;
+  std::optional<profile::Scope> net_scope;
+  if (k >= e) {
+    auto in = inputs(0, e);
+    corr_scope.reset();
+    net_scope.emplace("net");
+    up = run(0, e, std::move(in));
+  } else {
+    corr_scope.reset();
+    net_scope.emplace("net");
+    for (int64_t s = 0; s < e; s += k) {
+      const int64_t n = std::min(k, e - s);
+      auto got = run(s, n, inputs(s, n));
+      if (s == 0) {  // the [1, E, ...] results, in the chunk's dtype and device
+        auto whole = [&](const at::Tensor& t) {
+          auto sz = t.sizes().vec();
+          sz[1] = e;
+          return at::empty(sz, t.options());
+        };
+        up.net = whole(got.net);
+        up.delta = whole(got.delta);
+        up.weight = whole(got.weight);
+        up.dyn_flow = whole(got.dyn_flow);
+        up.mask_delta = whole(got.mask_delta);
+      }
+      up.net.narrow(1, s, n).copy_(got.net);
+      up.delta.narrow(1, s, n).copy_(got.delta);
+      up.weight.narrow(1, s, n).copy_(got.weight);
+      up.dyn_flow.narrow(1, s, n).copy_(got.dyn_flow);
+      up.mask_delta.narrow(1, s, n).copy_(got.mask_delta);
+    }
+  }
+  // The host ii: the graph aggregation finds its unique frames on the host (no device synchronisation).
+  up.agg = update->Aggregate(up.net, ii.device().is_cpu() ? ii : ii_dev);
   net = up.net[0];
   if (opt.dynamic_branch) {
     dyn_flow = up.dyn_flow[0];

@@ -77,9 +77,11 @@ struct SlamOptions {
   // non-keyframe poses. In units of one full-confidence edge (weight 1). 0 = off (DROID), >= 0.
   double filler_info_thresh = 0.1;
   // Memory.
-  // The update network runs over at most this many edges at a time (net::UpdateModule::SetEdgeChunk: the same
-  // outputs, smaller transient activations; the peak GPU memory at 240x808 is the update network over the
-  // frontend's 48 edges). 0 = all edges at once (default), >= 0. Only the network operator reads it.
+  // Each update runs over at most this many edges at a time (net::UpdateModule::SetEdgeChunk): the correlation
+  // lookup ([E, 196, h, w]) and the per-edge inputs, the update network's activations and GraphAgg's conv1 +
+  // scatter are then one chunk's, not O(E) (the same outputs up to float summation order; what stays O(E) is the
+  // edges' hidden state, old and new). The peak GPU memory at 240x808 is an update over the frontend's or the
+  // backend's edges. 0 = all edges at once (default), >= 0. Only the network operator reads it.
   int64_t operator_edge_chunk = 0;
   // The same by size: at most this many edge-pixels of the 1/8 grid at a time (edges x h/8 x w/8; chunk =
   // max(1, budget / (h/8 x w/8)), and the smaller of the two when both are set). One value then leaves the small

@@ -4,6 +4,7 @@
 #include <torch/csrc/jit/serialization/pickle.h>
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -358,6 +359,40 @@ TEST(UpdateModule, EdgeChunksGiveTheSameOutputs) {
   }
   EXPECT_GT(ref.delta.abs().max().item<double>(), 0.0);  // random weights: the outputs are not all zero
   EXPECT_THROW(up->SetEdgeChunk(-1), InvalidArgument);
+}
+
+// GraphAgg's conv1 + scatter over chunks of edges (accumulated into the per-frame sum) gives the outputs and the
+// gradients of one pass over all edges, up to float summation order; unsorted sources cross the chunk borders.
+TEST(GraphAgg, EdgeChunksGiveTheSameOutputs) {
+  torch::manual_seed(13);
+  GraphAgg agg;
+  const int64_t e = 8, h = 5, w = 7;
+  auto net = torch::randn({1, e, 128, h, w});
+  auto ii = torch::tensor({3, 0, 0, 2, 1, 2, 2, 3}, torch::kLong);
+  auto grads = [&](int64_t chunk, GraphAggOutput* out) {
+    auto x = net.clone().requires_grad_(true);
+    *out = agg->forward(x, ii, chunk);
+    (out->eta.sum() + 1e-3 * out->upmask.sum()).backward();
+    return x.grad();
+  };
+  GraphAggOutput ref;
+  const auto ref_grad = grads(0, &ref);
+  EXPECT_EQ(ref.frames.sizes(), at::IntArrayRef({4}));
+  for (int64_t k : {int64_t(1), int64_t(3), int64_t(7), e, int64_t(100)}) {
+    GraphAggOutput got;
+    const auto got_grad = grads(k, &got);
+    auto same = [&](const at::Tensor& a, const at::Tensor& b, const char* what) {
+      ASSERT_EQ(a.sizes(), b.sizes()) << what << " chunk " << k;
+      const double scale = std::max(1e-3, b.abs().max().item<double>());
+      EXPECT_LT((a - b).abs().max().item<double>(), 1e-5 * scale) << what << " chunk " << k;
+    };
+    same(got.eta, ref.eta, "eta");
+    same(got.upmask, ref.upmask, "upmask");
+    same(got_grad, ref_grad, "d/dnet");
+    EXPECT_TRUE(got.frames.equal(ref.frames));
+    EXPECT_TRUE(got.inverse.equal(ref.inverse));
+  }
+  EXPECT_GT(ref_grad.abs().max().item<double>(), 0.0);
 }
 
 // The chunk by size (SetEdgePixels, SlamOptions::operator_edge_pixels): edges = budget / (h w), at least 1, the

@@ -10,6 +10,7 @@
 #include <torch/torch.h>
 
 #include "common/error.h"
+#include "core/geometry/projective.h"
 #include "core/net/d3flow_net.h"
 #include "core/slam/factor_graph.h"
 #include "core/slam/frame_buffer.h"
@@ -476,6 +477,65 @@ TEST(Slam, EdgeChunkGivesTheSamePoses) {
     if (k % 7 < 3) moved = std::max(moved, std::abs(all[k]));
   }
   EXPECT_GT(moved, 1e-4);  // the run is not trivially at rest (else equal poses prove nothing)
+}
+
+// NetUpdateOperator::Update over chunks of edges (the correlation lookup, the per-edge inputs, the network and
+// GraphAgg's scatter one chunk at a time) gives the targets, weights, eta, masks and edge state of one pass over
+// all edges, up to float summation order; two updates in a row so the second starts from a non-zero F_d and mask
+// logits. The stereo case has (i, i) edges that look up the right feature maps.
+TEST(NetUpdateOperator, EdgeChunksGiveTheSameUpdate) {
+  torch::manual_seed(5);
+  net::D3FlowNetOptions no;
+  no.alt_corr = true;
+  no.upsample = false;
+  no.zero_init_dynamic_heads = false;  // a non-zero F_d and mask increment, so the state's chunks matter too
+  net::D3FlowNet model(no);
+  const int64_t H = 48, W = 64, h = H / 8, w = W / 8, frames = 5;
+  for (bool stereo : {false, true}) {
+    SCOPED_TRACE(stereo ? "stereo" : "mono");
+    auto op = std::make_shared<NetUpdateOperator>(model, stereo, "cpu");
+    FrameBuffer buf(8, h, w, torch::TensorOptions(), at::kFloat);
+    for (int64_t i = 0; i < frames; ++i) {
+      auto f = RandomFrames(H, W)(i);
+      if (stereo) f.image_right = f.image.roll(3, 2);
+      op->Store(op->Encode(f), buf, buf.Append(i, f.timestamp));
+    }
+    // Unsorted sources shared across chunk borders; (i, i) edges only in stereo.
+    std::vector<int64_t> vi{0, 1, 2, 1, 3, 4, 0, 2, 3}, vj{1, 0, 3, 2, 4, 3, 2, 1, 1};
+    if (stereo) {
+      vi.insert(vi.end(), {2, 0, 4});
+      vj.insert(vj.end(), {2, 0, 4});
+    }
+    auto ii = torch::tensor(vi, torch::kLong), jj = torch::tensor(vj, torch::kLong);
+    const int64_t e = ii.size(0);
+    torch::manual_seed(6);
+    auto coords1 = geo::CoordsGrid(h, w, torch::TensorOptions()).unsqueeze(0) + torch::randn({e, h, w, 2});
+    auto prev = coords1 + 0.5 * torch::randn({e, h, w, 2});
+    auto run = [&](int64_t chunk) {
+      op->SetEdgeChunk(chunk);
+      EdgeState st = op->InitEdges(buf, ii, jj);
+      UpdateResult r = op->Update(buf, ii, jj, coords1, prev, st);
+      r = op->Update(buf, ii, jj, coords1 + 0.1, r.target, st);
+      return std::make_pair(r, st);
+    };
+    const auto ref = run(0);
+    EXPECT_GT(ref.second.at(1).abs().max().item<double>(), 0.0);  // F_d is not all zero
+    for (int64_t chunk : {int64_t(1), int64_t(3), e}) {
+      const auto got = run(chunk);
+      auto same = [&](const at::Tensor& a, const at::Tensor& b, const char* what) {
+        ASSERT_EQ(a.sizes(), b.sizes()) << what << " chunk " << chunk;
+        const double scale = std::max(1.0, b.abs().max().item<double>());
+        EXPECT_LT((a - b).abs().max().item<double>(), 1e-5 * scale) << what << " chunk " << chunk;
+      };
+      same(got.first.target, ref.first.target, "target");
+      same(got.first.weight, ref.first.weight, "weight");
+      same(got.first.eta, ref.first.eta, "eta");
+      same(got.first.mask, ref.first.mask, "mask");
+      ASSERT_EQ(got.second.size(), ref.second.size());
+      for (size_t k = 0; k < ref.second.size(); ++k) same(got.second[k], ref.second[k], "state");
+    }
+    op->SetEdgeChunk(0);
+  }
 }
 
 // `bench-slam --profile` splits every DBA call into its host-side layout, its steps and the write-back, so that a
