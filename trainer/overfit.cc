@@ -133,6 +133,9 @@ LearnMeasure MeasureAgainstGroundTruth(const at::Tensor& poses_in, const at::Ten
       const at::Tensor g = cpu(gt_dynamic_in).index_select(1, ii) > 0.5;
       const double inter = (pred & g).sum().item<double>(), uni = (pred | g).sum().item<double>();
       if (g.sum().item<double>() > 0) m.mask_iou = uni > 0 ? inter / uni : 0.0;
+      const double nd = g.sum().item<double>(), ns = (~g).sum().item<double>();
+      if (nd > 0) m.mask_mean_dynamic = (md * g.to(md.scalar_type())).sum().item<double>() / nd;
+      if (ns > 0) m.mask_mean_static = (md * (~g).to(md.scalar_type())).sum().item<double>() / ns;
     }
   }
   return m;
@@ -192,9 +195,9 @@ OverfitResult RunOverfit(const OverfitOptions& o_in) {
     csv.open(o.log_csv, std::ios::trunc);
     if (!csv) throw IoError(o.log_csv, "cannot write the overfit log");
     csv << "step,loss,geo,flow,prior_mask,art_mask,dyn_l1,epe8,epe_px,rot_deg,trans_m,trans_rel,mask_iou,dynamic_fraction,"
-           "lr,flow_ratio,target_ratio8,static_ratio8\n";
+           "lr,flow_ratio,target_ratio8,static_ratio8,mask_mean_dynamic,mask_mean_static\n";
     csv << "init,,,,,,," << result.init.epe8 << "," << result.init.epe_px << "," << result.init.rot_deg << ","
-        << result.init.trans_m << "," << result.init.trans_rel << ",,,," << result.init.flow_ratio << ",,\n";
+        << result.init.trans_m << "," << result.init.trans_rel << ",,,," << result.init.flow_ratio << ",,,,\n";
   }
   ProgressBar bar("overfit", o.steps, o.progress);
   const auto t0 = std::chrono::steady_clock::now();
@@ -227,7 +230,8 @@ OverfitResult RunOverfit(const OverfitOptions& o_in) {
         csv << t << "," << loss << "," << term("geo") << "," << term("flow") << "," << term("prior_mask") << ","
             << term("art_mask") << "," << term("dyn_l1") << "," << rec.m.epe8 << "," << rec.m.epe_px << "," << rec.m.rot_deg << ","
             << rec.m.trans_m << "," << rec.m.trans_rel << "," << rec.m.mask_iou << "," << rec.m.dynamic_fraction
-            << "," << lr << "," << rec.m.flow_ratio << "," << rec.m.target_ratio8 << "," << rec.m.static_ratio8 << "\n";
+            << "," << lr << "," << rec.m.flow_ratio << "," << rec.m.target_ratio8 << "," << rec.m.static_ratio8 << ","
+            << rec.m.mask_mean_dynamic << "," << rec.m.mask_mean_static << "\n";
         csv.flush();
       }
       result.records.push_back(rec);

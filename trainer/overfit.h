@@ -58,6 +58,11 @@ struct LearnMeasure {
   double trans_rel = 0;                // trans_m / mean |t_gt|
   double mask_iou = 0;                 // NaN without GT movers
   double dynamic_fraction = 0;         // share of pixels with M_d < 0.5
+  // Mean M_d (1 = static) over the GT-dynamic and over the GT-static pixels of the edges' source frames (NaN without
+  // GT movers / without a mask). Tells an undecided mask (movers near 0.5: the prior and artificial-mask targets
+  // disagreeing there) from one that marks the movers but stays above the 0.5 of the IoU.
+  double mask_mean_dynamic = std::numeric_limits<double>::quiet_NaN();
+  double mask_mean_static = std::numeric_limits<double>::quiet_NaN();
   int64_t pixels = 0;                  // pixels counted in the EPE
   // Magnitude of the estimate's static flow against the GT's over the same pixels: sum |F_s| / sum |F_s,gt|
   // (1 = right size; < 1: the estimate moves too little -- what the EPE, a mean error, does not tell apart).

@@ -55,6 +55,9 @@ TEST(OverfitMeasure, GroundTruthScoresZeroAndPerturbationsScore) {
   EXPECT_LT(m.rot_deg, 1e-3);
   EXPECT_LT(m.trans_m, 1e-6);
   EXPECT_NEAR(m.mask_iou, 1.0, 1e-9);
+  // Mean M_d: sigmoid(-10) on the movers, sigmoid(10) elsewhere (brute force over the same pixels).
+  EXPECT_NEAR(m.mask_mean_dynamic, 1.0 / (1.0 + std::exp(10.0)), 1e-6);
+  EXPECT_NEAR(m.mask_mean_static, 1.0 / (1.0 + std::exp(-10.0)), 1e-6);
   EXPECT_GT(m.pixels, 0);
   EXPECT_NEAR(m.flow_ratio, 1.0, 1e-4);
   // No motion at all (every frame at frame 0's pose): no static flow, ratio 0.
@@ -70,6 +73,10 @@ TEST(OverfitMeasure, GroundTruthScoresZeroAndPerturbationsScore) {
   EXPECT_NEAR(w.epe8, w.epe_px / 8.0, 1e-12);
   EXPECT_NEAR(w.mask_iou, b.gt_dynamic.index_select(1, c.ii).mean().item<double>() /
                               1.0 /* all predicted dynamic: IoU = |GT| / |all| */, 1e-6);
+  EXPECT_NEAR(w.mask_mean_dynamic, 1.0 / (1.0 + std::exp(10.0)), 1e-6);  // -|logits| = -10 everywhere
+  EXPECT_NEAR(w.mask_mean_static, 1.0 / (1.0 + std::exp(10.0)), 1e-6);
+  // Without a mask: NaN.
+  EXPECT_TRUE(std::isnan(z.mask_mean_dynamic));
   at::Tensor rot = gp.clone();
   const double a = 0.1;  // rad about z, applied to the last frame
   at::Tensor q = torch::tensor({0.0, 0.0, std::sin(a / 2), std::cos(a / 2)}, torch::kFloat32);
