@@ -52,7 +52,8 @@ LearnMeasure MeasureAgainstGroundTruth(const at::Tensor& poses_in, const at::Ten
                                        const at::Tensor& mask_logits, const at::Tensor& intrinsics_in,
                                        const at::Tensor& ii_in, const at::Tensor& jj_in, const at::Tensor& gt_poses_in,
                                        const at::Tensor& gt_disps_in, const at::Tensor& gt_dynamic_in,
-                                       const at::Tensor& target_flow8, const at::Tensor& static_flow8) {
+                                       const at::Tensor& target_flow8, const at::Tensor& static_flow8,
+                                       const at::Tensor& dynamic_flow, double art_threshold_px) {
   torch::NoGradGuard no_grad;
   const auto cpu = [](const at::Tensor& t) { return t.defined() ? t.detach().to(at::kCPU, at::kDouble) : t; };
   const at::Tensor poses = cpu(poses_in), disps = cpu(disps_in), K = cpu(intrinsics_in);
@@ -138,6 +139,20 @@ LearnMeasure MeasureAgainstGroundTruth(const at::Tensor& poses_in, const at::Ten
       if (ns > 0) m.mask_mean_static = (md * (~g).to(md.scalar_type())).sum().item<double>() / ns;
     }
   }
+  if (dynamic_flow.defined() && gt_dynamic_in.defined()) {
+    const at::Tensor fd = cpu(dynamic_flow).norm(2, -1);  // [B,E,H,W]
+    const at::Tensor g = cpu(gt_dynamic_in).index_select(1, ii) > 0.5;
+    TORCH_CHECK(fd.sizes() == g.sizes(), "MeasureAgainstGroundTruth: dynamic_flow must be [B,E,H,W,2], got ",
+                dynamic_flow.sizes());
+    const double nd = g.sum().item<double>(), ns = (~g).sum().item<double>();
+    if (nd > 0) m.fd_mean_dynamic = (fd * g.to(fd.scalar_type())).sum().item<double>() / nd;
+    if (ns > 0) m.fd_mean_static = (fd * (~g).to(fd.scalar_type())).sum().item<double>() / ns;
+    if (nd > 0) {
+      const at::Tensor art = fd > art_threshold_px;  // M_art's dynamic pixels
+      const double uni = (art | g).sum().item<double>();
+      m.art_iou = uni > 0 ? (art & g).sum().item<double>() / uni : 0.0;
+    }
+  }
   return m;
 }
 
@@ -195,9 +210,10 @@ OverfitResult RunOverfit(const OverfitOptions& o_in) {
     csv.open(o.log_csv, std::ios::trunc);
     if (!csv) throw IoError(o.log_csv, "cannot write the overfit log");
     csv << "step,loss,geo,flow,prior_mask,art_mask,dyn_l1,epe8,epe_px,rot_deg,trans_m,trans_rel,mask_iou,dynamic_fraction,"
-           "lr,flow_ratio,target_ratio8,static_ratio8,mask_mean_dynamic,mask_mean_static\n";
+           "lr,flow_ratio,target_ratio8,static_ratio8,mask_mean_dynamic,mask_mean_static,fd_mean_dynamic,fd_mean_static,"
+           "art_iou\n";
     csv << "init,,,,,,," << result.init.epe8 << "," << result.init.epe_px << "," << result.init.rot_deg << ","
-        << result.init.trans_m << "," << result.init.trans_rel << ",,,," << result.init.flow_ratio << ",,,,\n";
+        << result.init.trans_m << "," << result.init.trans_rel << ",,,," << result.init.flow_ratio << ",,,,,,,\n";
   }
   ProgressBar bar("overfit", o.steps, o.progress);
   const auto t0 = std::chrono::steady_clock::now();
@@ -217,7 +233,9 @@ OverfitResult RunOverfit(const OverfitOptions& o_in) {
       const losses::Estimate& e = est.back();
       rec.m = MeasureAgainstGroundTruth(e.poses, e.disps, mo.static_flow_only ? at::Tensor() : e.mask_logits, K,
                                         batch.clip.ii, batch.clip.jj, gt.gt_poses, gt.gt_disps, gt.gt_dynamic,
-                                        e.target_flow8, e.static_flow8);
+                                        e.target_flow8, e.static_flow8,
+                                        mo.static_flow_only ? at::Tensor() : e.dynamic_flow,
+                                        o.loss_options.art_threshold_px);
     }
     if (std::isfinite(loss)) {
       r.total.backward();
@@ -231,7 +249,8 @@ OverfitResult RunOverfit(const OverfitOptions& o_in) {
             << term("art_mask") << "," << term("dyn_l1") << "," << rec.m.epe8 << "," << rec.m.epe_px << "," << rec.m.rot_deg << ","
             << rec.m.trans_m << "," << rec.m.trans_rel << "," << rec.m.mask_iou << "," << rec.m.dynamic_fraction
             << "," << lr << "," << rec.m.flow_ratio << "," << rec.m.target_ratio8 << "," << rec.m.static_ratio8 << ","
-            << rec.m.mask_mean_dynamic << "," << rec.m.mask_mean_static << "\n";
+            << rec.m.mask_mean_dynamic << "," << rec.m.mask_mean_static << "," << rec.m.fd_mean_dynamic << ","
+            << rec.m.fd_mean_static << "," << rec.m.art_iou << "\n";
         csv.flush();
       }
       result.records.push_back(rec);

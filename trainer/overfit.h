@@ -73,6 +73,13 @@ struct LearnMeasure {
   // the flow short. NaN when the estimate carries no 1/8 diagnostics (the tiny model).
   double target_ratio8 = std::numeric_limits<double>::quiet_NaN();
   double static_ratio8 = std::numeric_limits<double>::quiet_NaN();
+  // The dynamic flow F_d (image px) the artificial mask is made of (M_art = [|F_d| <= mu]): its mean magnitude over
+  // the GT movers and over the other pixels of the edges' source frames, and the IoU of M_art's dynamic pixels
+  // (|F_d| > mu) with the GT movers. Tells whether M_art can separate the movers from the static objects that the
+  // object prior also marks. NaN without F_d or without GT movers.
+  double fd_mean_dynamic = std::numeric_limits<double>::quiet_NaN();
+  double fd_mean_static = std::numeric_limits<double>::quiet_NaN();
+  double art_iou = std::numeric_limits<double>::quiet_NaN();
 };
 
 struct OverfitRecord {
@@ -94,12 +101,14 @@ struct OverfitResult {
 //   poses [B,N,7], disps [B,N,H,W] at the images' resolution, mask_logits [B,E,H,W,C] (may be undefined),
 //   gt_poses [B,N,7], gt_disps [B,N,H,W] (0 invalid), gt_dynamic [B,N,H,W] (1 dynamic; may be undefined).
 //   target_flow8 / static_flow8 [B,E,H/8,W/8,2] (1/8-grid px; optional): the *_ratio8 fields.
+//   dynamic_flow [B,E,H,W,2] (image px; optional) with M_art's threshold mu (px): the fd_* and art_iou fields.
 LearnMeasure MeasureAgainstGroundTruth(const at::Tensor& poses, const at::Tensor& disps, const at::Tensor& mask_logits,
                                        const at::Tensor& intrinsics, const at::Tensor& ii, const at::Tensor& jj,
                                        const at::Tensor& gt_poses, const at::Tensor& gt_disps,
                                        const at::Tensor& gt_dynamic,
                                        const at::Tensor& target_flow8 = at::Tensor(),
-                                       const at::Tensor& static_flow8 = at::Tensor());
+                                       const at::Tensor& static_flow8 = at::Tensor(),
+                                       const at::Tensor& dynamic_flow = at::Tensor(), double art_threshold_px = 0.5);
 
 OverfitResult RunOverfit(const OverfitOptions& options);
 

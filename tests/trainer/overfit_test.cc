@@ -77,6 +77,22 @@ TEST(OverfitMeasure, GroundTruthScoresZeroAndPerturbationsScore) {
   EXPECT_NEAR(w.mask_mean_static, 1.0 / (1.0 + std::exp(10.0)), 1e-6);
   // Without a mask: NaN.
   EXPECT_TRUE(std::isnan(z.mask_mean_dynamic));
+  EXPECT_TRUE(std::isnan(z.fd_mean_dynamic));
+  EXPECT_TRUE(std::isnan(z.art_iou));
+  // A dynamic flow of (1.2, 1.6) px (|F_d| = 2) on the GT movers and (0.3, 0.4) px (0.5) elsewhere: the means
+  // over each region; M_art (|F_d| > mu) is the GT at mu = 1 (IoU 1), everything at mu = 0.25 (IoU = GT share),
+  // nothing at mu = 3 (IoU 0).
+  const at::Tensor gdyn = b.gt_dynamic.index_select(1, c.ii).unsqueeze(-1);  // [B,E,H,W,1]
+  const at::Tensor dir2 = torch::tensor({0.6, 0.8}, gdyn.options());
+  const at::Tensor fd = (gdyn * 2.0 + (1.0 - gdyn) * 0.5) * dir2;
+  for (const auto& [mu, iou] : std::vector<std::pair<double, double>>{
+           {1.0, 1.0}, {0.25, b.gt_dynamic.index_select(1, c.ii).mean().item<double>()}, {3.0, 0.0}}) {
+    LearnMeasure f = MeasureAgainstGroundTruth(gp, b.gt_disps, at::Tensor(), c.intrinsics, c.ii, c.jj, gp, b.gt_disps,
+                                               b.gt_dynamic, at::Tensor(), at::Tensor(), fd, mu);
+    EXPECT_NEAR(f.fd_mean_dynamic, 2.0, 1e-6) << "mu " << mu;
+    EXPECT_NEAR(f.fd_mean_static, 0.5, 1e-6) << "mu " << mu;
+    EXPECT_NEAR(f.art_iou, iou, 1e-6) << "mu " << mu;
+  }
   at::Tensor rot = gp.clone();
   const double a = 0.1;  // rad about z, applied to the last frame
   at::Tensor q = torch::tensor({0.0, 0.0, std::sin(a / 2), std::cos(a / 2)}, torch::kFloat32);
