@@ -37,6 +37,12 @@ inline void AddObjectiveFlags(CLI::App* cmd, losses::LossOptions* l, train::Mode
   cmd->add_option("--w-art", l->w_art, "lambda_4 (artificial mask)");
   cmd->add_option("--art-threshold", l->art_threshold_px,
                   "mu of M_art = [|F_d| <= mu], px of the estimates' (image) resolution");
+  cmd->add_option_function<std::string>(
+      "--art-source", [l](const std::string& s) { l->art_source = losses::ParseArtSource(s); },
+      "Residual M_art thresholds: flow = |F_d| (the paper), target = |T - F_s| between the update's target "
+      "correspondences and the DBA's static flow (not in the paper)");
+  cmd->add_option("--art-median-factor", l->art_median_factor,
+                  "M_art threshold max(mu, factor x the edge's median residual); 0 = mu alone");
   cmd->add_option("--w-dyn", l->w_dyn, "L1 prior on the dynamic flow (not in the paper; 0 = off)");
   cmd->add_option("--w-target", l->w_target,
                   "Flow photometric loss on the update's target correspondences, a gradient for the matching that "

@@ -37,7 +37,7 @@ for spec in "${SPECS[@]}"; do
     --flow-lo 0.5 --min-parallax 0.1 --min-inliers 20 > "$OUTD/prepare_$seed.log" 2>&1
   rm -rf "$OUTD/s$seed"
 done
-echo "model,seed,init_epe8,epe8,epe_px,init_rot_deg,rot_deg,init_trans_rel,trans_rel,mask_iou,dynamic_fraction,flow_ratio,target_ratio8,static_ratio8,mask_mean_dynamic,mask_mean_static,fd_mean_dynamic,fd_mean_static,art_iou" \
+echo "model,seed,init_epe8,epe8,epe_px,init_rot_deg,rot_deg,init_trans_rel,trans_rel,mask_iou,dynamic_fraction,flow_ratio,target_ratio8,static_ratio8,mask_mean_dynamic,mask_mean_static,fd_mean_dynamic,fd_mean_static,art_iou,tres_mean_dynamic,tres_mean_static,target_art_iou,static_epe_movers_px" \
   > "$OUTD/heldout_probe.csv"
 for mw in "$@"; do
   m=${mw%%=*}; w=${mw#*=}
@@ -47,7 +47,7 @@ for mw in "$@"; do
       --iters "${ITERS:-4}" --steps 1 --measure-every 1 "${INIT[@]}" ${EXTRA:-} --no-progress --log "$OUTD/${m}_$s.csv" \
       > "$OUTD/${m}_$s.txt" 2>&1 || { echo "$m $s failed: $(tail -1 "$OUTD/${m}_$s.txt")" >&2; continue; }
     # CSV columns: step,loss,geo,flow,prior_mask,art_mask,dyn_l1,epe8,epe_px,rot_deg,trans_m,trans_rel,mask_iou,...
-    awk -F, -v m="$m" -v s="$s" '$1=="init"{e0=$8; r0=$10; t0=$12} $1=="0"{print m","s","e0","$8","$9","r0","$10","t0","$12","$13","$14","$16","$17","$18","$19","$20","$21","$22","$23}' \
+    awk -F, -v m="$m" -v s="$s" '$1=="init"{e0=$8; r0=$10; t0=$12} $1=="0"{print m","s","e0","$8","$9","r0","$10","t0","$12","$13","$14","$16","$17","$18","$19","$20","$21","$22","$23","$24","$25","$26","$27}' \
       "$OUTD/${m}_$s.csv" >> "$OUTD/heldout_probe.csv"
   done
 done

@@ -76,10 +76,16 @@ LearnMeasure MeasureAgainstGroundTruth(const at::Tensor& poses_in, const at::Ten
   const at::Tensor target = geo::CoordsGrid(H, W, fg.options()) + fg;
   const at::Tensor u = target.select(-1, 0), v = target.select(-1, 1);
   w = w * ((u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1)).to(at::kDouble);
-  if (gt_dynamic_in.defined()) w = w * (1.0 - cpu(gt_dynamic_in).index_select(1, ii));
+  const at::Tensor epe_all = (fe - fg).norm(2, -1);
+  if (gt_dynamic_in.defined()) {
+    const at::Tensor wd = w * cpu(gt_dynamic_in).index_select(1, ii);
+    const double nd = wd.sum().item<double>();
+    if (nd > 0) m.static_epe_movers_px = (epe_all * wd).sum().item<double>() / nd;
+    w = w * (1.0 - cpu(gt_dynamic_in).index_select(1, ii));
+  }
   const double count = w.sum().item<double>();
   m.pixels = int64_t(count);
-  const at::Tensor epe = (fe - fg).norm(2, -1);
+  const at::Tensor& epe = epe_all;
   m.epe_px = count > 0 ? (epe * w).sum().item<double>() / count : std::numeric_limits<double>::quiet_NaN();
   m.epe8 = m.epe_px / 8.0;
   const double gt_mag = (fg.norm(2, -1) * w).sum().item<double>();
@@ -97,6 +103,21 @@ LearnMeasure MeasureAgainstGroundTruth(const at::Tensor& poses_in, const at::Ten
   };
   m.target_ratio8 = ratio8(target_flow8);
   m.static_ratio8 = ratio8(static_flow8);
+  const auto on_grid8 = [&](const at::Tensor& f8) {
+    return f8.defined() && f8.dim() == 5 && f8.size(2) * 8 == H && f8.size(3) * 8 == W;
+  };
+  if (gt_dynamic_in.defined() && on_grid8(target_flow8) && on_grid8(static_flow8)) {
+    const at::Tensor r8 = (cpu(target_flow8) - cpu(static_flow8)).norm(2, -1) * 8.0;  // [B,E,h,w], image px
+    const at::Tensor g8 = cpu(gt_dynamic_in).index_select(1, ii).slice(2, 4, H, 8).slice(3, 4, W, 8) > 0.5;
+    const double nd = g8.sum().item<double>(), ns = (~g8).sum().item<double>();
+    if (nd > 0) m.tres_mean_dynamic = (r8 * g8.to(r8.scalar_type())).sum().item<double>() / nd;
+    if (ns > 0) m.tres_mean_static = (r8 * (~g8).to(r8.scalar_type())).sum().item<double>() / ns;
+    if (nd > 0) {
+      const at::Tensor art = r8 > art_threshold_px;
+      const double uni = (art | g8).sum().item<double>();
+      m.target_art_iou = uni > 0 ? (art & g8).sum().item<double>() / uni : 0.0;
+    }
+  }
 
   // Poses relative to frame 0, the estimate scaled by the GT baseline of frames 0-1.
   double rot = 0, tr = 0, tr_rel = 0;
@@ -211,9 +232,9 @@ OverfitResult RunOverfit(const OverfitOptions& o_in) {
     if (!csv) throw IoError(o.log_csv, "cannot write the overfit log");
     csv << "step,loss,geo,flow,prior_mask,art_mask,dyn_l1,epe8,epe_px,rot_deg,trans_m,trans_rel,mask_iou,dynamic_fraction,"
            "lr,flow_ratio,target_ratio8,static_ratio8,mask_mean_dynamic,mask_mean_static,fd_mean_dynamic,fd_mean_static,"
-           "art_iou\n";
+           "art_iou,tres_mean_dynamic,tres_mean_static,target_art_iou,static_epe_movers_px\n";
     csv << "init,,,,,,," << result.init.epe8 << "," << result.init.epe_px << "," << result.init.rot_deg << ","
-        << result.init.trans_m << "," << result.init.trans_rel << ",,,," << result.init.flow_ratio << ",,,,,,,\n";
+        << result.init.trans_m << "," << result.init.trans_rel << ",,,," << result.init.flow_ratio << ",,,,,,,,,,,\n";
   }
   ProgressBar bar("overfit", o.steps, o.progress);
   const auto t0 = std::chrono::steady_clock::now();
@@ -250,7 +271,8 @@ OverfitResult RunOverfit(const OverfitOptions& o_in) {
             << rec.m.trans_m << "," << rec.m.trans_rel << "," << rec.m.mask_iou << "," << rec.m.dynamic_fraction
             << "," << lr << "," << rec.m.flow_ratio << "," << rec.m.target_ratio8 << "," << rec.m.static_ratio8 << ","
             << rec.m.mask_mean_dynamic << "," << rec.m.mask_mean_static << "," << rec.m.fd_mean_dynamic << ","
-            << rec.m.fd_mean_static << "," << rec.m.art_iou << "\n";
+            << rec.m.fd_mean_static << "," << rec.m.art_iou << "," << rec.m.tres_mean_dynamic << ","
+            << rec.m.tres_mean_static << "," << rec.m.target_art_iou << "," << rec.m.static_epe_movers_px << "\n";
         csv.flush();
       }
       result.records.push_back(rec);

@@ -80,6 +80,17 @@ struct LearnMeasure {
   double fd_mean_dynamic = std::numeric_limits<double>::quiet_NaN();
   double fd_mean_static = std::numeric_limits<double>::quiet_NaN();
   double art_iou = std::numeric_limits<double>::quiet_NaN();
+  // The same from the update's target instead of F_d, at the 1/8 grid (GT movers sampled at the cell centres): the
+  // residual |T - F_s| between the correspondences the network asks for (target_flow8) and the static flow the DBA's
+  // poses and depths induce (static_flow8), in image px (x8), its means over the movers and elsewhere, and the IoU
+  // of [|T - F_s| > mu] with the movers -- the motion-segmentation cue M_art would give with the target as p_flow.
+  double tres_mean_dynamic = std::numeric_limits<double>::quiet_NaN();
+  double tres_mean_static = std::numeric_limits<double>::quiet_NaN();
+  double target_art_iou = std::numeric_limits<double>::quiet_NaN();
+  // |F_s - F_s,gt| over the GT movers (image px; valid GT depth, landing inside frame j): how far the estimate's
+  // static flow there is from the flow the camera motion alone induces. Large while |T - F_s| is small on the movers:
+  // the DBA's per-pixel depth has absorbed the movers' own motion into the "static" flow. NaN without GT movers.
+  double static_epe_movers_px = std::numeric_limits<double>::quiet_NaN();
 };
 
 struct OverfitRecord {

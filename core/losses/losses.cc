@@ -41,6 +41,26 @@ void LossOptions::Validate() const {
   D3FLOW_CHECK_OPTION(gamma > 0 && gamma <= 1, o, "gamma", std::to_string(gamma));
   D3FLOW_CHECK_OPTION(ssim_alpha >= 0 && ssim_alpha <= 1, o, "ssim_alpha", std::to_string(ssim_alpha));
   D3FLOW_CHECK_OPTION(art_threshold_px > 0, o, "art_threshold_px", std::to_string(art_threshold_px));
+  D3FLOW_CHECK_OPTION(art_median_factor >= 0, o, "art_median_factor", std::to_string(art_median_factor));
+}
+
+LossOptions::ArtSource ParseArtSource(const std::string& s) {
+  if (s == "flow") return LossOptions::ArtSource::kDynamicFlow;
+  if (s == "target") return LossOptions::ArtSource::kTarget;
+  throw InvalidArgument("--art-source: '" + s + "' is not one of flow | target");
+}
+
+at::Tensor ResidualArtificialMask(const at::Tensor& residual, double threshold_px, double median_factor) {
+  TORCH_CHECK(residual.dim() == 5 && residual.size(-1) == 2, "ResidualArtificialMask: residual must be [B, E, H, W, 2], got ",
+              residual.sizes());
+  torch::NoGradGuard no_grad;
+  const at::Tensor r = residual.detach().norm(2, -1);  // [B,E,H,W]
+  at::Tensor thr = torch::full({}, threshold_px, r.options());
+  if (median_factor > 0) {
+    const at::Tensor med = std::get<0>(r.flatten(2).median(-1)).unsqueeze(-1).unsqueeze(-1);  // [B,E,1,1]
+    thr = torch::maximum(thr, med * median_factor);
+  }
+  return (r <= thr).to(r.scalar_type());
 }
 
 namespace {
@@ -163,7 +183,15 @@ LossResult SelfSupervisedLoss(const ClipInputs& clip, const std::vector<Estimate
     flow_sum = flow_sum + w * FlowPhotometricLoss(clip, e.optical_flow).mean();
     if (prior) prior_sum = prior_sum + w * MaskBce(e.mask_logits, prior_ii).mean();
     at::Tensor m_art, fd;
-    if (e.dynamic_flow.defined()) {
+    const bool art_from_target = options.art_source == LossOptions::ArtSource::kTarget &&
+                                 e.target_flow8.defined() && e.static_flow8.defined();
+    if (art_from_target) {
+      torch::NoGradGuard no_grad;
+      m_art = ResidualArtificialMask(UpsampleFlow8(e.target_flow8.detach(), H, W) - UpsampleFlow8(e.static_flow8.detach(), H, W),
+                                     options.art_threshold_px, options.art_median_factor);
+      if (e.dynamic_flow.defined()) fd = e.dynamic_flow;
+      else fd = std::get<0>(geo::InducedFlow(e.poses.detach(), e.disps.detach(), clip.intrinsics, clip.ii, clip.jj));
+    } else if (e.dynamic_flow.defined()) {
       fd = e.dynamic_flow;
       m_art = ArtificialMask(torch::zeros_like(fd).detach(), fd.detach(), options.art_threshold_px);
     } else {

@@ -51,6 +51,15 @@ struct LossOptions {
   double gamma = 0.9;            // iteration weight gamma^(K-1-k), in (0, 1]
   double ssim_alpha = 0.85;      // alpha of pe(), in [0, 1]
   double art_threshold_px = 0.5; // mu of M_art, pixels at the estimates' resolution, > 0
+  // Not in the paper (session 22): where M_art's residual comes from. kDynamicFlow (default, the paper): |F_d|, the
+  // network's dynamic flow. kTarget: |T - F_s| between the update's target correspondences and the static flow the
+  // DBA's poses and depths induce (Estimate::target_flow8 / static_flow8, bilinearly upsampled; estimates without
+  // them fall back to F_d) -- the motion-segmentation cue where the correspondences disagree with the rigid motion,
+  // usable when --w-dyn keeps F_d at zero. art_median_factor > 0: the threshold is max(mu, factor x the edge's median
+  // residual), so an edge whose rigid fit is loose everywhere does not mark every pixel dynamic.
+  enum class ArtSource { kDynamicFlow, kTarget };
+  ArtSource art_source = ArtSource::kDynamicFlow;
+  double art_median_factor = 0.0;  // >= 0; 0 = the absolute threshold mu alone
   // Throws d3flow::InvalidArgument naming the field and the violated constraint.
   void Validate() const;
 };
@@ -101,6 +110,10 @@ at::Tensor FlowPhotometricLoss(const ClipInputs& clip, const at::Tensor& flow);
 at::Tensor MaskBce(const at::Tensor& mask_logits, const at::Tensor& target);
 // M_art = [|p_cam - p_flow|_2 <= threshold]: p_cam, p_flow [..., 2] -> [...] float (no gradient).
 at::Tensor ArtificialMask(const at::Tensor& p_cam, const at::Tensor& p_flow, double threshold_px);
+// M_art from a residual flow r [B, E, H, W, 2] (px): [|r| <= max(threshold, median_factor x median_{H,W} |r|)],
+// the median per (clip, edge); median_factor 0 = the absolute threshold. [B, E, H, W] float, no gradient.
+at::Tensor ResidualArtificialMask(const at::Tensor& residual, double threshold_px, double median_factor);
+LossOptions::ArtSource ParseArtSource(const std::string& s);  // "flow" | "target"; InvalidArgument otherwise
 
 // The full loss over K = estimates.size() iterations. Throws InvalidArgument for an empty list or bad options,
 // c10::Error for mismatched shapes.

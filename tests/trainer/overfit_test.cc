@@ -52,6 +52,7 @@ TEST(OverfitMeasure, GroundTruthScoresZeroAndPerturbationsScore) {
   LearnMeasure m = MeasureAgainstGroundTruth(scaled, b.gt_disps * 2.0, logits, c.intrinsics, c.ii, c.jj, gp,
                                              b.gt_disps, b.gt_dynamic);
   EXPECT_LT(m.epe_px, 1e-3);
+  EXPECT_LT(m.static_epe_movers_px, 1e-3);  // the GT's static flow on the movers too
   EXPECT_LT(m.rot_deg, 1e-3);
   EXPECT_LT(m.trans_m, 1e-6);
   EXPECT_NEAR(m.mask_iou, 1.0, 1e-9);
@@ -70,6 +71,7 @@ TEST(OverfitMeasure, GroundTruthScoresZeroAndPerturbationsScore) {
   LearnMeasure w = MeasureAgainstGroundTruth(gp, b.gt_disps * 1.5, -logits.abs(), c.intrinsics, c.ii, c.jj, gp,
                                              b.gt_disps, b.gt_dynamic);
   EXPECT_GT(w.epe_px, 0.1);
+  EXPECT_GT(w.static_epe_movers_px, 0.1);  // the wrong depth on the movers as well
   EXPECT_NEAR(w.epe8, w.epe_px / 8.0, 1e-12);
   EXPECT_NEAR(w.mask_iou, b.gt_dynamic.index_select(1, c.ii).mean().item<double>() /
                               1.0 /* all predicted dynamic: IoU = |GT| / |all| */, 1e-6);
@@ -93,6 +95,19 @@ TEST(OverfitMeasure, GroundTruthScoresZeroAndPerturbationsScore) {
     EXPECT_NEAR(f.fd_mean_static, 0.5, 1e-6) << "mu " << mu;
     EXPECT_NEAR(f.art_iou, iou, 1e-6) << "mu " << mu;
   }
+  // The target's residual at the 1/8 grid: T8 = S8 + 0.25 (1/8-grid px, = 2 image px) where the cell centre is a
+  // mover, + 0.05 (0.4 px) elsewhere; its means per region in image px and [|T - F_s| > 1 px] = the movers (IoU 1).
+  const int64_t H = c.images.size(3), W = c.images.size(4);
+  const at::Tensor g8 = b.gt_dynamic.index_select(1, c.ii).slice(2, 4, H, 8).slice(3, 4, W, 8).unsqueeze(-1);
+  ASSERT_GT(g8.sum().item<double>(), 0) << "the fixture's movers should cover some 8x8 cell centres";
+  const at::Tensor s8 = torch::randn({g8.size(0), g8.size(1), g8.size(2), g8.size(3), 2}, g8.options());
+  const at::Tensor t8 = s8 + (g8 * 0.25 + (1.0 - g8) * 0.05) * dir2;
+  LearnMeasure t = MeasureAgainstGroundTruth(gp, b.gt_disps, at::Tensor(), c.intrinsics, c.ii, c.jj, gp, b.gt_disps,
+                                             b.gt_dynamic, t8, s8, at::Tensor(), 1.0);
+  EXPECT_NEAR(t.tres_mean_dynamic, 2.0, 1e-5);
+  EXPECT_NEAR(t.tres_mean_static, 0.4, 1e-5);
+  EXPECT_NEAR(t.target_art_iou, 1.0, 1e-9);
+  EXPECT_TRUE(std::isnan(w.tres_mean_dynamic)) << "no target given: NaN";
   at::Tensor rot = gp.clone();
   const double a = 0.1;  // rad about z, applied to the last frame
   at::Tensor q = torch::tensor({0.0, 0.0, std::sin(a / 2), std::cos(a / 2)}, torch::kFloat32);

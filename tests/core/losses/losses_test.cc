@@ -105,6 +105,60 @@ TEST(ArtificialMask, FromInducedFlowAndADynamicRegion) {
   EXPECT_EQ(m.slice(2, 2, 5).slice(3, 3, 6).select(1, 0).sum().item<double>(), 0.0);
 }
 
+TEST(ArtificialMask, FromAResidualWithAbsoluteAndMedianThresholds) {
+  // Edge 0: small residuals and one large (4 px); edge 1: every residual large (a loose rigid fit), one outlier.
+  at::Tensor mag = torch::tensor({0.1f, 0.2f, 0.3f, 4.0f, 0.2f, 0.25f, 2.0f, 2.2f, 2.4f, 9.0f, 2.1f, 2.3f}).view({1, 2, 2, 3});
+  at::Tensor r = torch::stack({mag * 0.8, mag * -0.6}, -1);  // |r| = mag
+  at::Tensor a = ResidualArtificialMask(r, 0.5, 0.0);
+  EXPECT_TRUE(torch::equal(a, torch::tensor({1.f, 1.f, 1.f, 0.f, 1.f, 1.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f}).view({1, 2, 2, 3}))) << a;
+  // Median factor 2: edge 0's median is 0.2 (threshold stays 0.5), edge 1's lower median 2.2 -> 4.4 (torch's median of
+  // an even count is the lower of the two middle values): only the outlier stays dynamic there.
+  at::Tensor m = ResidualArtificialMask(r, 0.5, 2.0);
+  EXPECT_TRUE(torch::equal(m, torch::tensor({1.f, 1.f, 1.f, 0.f, 1.f, 1.f, 1.f, 1.f, 1.f, 0.f, 1.f, 1.f}).view({1, 2, 2, 3}))) << m;
+  EXPECT_FALSE(m.requires_grad());
+  EXPECT_THROW(ResidualArtificialMask(mag, 0.5, 0.0), std::exception);  // not [B, E, H, W, 2]
+  EXPECT_EQ(ParseArtSource("target"), LossOptions::ArtSource::kTarget);
+  EXPECT_THROW(ParseArtSource("gt"), std::exception);
+}
+
+TEST(ArtificialMask, FromTheTargetInsideTheLoss) {
+  // --art-source target: M_art is built from |T - F_s| (the 1/8-grid target against the DBA's static flow), not from
+  // F_d; the art term is then the BCE of the mask against that M_art. T - F_s = 1 px of the 1/8 grid (8 px) on the
+  // left 8x8 cell of edge 0, 0 elsewhere: with logits 0 the BCE is log 2 whatever M_art is, so the logits say
+  // "static" (+4) everywhere and the BCE counts the pixels M_art marks dynamic.
+  const int H = 8, W = 16;
+  ClipInputs c = StaticPair(H, W, torch::kFloat64);
+  std::vector<Estimate> est(1);
+  est[0].poses = geo::Identity(geo::Group::kSE3, {1, 2}, torch::dtype(torch::kFloat64));
+  est[0].disps = torch::ones({1, 2, H, W}, torch::kFloat64);
+  est[0].optical_flow = torch::zeros({1, 2, H, W, 2}, torch::kFloat64);
+  est[0].dynamic_flow = torch::zeros({1, 2, H, W, 2}, torch::kFloat64);  // F_d = 0: M_art from F_d is all static
+  est[0].mask_logits = torch::full({1, 2, H, W, 1}, 4.0, torch::kFloat64);
+  est[0].static_flow8 = torch::zeros({1, 2, H / 8, W / 8, 2}, torch::kFloat64);
+  est[0].target_flow8 = est[0].static_flow8.clone();
+  est[0].target_flow8.select(1, 0).select(2, 0).select(-1, 0).fill_(1.0);  // edge 0, cell column 0
+  LossOptions o;
+  o.variant = Variant::kDualFlow;
+  const double from_fd = SelfSupervisedLoss(c, est, o).terms["art_mask"].item<double>();
+  EXPECT_NEAR(from_fd, std::log1p(std::exp(-4.0)), 1e-9);  // every pixel static, logit +4
+  o.art_source = LossOptions::ArtSource::kTarget;
+  // The residual the loss sees: the bilinear upsampling of that 1/8 field, brute force through the same function.
+  const at::Tensor res = UpsampleFlow8(est[0].target_flow8, H, W) - UpsampleFlow8(est[0].static_flow8, H, W);
+  const at::Tensor m_art = ResidualArtificialMask(res, o.art_threshold_px, 0.0);  // [1, 2, H, W]
+  const double dyn = 1.0 - m_art.mean().item<double>();
+  ASSERT_GT(dyn, 0.1);
+  ASSERT_LT(dyn, 0.5);
+  EXPECT_EQ(m_art.select(1, 1).min().item<double>(), 1.0);  // edge 1 has no residual
+  const double from_t = SelfSupervisedLoss(c, est, o).terms["art_mask"].item<double>();
+  // BCE(logit 4, target 1) = log(1 + e^-4), BCE(logit 4, target 0) = log(1 + e^4).
+  EXPECT_NEAR(from_t, (1.0 - dyn) * std::log1p(std::exp(-4.0)) + dyn * std::log1p(std::exp(4.0)), 1e-9);
+  // Without the 1/8 diagnostics the estimate falls back to F_d.
+  est[0].target_flow8 = at::Tensor();
+  EXPECT_NEAR(SelfSupervisedLoss(c, est, o).terms["art_mask"].item<double>(), from_fd, 1e-12);
+  o.art_median_factor = -1;
+  EXPECT_THROW(o.Validate(), std::exception);
+}
+
 // Central differences of a scalar function of x at a few entries vs autograd (double).
 void CheckGradient(const std::function<at::Tensor(const at::Tensor&)>& f, at::Tensor x, int entries) {
   x = x.detach().clone().requires_grad_(true);
