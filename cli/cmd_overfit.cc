@@ -26,13 +26,13 @@ struct OverfitCommandOptions {
 
 void PrintMeasure(const char* label, const train::LearnMeasure& m) {
   std::printf("%-10s static-flow EPE %.3f px (1/8 grid) = %.2f px (image), %lld px; pose error %.3f deg, %.4f m "
-              "(%.1f %% of |t|); mask IoU %s (dynamic share %.3f; mean M_d on movers %.3f, elsewhere %.3f; |F_d| on movers %.3f px, "
-              "elsewhere %.3f px, M_art IoU %.3f; |T - F_s| on movers %.3f px, elsewhere %.3f px, IoU %.3f; static-flow EPE on the "
-              "movers %.2f px); flow magnitude x%.3f of GT\n",
+              "(%.1f %% of |t|); mask IoU %s (dynamic share %.3f; mean M_d on movers %.3f, elsewhere %.3f; |F_d| on "
+              "movers %.3f px, elsewhere %.3f px, M_art IoU %.3f; |T - F_s| on movers %.3f px, elsewhere %.3f px, "
+              "IoU %.3f; static-flow EPE on the movers %.2f px); flow magnitude x%.3f of GT\n",
               label, m.epe8, m.epe_px, static_cast<long long>(m.pixels), m.rot_deg, m.trans_m, 100.0 * m.trans_rel,
               std::isnan(m.mask_iou) ? "n/a" : std::to_string(m.mask_iou).c_str(), m.dynamic_fraction,
-              m.mask_mean_dynamic, m.mask_mean_static, m.fd_mean_dynamic, m.fd_mean_static, m.art_iou, m.tres_mean_dynamic, m.tres_mean_static,
-              m.target_art_iou, m.static_epe_movers_px, m.flow_ratio);
+              m.mask_mean_dynamic, m.mask_mean_static, m.fd_mean_dynamic, m.fd_mean_static, m.art_iou,
+              m.tres_mean_dynamic, m.tres_mean_static, m.target_art_iou, m.static_epe_movers_px, m.flow_ratio);
 }
 
 int RunOverfitCommand(OverfitCommandOptions& c) {

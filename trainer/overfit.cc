@@ -230,9 +230,10 @@ OverfitResult RunOverfit(const OverfitOptions& o_in) {
   if (!o.log_csv.empty()) {
     csv.open(o.log_csv, std::ios::trunc);
     if (!csv) throw IoError(o.log_csv, "cannot write the overfit log");
-    csv << "step,loss,geo,flow,prior_mask,art_mask,dyn_l1,epe8,epe_px,rot_deg,trans_m,trans_rel,mask_iou,dynamic_fraction,"
-           "lr,flow_ratio,target_ratio8,static_ratio8,mask_mean_dynamic,mask_mean_static,fd_mean_dynamic,fd_mean_static,"
-           "art_iou,tres_mean_dynamic,tres_mean_static,target_art_iou,static_epe_movers_px\n";
+    csv << "step,loss,geo,flow,prior_mask,art_mask,dyn_l1,epe8,epe_px,rot_deg,trans_m,trans_rel,mask_iou,"
+           "dynamic_fraction,lr,flow_ratio,target_ratio8,static_ratio8,mask_mean_dynamic,mask_mean_static,"
+           "fd_mean_dynamic,fd_mean_static,art_iou,tres_mean_dynamic,tres_mean_static,target_art_iou,"
+           "static_epe_movers_px\n";
     csv << "init,,,,,,," << result.init.epe8 << "," << result.init.epe_px << "," << result.init.rot_deg << ","
         << result.init.trans_m << "," << result.init.trans_rel << ",,,," << result.init.flow_ratio << ",,,,,,,,,,,\n";
   }
@@ -267,7 +268,8 @@ OverfitResult RunOverfit(const OverfitOptions& o_in) {
       if (csv) {
         auto term = [&](const char* k) { return rec.terms.count(k) ? rec.terms[k] : 0.0; };
         csv << t << "," << loss << "," << term("geo") << "," << term("flow") << "," << term("prior_mask") << ","
-            << term("art_mask") << "," << term("dyn_l1") << "," << rec.m.epe8 << "," << rec.m.epe_px << "," << rec.m.rot_deg << ","
+            << term("art_mask") << "," << term("dyn_l1") << "," << rec.m.epe8 << "," << rec.m.epe_px << ","
+            << rec.m.rot_deg << ","
             << rec.m.trans_m << "," << rec.m.trans_rel << "," << rec.m.mask_iou << "," << rec.m.dynamic_fraction
             << "," << lr << "," << rec.m.flow_ratio << "," << rec.m.target_ratio8 << "," << rec.m.static_ratio8 << ","
             << rec.m.mask_mean_dynamic << "," << rec.m.mask_mean_static << "," << rec.m.fd_mean_dynamic << ","

@@ -51,8 +51,8 @@ LossOptions::ArtSource ParseArtSource(const std::string& s) {
 }
 
 at::Tensor ResidualArtificialMask(const at::Tensor& residual, double threshold_px, double median_factor) {
-  TORCH_CHECK(residual.dim() == 5 && residual.size(-1) == 2, "ResidualArtificialMask: residual must be [B, E, H, W, 2], got ",
-              residual.sizes());
+  TORCH_CHECK(residual.dim() == 5 && residual.size(-1) == 2,
+              "ResidualArtificialMask: residual must be [B, E, H, W, 2], got ", residual.sizes());
   torch::NoGradGuard no_grad;
   const at::Tensor r = residual.detach().norm(2, -1);  // [B,E,H,W]
   at::Tensor thr = torch::full({}, threshold_px, r.options());
@@ -187,8 +187,9 @@ LossResult SelfSupervisedLoss(const ClipInputs& clip, const std::vector<Estimate
                                  e.target_flow8.defined() && e.static_flow8.defined();
     if (art_from_target) {
       torch::NoGradGuard no_grad;
-      m_art = ResidualArtificialMask(UpsampleFlow8(e.target_flow8.detach(), H, W) - UpsampleFlow8(e.static_flow8.detach(), H, W),
-                                     options.art_threshold_px, options.art_median_factor);
+      const at::Tensor residual =
+          UpsampleFlow8(e.target_flow8.detach(), H, W) - UpsampleFlow8(e.static_flow8.detach(), H, W);
+      m_art = ResidualArtificialMask(residual, options.art_threshold_px, options.art_median_factor);
       if (e.dynamic_flow.defined()) fd = e.dynamic_flow;
       else fd = std::get<0>(geo::InducedFlow(e.poses.detach(), e.disps.detach(), clip.intrinsics, clip.ii, clip.jj));
     } else if (e.dynamic_flow.defined()) {

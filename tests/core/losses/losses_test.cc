@@ -107,14 +107,19 @@ TEST(ArtificialMask, FromInducedFlowAndADynamicRegion) {
 
 TEST(ArtificialMask, FromAResidualWithAbsoluteAndMedianThresholds) {
   // Edge 0: small residuals and one large (4 px); edge 1: every residual large (a loose rigid fit), one outlier.
-  at::Tensor mag = torch::tensor({0.1f, 0.2f, 0.3f, 4.0f, 0.2f, 0.25f, 2.0f, 2.2f, 2.4f, 9.0f, 2.1f, 2.3f}).view({1, 2, 2, 3});
+  at::Tensor mag =
+      torch::tensor({0.1f, 0.2f, 0.3f, 4.0f, 0.2f, 0.25f, 2.0f, 2.2f, 2.4f, 9.0f, 2.1f, 2.3f}).view({1, 2, 2, 3});
   at::Tensor r = torch::stack({mag * 0.8, mag * -0.6}, -1);  // |r| = mag
   at::Tensor a = ResidualArtificialMask(r, 0.5, 0.0);
-  EXPECT_TRUE(torch::equal(a, torch::tensor({1.f, 1.f, 1.f, 0.f, 1.f, 1.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f}).view({1, 2, 2, 3}))) << a;
-  // Median factor 2: edge 0's median is 0.2 (threshold stays 0.5), edge 1's lower median 2.2 -> 4.4 (torch's median of
-  // an even count is the lower of the two middle values): only the outlier stays dynamic there.
+  const at::Tensor a_expect =
+      torch::tensor({1.f, 1.f, 1.f, 0.f, 1.f, 1.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f}).view({1, 2, 2, 3});
+  EXPECT_TRUE(torch::equal(a, a_expect)) << a;
+  // Median factor 2: edge 0's median is 0.2 (threshold stays 0.5), edge 1's lower median 2.2 -> 4.4 (torch's median
+  // of an even count is the lower of the two middle values): only the outlier stays dynamic there.
   at::Tensor m = ResidualArtificialMask(r, 0.5, 2.0);
-  EXPECT_TRUE(torch::equal(m, torch::tensor({1.f, 1.f, 1.f, 0.f, 1.f, 1.f, 1.f, 1.f, 1.f, 0.f, 1.f, 1.f}).view({1, 2, 2, 3}))) << m;
+  const at::Tensor m_expect =
+      torch::tensor({1.f, 1.f, 1.f, 0.f, 1.f, 1.f, 1.f, 1.f, 1.f, 0.f, 1.f, 1.f}).view({1, 2, 2, 3});
+  EXPECT_TRUE(torch::equal(m, m_expect)) << m;
   EXPECT_FALSE(m.requires_grad());
   EXPECT_THROW(ResidualArtificialMask(mag, 0.5, 0.0), std::exception);  // not [B, E, H, W, 2]
   EXPECT_EQ(ParseArtSource("target"), LossOptions::ArtSource::kTarget);
