@@ -194,7 +194,7 @@ LossResult SelfSupervisedLoss(const ClipInputs& clip, const std::vector<Estimate
       else fd = std::get<0>(geo::InducedFlow(e.poses.detach(), e.disps.detach(), clip.intrinsics, clip.ii, clip.jj));
     } else if (e.dynamic_flow.defined()) {
       fd = e.dynamic_flow;
-      m_art = ArtificialMask(torch::zeros_like(fd).detach(), fd.detach(), options.art_threshold_px);
+      m_art = ResidualArtificialMask(fd, options.art_threshold_px, options.art_median_factor);
     } else {
       torch::NoGradGuard no_grad;
       at::Tensor fs =

@@ -55,8 +55,8 @@ struct LossOptions {
   // network's dynamic flow. kTarget: |T - F_s| between the update's target correspondences and the static flow the
   // DBA's poses and depths induce (Estimate::target_flow8 / static_flow8, bilinearly upsampled; estimates without
   // them fall back to F_d) -- the motion-segmentation cue where the correspondences disagree with the rigid motion,
-  // usable when --w-dyn keeps F_d at zero. art_median_factor > 0: the threshold is max(mu, factor x the edge's median
-  // residual), so an edge whose rigid fit is loose everywhere does not mark every pixel dynamic.
+  // usable when --w-dyn keeps F_d at zero. art_median_factor > 0 (either source; F_d's too): the threshold is max(mu,
+  // factor x the edge's median residual), so an edge whose fit is loose everywhere does not mark every pixel dynamic.
   enum class ArtSource { kDynamicFlow, kTarget };
   ArtSource art_source = ArtSource::kDynamicFlow;
   double art_median_factor = 0.0;  // >= 0; 0 = the absolute threshold mu alone
