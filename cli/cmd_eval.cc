@@ -127,7 +127,7 @@ int RunDatasetEval(const EvalCommandOptions& o) {
 #endif
   if (!o.oracle && !o.baseline_only && o.weights.empty())
     std::fprintf(stderr, "d3flow eval: no --weights given: the network runs with random weights (the bundled "
-                         "model: --weights models/d3flow_h100_run12t.pt, see models/README.md)\n");
+                         "model: --weights models/d3flow_h200_run16a.pt, see models/README.md)\n");
   std::string detected;
   auto seqs = eval::OpenDataset(o.dataset, o.kind, &detected);
   // A TUM RGB-D or EuRoC folder gets DROID-SLAM's defaults for that dataset unless --preset says otherwise.

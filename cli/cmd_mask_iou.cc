@@ -3,7 +3,7 @@
 // d3flow-cli-requires: d3flow_trainer
 //
 //   d3flow prepare images DAVIS/JPEGImages/480p --out davis_masks.h5 --resize 320x176 --prior saliency
-//   d3flow mask-iou --shard davis_masks.h5 --weights models/d3flow_h100_run12t.pt --iters 10 --csv iou.csv
+//   d3flow mask-iou --shard davis_masks.h5 --weights models/d3flow_h200_run16a.pt --iters 10 --csv iou.csv
 #include <CLI/CLI.hpp>
 
 #include <cmath>

@@ -7,7 +7,7 @@
 #   5. validation of $INIT and the new weights side by side on the same GPU (synthetic sequences
 #      never trained on; real shards in $VAL_DIR if present)                                      -> val_*.txt
 # Usage (GPU machine): scripts/gpu_learn.sh OUT
-# Env: TRAIN_S (default 240), BATCH (4), ITERS (10), CROP (224x160), LR (2.5e-4), INIT (models/d3flow_h100_run12t.pt),
+# Env: TRAIN_S (default 240), BATCH (4), ITERS (10), CROP (224x160), LR (2.5e-4), INIT (models/d3flow_h200_run16a.pt),
 #      SHARD_DIR (.train_data/shards), OVERFIT_SHARD (.train_data/overfit/dyn.h5), OVERFIT_STEPS (150),
 #      BENCH_BATCHES (1,4,8), STEPS (OneCycle length; default: sized from bench-train's s/step, else 400), PREBUILT (a gpubin .tgz of an earlier call: skips the build if it runs), SKIP (space-separated step numbers to skip), EXTRA (more train flags),
 #      PROFILE_SLAM (weights or "random": step 6, bench-slam --profile; PROFILE_SIZES, PROFILE_FRAMES, PROFILE_S)
@@ -32,7 +32,7 @@ if ! skip 1; then
   D3FLOW_BUILD_ARGS="--target d3flow" scripts/gpu_build.sh build-gpu > "$OUTD/build.log" 2>&1 || { tail -30 "$OUTD/build.log"; exit 1; }
   nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 fi
-INIT="${INIT-models/d3flow_h100_run12t.pt}"   # INIT= (empty): train from random initialisation
+INIT="${INIT-models/d3flow_h200_run16a.pt}"   # INIT= (empty): train from random initialisation
 COMMON=(--device cuda --frames 6 --iters "${ITERS:-10}" --crop "${CROP:-224x160}")
 
 if ! skip 2; then

@@ -20,10 +20,10 @@ O=${1:?output folder}; INIT=${2:?init weights}; shift 2
 B=${BIN:-build-gpu/bin/d3flow}; mkdir -p "$O"
 SH=(); for s in "$@"; do SH+=(--shard "$s"); done
 t0=$(date +%s)
-pids=(); names=()
+pids=(); names=(); declare -A FLAGS_OF
 IFS=';' read -ra VS <<< "${VARIANTS:-self:--loss self;supervised:--loss supervised}"
 for v in "${VS[@]}"; do
-  name=${v%%:*}; flags=${v#*:}; names+=("$name")
+  name=${v%%:*}; flags=${v#*:}; names+=("$name"); FLAGS_OF[$name]=$flags
   # The script's settings, each left out where the variant sets its own (the trainer takes an option once:
   # "--crop: At Most 1 required but received 2" killed run 13c of session 18).
   defs=()
@@ -43,7 +43,9 @@ for obj in "${names[@]}"; do
   grep -E "trained steps|loss first|non-finite" "$O/train_$obj.log" | sed "s/^/  $obj: /"
   ck=$(ls -t /tmp/obj_$obj/ckpt-*.pt 2>/dev/null | head -1)
   [ -n "$ck" ] || { echo "  $obj: no checkpoint"; tail -5 "$O/train_$obj.log"; continue; }
-  "$B" export "$ck" --fp16 --filter-thresh 0.3 --keyframe-thresh "${EXPORT_KF:-1.0}" \
+  # An SF / DF ablation run is exported as what it is (SF: no dynamic branch in the file; eval then runs it as SF).
+  var=full; for vv in sf df; do [[ " ${FLAGS_OF[$obj]} " == *" --variant $vv "* ]] && var=$vv; done
+  "$B" export "$ck" --fp16 --variant "$var" --filter-thresh 0.3 --keyframe-thresh "${EXPORT_KF:-1.0}" \
     --motion-damping "${EXPORT_DAMP:-0.5}" --out "$O/${obj}16.pt" > "$O/export_$obj.log" 2>&1 \
     && PW+=("$obj=$O/${obj}16.pt") || tail -3 "$O/export_$obj.log"
 done

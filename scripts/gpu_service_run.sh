@@ -10,7 +10,7 @@
 # Usage (GPU machine, repo root; .deps/ as in scripts/gpu_build.sh incl. .deps/grpc.tar.xz):
 #   LIMIT=570 scripts/gpu_service_run.sh OUT [sequence dir (default .deps/data/tum_fr1_rpy)]
 # Env: STEPS ("1 2 3 4": which of the steps below run), CONC_FRAMES (100: frames per job of the N-concurrent and queue steps, so that the whole script fits one
-#      10-minute call with the build; 0 = FRAMES), PREBUILT (a .tgz of build-gpu/bin from an earlier call's gRPC build: no build if it runs), WEIGHTS (models/d3flow_h100_run12t.pt), SIZE (240x320 = HxW working resolution), FRAMES (0 = all),
+#      10-minute call with the build; 0 = FRAMES), PREBUILT (a .tgz of build-gpu/bin from an earlier call's gRPC build: no build if it runs), WEIGHTS (models/d3flow_h200_run16a.pt), SIZE (240x320 = HxW working resolution), FRAMES (0 = all),
 #      PRESET (tum), BUILD_DIR (build-gpu), CONCURRENCY ("1 2 4"), WORK (/tmp/d3flow_service),
 #      DEVICE (cuda; cpu with USE_BUILT=1 BUILD_DIR=build for a dry run of this script on the CPU box),
 #      D3FLOW_CMAKE_ARGS (default: only the layers the service needs -- dataloader, evaluator, server; core ops, net,
@@ -23,7 +23,7 @@ OUT=${WORK:-/tmp/d3flow_service}; rm -rf "$OUT"; mkdir -p "$OUT"
 pack() { tar czf "$RESULTS/service_logs.tgz" -C "$(dirname "$OUT")" "$(basename "$OUT")" 2>/dev/null; }
 trap pack EXIT
 export D3FLOW_CMAKE_ARGS="${D3FLOW_CMAKE_ARGS:--DD3FLOW_LAYERS=dataloader;evaluator;server -DD3FLOW_CORE_PARTS=ops;net;ba;slam -DD3FLOW_BUILD_TESTS=OFF}"
-LIMIT=${LIMIT:-570}; WEIGHTS=${WEIGHTS:-models/d3flow_h100_run12t.pt}; SIZE=${SIZE:-240x320}; FRAMES=${FRAMES:-0}
+LIMIT=${LIMIT:-570}; WEIGHTS=${WEIGHTS:-models/d3flow_h200_run16a.pt}; SIZE=${SIZE:-240x320}; FRAMES=${FRAMES:-0}
 PRESET=${PRESET:-tum}; BUILD_DIR=${BUILD_DIR:-build-gpu}; DEV=${DEVICE:-cuda}; CONCURRENCY=${CONCURRENCY:-1 2 4}
 H=${SIZE%x*}; W=${SIZE#*x}; STEPS=${STEPS:-1 2 3 4}
 want() { [[ " $STEPS " == *" $1 "* ]]; }

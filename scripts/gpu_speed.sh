@@ -7,7 +7,7 @@
 #   2. `d3flow eval` of the real TUM fr1_rpy shard at 240x320 with the weights' motion filter (preset tum): wall
 #      time, frames/s and the ATE of both (a faster SLAM that is less accurate must say so).
 # Usage (GPU machine, repo root): scripts/gpu_speed.sh OUT
-# Env: BUILD_DIR (build-gpu), SKIP_BUILD (1: use BUILD_DIR as it is), WEIGHTS (models/d3flow_h100_run12t.pt),
+# Env: BUILD_DIR (build-gpu), SKIP_BUILD (1: use BUILD_DIR as it is), WEIGHTS (models/d3flow_h200_run16a.pt),
 #      SIZES (240x320,240x808), FRAMES (300), TUM (.gpu/val/val_tum.h5; "" = skip), VARIANTS
 #      ("name:ENV=V:flags[:binary];...", each a full set of runs; default
 #      "old:D3FLOW_FUSED_CORR=0:;fused::;fusedfb64::--filler-batch 64"; a fourth field runs another binary, e.g. an
@@ -18,7 +18,7 @@
 set -uo pipefail
 cd "$(dirname "$0")/.."
 O=${1:?usage: gpu_speed.sh OUT}; mkdir -p "$O"
-BD=${BUILD_DIR:-build-gpu}; B=$BD/bin/d3flow; WTS=${WEIGHTS:-models/d3flow_h100_run12t.pt}
+BD=${BUILD_DIR:-build-gpu}; B=$BD/bin/d3flow; WTS=${WEIGHTS:-models/d3flow_h200_run16a.pt}
 SIZES=${SIZES:-240x320,240x808}; FR=${FRAMES:-300}; TUM=${TUM-.gpu/val/val_tum.h5}
 t0=$(date +%s); stamp() { echo "[gpu_speed +$(( $(date +%s) - t0 )) s] $*"; }
 stamp "$(nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader)"

@@ -6,13 +6,13 @@
 # Usage (GPU machine, repo root): scripts/gpu_speed_real.sh OUT "name|spec|flags" ["name|spec|flags" ...]
 #   e.g. "tum320|.gpu/val/val_tum.h5|--height 240 --width 320"
 #        "syn808|synth:scene=street,dynamic=2,frames=200,width=808,height=240,seed=990,mono=1|"
-# Env: BIN (build-gpu/bin/d3flow), WEIGHTS (models/d3flow_h100_run12t.pt), SETTINGS ("name:flags;...", default
+# Env: BIN (build-gpu/bin/d3flow), WEIGHTS (models/d3flow_h200_run16a.pt), SETTINGS ("name:flags;...", default
 #      "rec:;droid:--keyframe-thresh 4.0 --motion-damping 0"), TIMEOUT (per run, 200 s).
 # Out: OUT/speed_real.csv (sequence, setting, wall_s, the eval's CSV row: frames, keyframes, ATE, fps, peak MB).
 set -uo pipefail
 cd "$(dirname "$0")/.." || exit 1
 O=${1:?usage: gpu_speed_real.sh OUT "name|spec|flags" ...}; shift; mkdir -p "$O"
-B=${BIN:-build-gpu/bin/d3flow}; W=${WEIGHTS:-models/d3flow_h100_run12t.pt}
+B=${BIN:-build-gpu/bin/d3flow}; W=${WEIGHTS:-models/d3flow_h200_run16a.pt}
 IFS=';' read -ra SET <<< "${SETTINGS:-rec:;droid:--keyframe-thresh 4.0 --motion-damping 0}"
 t0=$(date +%s); hdr=""
 for sq in "$@"; do

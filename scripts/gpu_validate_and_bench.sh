@@ -6,7 +6,7 @@
 # `--edge-chunk 8`, and the per-stage profile at 240x320 (skipped when the call runs out of time).
 # Usage (GPU machine, repo root): scripts/gpu_validate_and_bench.sh OUT name=weights.pt [name=weights.pt ...]
 # Env: PREBUILT (gpubin .tgz), VAL_DIR, VT (270 s per eval), FRAMES (200, bench-slam), WEIGHTS (the bench's;
-#      models/d3flow_h100_run12t.pt).
+#      models/d3flow_h200_run16a.pt).
 # Back in OUT: validate.csv, r.tgz (validation log and trajectories, bench-slam outputs).
 set -uo pipefail
 cd "$(dirname "$0")/.." || exit 1
@@ -21,7 +21,7 @@ cp "$O/r/vn/validate.csv" "$O/validate.csv" 2>/dev/null
 run() {
   local n=$1; shift
   "$B" bench-slam --device cuda --frames "${FRAMES:-200}" --keyframe-every 0 --max-keyframes 64 \
-    --weights "${WEIGHTS:-models/d3flow_h100_run12t.pt}" "$@" > "$O/r/bench_$n.txt" 2>&1
+    --weights "${WEIGHTS:-models/d3flow_h200_run16a.pt}" "$@" > "$O/r/bench_$n.txt" 2>&1
   stamp "bench $n rc=$? ($*)"; grep -E "^\||^profile|^ " "$O/r/bench_$n.txt" | head -45
 }
 [ $(( $(date +%s) - t0 )) -lt 400 ] && run whole808 --sizes 240x808

@@ -49,7 +49,7 @@ TrainState LoadCheckpoint(const std::string& path, torch::nn::Module& model, tor
 
 // Finetuning start (`d3flow train --init`): sets the model's parameters and buffers from either a training
 // checkpoint (LoadCheckpoint, no optimizer, no RNG) or a network checkpoint written by `d3flow export` (flat module
-// paths plus "__d3flow_checkpoint_version", e.g. models/d3flow_h100_run12t.pt). Returns "training" or "network".
+// paths plus "__d3flow_checkpoint_version", e.g. models/d3flow_h200_run16a.pt). Returns "training" or "network".
 // IoError naming the file when it is neither; InvalidArgument naming the parameter that is missing or has another
 // shape.
 std::string InitModel(const std::string& path, torch::nn::Module& model);

@@ -46,7 +46,7 @@ spec:
             - --token-file=/etc/d3flow/token/token
             - --tls-cert=/etc/d3flow/tls/tls.crt
             - --tls-key=/etc/d3flow/tls/tls.key
-            - --weights=/opt/d3flow/models/d3flow_h100_run12t.pt
+            - --weights=/opt/d3flow/models/d3flow_h200_run16a.pt
             - --state-dir=/var/lib/d3flow/state
           ports:
             - {name: grpc, containerPort: 50051, protocol: TCP}

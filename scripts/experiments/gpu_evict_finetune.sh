@@ -7,7 +7,7 @@
 # (seeds 901-904) at thresholds 0.3 and 0.6, all evals at once. Outputs in OUT (logs.tgz, ev/*.csv, ft.pt).
 # Usage (GPU machine, repo root; .deps/ as in scripts/gpu_build.sh): LIMIT=seconds scripts/experiments/gpu_evict_finetune.sh /abs/OUT
 # Env: LIMIT (585), BUILD (/tmp/d3f-build), INIT (default: a previous call's export /tmp/d3f-ft/last.pt, else
-#      models/d3flow_h100_run12t.pt), SHARD_DIR (.train_data/gpu_shards), EVAL_S (115 s kept for the evals),
+#      models/d3flow_h200_run16a.pt), SHARD_DIR (.train_data/gpu_shards), EVAL_S (115 s kept for the evals),
 #      STEP_CS (95: the assumed centiseconds per training step), SEED (5), BENCH (1; 0 skips the bench).
 set -uo pipefail
 cd "$(dirname "$0")/../.."
@@ -28,7 +28,7 @@ if [ "${BENCH:-1}" = 1 ]; then
     --max-keyframes 64 --keyframe-every 8 --samples 20 > $OUT/bench_slam_2000_320.txt 2>&1 &
   BP=$!
 fi
-INIT=${INIT:-$( [ -f $FT/last.pt ] && echo $FT/last.pt || echo models/d3flow_h100_run12t.pt )}
+INIT=${INIT:-$( [ -f $FT/last.pt ] && echo $FT/last.pt || echo models/d3flow_h200_run16a.pt )}
 S=${SHARD_DIR:-.train_data/gpu_shards}; stat=($(ls $S/static*.h5)); dyn=($(ls $S/dyn*.h5)); SH=()
 for f in "${stat[@]}"; do SH+=(--shard "$f:${#dyn[@]}"); done
 for f in "${dyn[@]}"; do SH+=(--shard "$f:${#stat[@]}"); done
