@@ -42,5 +42,12 @@ EdgeTerms AssembleEdgesCuda(const at::Tensor& target, const at::Tensor& weight, 
                             const at::Tensor& disps, const at::Tensor& intrinsics, const at::Tensor& ii,
                             const at::Tensor& jj, double weight_scale, bool with_depth);
 
+// The DBA's pose update without autograd: out = poses with out[b, fixed + p] = Exp(dx[b, p]) * poses[b, fixed + p]
+// (geo::Retr's arithmetic to rounding, cuda/se3_retract.cuh). poses [B, N, 7], dx [B, (N - fixed) * 6] or
+// [B, N - fixed, 6], same dtype (float32/float64) and device. RetractPosesHost: CPU tensors (a host loop);
+// RetractPosesCuda: CUDA tensors, one kernel launch (throws c10::Error in a build without the CUDA kernels).
+at::Tensor RetractPosesHost(const at::Tensor& poses, const at::Tensor& dx, int64_t fixed);
+at::Tensor RetractPosesCuda(const at::Tensor& poses, const at::Tensor& dx, int64_t fixed);
+
 }  // namespace ba
 }  // namespace d3flow

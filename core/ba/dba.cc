@@ -3,8 +3,10 @@
 #include "core/ba/dba.h"
 
 #include <algorithm>
+#include <optional>
 #include <vector>
 
+#include <ATen/record_function.h>
 #include <torch/torch.h>
 
 #include "core/ba/ba_assembly.h"
@@ -33,6 +35,23 @@ at::Tensor MaskedWeight(const at::Tensor& confidence_logits, const at::Tensor& m
 namespace {
 
 constexpr int64_t kD = 6;  // se3 tangent size
+
+// Names the parts of a step as RecordFunction user scopes ("dba::layout", "dba::assembly", "dba::schur",
+// "dba::solve", "dba::retract", "dba::disps") so that an observer of USER_SCOPE can attribute the dispatcher ops
+// to them (tests/core/ba/dba_ops_test.cc). Off (no USER_SCOPE callback): one check per part. The profile's
+// observer (core/slam/profile.cc) listens to FUNCTION scopes only and does not count these.
+class Part {
+ public:
+  void Begin(const char* name) {
+    rf_.reset();
+    rf_.emplace(at::RecordScope::USER_SCOPE);
+    if (rf_->isActive()) ::at::detail::record_function_with_scope(*rf_, name, c10::ArrayRef<const c10::IValue>{});
+  }
+  void End() { rf_.reset(); }
+
+ private:
+  std::optional<at::RecordFunction> rf_;
+};
 
 struct System {
   at::Tensor H;   // [B, P*D, P*D] pose block (gauge frames removed)
@@ -175,6 +194,9 @@ struct SparseLayout {
   at::Tensor ez_slot;    // [2E] row of Ei_k, Ej_k in the padded [M * nmax + 1] slot list (last: fixed pose, dropped)
   at::Tensor slot_pose;  // [M * nmax] free-pose index (pose - fixed) of every slot, P for an empty slot
   at::Tensor pair_idx;   // [M * nmax * nmax] destination of slot pair (r, s) of group m in [P * P + 1] (last: dropped)
+  // With scatter (the no-grad step): destinations of the per-edge terms among the free poses.
+  at::Tensor hidx;       // [4E] block (Hii, Hij, Hji, Hjj of edge k) in [P * P + 1] (last: a fixed pose, dropped)
+  at::Tensor vidx;       // [2E] row (vi, vj of edge k) in [P + 1] (last: a fixed pose, dropped)
 };
 
 at::Tensor ToDevice(const std::vector<int64_t>& v, const at::Device& dev) {
@@ -183,7 +205,7 @@ at::Tensor ToDevice(const std::vector<int64_t>& v, const at::Device& dev) {
 
 // ii_c, jj_c: the host edge lists (EdgeIndices); the index tensors go to `dev`.
 SparseLayout MakeLayout(const at::Tensor& ii_c, const at::Tensor& jj_c, int64_t n, int64_t fixedp,
-                        const c10::Device& dev) {
+                        const c10::Device& dev, bool with_scatter = false) {
   const int64_t e = ii_c.numel();
   const int64_t* ii = ii_c.data_ptr<int64_t>();
   const int64_t* jj = jj_c.data_ptr<int64_t>();
@@ -228,10 +250,27 @@ SparseLayout MakeLayout(const at::Tensor& ii_c, const at::Tensor& jj_c, int64_t 
       for (int64_t c = 0; c < sz; ++c) pair_idx[(m * nm + r) * nm + c] = (s[r] - L.fixed) * L.P + (s[c] - L.fixed);
     }
   }
+  std::vector<int64_t> hidx, vidx;
+  if (with_scatter) {
+    hidx.resize(4 * e), vidx.resize(2 * e);
+    auto block = [&](int64_t a, int64_t c) {
+      return a < L.fixed || c < L.fixed ? L.P * L.P : (a - L.fixed) * L.P + (c - L.fixed);
+    };
+    for (int64_t k = 0; k < e; ++k) {
+      hidx[4 * k + 0] = block(ii[k], ii[k]);
+      hidx[4 * k + 1] = block(ii[k], jj[k]);
+      hidx[4 * k + 2] = block(jj[k], ii[k]);
+      hidx[4 * k + 3] = block(jj[k], jj[k]);
+      vidx[2 * k + 0] = ii[k] < L.fixed ? L.P : ii[k] - L.fixed;
+      vidx[2 * k + 1] = jj[k] < L.fixed ? L.P : jj[k] - L.fixed;
+    }
+  }
   // One host-to-device copy for all index lists.
   std::vector<int64_t> all;
-  all.reserve(kx.size() + kk.size() + ez_slot.size() + slot_pose.size() + pair_idx.size());
-  for (const auto* v : {&kx, &kk, &ez_slot, &slot_pose, &pair_idx}) all.insert(all.end(), v->begin(), v->end());
+  all.reserve(kx.size() + kk.size() + ez_slot.size() + slot_pose.size() + pair_idx.size() + hidx.size() +
+              vidx.size());
+  for (const auto* v : {&kx, &kk, &ez_slot, &slot_pose, &pair_idx, &hidx, &vidx})
+    all.insert(all.end(), v->begin(), v->end());
   auto packed = ToDevice(all, dev);
   int64_t off = 0;
   auto take = [&](const std::vector<int64_t>& v) {
@@ -244,6 +283,10 @@ SparseLayout MakeLayout(const at::Tensor& ii_c, const at::Tensor& jj_c, int64_t 
   L.ez_slot = take(ez_slot);
   L.slot_pose = take(slot_pose);
   L.pair_idx = take(pair_idx);
+  if (with_scatter) {
+    L.hidx = take(hidx);
+    L.vidx = take(vidx);
+  }
   return L;
 }
 
@@ -289,8 +332,12 @@ std::pair<at::Tensor, at::Tensor> SparseStep(const at::Tensor& target, const at:
                                              const at::Tensor& ii_host, const at::Tensor& jj_host, const Options& opts,
                                              bool kernel) {
   const int64_t b = disps.size(0), h = disps.size(2), wd = disps.size(3), hw = h * wd, e = ii.size(0);
+  Part part;
+  part.Begin("dba::layout");
   const SparseLayout L = MakeLayout(ii_host, jj_host, disps.size(1), opts.fixedp, disps.device());
+  part.Begin("dba::assembly");
   const EdgeTerms t = AssembleEdges(kernel, target, weight, poses, disps, intrinsics, ii, jj, opts, true);
+  part.Begin("dba::schur");
   auto opt = disps.options();
   auto C = at::zeros({b, L.M, hw}, opt).index_add(1, L.kk, t.C) + 1e-7;
   if (eta.defined()) C = C + eta.index_select(1, L.kx).reshape({b, L.M, hw});
@@ -317,7 +364,9 @@ std::pair<at::Tensor, at::Tensor> SparseStep(const at::Tensor& target, const at:
       auto EQw = at::matmul(Epad, (Q * w).unsqueeze(-1)).reshape({b, ns, kD});
       y = y - at::zeros({b, L.P + 1, kD}, opt).index_add(1, L.slot_pose, EQw).slice(1, 0, L.P).reshape({b, L.P * kD});
     }
+    part.Begin("dba::solve");
     auto dx = CholeskySolve(S, y);
+    part.Begin("dba::disps");
     if (nm > 0) {
       auto dxs = at::cat({dx.reshape({b, L.P, kD}), at::zeros({b, 1, kD}, opt)}, 1)
                      .index_select(1, L.slot_pose)
@@ -326,14 +375,26 @@ std::pair<at::Tensor, at::Tensor> SparseStep(const at::Tensor& target, const at:
     } else {
       dz = Q * w;
     }
+    part.Begin("dba::retract");
     new_poses = RetractPoses(poses, dx, L.P);
   } else {
     dz = Q * w;
   }
+  part.Begin("dba::disps");
   auto new_disps = disps.index_add(1, L.kx, dz.reshape({b, L.M, h, wd}));
   new_disps = at::where(new_disps > opts.max_disp, at::zeros_like(new_disps), new_disps).clamp_min(opts.min_disp);
   return {new_poses, new_disps};
 }
+
+// The no-grad step: the same system as SparseStep, with the scatters of the pose block, the Schur correction and the
+// right-hand side into one preallocated block buffer each (index_add_ into [P * P + 1] / [P + 1] rows, the last row
+// collecting the fixed poses' terms), the damping applied in place on the diagonal blocks, the pose update of the
+// free frames in one host loop or CUDA kernel, and the disparity update and clamps in place. Equal to SparseStep to
+// rounding: S = (H + damping) - sum_k Sg_k and y = v - sum_k EQw_k are accumulated term by term instead of as
+// (H + damping) - (sum_k Sg_k).
+std::pair<at::Tensor, at::Tensor> FastStep(const StepPlanData& d, const at::Tensor& target, const at::Tensor& weight,
+                                           const at::Tensor& eta, const at::Tensor& poses, const at::Tensor& disps,
+                                           const at::Tensor& intrinsics, const Options& opts, bool kernel);
 
 std::pair<at::Tensor, at::Tensor> DenseReferenceStep(const at::Tensor& target, const at::Tensor& weight,
                                                      const at::Tensor& eta, const at::Tensor& poses,
@@ -363,13 +424,141 @@ std::pair<at::Tensor, at::Tensor> DenseReferenceStep(const at::Tensor& target, c
 
 }  // namespace
 
+struct StepPlanData {
+  int64_t n = 0, fixedp = 0, e = 0;
+  c10::Device device = c10::Device(c10::kCPU);
+  EdgeIndices ix;
+  SparseLayout L;  // with scatter indices; empty when e == 0
+};
+
+int64_t StepPlan::num_edges() const { return data ? data->e : 0; }
+
+StepPlan MakeStepPlan(const at::Tensor& ii, const at::Tensor& jj, int64_t n, int64_t fixedp,
+                      const c10::Device& device) {
+  TORCH_CHECK(ii.dim() == 1 && jj.dim() == 1 && ii.size(0) == jj.size(0), "DBA: ii, jj must be [E], got ",
+              ii.sizes(), " and ", jj.sizes());
+  D3FLOW_CHECK_OPTION(fixedp >= 0, "ba::Options", "fixedp", std::to_string(fixedp));
+  auto d = std::make_shared<StepPlanData>();
+  d->n = n, d->fixedp = fixedp, d->e = ii.size(0), d->device = device;
+  d->ix = MakeEdgeIndices(ii, jj, n, device);
+  if (d->e > 0) d->L = MakeLayout(d->ix.ii_host, d->ix.jj_host, n, fixedp, device, /*with_scatter=*/true);
+  StepPlan p;
+  p.data = std::move(d);
+  return p;
+}
+
+namespace {
+
+std::pair<at::Tensor, at::Tensor> FastStep(const StepPlanData& d, const at::Tensor& target, const at::Tensor& weight,
+                                           const at::Tensor& eta, const at::Tensor& poses, const at::Tensor& disps,
+                                           const at::Tensor& intrinsics, const Options& opts, bool kernel) {
+  const SparseLayout& L = d.L;
+  const int64_t b = disps.size(0), h = disps.size(2), wd = disps.size(3), hw = h * wd, e = d.e;
+  Part part;
+  part.Begin("dba::assembly");
+  const EdgeTerms t = AssembleEdges(kernel, target, weight, poses, disps, intrinsics, d.ix.ii, d.ix.jj, opts, true);
+  part.Begin("dba::schur");
+  auto opt = disps.options();
+  auto C = at::zeros({b, L.M, hw}, opt).index_add_(1, L.kk, t.C).add_(1e-7);
+  if (eta.defined()) C.add_(eta.index_select(1, L.kx).view({b, L.M, hw}));
+  auto w = at::zeros({b, L.M, hw}, opt).index_add_(1, L.kk, t.w);
+  auto Q = at::reciprocal(C);  // = 1.0 / C
+  at::Tensor dz;
+  at::Tensor new_poses = poses;
+  if (L.P > 0) {
+    const int64_t P = L.P, nm = L.nmax, ns = L.M * nm;
+    // Pose blocks of the free poses; row P * P collects the blocks that touch a fixed pose.
+    auto Hb = at::zeros({b, P * P + 1, kD, kD}, opt).index_add_(1, L.hidx, t.H.reshape({b, 4 * e, kD, kD}));
+    {
+      // Damp: H_dd += ep + lm * H_dd on the diagonal of the diagonal blocks (a view into Hb).
+      auto dg = Hb.narrow(1, 0, P * P).view({b, P, P, kD, kD}).diagonal(0, 1, 2).diagonal(0, 1, 2);  // [B, P, 6]
+      dg.add_(dg * opts.lm + opts.ep);
+    }
+    auto vb = at::zeros({b, P + 1, kD}, opt).index_add_(1, L.vidx, t.v.reshape({b, 2 * e, kD}));
+    at::Tensor Epad;
+    if (nm > 0) {
+      Epad = at::zeros({b, ns + 1, kD, hw}, opt)
+                 .index_add_(1, L.ez_slot, t.Ez.reshape({b, 2 * e, kD, hw}))
+                 .narrow(1, 0, ns)
+                 .view({b, L.M, nm * kD, hw});
+      auto Sg = at::matmul(Epad * Q.unsqueeze(2), Epad.transpose(-1, -2));  // [B, M, nmax*6, nmax*6]
+      Sg = Sg.view({b, L.M, nm, kD, nm, kD}).permute({0, 1, 2, 4, 3, 5}).reshape({b, ns * nm, kD, kD});
+      Hb.index_add_(1, L.pair_idx, Sg, -1.0);
+      auto EQw = at::matmul(Epad, (Q * w).unsqueeze(-1)).view({b, ns, kD});
+      vb.index_add_(1, L.slot_pose, EQw, -1.0);
+    }
+    auto S = Hb.narrow(1, 0, P * P).view({b, P, P, kD, kD}).permute({0, 1, 3, 2, 4}).reshape({b, P * kD, P * kD});
+    auto y = vb.narrow(1, 0, P).reshape({b, P * kD});
+    part.Begin("dba::solve");
+    auto dx = CholeskySolve(S, y);
+    part.Begin("dba::disps");
+    if (nm > 0) {
+      auto dxs = at::constant_pad_nd(dx.view({b, P, kD}), {0, 0, 0, 1})
+                     .index_select(1, L.slot_pose)
+                     .view({b, L.M, 1, nm * kD});
+      dz = w.sub_(at::matmul(dxs, Epad).squeeze(2)).mul_(Q);
+    } else {
+      dz = w.mul_(Q);
+    }
+    part.Begin("dba::retract");
+    new_poses = poses.is_cuda() ? RetractPosesCuda(poses, dx, L.fixed) : RetractPosesHost(poses, dx, L.fixed);
+  } else {
+    dz = w.mul_(Q);
+  }
+  part.Begin("dba::disps");
+  auto new_disps = disps.index_add(1, L.kx, dz.view({b, L.M, h, wd}));
+  new_disps.masked_fill_(new_disps > opts.max_disp, 0.0).clamp_min_(opts.min_disp);
+  return {new_poses, new_disps};
+}
+
+bool FastPathDevice(const at::Tensor& disps) { return disps.is_cpu() || (disps.is_cuda() && HaveAssemblyKernel()); }
+
+}  // namespace
+
+std::pair<at::Tensor, at::Tensor> DenseBAStep(const StepPlan& plan, const at::Tensor& target, const at::Tensor& weight,
+                                              const at::Tensor& eta, const at::Tensor& poses, const at::Tensor& disps,
+                                              const at::Tensor& intrinsics, const Options& opts, Backend backend) {
+  Part part;
+  part.Begin("dba::layout");
+  TORCH_CHECK(plan.data != nullptr, "DBA: empty StepPlan (use MakeStepPlan)");
+  const StepPlanData& d = *plan.data;
+  CheckInputs(target, weight, poses, disps, intrinsics, d.ix.ii_host, d.ix.jj_host, opts);
+  TORCH_CHECK(opts.fixedp == d.fixedp, "DBA: opts.fixedp = ", opts.fixedp, " but the plan was made for ", d.fixedp);
+  TORCH_CHECK(disps.size(1) == d.n && disps.device() == d.device, "DBA: the plan was made for N = ", d.n, " on ",
+              d.device, ", got N = ", disps.size(1), " on ", disps.device());
+  if (eta.defined()) {
+    TORCH_CHECK(eta.sizes() == disps.sizes(), "DBA: eta must be [B, N, h, w] like disps, got ", eta.sizes());
+  }
+  part.End();
+  if (d.e == 0) return {poses, disps};
+  const at::Tensor& ii = d.ix.ii;
+  const at::Tensor& jj = d.ix.jj;
+  if (backend == Backend::kDenseReference)
+    return DenseReferenceStep(target, weight, eta, poses, disps, intrinsics, ii, jj, opts);
+  const bool needs_grad = NeedsGrad({&target, &weight, &eta, &poses, &disps, &intrinsics});
+  const bool kernel = UseKernel(backend, disps, needs_grad);
+  if (needs_grad || !FastPathDevice(disps))
+    return SparseStep(target, weight, eta, poses, disps, intrinsics, ii, jj, d.ix.ii_host, d.ix.jj_host, opts, kernel);
+  return FastStep(d, target, weight, eta, poses, disps, intrinsics, opts, kernel);
+}
+
 std::pair<at::Tensor, at::Tensor> DenseBAStep(const at::Tensor& target, const at::Tensor& weight,
                                               const at::Tensor& eta, const at::Tensor& poses,
                                               const at::Tensor& disps, const at::Tensor& intrinsics,
                                               const at::Tensor& ii_in, const at::Tensor& jj_in, const Options& opts,
                                               Backend backend) {
+  if (backend != Backend::kDenseReference && FastPathDevice(disps) &&
+      !NeedsGrad({&target, &weight, &eta, &poses, &disps, &intrinsics})) {
+    opts.Validate();
+    TORCH_CHECK(disps.dim() == 4, "DBA: disps must be [B, N, h, w], got ", disps.sizes());
+    return DenseBAStep(MakeStepPlan(ii_in, jj_in, disps.size(1), opts.fixedp, disps.device()), target, weight, eta,
+                       poses, disps, intrinsics, opts, backend);
+  }
+  Part part;
+  part.Begin("dba::layout");
   CheckInputs(target, weight, poses, disps, intrinsics, ii_in, jj_in, opts);
   const EdgeIndices ix = MakeEdgeIndices(ii_in, jj_in, disps.size(1), disps.device());
+  part.End();
   const at::Tensor& ii = ix.ii;
   const at::Tensor& jj = ix.jj;
   if (ii.numel() == 0) return {poses, disps};

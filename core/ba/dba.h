@@ -28,10 +28,12 @@
 // block per edge, core/ba/cuda). DenseBAStepReference keeps the dense-E path as the reference for tests/bench.
 #pragma once
 
+#include <memory>
 #include <string>
 #include <utility>
 
 #include <ATen/core/Tensor.h>
+#include <c10/core/Device.h>
 
 namespace d3flow {
 namespace ba {
@@ -84,6 +86,29 @@ std::pair<at::Tensor, at::Tensor> DenseBAStepReference(const at::Tensor& target,
                                                        const at::Tensor& disps, const at::Tensor& intrinsics,
                                                        const at::Tensor& ii, const at::Tensor& jj,
                                                        const Options& opts);
+
+// The index structure of DenseBAStep for fixed edges (ii, jj), frame count N and Options::fixedp, built once for
+// several steps over the same graph (the SLAM's Ba loop): the host edge check, the sparse Schur layout and the
+// scatter indices, copied to `device` in one transfer. Immutable; cheap to copy (shared).
+struct StepPlanData;
+struct StepPlan {
+  std::shared_ptr<const StepPlanData> data;
+  int64_t num_edges() const;
+};
+// ii, jj: [E] int64 (any device; read back to the host once when on a device). Throws like DenseBAStep on indices
+// outside [0, n).
+StepPlan MakeStepPlan(const at::Tensor& ii, const at::Tensor& jj, int64_t n, int64_t fixedp, const c10::Device& device);
+
+// DenseBAStep over a plan (opts.fixedp must equal the plan's; N = the plan's n). Same result as DenseBAStep with the
+// plan's edges, to rounding. Without gradients (GradMode off or no input requiring grad; Backend kAuto/kSparseATen/
+// kSparseKernel) it takes the no-grad path: in-place scatters into preallocated blocks, the pose update of the free
+// frames in one host loop (CPU) or one CUDA kernel (ba::RetractPosesCuda) instead of geo::Retr's small ops, the
+// disparity clamps in place. With gradients it runs the differentiable sparse step unchanged. DenseBAStep(..., ii,
+// jj, ...) builds a plan per call and dispatches the same way.
+std::pair<at::Tensor, at::Tensor> DenseBAStep(const StepPlan& plan, const at::Tensor& target, const at::Tensor& weight,
+                                              const at::Tensor& eta, const at::Tensor& poses, const at::Tensor& disps,
+                                              const at::Tensor& intrinsics, const Options& opts,
+                                              Backend backend = Backend::kAuto);
 
 // Motion-only step: the same energy with the depths held fixed (poses only; DROID's motion-only BA used by the
 // trajectory filler). Returns the updated poses [B, N, 7].

@@ -556,19 +556,25 @@ void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const s
   // Local tensors: [virtual..., slots lo..t1).
   auto vs = ops::HostToDevice(ToTensor(vslot), dev);
   auto vb = ops::HostToDevice(torch::tensor(vbase, torch::kDouble), dev).to(o.dtype());
-  auto ties = at::zeros({nv, 7}, o);
-  ties.select(1, 0).copy_(-vb);
-  ties.select(1, 6).fill_(1.0);
+  const auto tie_x = -vb;  // the virtual frames' tie: the pure translation (-vb, 0, 0)
   auto P = buf_->poses.slice(0, lo, t1);
   auto D = buf_->disps.slice(0, lo, t1);
   auto K = buf_->intrinsics.slice(0, lo, t1);
   auto E = eta_.slice(0, lo, t1);
   at::Tensor poses, disps, intr, eta;
-  auto tie = [&](const at::Tensor& p) { return geo::Mul(geo::Group::kSE3, ties, p.index_select(0, vs - lo)); };
+  // tie(p) = (-vb, 0, 0 | 0, 0, 0, 1) * p[vs - lo]: the keyframe pose with tie_x added to its x translation -- the
+  // values geo::Mul gives for a pure translation (q * identity = q, t_a + R_a t_p = tie_x + t_p), in an index_select
+  // and an add instead of the SE3 product's small ops (the BA loop re-ties after every step).
+  const auto vsl = vs - lo;
+  auto tie = [&](const at::Tensor& p) {
+    auto r = p.index_select(0, vsl);
+    r.select(1, 0).add_(tie_x);
+    return r;
+  };
   if (nv > 0) {
     poses = at::cat({tie(P), P}, 0);
-    disps = at::cat({D.index_select(0, vs - lo), D}, 0);
-    intr = at::cat({K.index_select(0, vs - lo), K}, 0);
+    disps = at::cat({D.index_select(0, vsl), D}, 0);
+    intr = at::cat({K.index_select(0, vsl), K}, 0);
     eta = at::cat({at::zeros({nv, h, w}, o), E}, 0);
   } else {
     poses = P.clone();
@@ -582,6 +588,9 @@ void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const s
   bo.ep = ep;
   // Host edge lists: the DBA checks them and builds its layout on the host, then copies them without a sync.
   auto ti = ToTensor(ei), tj = ToTensor(ej);
+  // The DBA's index structure (edge check, Schur layout, scatter indices), built once for all steps.
+  ba::StepPlan plan;
+  if (!motion_only) plan = ba::MakeStepPlan(ti, tj, poses.size(0), bo.fixedp, dev);
   poses = poses.unsqueeze(0);
   disps = disps.unsqueeze(0);
   intr = intr.unsqueeze(0);
@@ -594,11 +603,12 @@ void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const s
     if (motion_only) {
       poses = ba::MotionOnlyBAStep(tgt, wgt, poses, disps, intr, ti, tj, bo);
     } else {
-      std::tie(poses, disps) = ba::DenseBAStep(tgt, wgt, eta, poses, disps, intr, ti, tj, bo);
+      std::tie(poses, disps) = ba::DenseBAStep(plan, tgt, wgt, eta, poses, disps, intr, bo);
     }
     if (nv > 0) {
-      auto kf = poses[0].slice(0, nv);
-      poses = at::cat({tie(kf), kf}, 0).unsqueeze(0);
+      // Re-tie the virtual frames in place: `poses` is this loop's own tensor (a step's output or the setup's cat).
+      auto p0 = poses[0];
+      p0.narrow(0, 0, nv).copy_(tie(p0.narrow(0, nv, p0.size(0) - nv)));
     }
   }
   part.reset();

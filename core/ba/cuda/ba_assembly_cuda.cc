@@ -8,6 +8,7 @@
 
 #include "core/ba/ba_assembly.h"
 #include "core/ba/cuda/ba_assembly_kernel.h"
+#include "core/ba/cuda/ba_retract_kernel.h"
 #include "core/geometry/projective.h"
 
 namespace d3flow {
@@ -72,6 +73,32 @@ EdgeTerms AssembleEdgesCuda(const at::Tensor& target, const at::Tensor& weight, 
       a.w = out.w.data_ptr<scalar_t>();
     }
     C10_CUDA_CHECK(cuda::LaunchAssembly<scalar_t>(a, stream));
+  });
+  return out;
+}
+
+at::Tensor RetractPosesCuda(const at::Tensor& poses, const at::Tensor& dx, int64_t fixed) {
+  TORCH_CHECK(poses.is_cuda(), "ba::RetractPosesCuda: CUDA tensors expected, got ", poses.device());
+  TORCH_CHECK(poses.dim() == 3 && poses.size(2) == 7, "ba::RetractPosesCuda: poses must be [B, N, 7], got ",
+              poses.sizes());
+  const int64_t b = poses.size(0), n = poses.size(1);
+  TORCH_CHECK(fixed >= 0 && fixed <= n, "ba::RetractPosesCuda: fixed = ", fixed, " outside [0, N = ", n, "]");
+  TORCH_CHECK(dx.numel() == b * (n - fixed) * 6 && dx.dim() >= 1 && dx.size(0) == b,
+              "ba::RetractPosesCuda: dx must hold [B, N - fixed, 6], got ", dx.sizes());
+  TORCH_CHECK(dx.scalar_type() == poses.scalar_type() && dx.device() == poses.device(),
+              "ba::RetractPosesCuda: poses and dx must share dtype and device");
+  TORCH_CHECK(poses.scalar_type() == at::kFloat || poses.scalar_type() == at::kDouble,
+              "ba::RetractPosesCuda: float32 or float64 expected, got ", poses.scalar_type());
+  c10::cuda::CUDAGuard guard(poses.device());
+  auto out = poses.clone(at::MemoryFormat::Contiguous);
+  auto dxc = dx.contiguous();
+  if (b * (n - fixed) == 0) return out;
+  cudaStream_t stream = c10::cuda::getCurrentCUDAStream(poses.device().index()).stream();
+  AT_DISPATCH_FLOATING_TYPES(poses.scalar_type(), "ba_retract_cuda", [&] {
+    // out starts as a copy of poses; every thread reads its own free row and overwrites it (Se3Retract reads x
+    // before it writes out).
+    C10_CUDA_CHECK(cuda::LaunchRetract<scalar_t>(out.data_ptr<scalar_t>(), dxc.data_ptr<scalar_t>(),
+                                                 out.data_ptr<scalar_t>(), b, n, fixed, stream));
   });
   return out;
 }

@@ -8,7 +8,15 @@ if(D3FLOW_WITH_CUDA)
   # The first CUDA solves of a process from 8 threads at once (its own process: nothing loaded before).
   d3flow_add_test(NAME core/ba/dba_cuda_threads_test TORCH SOURCES dba_cuda_threads_test.cc DEPS d3flow_ba
                   LABELS cuda TIMEOUT 120)
+  # The no-grad step on CUDA (issue 18): pose-update kernel, planned step vs the CPU differentiable step, ops per step.
+  d3flow_add_test(NAME core/ba/dba_fast_cuda_test TORCH SOURCES dba_fast_cuda_test.cc DEPS d3flow_ba LABELS cuda
+                  TIMEOUT 300)
 endif()
 # The CUDA kernel's per-pixel arithmetic run on the host against the ATen assembly (every build).
 d3flow_add_test(NAME core/ba/ba_assembly_emulation_test TORCH SOURCES ba_assembly_emulation_test.cc DEPS d3flow_ba
                 TIMEOUT 120)
+# Dispatcher ops of one DBA step per part (printed) with an upper bound on the no-grad path (issue 18).
+d3flow_add_test(NAME core/ba/dba_ops_test TORCH SOURCES dba_ops_test.cc DEPS d3flow_ba TIMEOUT 120)
+# The no-grad step (StepPlan, fused pose update) against the differentiable step, and the pose update's arithmetic
+# (core/ba/cuda/se3_retract.cuh) against geo::Retr (every build).
+d3flow_add_test(NAME core/ba/dba_fast_test TORCH SOURCES dba_fast_test.cc DEPS d3flow_ba TIMEOUT 120)
