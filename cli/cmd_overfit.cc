@@ -74,7 +74,8 @@ Registrar reg{"overfit", [](CLI::App& app, CommandFn* fn) {
   cmd->add_option("--frames", o.clip.frames, "Frames per clip");
   cmd->add_option("--crop", opts->crop, "Centre crop WxH (multiples of 8; default: shard size)");
   cmd->add_option("--steps", o.steps, "Optimiser steps");
-  cmd->add_option("--lr", o.lr, "Max learning rate (cosine OneCycle, 5 % warm-up)");
+  cmd->add_option("--lr", o.lr, "Max learning rate (cosine OneCycle)");
+  cmd->add_option("--pct-start", o.pct_start, "OneCycle warm-up share of the steps (default 0.05)");
   cmd->add_option("--clip-grad", o.clip_grad, "Gradient norm clip");
   cmd->add_option("--measure-every", o.measure_every, "Measure every k steps");
   cmd->add_option("--init", o.init, "Start from a checkpoint (training or network checkpoint)");

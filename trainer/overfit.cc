@@ -29,6 +29,7 @@ void OverfitOptions::Validate() const {
   D3FLOW_CHECK_OPTION(clip.init_translation != ClipOptions::InitTranslation::kIdentity || model.ba_fixed_frames == 1,
                       o, "model.ba_fixed_frames", std::to_string(model.ba_fixed_frames) + " with init_translation identity");
   D3FLOW_CHECK_OPTION(lr > 0, o, "lr", std::to_string(lr));
+  D3FLOW_CHECK_OPTION(pct_start > 0 && pct_start < 1, o, "pct_start", std::to_string(pct_start));
   D3FLOW_CHECK_OPTION(clip_grad > 0, o, "clip_grad", std::to_string(clip_grad));
   D3FLOW_CHECK_OPTION(measure_every >= 1, o, "measure_every", std::to_string(measure_every));
   D3FLOW_CHECK_OPTION(device == "auto" || device == "cpu" || device == "cuda", o, "device", device);
@@ -240,7 +241,7 @@ OverfitResult RunOverfit(const OverfitOptions& o_in) {
   ProgressBar bar("overfit", o.steps, o.progress);
   const auto t0 = std::chrono::steady_clock::now();
   for (int64_t t = 0; t < o.steps; ++t) {
-    const double lr = OneCycleLr(t, o.steps, o.lr, 0.05, /*cosine=*/true);
+    const double lr = OneCycleLr(t, o.steps, o.lr, o.pct_start, /*cosine=*/true);
     for (auto& g : opt.param_groups()) static_cast<torch::optim::AdamOptions&>(g.options()).lr(lr);
     opt.zero_grad();
     std::vector<losses::Estimate> est = model->Forward(batch);

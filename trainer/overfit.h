@@ -39,7 +39,8 @@ struct OverfitOptions {
   ModelOptions model;
   losses::LossOptions loss_options;
   int64_t steps = 300;
-  double lr = 2.5e-4;                // OneCycle max lr (cosine, 5 % warm-up)
+  double lr = 2.5e-4;                // OneCycle max lr (cosine)
+  double pct_start = 0.05;           // OneCycle warm-up share of `steps` (short runs from trained weights want more)
   double clip_grad = 2.5;
   int measure_every = 1;             // measure every k steps (and always at the first and the last)
   std::string device = "auto";       // auto | cpu | cuda

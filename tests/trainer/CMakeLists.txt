@@ -16,6 +16,11 @@ set_tests_properties(trainer/label_free_test trainer/learning_test trainer/metri
 
 # overfit_test: the learnability probe's GT measurements and a CPU overfit of D3FlowNet on one tiny clip.
 d3flow_add_test(NAME trainer/overfit_test TORCH SOURCES overfit_test.cc DEPS d3flow_trainer TIMEOUT 600)  # ~90 s alone; up to 300 s beside -j2 builds
+# learnability_mask_test: issue 16 item 1 on the CPU -- on held-out street clip 903 (3 movers, 128x96, 6 frames),
+# from the bundled models/*.pt, the mask learns the movers (IoU >= 0.5), EPE < 1 px (1/8 grid), pose error <= half
+# the epipolar init's; the training loader reads no ground truth.
+d3flow_add_test(NAME trainer/learnability_mask_test TORCH SOURCES learnability_mask_test.cc DEPS d3flow_trainer
+                TIMEOUT 1200)  # 130 s CPU on 1 thread: 200-270 s wall beside other builds, 600 s beside overfit_test
 # mask_iou_test: `d3flow mask-iou` against brute force and with a model whose mask is known.
 d3flow_add_test(NAME trainer/mask_iou_test TORCH SOURCES mask_iou_test.cc DEPS d3flow_trainer TIMEOUT 300)
 
