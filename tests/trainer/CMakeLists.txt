@@ -21,6 +21,9 @@ d3flow_add_test(NAME trainer/overfit_test TORCH SOURCES overfit_test.cc DEPS d3f
 # the epipolar init's; the training loader reads no ground truth.
 d3flow_add_test(NAME trainer/learnability_mask_test TORCH SOURCES learnability_mask_test.cc DEPS d3flow_trainer
                 TIMEOUT 1200)  # 130 s CPU on 1 thread: 200-270 s wall beside other builds, 600 s beside overfit_test
+# overfit_test trains on 2 threads: under `ctest -j2` it takes both slots, so the two overfits never share the cores
+# (beside each other overfit_test ran past its 600 s limit once, session 23).
+set_tests_properties(trainer/overfit_test PROPERTIES PROCESSORS 2)
 # mask_iou_test: `d3flow mask-iou` against brute force and with a model whose mask is known.
 d3flow_add_test(NAME trainer/mask_iou_test TORCH SOURCES mask_iou_test.cc DEPS d3flow_trainer TIMEOUT 300)
 
