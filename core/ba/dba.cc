@@ -326,6 +326,19 @@ EdgeTerms AssembleEdges(bool kernel, const at::Tensor& target, const at::Tensor&
   return AssembleEdgesATen(target, weight, poses, disps, intrinsics, ii, jj, opts.weight_scale, with_depth);
 }
 
+// The pose-depth coupling of every source frame, stacked per slot (Epad: [B, M, nmax * 6, hw]), and its Schur blocks
+// E_m C_m^-1 E_m^T per slot pair (Sg: [B, M * nmax * nmax, 6, 6]); Q = C^-1 [B, M, hw]. Differentiable (both steps).
+std::pair<at::Tensor, at::Tensor> SlotCoupling(const EdgeTerms& t, const SparseLayout& L, const at::Tensor& Q) {
+  const int64_t b = Q.size(0), hw = Q.size(2), e = t.Ez.size(1), nm = L.nmax, ns = L.M * nm;
+  auto Epad = at::zeros({b, ns + 1, kD, hw}, Q.options())
+                  .index_add_(1, L.ez_slot, t.Ez.reshape({b, 2 * e, kD, hw}))
+                  .narrow(1, 0, ns)
+                  .view({b, L.M, nm * kD, hw});
+  auto Sg = at::matmul(Epad * Q.unsqueeze(2), Epad.transpose(-1, -2));  // [B, M, nmax*6, nmax*6]
+  Sg = Sg.view({b, L.M, nm, kD, nm, kD}).permute({0, 1, 2, 4, 3, 5}).reshape({b, ns * nm, kD, kD});
+  return {Epad, Sg};
+}
+
 std::pair<at::Tensor, at::Tensor> SparseStep(const at::Tensor& target, const at::Tensor& weight, const at::Tensor& eta,
                                              const at::Tensor& poses, const at::Tensor& disps,
                                              const at::Tensor& intrinsics, const at::Tensor& ii, const at::Tensor& jj,
@@ -352,13 +365,8 @@ std::pair<at::Tensor, at::Tensor> SparseStep(const at::Tensor& target, const at:
     at::Tensor Epad;
     const int64_t nm = L.nmax, ns = L.M * nm;
     if (nm > 0) {
-      // E rows of every source frame, stacked per slot: [B, M, nmax * 6, hw].
-      Epad = at::zeros({b, ns + 1, kD, hw}, opt)
-                 .index_add(1, L.ez_slot, t.Ez.reshape({b, 2 * e, kD, hw}))
-                 .slice(1, 0, ns)
-                 .reshape({b, L.M, nm * kD, hw});
-      auto Sg = at::matmul(Epad * Q.unsqueeze(2), Epad.transpose(-1, -2));  // [B, M, nmax*6, nmax*6]
-      Sg = Sg.reshape({b, L.M, nm, kD, nm, kD}).permute({0, 1, 2, 4, 3, 5}).reshape({b, ns * nm, kD, kD});
+      at::Tensor Sg;
+      std::tie(Epad, Sg) = SlotCoupling(t, L, Q);
       auto Sb = at::zeros({b, L.P * L.P + 1, kD, kD}, opt).index_add(1, L.pair_idx, Sg).slice(1, 0, L.P * L.P);
       S = S - Sb.reshape({b, L.P, L.P, kD, kD}).permute({0, 1, 3, 2, 4}).reshape({b, L.P * kD, L.P * kD});
       auto EQw = at::matmul(Epad, (Q * w).unsqueeze(-1)).reshape({b, ns, kD});
@@ -477,12 +485,8 @@ std::pair<at::Tensor, at::Tensor> FastStep(const StepPlanData& d, const at::Tens
     auto vb = at::zeros({b, P + 1, kD}, opt).index_add_(1, L.vidx, t.v.reshape({b, 2 * e, kD}));
     at::Tensor Epad;
     if (nm > 0) {
-      Epad = at::zeros({b, ns + 1, kD, hw}, opt)
-                 .index_add_(1, L.ez_slot, t.Ez.reshape({b, 2 * e, kD, hw}))
-                 .narrow(1, 0, ns)
-                 .view({b, L.M, nm * kD, hw});
-      auto Sg = at::matmul(Epad * Q.unsqueeze(2), Epad.transpose(-1, -2));  // [B, M, nmax*6, nmax*6]
-      Sg = Sg.view({b, L.M, nm, kD, nm, kD}).permute({0, 1, 2, 4, 3, 5}).reshape({b, ns * nm, kD, kD});
+      at::Tensor Sg;
+      std::tie(Epad, Sg) = SlotCoupling(t, L, Q);
       Hb.index_add_(1, L.pair_idx, Sg, -1.0);
       auto EQw = at::matmul(Epad, (Q * w).unsqueeze(-1)).view({b, ns, kD});
       vb.index_add_(1, L.slot_pose, EQw, -1.0);
