@@ -19,8 +19,12 @@ d3flow_add_test(NAME trainer/overfit_test TORCH SOURCES overfit_test.cc DEPS d3f
 # learnability_mask_test: issue 16 item 1 on the CPU -- on held-out street clip 903 (3 movers, 128x96, 6 frames),
 # from the bundled models/*.pt, the mask learns the movers (IoU >= 0.5), EPE < 1 px (1/8 grid), pose error <= half
 # the epipolar init's; the training loader reads no ground truth.
-d3flow_add_test(NAME trainer/learnability_mask_test TORCH SOURCES learnability_mask_test.cc DEPS d3flow_trainer
-                TIMEOUT 1200)  # 130 s CPU on 1 thread: 200-270 s wall beside other builds, 600 s beside overfit_test
+# It prepares its clip with `d3flow prepare`'s library call (OpenCV: pair selection and the epipolar init), so it is
+# built only with OpenCV (not on the GPU machine).
+if(D3FLOW_WITH_OPENCV)
+  d3flow_add_test(NAME trainer/learnability_mask_test TORCH SOURCES learnability_mask_test.cc DEPS d3flow_trainer
+                  TIMEOUT 1200)  # 130 s CPU on 1 thread: 200-270 s wall beside other builds, 600 s beside overfit_test
+endif()
 # overfit_test trains on 2 threads: under `ctest -j2` it takes both slots, so the two overfits never share the cores
 # (beside each other overfit_test ran past its 600 s limit once, session 23).
 set_tests_properties(trainer/overfit_test PROPERTIES PROCESSORS 2)
