@@ -7,6 +7,7 @@
 #include <vector>
 
 #include <ATen/record_function.h>
+#include <c10/core/impl/DeviceGuardImplInterface.h>
 #include <torch/torch.h>
 
 #include "core/ba/ba_assembly.h"
@@ -441,8 +442,19 @@ struct StepPlanData {
 
 int64_t StepPlan::num_edges() const { return data ? data->e : 0; }
 
+namespace {
+// "cuda" (no index: the current device, as the SLAM's options name it) and "cuda:0" are the same device when the
+// current device is 0; the plan stores the indexed form (MakeStepPlan), so only the tensor's side may lack one.
+c10::Device IndexedDevice(const c10::Device& d) {
+  if (d.is_cuda() && !d.has_index()) return c10::impl::getDeviceGuardImpl(d.type())->getDevice();
+  return d;
+}
+bool SamePlanDevice(const c10::Device& plan, const c10::Device& t) { return plan == IndexedDevice(t); }
+}  // namespace
+
 StepPlan MakeStepPlan(const at::Tensor& ii, const at::Tensor& jj, int64_t n, int64_t fixedp,
-                      const c10::Device& device) {
+                      const c10::Device& device_in) {
+  const c10::Device device = IndexedDevice(device_in);
   TORCH_CHECK(ii.dim() == 1 && jj.dim() == 1 && ii.size(0) == jj.size(0), "DBA: ii, jj must be [E], got ",
               ii.sizes(), " and ", jj.sizes());
   D3FLOW_CHECK_OPTION(fixedp >= 0, "ba::Options", "fixedp", std::to_string(fixedp));
@@ -528,8 +540,8 @@ std::pair<at::Tensor, at::Tensor> DenseBAStep(const StepPlan& plan, const at::Te
   const StepPlanData& d = *plan.data;
   CheckInputs(target, weight, poses, disps, intrinsics, d.ix.ii_host, d.ix.jj_host, opts);
   TORCH_CHECK(opts.fixedp == d.fixedp, "DBA: opts.fixedp = ", opts.fixedp, " but the plan was made for ", d.fixedp);
-  TORCH_CHECK(disps.size(1) == d.n && disps.device() == d.device, "DBA: the plan was made for N = ", d.n, " on ",
-              d.device, ", got N = ", disps.size(1), " on ", disps.device());
+  TORCH_CHECK(disps.size(1) == d.n && SamePlanDevice(d.device, disps.device()), "DBA: the plan was made for N = ",
+              d.n, " on ", d.device, ", got N = ", disps.size(1), " on ", disps.device());
   if (eta.defined()) {
     TORCH_CHECK(eta.sizes() == disps.sizes(), "DBA: eta must be [B, N, h, w] like disps, got ", eta.sizes());
   }

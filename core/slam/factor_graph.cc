@@ -590,7 +590,7 @@ void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const s
   auto ti = ToTensor(ei), tj = ToTensor(ej);
   // The DBA's index structure (edge check, Schur layout, scatter indices), built once for all steps.
   ba::StepPlan plan;
-  if (!motion_only) plan = ba::MakeStepPlan(ti, tj, poses.size(0), bo.fixedp, dev);
+  if (!motion_only) plan = ba::MakeStepPlan(ti, tj, poses.size(0), bo.fixedp, poses.device());
   poses = poses.unsqueeze(0);
   disps = disps.unsqueeze(0);
   intr = intr.unsqueeze(0);

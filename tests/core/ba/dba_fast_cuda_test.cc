@@ -78,6 +78,26 @@ TEST(FastBACuda, PlannedStepMatchesCpuDifferentiableStep) {
   }
 }
 
+// The SLAM names its device "cuda" (no index) while its tensors are on cuda:0: a plan made for the one must take
+// the other (session 24's first GPU run of the SLAM stopped at "the plan was made for N = 12 on cuda, got ... cuda:0").
+TEST(FastBACuda, PlanForUnindexedCudaTakesIndexedTensors) {
+  std::vector<int64_t> ii, jj;
+  testing::BandGraph(12, 4, 60, &ii, &jj);
+  const auto p = testing::MakeProblemOnGraph(1, 12, 30, 40, ii, jj, 5).To(kCuda, torch::kFloat32);
+  Options opts;
+  opts.fixedp = 1;
+  torch::NoGradGuard ng;
+  const StepPlan unindexed = MakeStepPlan(p.ii, p.jj, 12, opts.fixedp, torch::Device(torch::kCUDA));
+  const StepPlan indexed = MakeStepPlan(p.ii, p.jj, 12, opts.fixedp, kCuda);
+  auto a = DenseBAStep(unindexed, p.target, p.weight, p.eta, p.poses, p.disps, p.intrinsics, opts);
+  auto b = DenseBAStep(indexed, p.target, p.weight, p.eta, p.poses, p.disps, p.intrinsics, opts);
+  EXPECT_EQ(MaxDiff(a.first, b.first), 0.0);
+  EXPECT_EQ(MaxDiff(a.second, b.second), 0.0);
+  // A plan for the CPU still refuses CUDA tensors.
+  const StepPlan cpu = MakeStepPlan(p.ii, p.jj, 12, opts.fixedp, torch::Device(torch::kCPU));
+  EXPECT_THROW(DenseBAStep(cpu, p.target, p.weight, p.eta, p.poses, p.disps, p.intrinsics, opts), c10::Error);
+}
+
 TEST(FastBACuda, OpsPerStep) {
   std::vector<int64_t> ii, jj;
   testing::BandGraph(12, 4, 60, &ii, &jj);

@@ -3,6 +3,10 @@ if(TARGET d3flow_evaluator_slam)
   d3flow_add_test(NAME evaluator/slam_oracle_test TORCH SOURCES slam_oracle_test.cc DEPS d3flow_evaluator_slam TIMEOUT 300)
   d3flow_add_test(NAME evaluator/slam_bad_input_test TORCH SOURCES slam_bad_input_test.cc DEPS d3flow_evaluator_slam TIMEOUT 300)
   d3flow_add_test(NAME evaluator/slam_outputs_test TORCH SOURCES slam_outputs_test.cc DEPS d3flow_evaluator_slam TIMEOUT 300)
+  # The oracle SLAM on CUDA against the CPU run (the no-grad DBA kernels end to end; built everywhere, skipped
+  # without a GPU; run with `ctest -L cuda`).
+  d3flow_add_test(NAME evaluator/slam_cuda_test TORCH SOURCES slam_cuda_test.cc DEPS d3flow_evaluator_slam
+                  TIMEOUT 300 LABELS cuda)
 endif()
 # --device cuda without a GPU, malformed devices, weights of the wrong variant (issue 17).
 if(TARGET d3flow_evaluator_slam AND TARGET d3flow_net)
