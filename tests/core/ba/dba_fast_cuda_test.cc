@@ -91,8 +91,9 @@ TEST(FastBACuda, PlanForUnindexedCudaTakesIndexedTensors) {
   const StepPlan indexed = MakeStepPlan(p.ii, p.jj, 12, opts.fixedp, kCuda);
   auto a = DenseBAStep(unindexed, p.target, p.weight, p.eta, p.poses, p.disps, p.intrinsics, opts);
   auto b = DenseBAStep(indexed, p.target, p.weight, p.eta, p.poses, p.disps, p.intrinsics, opts);
-  EXPECT_EQ(MaxDiff(a.first, b.first), 0.0);
-  EXPECT_EQ(MaxDiff(a.second, b.second), 0.0);
+  // Not bit-equal: the CUDA scatter-adds' float32 sums land in any order (6e-8 measured on an H100).
+  EXPECT_LT(MaxDiff(a.first, b.first), 1e-5);
+  EXPECT_LT(MaxDiff(a.second, b.second), 1e-5);
   // A plan for the CPU still refuses CUDA tensors.
   const StepPlan cpu = MakeStepPlan(p.ii, p.jj, 12, opts.fixedp, torch::Device(torch::kCPU));
   EXPECT_THROW(DenseBAStep(cpu, p.target, p.weight, p.eta, p.poses, p.disps, p.intrinsics, opts), c10::Error);
