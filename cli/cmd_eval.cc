@@ -183,6 +183,7 @@ int RunDatasetEval(const EvalCommandOptions& o) {
         if (!run.ground_truth.empty()) eval::WriteTumTrajectory(dir + "/traj_gt.tum", run.ground_truth);
         if (run.evaluated) eval::WriteTumTrajectory(dir + "/traj_est_aligned.tum", run.report.est_aligned);
         eval::WritePointCloudPly(dir + "/cloud.ply", run.result);
+        eval::WriteMotionFilterCsv(dir + "/motion_filter.csv", run.result);
 #ifdef D3FLOW_EVALUATOR_HAS_OPENCV
         // Units: the aligned estimate is in the ground truth's metres; an unaligned monocular one (and its
         // depths) in the SLAM's own scale.

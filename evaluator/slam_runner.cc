@@ -195,6 +195,20 @@ Trajectory GroundTruthTrajectory(const data::Sequence& seq, const std::vector<in
 
 void WriteTumTrajectory(const std::string& path, const Trajectory& t) { WriteTrajectory(path, t, TrajectoryFormat::kTum); }
 
+void WriteMotionFilterCsv(const std::string& path, const slam::SlamResult& r) {
+  std::FILE* f = std::fopen(path.c_str(), "w");
+  if (!f) throw IoError(path, "cannot write the motion-filter log");
+  std::fprintf(f, "frame_index,timestamp,motion_px,passed_filter,keyframe\n");
+  for (size_t k = 0; k < r.frame_index.size(); ++k) {
+    const double m = k < r.motion.size() ? r.motion[k] : std::numeric_limits<double>::quiet_NaN();
+    std::fprintf(f, "%lld,%.6f,", (long long)r.frame_index[k], k < r.timestamps.size() ? r.timestamps[k] : 0.0);
+    if (std::isfinite(m)) std::fprintf(f, "%.6g", m);
+    std::fprintf(f, ",%d,%d\n", k < r.passed_filter.size() && r.passed_filter[k] ? 1 : 0,
+                 k < r.is_keyframe.size() && r.is_keyframe[k] ? 1 : 0);
+  }
+  if (std::fclose(f) != 0) throw IoError(path, "cannot write the motion-filter log");
+}
+
 void EvaluateRun(SequenceRun* run, slam::Mode mode, double rpe_delta) {
   const Trajectory& gt = run->ground_truth;
   if (gt.size() < 3 || run->estimate.size() < 3) {

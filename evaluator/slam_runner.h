@@ -111,5 +111,11 @@ Trajectory GroundTruthTrajectory(const data::Sequence& seq, const std::vector<in
 // Writes the estimate (TUM, camera -> world) and, if given, the ground truth.
 void WriteTumTrajectory(const std::string& path, const Trajectory& t);
 
+// The motion filter per tracked frame as CSV (frame_index, timestamp, motion_px, passed_filter, keyframe): the
+// statistic SlamOptions::filter_thresh is compared with (empty for the first frame), whether the frame passed, and
+// whether it is a keyframe at the end. For choosing a threshold: a network whose one-update flow stays below the
+// threshold on moving frames keeps too few keyframes. Throws IoError when the file cannot be written.
+void WriteMotionFilterCsv(const std::string& path, const slam::SlamResult& result);
+
 }  // namespace eval
 }  // namespace d3flow

@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cmath>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <optional>
 #include <sstream>
@@ -122,10 +123,14 @@ bool Slam::Track(const FrameInput& f) {
     return op_->Encode(f);
   }();
   bool kf = buf_->size() == 0;
+  double motion = std::numeric_limits<double>::quiet_NaN();
   if (!kf) {
     D3FLOW_PROFILE("motion_filter");
-    kf = op_->MotionMagnitude(*buf_, buf_->size() - 1, enc) > opt_.filter_thresh;
+    motion = op_->MotionMagnitude(*buf_, buf_->size() - 1, enc);
+    kf = motion > opt_.filter_thresh;
   }
+  motion_.push_back(motion);
+  passed_.push_back(kf);
   CacheForFiller(f, enc);
   last_index_ = f.index;
   last_time_ = f.timestamp;
@@ -319,6 +324,8 @@ void Slam::Fill(const FrameProvider& provider, SlamResult* r) {
   const size_t n = frames_.size();
   r->frame_index = frames_;
   r->timestamps = times_;
+  r->motion = motion_;
+  r->passed_filter = passed_;
   r->poses_cw.assign(n, geo::Pose7{0, 0, 0, 0, 0, 0, 1});
   r->is_keyframe.assign(n, false);
   struct Todo {

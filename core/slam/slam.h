@@ -72,6 +72,11 @@ struct SlamResult {
   std::vector<double> timestamps;    // seconds
   std::vector<geo::Pose7> poses_cw;  // T_cw per tracked frame
   std::vector<bool> is_keyframe;
+  // Per tracked frame: the motion filter's statistic (mean |flow| at 1/8 resolution of one update from rest against
+  // the last keyframe, UpdateOperator::MotionMagnitude) and whether the frame passed it (> filter_thresh; the first
+  // frame always passes and has NaN). A frame that passed may be removed later (is_keyframe is the final state).
+  std::vector<double> motion;
+  std::vector<bool> passed_filter;
   std::vector<KeyframeOutput> keyframes;
   int64_t ht = 0, wd = 0;            // 1/8-resolution grid
   bool initialized = false;          // false: too few keyframes for a map (poses are then identity)
@@ -129,6 +134,8 @@ class Slam {
   double last_time_ = 0;
   std::vector<int64_t> frames_;
   std::vector<double> times_;
+  std::vector<double> motion_;  // SlamResult::motion / passed_filter of frames_
+  std::vector<bool> passed_;
   std::vector<KeyframeOutput> archive_;
   // The filler's per-frame data (SlamOptions::filler_cache_mb), by frame index, on the host.
   struct FillerFrame {

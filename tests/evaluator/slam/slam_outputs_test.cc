@@ -1,5 +1,6 @@
 // Outputs of a SLAM run: the report table (markdown / CSV / JSON), the TUM trajectory (camera -> world), the PLY
 // point cloud, the plots and keyframe pictures, and the classical ORB VO baseline row.
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -93,6 +94,62 @@ TEST_F(SlamOutputs, TumTrajectoryRoundTrip) {
   ASSERT_EQ(t.size(), run_->estimate.size());
   EXPECT_NEAR((t.Position(5) - run_->estimate.Position(5)).norm(), 0.0, 1e-6);
   EXPECT_EQ(run_->estimate.size(), size_t(seq_->num_frames));
+}
+
+// The motion filter per frame: the oracle's statistic is the ground-truth mean |flow| against the last keyframe at
+// 1/8 resolution, so a frame passed exactly when it exceeds TinyRun's 0.6, the statistic grows between keyframes
+// on this steadily moving scene, and every final keyframe passed; the CSV holds the same numbers.
+TEST_F(SlamOutputs, MotionFilterLog) {
+  const slam::SlamResult& r = run_->result;
+  const size_t n = r.frame_index.size();
+  ASSERT_EQ(r.motion.size(), n);
+  ASSERT_EQ(r.passed_filter.size(), n);
+  ASSERT_GT(n, 2u);
+  EXPECT_TRUE(std::isnan(r.motion[0]));
+  EXPECT_TRUE(r.passed_filter[0]);
+  const double thresh = testing::TinyRun(slam::Mode::kStereo).slam.filter_thresh;
+  int grew = 0, pairs = 0;
+  for (size_t k = 1; k < n; ++k) {
+    ASSERT_TRUE(std::isfinite(r.motion[k])) << "frame " << k;
+    EXPECT_GE(r.motion[k], 0.0);
+    EXPECT_EQ(bool(r.passed_filter[k]), r.motion[k] > thresh) << "frame " << k << ": " << r.motion[k];
+    if (r.is_keyframe[k]) {
+      EXPECT_TRUE(r.passed_filter[k]) << "frame " << k;
+    }
+    // Consecutive frames measured against the same keyframe: the motion since it grows.
+    if (!r.passed_filter[k - 1] && k >= 2) {
+      ++pairs;
+      grew += r.motion[k] > r.motion[k - 1];
+    }
+  }
+  std::printf("motion filter: %d of %d same-keyframe steps grew\n", grew, pairs);
+  ASSERT_GT(pairs, 0);
+  EXPECT_GE(grew, pairs * 3 / 4) << grew << " of " << pairs;
+  const std::string path = dir_ + "/motion_filter.csv";
+  WriteMotionFilterCsv(path, r);
+  std::ifstream in(path);
+  std::string line;
+  std::getline(in, line);
+  EXPECT_EQ(line, "frame_index,timestamp,motion_px,passed_filter,keyframe");
+  size_t rows = 0;
+  while (std::getline(in, line)) {
+    std::stringstream ss(line);
+    std::string idx, t, m, p, kf;
+    std::getline(ss, idx, ','), std::getline(ss, t, ','), std::getline(ss, m, ','), std::getline(ss, p, ',');
+    std::getline(ss, kf, ',');
+    ASSERT_LT(rows, n);
+    EXPECT_EQ(std::stoll(idx), r.frame_index[rows]);
+    if (rows == 0) {
+      EXPECT_TRUE(m.empty());
+    } else {
+      EXPECT_NEAR(std::stod(m), r.motion[rows], 1e-5 * (1 + r.motion[rows]));
+    }
+    EXPECT_EQ(p, r.passed_filter[rows] ? "1" : "0");
+    EXPECT_EQ(kf, r.is_keyframe[rows] ? "1" : "0");
+    ++rows;
+  }
+  EXPECT_EQ(rows, n);
+  EXPECT_THROW(WriteMotionFilterCsv(dir_ + "/no/such/dir/m.csv", r), IoError);
 }
 
 TEST_F(SlamOutputs, PointCloud) {
