@@ -48,6 +48,7 @@ struct BenchArgs {
   // the weights (`d3flow export --filter-thresh / --keyframe-thresh / --motion-damping`, as `d3flow eval` applies
   // them), else SlamOptions' default (filter 2.4, DROID's keyframe removal 4.0, no motion model).
   double filter_thresh = -1;     // motion filter (mean flow, px at 1/8)
+  int64_t filter_iters = 1;      // SlamOptions::filter_iters
   double keyframe_thresh = -1;   // SlamOptions::keyframe_thresh
   double motion_damping = -1;    // SlamOptions::motion_damping
 };
@@ -155,6 +156,7 @@ int RunBench(const BenchArgs& a) {
     ro.slam.max_keyframes = a.max_keyframes;
     ro.slam.filler_batch = a.filler_batch;
     ro.slam.filler_cache_mb = a.filler_cache_mb;
+    ro.slam.filter_iters = a.filter_iters;
     ro.slam.operator_edge_chunk = a.edge_chunk;
     ro.slam.operator_edge_pixels = a.edge_pixels;
     // Forced keyframes are kept (no removal of near-duplicates, which an untrained network's near-zero flow would
@@ -265,6 +267,10 @@ Registrar reg{"bench-slam", [](CLI::App& app, CommandFn* fn) {
                 sub->add_option("--filter-thresh", a->filter_thresh,
                                 "Motion filter threshold (mean flow, px at 1/8) used with --keyframe-every 0 "
                                 "(default: the weights' recorded one, else 2.4)");
+                sub->add_option("--filter-iters", a->filter_iters,
+                                "Update iterations of the motion filter's flow estimate (1 = DROID's one update)")
+                    ->check(CLI::PositiveNumber)
+                    ->capture_default_str();
                 sub->add_option("--keyframe-thresh", a->keyframe_thresh,
                                 "Keyframe-removal threshold used with --keyframe-every 0 (default: the weights' "
                                 "recorded one, else 4.0)")

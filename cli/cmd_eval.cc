@@ -68,6 +68,7 @@ struct EvalCommandOptions {
   int64_t edge_chunk = 0;          // SlamOptions::operator_edge_chunk (0: all edges at once)
   int64_t edge_pixels = 0;         // SlamOptions::operator_edge_pixels (0: off)
   double filter_thresh = 0;
+  int64_t filter_iters = 1;        // SlamOptions::filter_iters
   double filler_info_thresh = -1;  // < 0: SlamOptions' default
   double eta_mask = -1;            // < 0: the network's
   double keyframe_thresh = -1;     // < 0: the preset's / SlamOptions' default
@@ -87,6 +88,7 @@ int RunDatasetEval(const EvalCommandOptions& o) {
     r.slam.filter_thresh = o.filter_thresh;
     r.weights_filter_thresh = false;
   }
+  r.slam.filter_iters = o.filter_iters;
   if (o.max_keyframes > 0) r.slam.max_keyframes = o.max_keyframes;
   if (o.filler_batch > 0) r.slam.filler_batch = o.filler_batch;
   if (o.filler_cache_mb >= 0) r.slam.filler_cache_mb = o.filler_cache_mb;
@@ -323,6 +325,12 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                 sub->add_option("--filter-thresh", opts->filter_thresh,
                                 "Override the motion-filter threshold (default: the one stored with the weights, "
                                 "else the preset's / DROID's 2.4)");
+                sub->add_option("--filter-iters", opts->filter_iters,
+                                "Update iterations of the motion filter's flow estimate (SlamOptions::filter_iters; "
+                                "1 = DROID's one update from rest; more: the iterated flow, for networks whose first "
+                                "update is short)")
+                    ->check(CLI::PositiveNumber)
+                    ->capture_default_str();
                 sub->add_option("--keyframe-thresh", opts->keyframe_thresh,
                                 "Keyframe t-2 is dropped when its frame distance (mean induced flow, px of the 1/8 "
                                 "grid) to t-3 is below this (SlamOptions::keyframe_thresh; default: the one stored with "

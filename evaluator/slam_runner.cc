@@ -173,6 +173,7 @@ std::shared_ptr<slam::UpdateOperator> MakeOperator(const data::Sequence& seq, co
   }
   auto op = std::make_shared<slam::NetUpdateOperator>(model, o.slam.mode == slam::Mode::kStereo, o.slam.device,
                                                       o.eta_mask);
+  op->SetMotionIterations(o.slam.filter_iters);
   op->SetEdgeChunk(o.slam.operator_edge_chunk);
   op->SetEdgePixels(o.slam.operator_edge_pixels);
   return op;

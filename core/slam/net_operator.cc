@@ -7,6 +7,7 @@
 
 #include <torch/torch.h>
 
+#include "common/error.h"
 #include "core/ba/dba.h"
 #include "core/geometry/projective.h"
 #include "core/ops/corr_pyramid.h"
@@ -69,7 +70,25 @@ double NetUpdateOperator::MotionMagnitude(const FrameBuffer& buffer, int64_t ref
                       at::full({1, 1, 2, buffer.ht(), buffer.wd()}, 0.5, f1.options())}, 2);
   auto ii = at::zeros({1}, at::TensorOptions().dtype(at::kLong).device(f1.device()));
   auto up = net_->update()->forward(net, inp, corr, motion, dyn, ii);
-  return up.delta.norm(2, -1).mean().item<double>();
+  if (motion_iters_ <= 1) return up.delta.norm(2, -1).mean().item<double>();
+  // k updates on the one edge without a BA: coords1 moves by each delta (motion features: the flow so far, and the
+  // target minus coords1 = 0 since coords1 is the target), the hidden state carries over, as the SLAM's updates.
+  auto flow = up.delta;  // [1, 1, h, w, 2]
+  for (int64_t it = 1; it < motion_iters_; ++it) {
+    auto coords1 = coords0 + flow;
+    corr = vol.Lookup(coords1);
+    auto f = flow.permute({0, 1, 4, 2, 3});  // [1, 1, 2, h, w]
+    motion = at::cat({f, at::zeros_like(f)}, 2).clamp(-64.0, 64.0);
+    dyn = at::cat({f.clamp(-64.0, 64.0), at::full_like(f, 0.5)}, 2);
+    up = net_->update()->forward(up.net, inp, corr, motion, dyn, ii);
+    flow = flow + up.delta;
+  }
+  return flow.norm(2, -1).mean().item<double>();
+}
+
+void NetUpdateOperator::SetMotionIterations(int64_t iters) {
+  D3FLOW_CHECK_OPTION(iters >= 1, "SlamOptions", "filter_iters", std::to_string(iters));
+  motion_iters_ = iters;
 }
 
 EdgeState NetUpdateOperator::InitEdges(const FrameBuffer& buffer, const at::Tensor& ii, const at::Tensor&) {

@@ -23,6 +23,8 @@ class NetUpdateOperator : public UpdateOperator {
   // inference-time "no mask" ablation); < 0 keeps the network's (paper: 10).
   NetUpdateOperator(net::D3FlowNet net, bool stereo, const std::string& device, double eta_mask = -1);
   std::string name() const override { return "d3flow-net"; }
+  // Update iterations of MotionMagnitude (SlamOptions::filter_iters, >= 1; 1 = DROID's one update).
+  void SetMotionIterations(int64_t iters);
   // The update network's edge chunk (SlamOptions::operator_edge_chunk; 0 = all edges at once).
   void SetEdgeChunk(int64_t edges) { net_->update()->SetEdgeChunk(edges); }
   // The chunk by size (SlamOptions::operator_edge_pixels; 0 = off).
@@ -38,6 +40,7 @@ class NetUpdateOperator : public UpdateOperator {
                       const at::Tensor& prev_target, EdgeState& state) override;
 
  private:
+  int64_t motion_iters_ = 1;
   net::D3FlowNet net_;
   bool stereo_;
   std::string device_;

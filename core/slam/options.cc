@@ -61,6 +61,7 @@ void SlamOptions::Validate() const {
   SLAM_CHECK(filler_batch >= 1, "filler_batch", filler_batch);
   SLAM_CHECK(filler_iters >= 1, "filler_iters", filler_iters);
   SLAM_CHECK(filler_cache_mb >= 0, "filler_cache_mb", filler_cache_mb);
+  SLAM_CHECK(filter_iters >= 1, "filter_iters", filter_iters);
   SLAM_CHECK(operator_edge_chunk >= 0, "operator_edge_chunk", operator_edge_chunk);
   SLAM_CHECK(operator_edge_pixels >= 0, "operator_edge_pixels", operator_edge_pixels);
   SLAM_CHECK(std::isfinite(filler_info_thresh) && filler_info_thresh >= 0, "filler_info_thresh", filler_info_thresh);

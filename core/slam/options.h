@@ -36,6 +36,11 @@ struct SlamOptions {
   Mode mode = Mode::kMono;
   // Motion filter and keyframes.
   double filter_thresh = 2.4;     // a frame becomes a keyframe candidate when its mean flow exceeds this, > 0
+  // Update iterations of the motion filter's flow estimate, >= 1. 1 = DROID: |delta| of one update from rest. k > 1
+  // iterates the update k times on the one edge (coords1 += delta, as RAFT; no BA) and measures |coords1 - coords0|:
+  // for a network whose first update is short (the bundled model's saturates near 1 px, models/README.md) the
+  // statistic then grows with the motion. Only the network operator reads it (the oracle's flow is exact).
+  int64_t filter_iters = 1;
   int64_t warmup = 8;             // keyframes collected before initialisation, >= 3
   double beta = 0.3;              // frame distance = beta |full flow| + (1 - beta) |translation-only flow|, [0, 1]
   double keyframe_thresh = 4.0;   // keyframe t-2 is removed when its distance to t-3 is below this, >= 0

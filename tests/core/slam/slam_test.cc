@@ -55,6 +55,9 @@ TEST(SlamOptions, ValidateNamesTheField) {
   o.operator_edge_pixels = -1;
   EXPECT_NE(InvalidMessage([&] { o.Validate(); }).find("SlamOptions::operator_edge_pixels"), std::string::npos);
   o = SlamOptions();
+  o.filter_iters = 0;
+  EXPECT_NE(InvalidMessage([&] { o.Validate(); }).find("SlamOptions::filter_iters"), std::string::npos);
+  o = SlamOptions();
   o.motion_damping = 1.5;
   EXPECT_NE(InvalidMessage([&] { o.Validate(); }).find("SlamOptions::motion_damping"), std::string::npos);
   EXPECT_NE(InvalidMessage([] { ParseMode("quad"); }).find("mono | stereo | rgbd"), std::string::npos);
@@ -536,6 +539,43 @@ TEST(NetUpdateOperator, EdgeChunksGiveTheSameUpdate) {
     }
     op->SetEdgeChunk(0);
   }
+}
+
+// The motion filter's iterated statistic (SlamOptions::filter_iters) against k Updates of the SLAM's own path on the
+// one edge (ref -> new frame) with coords1 set to each target: the same flow up to float summation (the filter's
+// full correlation volume vs the update's on-the-fly lookup). k = 1 is DROID's |delta|, unchanged.
+TEST(NetUpdateOperator, IteratedMotionMagnitudeIsKUpdatesOnOneEdge) {
+  torch::manual_seed(11);
+  net::D3FlowNetOptions no;
+  no.alt_corr = true;
+  no.upsample = false;
+  net::D3FlowNet model(no);
+  const int64_t H = 48, W = 64, h = H / 8, w = W / 8;
+  auto op = std::make_shared<NetUpdateOperator>(model, false, "cpu");
+  FrameBuffer buf(4, h, w, torch::TensorOptions(), at::kFloat);
+  auto frames = RandomFrames(H, W);
+  op->Store(op->Encode(frames(0)), buf, buf.Append(0, 0.0));
+  auto f1 = frames(1);
+  EncodedFrame e1 = op->Encode(f1);
+  op->Store(e1, buf, buf.Append(1, f1.timestamp));
+  auto ii = torch::tensor(std::vector<int64_t>{0}, torch::kLong), jj = torch::tensor(std::vector<int64_t>{1}, torch::kLong);
+  auto coords0 = geo::CoordsGrid(h, w, torch::TensorOptions()).unsqueeze(0);
+  std::vector<double> got;
+  for (int64_t k : {int64_t(1), int64_t(2), int64_t(4)}) {
+    op->SetMotionIterations(k);
+    const double m = op->MotionMagnitude(buf, 0, e1);
+    EdgeState st = op->InitEdges(buf, ii, jj);
+    at::Tensor c1 = coords0.clone();
+    for (int64_t it = 0; it < k; ++it) c1 = op->Update(buf, ii, jj, c1, c1, st).target;
+    const double ref = (c1 - coords0).norm(2, -1).mean().item<double>();
+    std::printf("motion filter, %lld iterations: %.6f px (reference %.6f)\n", (long long)k, m, ref);
+    EXPECT_NEAR(m, ref, 1e-4 * std::max(1.0, ref)) << k << " iterations";
+    got.push_back(m);
+  }
+  EXPECT_GT(std::abs(got[1] - got[0]), 1e-3);  // iterating changes the statistic
+  EXPECT_THROW(op->SetMotionIterations(0), InvalidArgument);
+  op->SetMotionIterations(1);
+  EXPECT_DOUBLE_EQ(op->MotionMagnitude(buf, 0, e1), got[0]);
 }
 
 // `bench-slam --profile` splits every DBA call into its host-side layout, its steps and the write-back, so that a
