@@ -80,10 +80,15 @@ TEST(FastBACuda, PlannedStepMatchesCpuDifferentiableStep) {
 
 // The SLAM names its device "cuda" (no index) while its tensors are on cuda:0: a plan made for the one must take
 // the other (session 24's first GPU run of the SLAM stopped at "the plan was made for N = 12 on cuda, got ... cuda:0").
-TEST(FastBACuda, PlanForUnindexedCudaTakesIndexedTensors) {
+// The 12-frame, 60-edge band problem at 30x40 on cuda:0 in float32.
+testing::Problem BandProblemOnCuda(uint64_t seed) {
   std::vector<int64_t> ii, jj;
   testing::BandGraph(12, 4, 60, &ii, &jj);
-  const auto p = testing::MakeProblemOnGraph(1, 12, 30, 40, ii, jj, 5).To(kCuda, torch::kFloat32);
+  return testing::MakeProblemOnGraph(1, 12, 30, 40, ii, jj, seed).To(kCuda, torch::kFloat32);
+}
+
+TEST(FastBACuda, PlanForUnindexedCudaTakesIndexedTensors) {
+  const auto p = BandProblemOnCuda(5);
   Options opts;
   opts.fixedp = 1;
   torch::NoGradGuard ng;
@@ -100,9 +105,7 @@ TEST(FastBACuda, PlanForUnindexedCudaTakesIndexedTensors) {
 }
 
 TEST(FastBACuda, OpsPerStep) {
-  std::vector<int64_t> ii, jj;
-  testing::BandGraph(12, 4, 60, &ii, &jj);
-  const auto p = testing::MakeProblemOnGraph(1, 12, 30, 40, ii, jj, 3).To(kCuda, torch::kFloat32);
+  const auto p = BandProblemOnCuda(3);
   Options opts;
   opts.fixedp = 2;
   const StepPlan plan = MakeStepPlan(p.ii, p.jj, 12, opts.fixedp, kCuda);
