@@ -2,8 +2,8 @@
 # c10d's ProcessGroupGloo needs gloo's headers (Debian: libgloo-dev; PyTorch wheels ship none), and
 # ProcessGroupNCCL needs a CUDA LibTorch + nccl.h: both are detected here and only trainer/distributed.cc sees
 # the resulting D3FLOW_HAVE_C10D_GLOO / D3FLOW_HAVE_C10D_NCCL.
-if(NOT TARGET d3flow_losses OR NOT TARGET d3flow_dataloader)
-  message(STATUS "trainer: skipped (needs d3flow_losses and d3flow_dataloader)")
+if(NOT TARGET d3flow_losses OR NOT TARGET d3flow_dataloader OR NOT TARGET d3flow_ops)
+  message(STATUS "trainer: skipped (needs d3flow_losses, d3flow_dataloader and d3flow_ops)")
   return()
 endif()
 
@@ -27,7 +27,7 @@ if(D3FLOW_WITH_CUDA)
 endif()
 message(STATUS "trainer: c10d Gloo=${D3FLOW_HAVE_C10D_GLOO} NCCL=${_nccl}")
 
-set(_tr_deps d3flow_losses d3flow_geometry d3flow_dataloader d3flow_common)
+set(_tr_deps d3flow_losses d3flow_ops d3flow_geometry d3flow_dataloader d3flow_common)
 if(TARGET d3flow_net)
   list(APPEND _tr_deps d3flow_net)
 endif()

@@ -1,64 +1,10 @@
-// Autocast on LibTorch 1.13 and 2.x behind trainer/amp.h (the version switch lives only here).
+// The trainer's --amp policy (the autocast guards themselves: core/ops/amp.cc).
 #include "trainer/amp.h"
-
-#include <ATen/autocast_mode.h>
-#include <c10/core/DispatchKeySet.h>
-#include <c10/core/impl/LocalDispatchKeySet.h>
-#include <torch/version.h>
 
 #include "common/error.h"
 
-// 2.4 introduced the device-generic functions (and deprecated the per-device ones).
-#if TORCH_VERSION_MAJOR > 2 || (TORCH_VERSION_MAJOR == 2 && TORCH_VERSION_MINOR >= 4)
-#define D3FLOW_AUTOCAST_DEVICE_GENERIC 1
-#endif
-
 namespace d3flow {
 namespace train {
-
-namespace {
-
-bool IsEnabled(c10::DeviceType d) {
-#ifdef D3FLOW_AUTOCAST_DEVICE_GENERIC
-  return at::autocast::is_autocast_enabled(d);
-#else
-  return d == c10::DeviceType::CUDA ? at::autocast::is_enabled() : at::autocast::is_cpu_enabled();
-#endif
-}
-
-void SetEnabled(c10::DeviceType d, bool on) {
-#ifdef D3FLOW_AUTOCAST_DEVICE_GENERIC
-  at::autocast::set_autocast_enabled(d, on);
-#else
-  if (d == c10::DeviceType::CUDA) {
-    at::autocast::set_enabled(on);
-  } else {
-    at::autocast::set_cpu_enabled(on);
-  }
-#endif
-}
-
-c10::ScalarType GetDtype(c10::DeviceType d) {
-#ifdef D3FLOW_AUTOCAST_DEVICE_GENERIC
-  return at::autocast::get_autocast_dtype(d);
-#else
-  return d == c10::DeviceType::CUDA ? at::autocast::get_autocast_gpu_dtype() : at::autocast::get_autocast_cpu_dtype();
-#endif
-}
-
-void SetDtype(c10::DeviceType d, c10::ScalarType t) {
-#ifdef D3FLOW_AUTOCAST_DEVICE_GENERIC
-  at::autocast::set_autocast_dtype(d, t);
-#else
-  if (d == c10::DeviceType::CUDA) {
-    at::autocast::set_autocast_gpu_dtype(t);
-  } else {
-    at::autocast::set_autocast_cpu_dtype(t);
-  }
-#endif
-}
-
-}  // namespace
 
 c10::ScalarType ResolveAmp(const std::string& amp, c10::DeviceType device_type) {
   if (device_type != c10::DeviceType::CUDA && device_type != c10::DeviceType::CPU) {
@@ -77,31 +23,6 @@ c10::ScalarType ResolveAmp(const std::string& amp, c10::DeviceType device_type) 
 std::string AmpName(c10::ScalarType dtype) {
   return dtype == c10::ScalarType::BFloat16 ? "bf16" : dtype == c10::ScalarType::Undefined ? "off" : "other";
 }
-
-AutocastGuard::AutocastGuard(c10::DeviceType device_type, c10::ScalarType dtype) : device_type_(device_type) {
-  if (dtype == c10::ScalarType::Undefined) return;
-  prev_enabled_ = IsEnabled(device_type_);
-  prev_dtype_ = GetDtype(device_type_);
-  SetEnabled(device_type_, true);
-  SetDtype(device_type_, dtype);
-  at::autocast::increment_nesting();
-  active_ = true;
-}
-
-AutocastGuard::~AutocastGuard() {
-  if (!active_) return;
-  // The outermost region drops the cached bf16 copies of the weights (they change at every optimiser step).
-  if (at::autocast::decrement_nesting() == 0) at::autocast::clear_cache();
-  SetEnabled(device_type_, prev_enabled_);
-  SetDtype(device_type_, prev_dtype_);
-}
-
-struct AutocastOffGuard::Impl {
-  c10::impl::ExcludeDispatchKeyGuard exclude{c10::autocast_dispatch_keyset};
-};
-
-AutocastOffGuard::AutocastOffGuard() : impl_(new Impl) {}
-AutocastOffGuard::~AutocastOffGuard() { delete impl_; }
 
 }  // namespace train
 }  // namespace d3flow
