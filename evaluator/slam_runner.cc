@@ -175,6 +175,7 @@ std::shared_ptr<slam::UpdateOperator> MakeOperator(const data::Sequence& seq, co
                                                       o.eta_mask);
   op->SetEdgeChunk(o.slam.operator_edge_chunk);
   op->SetEdgePixels(o.slam.operator_edge_pixels);
+  op->SetAmp(o.slam.amp);
   return op;
 }
 

@@ -100,7 +100,9 @@ GraphAggOutput GraphAggImpl::forward(const at::Tensor& net, const at::Tensor& ii
     for (int64_t s = 0; s < e; s += k) {
       const int64_t n = std::min(k, e - s);
       auto y = at::relu(conv1_->forward(net.narrow(1, s, n).reshape({b * n, ch, h, w}))).reshape({b, n, 128, h, w});
-      x.index_add_(1, out.inverse.narrow(0, s, n), y);
+      // y.to: under autocast conv1 returns fp16/bf16 while the sum has the hidden state's dtype (the SLAM keeps it
+      // fp32); a no-op otherwise.
+      x.index_add_(1, out.inverse.narrow(0, s, n), y.to(x.scalar_type()));
     }
   }
   x = x / counts.view({1, m, 1, 1, 1});

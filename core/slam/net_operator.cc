@@ -9,6 +9,7 @@
 
 #include "core/ba/dba.h"
 #include "core/geometry/projective.h"
+#include "core/ops/amp.h"
 #include "core/ops/corr_pyramid.h"
 #include "core/ops/device_memory.h"
 #include "core/slam/frame_buffer.h"
@@ -24,16 +25,29 @@ NetUpdateOperator::NetUpdateOperator(net::D3FlowNet net, bool stereo, const std:
   net_->eval();
 }
 
+namespace {
+// A network output in float32 (a no-op without autocast).
+at::Tensor F32(const at::Tensor& t) { return t.defined() ? t.to(at::kFloat) : t; }
+}  // namespace
+
+void NetUpdateOperator::SetAmp(const std::string& amp) {
+  amp_ = ops::ResolveInferenceAmp(amp, torch::Device(device_).type(), "SlamOptions::amp");
+}
+
 EncodedFrame NetUpdateOperator::Encode(const FrameInput& f) {
   torch::NoGradGuard ng;
   const torch::Device dev(device_);
   std::vector<at::Tensor> imgs{f.image.to(dev).to(at::kFloat)};
   if (stereo_) imgs.push_back(f.image_right.to(dev).to(at::kFloat));
-  auto feats = net_->ExtractFeatures(at::stack(imgs, 0).unsqueeze(0));  // [1, 1|2, C, h, w]
+  net::Features feats;
+  {
+    ops::AutocastGuard autocast(dev.type(), amp_);
+    feats = net_->ExtractFeatures(at::stack(imgs, 0).unsqueeze(0));  // [1, 1|2, C, h, w]
+  }
   EncodedFrame e;
   e.index = f.index;
-  e.tensors = {feats.fmaps[0][0], feats.net[0][0], feats.inp[0][0]};
-  if (stereo_) e.tensors.push_back(feats.fmaps[0][1]);
+  e.tensors = {F32(feats.fmaps[0][0]), F32(feats.net[0][0]), F32(feats.inp[0][0])};
+  if (stereo_) e.tensors.push_back(F32(feats.fmaps[0][1]));
   return e;
 }
 
@@ -68,8 +82,12 @@ double NetUpdateOperator::MotionMagnitude(const FrameBuffer& buffer, int64_t ref
   auto dyn = at::cat({at::zeros({1, 1, 2, buffer.ht(), buffer.wd()}, f1.options()),
                       at::full({1, 1, 2, buffer.ht(), buffer.wd()}, 0.5, f1.options())}, 2);
   auto ii = at::zeros({1}, at::TensorOptions().dtype(at::kLong).device(f1.device()));
-  auto up = net_->update()->forward(net, inp, corr, motion, dyn, ii);
-  return up.delta.norm(2, -1).mean().item<double>();
+  net::UpdateOutput up;
+  {
+    ops::AutocastGuard autocast(f1.device().type(), amp_);  // the network only; the lookup above is fp32
+    up = net_->update()->forward(net, inp, corr, motion, dyn, ii);
+  }
+  return F32(up.delta).norm(2, -1).mean().item<double>();
 }
 
 EdgeState NetUpdateOperator::InitEdges(const FrameBuffer& buffer, const at::Tensor& ii, const at::Tensor&) {
@@ -145,8 +163,10 @@ UpdateResult NetUpdateOperator::Update(const FrameBuffer& buffer, const at::Tens
     return in;
   };
   // Takes the inputs by value: a chunk's correlation volume is freed when its network pass returns.
+  // The network under autocast (SlamOptions::amp); its inputs (the lookup, the motion features) are fp32.
   auto run = [&](int64_t s, int64_t n, Inputs in) {
     auto inp = buffer.Feature("inp").index_select(0, part(ii_dev, s, n)).to(at::kFloat);
+    ops::AutocastGuard autocast(dev.type(), amp_);
     return update->ForwardEdges(part(net, s, n).unsqueeze(0), inp.unsqueeze(0), in.corr, in.motion.unsqueeze(0),
                                 in.dyn.unsqueeze(0));
   };
@@ -188,17 +208,21 @@ UpdateResult NetUpdateOperator::Update(const FrameBuffer& buffer, const at::Tens
     }
   }
   // The host ii: the graph aggregation finds its unique frames on the host (no device synchronisation).
-  up.agg = update->Aggregate(up.net, ii.device().is_cpu() ? ii : ii_dev);
-  net = up.net[0];
+  {
+    ops::AutocastGuard autocast(dev.type(), amp_);
+    up.agg = update->Aggregate(up.net, ii.device().is_cpu() ? ii : ii_dev);
+  }
+  // Back to float32 for the state and the factor graph (no-ops without autocast; the hidden state already is).
+  net = F32(up.net[0]);
   if (opt.dynamic_branch) {
-    dyn_flow = up.dyn_flow[0];
-    mask_logits = mask_logits + up.mask_delta[0];
+    dyn_flow = F32(up.dyn_flow[0]);
+    mask_logits = mask_logits + F32(up.mask_delta[0]);
   }
   UpdateResult r;
-  r.target = c1 + up.delta[0];
+  r.target = c1 + F32(up.delta[0]);
   auto m = opt.dynamic_branch ? at::sigmoid(mask_logits) : at::ones_like(mask_logits);
-  r.weight = ba::MaskedWeight(up.weight[0], m, eta_mask_);
-  r.eta = at::zeros({buffer.capacity(), h, w}, o).index_copy(0, up.agg.frames, 0.2 * up.agg.eta[0]);
+  r.weight = ba::MaskedWeight(F32(up.weight[0]), m, eta_mask_);
+  r.eta = at::zeros({buffer.capacity(), h, w}, o).index_copy(0, up.agg.frames, 0.2 * F32(up.agg.eta[0]));
   r.mask = m.mean(-1);
   return r;
 }

@@ -6,9 +6,18 @@
 //   GRU -> r_s, w, F_d (assigned), dM_d (added to the edge's mask logits), eta (GraphAgg),
 //   target = coords1 + r_s,  w_d = sigmoid(w - (1 - M_d) eta_mask),  eta_ba = 0.2 eta (DROID's factor graph).
 // Features are stored in the frame buffer in its feature dtype (half on CUDA) and computed in float32.
+//
+// Inference precision (SetAmp, SlamOptions::amp): the encoders (ExtractFeatures) and the update network
+// (encoders, ConvGRU, heads, GraphAgg) run under autocast with fp16 or bf16; the correlation pyramid and its
+// lookups, the induced coordinates and everything handed back (targets, w_d, eta, M_d, the encoded features and the
+// per-edge state: GRU hidden state, F_d, mask logits) are float32. The GRU's blend (1 - z) h + z q stays fp32 by
+// type promotion because h is kept fp32, so the recurrence carried over an edge's updates does not accumulate
+// half-precision rounding; only the convolution inputs and the gates are low precision.
 #pragma once
 
 #include <string>
+
+#include <c10/core/ScalarType.h>
 
 #include "core/net/d3flow_net.h"
 #include "core/slam/update_operator.h"
@@ -27,6 +36,11 @@ class NetUpdateOperator : public UpdateOperator {
   void SetEdgeChunk(int64_t edges) { net_->update()->SetEdgeChunk(edges); }
   // The chunk by size (SlamOptions::operator_edge_pixels; 0 = off).
   void SetEdgePixels(int64_t edge_pixels) { net_->update()->SetEdgePixels(edge_pixels); }
+  // The inference precision (SlamOptions::amp): "off" (fp32, the default) | "fp16" (CUDA only) | "bf16". Throws
+  // InvalidArgument naming SlamOptions::amp for other values and for fp16 on a CPU operator.
+  void SetAmp(const std::string& amp);
+  // The autocast dtype in use: ScalarType::Undefined (off), kHalf or kBFloat16.
+  c10::ScalarType amp_dtype() const { return amp_; }
 
   EncodedFrame Encode(const FrameInput& f) override;
   void Store(const EncodedFrame& e, FrameBuffer& buffer, int64_t slot) override;
@@ -42,6 +56,7 @@ class NetUpdateOperator : public UpdateOperator {
   bool stereo_;
   std::string device_;
   double eta_mask_;  // the eta of w_d actually used
+  c10::ScalarType amp_ = c10::ScalarType::Undefined;  // autocast dtype of the network (Undefined: fp32)
 };
 
 }  // namespace slam

@@ -71,6 +71,11 @@ void SlamOptions::Validate() const {
   }
   SLAM_CHECK(std::isfinite(depth_weight) && depth_weight > 0, "depth_weight", depth_weight);
   SLAM_CHECK(device == "cpu" || device.rfind("cuda", 0) == 0, "device", 0);
+  if (amp != "off" && amp != "fp16" && amp != "bf16")
+    throw InvalidArgument(OptionError("SlamOptions", "amp", amp, "off | fp16 | bf16"));
+  if (amp == "fp16" && device.rfind("cuda", 0) != 0)
+    throw InvalidArgument(OptionError("SlamOptions", "amp", amp,
+                                      "fp16 needs a CUDA device (device = " + device + "): use bf16 or off on the CPU"));
   SLAM_CHECK(height >= 0 && height % 8 == 0, "height", height);
   SLAM_CHECK(width >= 0 && width % 8 == 0, "width", width);
 }

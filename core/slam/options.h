@@ -96,6 +96,13 @@ struct SlamOptions {
   // Compute.
   std::string device = "cpu";     // "cpu" | "cuda" | "cuda:N"
   int64_t height = 0, width = 0;  // working resolution (multiples of 8); 0 = take the first frame's
+  // Inference precision of the network (encoders + update network run under autocast): "off" (fp32, default) |
+  // "fp16" (CUDA only) | "bf16" (CUDA; on the CPU for tests, slow). The geometry stays fp32 either way: the
+  // correlation volume and its lookup, induced coordinates, the DBA, poses and disparities, and the operator's
+  // outputs to the factor graph (targets, weights, damping, masks) and the GRU hidden state are float32
+  // (docs/model.md "Inference precision"). Only the network operator reads it (NetUpdateOperator::SetAmp; the
+  // evaluator's MakeOperator passes it, as operator_edge_chunk).
+  std::string amp = "off";
   // Optional observer, called at the end of every Slam::Track (same thread) with the keyframe poses so far; null =
   // off (nothing is copied). For live progress (the evaluation service's WatchJob); not part of Validate.
   std::function<void(const TrackedKeyframes&)> on_track;

@@ -7,6 +7,11 @@ if(TARGET d3flow_evaluator_slam)
   # without a GPU; run with `ctest -L cuda`).
   d3flow_add_test(NAME evaluator/slam_cuda_test TORCH SOURCES slam_cuda_test.cc DEPS d3flow_evaluator_slam
                   TIMEOUT 300 LABELS cuda)
+  # SlamOptions::amp: the network operator under autocast against fp32 (random weights) and the SLAM end to end with
+  # the bundled weights: bf16 on the CPU; fp16 and bf16 on a GPU (label cuda, skipped without one).
+  d3flow_add_test(NAME evaluator/slam_amp_test TORCH SOURCES slam_amp_test.cc DEPS d3flow_evaluator_slam TIMEOUT 120)
+  d3flow_add_test(NAME evaluator/slam_amp_cuda_test TORCH SOURCES slam_amp_test.cc DEPS d3flow_evaluator_slam
+                  TIMEOUT 300 DEFINES D3FLOW_TEST_CUDA=1 LABELS cuda)
 endif()
 # --device cuda without a GPU, malformed devices, weights of the wrong variant (issue 17).
 if(TARGET d3flow_evaluator_slam AND TARGET d3flow_net)
