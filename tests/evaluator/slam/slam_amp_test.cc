@@ -41,15 +41,6 @@ const std::vector<std::string> kAmps = {"bf16"};
 #define SKIP_WITHOUT_DEVICE() (void)0
 #endif
 
-std::string InvalidMessage(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const InvalidArgument& e) {
-    return e.what();
-  }
-  return "";
-}
-
 // What one operator run gives: the encoded features of every frame, then the outputs of two updates in a row over
 // the same edges (the second starts from the first's F_d, mask logits and hidden state) and the state after them.
 struct OperatorRun {
@@ -231,6 +222,15 @@ TEST(SlamAmp, EndToEndAteCloseToFp32) {
 }
 
 #ifndef D3FLOW_TEST_CUDA
+std::string InvalidMessage(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const InvalidArgument& e) {
+    return e.what();
+  }
+  return "";
+}
+
 TEST(SlamAmp, BadValuesAreRefusedNamingTheOption) {
   slam::SlamOptions o;
   o.amp = "fp8";
