@@ -40,6 +40,7 @@ struct BenchArgs {
   int64_t filler_cache_mb = 2048; // SlamOptions::filler_cache_mb (0: the filler re-renders and re-encodes)
   int64_t edge_chunk = 0;         // SlamOptions::operator_edge_chunk
   int64_t edge_pixels = 0;        // SlamOptions::operator_edge_pixels
+  std::string amp = "off";        // SlamOptions::amp: off | fp16 | bf16
   int64_t keyframe_every = 4;
   int64_t samples = 4;
   bool profile = false;          // a second, synchronised run per size with the stage breakdown
@@ -125,11 +126,15 @@ int RunBench(const BenchArgs& a) {
   if (a.keyframe_every < 0)
     throw InvalidArgument(OptionError("bench-slam", "--keyframe-every", std::to_string(a.keyframe_every), ">= 0"));
   const bool cuda = a.device.rfind("cuda", 0) == 0;
+  if (a.amp == "fp16" && !cuda)
+    throw InvalidArgument("bench-slam: --amp fp16 needs --device cuda (the CPU's autocast has no float16): use "
+                          "--amp bf16 or off on the CPU");
   const int dev_index = cuda && a.device.size() > 5 ? std::stoi(a.device.substr(5)) : 0;
   const c10::Device dev = cuda ? c10::Device(c10::kCUDA, c10::DeviceIndex(dev_index)) : c10::Device(c10::kCPU);
-  std::printf("bench-slam: %lld frames, device %s, %s, max_keyframes %lld, keyframe every %lld frames, torch %s\n",
-              (long long)a.frames, a.device.c_str(), a.oracle ? "oracle" : "d3flow-net", (long long)a.max_keyframes,
-              (long long)a.keyframe_every, TORCH_VERSION);
+  std::printf("bench-slam: %lld frames, device %s, %s, amp %s, max_keyframes %lld, keyframe every %lld frames, "
+              "torch %s\n",
+              (long long)a.frames, a.device.c_str(), a.oracle ? "oracle" : "d3flow-net", a.amp.c_str(),
+              (long long)a.max_keyframes, (long long)a.keyframe_every, TORCH_VERSION);
   std::stringstream ss(a.sizes);
   std::string sz;
   std::printf("| size (HxW) | frames | keyframes | evicted | fps | track fps | backend s | filler s | buffer MB | "
@@ -157,6 +162,7 @@ int RunBench(const BenchArgs& a) {
     ro.slam.filler_cache_mb = a.filler_cache_mb;
     ro.slam.operator_edge_chunk = a.edge_chunk;
     ro.slam.operator_edge_pixels = a.edge_pixels;
+    ro.slam.amp = a.amp;
     // Forced keyframes are kept (no removal of near-duplicates, which an untrained network's near-zero flow would
     // trigger every time), so the buffer fills and the oldest keyframes are evicted: the bounded-memory path runs.
     if (a.keyframe_every > 0) ro.slam.keyframe_thresh = 0;
@@ -256,6 +262,11 @@ Registrar reg{"bench-slam", [](CLI::App& app, CommandFn* fn) {
                                 "whole at 240x320, 25 edges at 240x808; 0 = off)")
                     ->capture_default_str()
                     ->check(CLI::NonNegativeNumber);
+                sub->add_option("--amp", a->amp,
+                                "Inference precision of the network: off (fp32) | fp16 (CUDA only) | bf16 (CUDA; CPU "
+                                "for tests, slow); the geometry stays fp32 (SlamOptions::amp, docs/model.md)")
+                    ->capture_default_str()
+                    ->check(CLI::IsMember({"off", "fp16", "bf16"}));
                 sub->add_option("--samples", a->samples, "Memory samples along the run (table and stderr lines)")
                     ->capture_default_str()
                     ->check(CLI::Range(int64_t{1}, int64_t{1000}));

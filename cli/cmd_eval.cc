@@ -67,6 +67,7 @@ struct EvalCommandOptions {
   int64_t filler_cache_mb = -1;    // < 0: SlamOptions' default
   int64_t edge_chunk = 0;          // SlamOptions::operator_edge_chunk (0: all edges at once)
   int64_t edge_pixels = 0;         // SlamOptions::operator_edge_pixels (0: off)
+  std::string amp = "off";         // SlamOptions::amp: off | fp16 | bf16
   double filter_thresh = 0;
   double filler_info_thresh = -1;  // < 0: SlamOptions' default
   double eta_mask = -1;            // < 0: the network's
@@ -92,6 +93,10 @@ int RunDatasetEval(const EvalCommandOptions& o) {
   if (o.filler_cache_mb >= 0) r.slam.filler_cache_mb = o.filler_cache_mb;
   r.slam.operator_edge_chunk = o.edge_chunk;
   r.slam.operator_edge_pixels = o.edge_pixels;
+  if (o.amp == "fp16" && o.device.rfind("cuda", 0) != 0)
+    throw InvalidArgument("d3flow eval: --amp fp16 needs --device cuda (the CPU's autocast has no float16): use "
+                          "--amp bf16 or off on the CPU");
+  r.slam.amp = o.amp;
   if (o.filler_info_thresh >= 0) r.slam.filler_info_thresh = o.filler_info_thresh;
   if (o.keyframe_thresh >= 0) {
     r.slam.keyframe_thresh = o.keyframe_thresh;
@@ -356,6 +361,12 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                                 "The same by size: at most this many edges x (H/8) x (W/8) at a time (SlamOptions::"
                                 "operator_edge_pixels, e.g. 76800: whole at 240x320, 25 edges at 240x808; 0 = off)")
                     ->check(CLI::NonNegativeNumber);
+                sub->add_option("--amp", opts->amp,
+                                "Inference precision of the network (SlamOptions::amp): off (fp32, default) | fp16 "
+                                "(CUDA only) | bf16 (CUDA; CPU for tests, slow). The encoders and the update network "
+                                "run under autocast; correlation, DBA, poses, depths and the network's outputs stay "
+                                "fp32 (docs/model.md)")
+                    ->check(CLI::IsMember({"off", "fp16", "bf16"}));
                 sub->add_option("--filler-info-thresh", opts->filler_info_thresh,
                                 "Trajectory filler: keyframe pixels with less summed keyframe-edge weight than this "
                                 "pull less (SlamOptions::filler_info_thresh, default 0.1; 0 = off)");

@@ -146,6 +146,25 @@ TEST(PlotLossCli, EveryTermPanelAndTheSummary) {
   EXPECT_NE(out.find("--column 9 asked, the log has columns 1-7"), std::string::npos) << out;
 }
 
+// --amp of `d3flow eval` and `d3flow bench-slam` (SlamOptions::amp): an unknown value is a usage error naming the
+// flag; fp16 on the CPU is refused before anything is read or run, saying what works there.
+TEST(AmpCli, BadValuesNameTheFlag) {
+  std::string out;
+  if (RunCmd(kBin + " bench-slam --help", &out) != 0) GTEST_SKIP() << "no bench-slam in this build";
+  EXPECT_NE(out.find("--amp"), std::string::npos) << out;
+  for (const std::string cmd : {" eval synth:nothing", " bench-slam --frames 2 --sizes 16x16"}) {
+    SCOPED_TRACE(cmd);
+    EXPECT_NE(RunCmd(kBin + cmd + " --amp fp8", &out), 0) << out;
+    EXPECT_NE(out.find("--amp"), std::string::npos) << out;
+    EXPECT_NE(out.find("fp8"), std::string::npos) << out;
+    EXPECT_EQ(RunCmd(kBin + cmd + " --amp fp16", &out), 2) << out;
+    EXPECT_NE(out.find("--amp fp16 needs --device cuda"), std::string::npos) << out;
+    EXPECT_NE(out.find("--amp bf16 or off on the CPU"), std::string::npos) << out;
+  }
+  ASSERT_EQ(RunCmd(kBin + " eval --help", &out), 0) << out;
+  EXPECT_NE(out.find("--amp"), std::string::npos) << out;
+}
+
 }  // namespace
 }  // namespace eval
 }  // namespace d3flow
