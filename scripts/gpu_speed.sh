@@ -15,6 +15,8 @@
 #      ("name:bench-slam flags;...", default "kf8:--keyframe-every 8"; the weights' recorded motion filter and
 #      keyframe settings instead, the setting issue 18 item 2 asks for: "rec:--keyframe-every 0" -- since session 21
 #      bench-slam applies them as eval does; before, "--filter-thresh 0.3" gave the filter and DROID's keyframes).
+#      The network's precision (SlamOptions::amp, docs/model.md "Inference precision"): VARIANTS="fp32::;fp16::--amp
+#      fp16;bf16::--amp bf16" (each variant's flags go to bench-slam and to the TUM eval; its ATE is in tum_<name>.txt).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 O=${1:?usage: gpu_speed.sh OUT}; mkdir -p "$O"
@@ -25,11 +27,12 @@ stamp "$(nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,no
 if [ "${SKIP_BUILD:-0}" != 1 ]; then
   D3FLOW_GRPC_PACK=/nonexistent \
   D3FLOW_CMAKE_ARGS="-DD3FLOW_LAYERS=dataloader;evaluator -DD3FLOW_CORE_PARTS=ops;net;ba;slam -DD3FLOW_BUILD_TESTS=ON ${D3FLOW_CMAKE_ARGS:-}" \
-  D3FLOW_BUILD_ARGS="--target d3flow core_ops_correlation_cuda_test core_ops_correlation_test core_ba_dba_cuda_threads_test core_slam_profile_cuda_test" \
+  D3FLOW_BUILD_ARGS="--target d3flow core_ops_correlation_cuda_test core_ops_correlation_test core_ba_dba_cuda_threads_test core_slam_profile_cuda_test evaluator_slam_amp_cuda_test" \
     scripts/gpu_build.sh "$BD" > "$O/build.log" 2>&1 || { tail -40 "$O/build.log"; stamp "build failed"; exit 1; }
   stamp "built"
 fi
-(cd "$BD" && ctest -R "core/ops/correlation|core/ba/dba_cuda_threads|core/slam/profile_cuda" --output-on-failure --timeout 300) \
+(cd "$BD" && ctest -R "core/ops/correlation|core/ba/dba_cuda_threads|core/slam/profile_cuda|evaluator/slam_amp_cuda" \
+   --output-on-failure --timeout 300) \
   > "$O/ctest.log" 2>&1
 stamp "tests: $(grep -E "tests passed|tests failed" "$O/ctest.log")"
 grep -E "^ *[0-9]+/[0-9]+ Test" "$O/ctest.log"
