@@ -13,6 +13,7 @@
 #include <torch/torch.h>
 
 #include "core/ba/dba.h"
+#include "core/ba/induced_coords.h"
 #include "core/geometry/lie.h"
 #include "core/geometry/projective.h"
 #include "core/ops/device_memory.h"
@@ -40,6 +41,20 @@ at::Tensor CatRows(const at::Tensor& a, const at::Tensor& b) {
   if (!a.defined() || a.size(0) == 0) return b;
   if (!b.defined() || b.size(0) == 0) return a;
   return at::cat({a, b}, 0);
+}
+
+// The fused induced-coordinates kernel (core/ba/induced_coords.h) replaces geo::ProjectiveTransform on the frame
+// buffer's tensors when they are CUDA float32/float64, nothing asks for their gradient (the SLAM runs under
+// NoGradGuard; training goes through core/ba's DBA, never FactorGraph), the build has the kernel and
+// GraphConfig::fused_projection is on. CPU: always geo::ProjectiveTransform, unchanged.
+bool UseFusedProjection(const FrameBuffer& b, const GraphConfig& cfg) {
+  if (!cfg.fused_projection || !ba::HaveInducedCoordsKernel() || !b.disps.is_cuda()) return false;
+  const auto dt = b.disps.scalar_type();
+  if ((dt != at::kFloat && dt != at::kDouble) || b.poses.scalar_type() != dt || b.intrinsics.scalar_type() != dt ||
+      !b.poses.is_cuda() || !b.intrinsics.is_cuda())
+    return false;
+  return !(at::GradMode::is_enabled() &&
+           (b.poses.requires_grad() || b.disps.requires_grad() || b.intrinsics.requires_grad()));
 }
 
 }  // namespace
@@ -93,9 +108,16 @@ at::Tensor FactorGraph::InducedCoords(const std::vector<int64_t>& ii, const std:
     if (valid) *valid = at::zeros({0, h, w}, buf_->options());
     return at::zeros({0, h, w, 2}, buf_->options());
   }
-  // Two frames per edge: (source pose, target pose) with the target replaced by the right camera for stereo.
   const auto dev = buf_->options().device();
   auto ti = ops::HostToDevice(ToTensor(ii), dev), tj = ops::HostToDevice(ToTensor(jj), dev);
+  if (UseFusedProjection(*buf_, cfg_)) {
+    // One kernel launch; stereo edges (i, i) map into the right camera TranslationX(-baseline) * T_i as below.
+    ba::InducedOptions o;
+    o.stereo_self_edges = true;
+    o.stereo_tx = -cfg_.baseline;
+    return ba::InducedCoordsCuda(buf_->poses, buf_->disps, buf_->intrinsics, ti, tj, o, valid);
+  }
+  // Two frames per edge: (source pose, target pose) with the target replaced by the right camera for stereo.
   auto Pi = buf_->poses.index_select(0, ti);
   auto Pj = buf_->poses.index_select(0, tj);
   std::vector<int64_t> stereo;
@@ -136,27 +158,38 @@ std::vector<double> FactorGraph::DistanceOneWay(const std::vector<int64_t>& ii, 
   std::vector<double> out(size_t(e), 0.0);
   const auto dev = buf_->options().device();
   const int64_t chunk = 512;
+  const bool fused = UseFusedProjection(*buf_, cfg_);
   for (int64_t a = 0; a < e; a += chunk) {
     const int64_t b = std::min(e, a + chunk), m = b - a;
     std::vector<int64_t> si(ii.begin() + a, ii.begin() + b), sj(jj.begin() + a, jj.begin() + b);
     auto ti = ops::HostToDevice(ToTensor(si), dev), tj = ops::HostToDevice(ToTensor(sj), dev);
-    auto G = geo::RelativePoses(buf_->poses.unsqueeze(0), ti, tj)[0];  // [m, 7] T_j T_i^-1
-    auto Gt = G.clone();
-    Gt.slice(1, 3, 7).zero_();
-    Gt.select(1, 6).fill_(1.0);
-    auto id = at::zeros_like(G);
-    id.select(1, 6).fill_(1.0);
-    // Frames per edge: identity (source), full relative pose, translation-only relative pose.
-    auto poses = at::stack({id, G, Gt}, 1).view({1, 3 * m, 7});
-    auto disps = buf_->disps.index_select(0, ti).unsqueeze(1).expand({m, 3, h, w}).reshape({1, 3 * m, h, w});
-    auto intr = buf_->intrinsics.index_select(0, ti).unsqueeze(1).expand({m, 3, 4}).reshape({1, 3 * m, 4});
-    auto src = at::arange(0, 3 * m, 3, at::TensorOptions().dtype(at::kLong).device(dev));
-    auto rf = geo::ProjectiveTransform(poses, disps, intr, src, src + 1, false);
-    auto rt = geo::ProjectiveTransform(poses, disps, intr, src, src + 2, false);
+    at::Tensor cf, vf, ct, vt;  // full and translation-only flow: coords [m, h, w, 2], valid [m, h, w]
+    if (fused) {
+      ba::InducedOptions o;  // (i, i) is the identity here, as in the stacked layout below
+      cf = ba::InducedCoordsCuda(buf_->poses, buf_->disps, buf_->intrinsics, ti, tj, o, &vf);
+      o.translation_only = true;
+      ct = ba::InducedCoordsCuda(buf_->poses, buf_->disps, buf_->intrinsics, ti, tj, o, &vt);
+    } else {
+      auto G = geo::RelativePoses(buf_->poses.unsqueeze(0), ti, tj)[0];  // [m, 7] T_j T_i^-1
+      auto Gt = G.clone();
+      Gt.slice(1, 3, 7).zero_();
+      Gt.select(1, 6).fill_(1.0);
+      auto id = at::zeros_like(G);
+      id.select(1, 6).fill_(1.0);
+      // Frames per edge: identity (source), full relative pose, translation-only relative pose.
+      auto poses = at::stack({id, G, Gt}, 1).view({1, 3 * m, 7});
+      auto disps = buf_->disps.index_select(0, ti).unsqueeze(1).expand({m, 3, h, w}).reshape({1, 3 * m, h, w});
+      auto intr = buf_->intrinsics.index_select(0, ti).unsqueeze(1).expand({m, 3, 4}).reshape({1, 3 * m, 4});
+      auto src = at::arange(0, 3 * m, 3, at::TensorOptions().dtype(at::kLong).device(dev));
+      auto rf = geo::ProjectiveTransform(poses, disps, intr, src, src + 1, false);
+      auto rt = geo::ProjectiveTransform(poses, disps, intr, src, src + 2, false);
+      cf = rf.coords[0], vf = rf.valid[0].squeeze(-1);
+      ct = rt.coords[0], vt = rt.valid[0].squeeze(-1);
+    }
     auto grid = geo::CoordsGrid(h, w, buf_->options());
-    auto ff = (rf.coords[0] - grid).norm(2, -1);  // [m, h, w]
-    auto ft = (rt.coords[0] - grid).norm(2, -1);
-    auto valid = (rf.valid[0].squeeze(-1) * rt.valid[0].squeeze(-1));
+    auto ff = (cf - grid).norm(2, -1);  // [m, h, w]
+    auto ft = (ct - grid).norm(2, -1);
+    auto valid = vf * vt;
     auto vs = valid.sum({1, 2});
     auto acc = ((beta * ff + (1 - beta) * ft) * valid).sum({1, 2});
     auto d = at::where(vs > 0.75 * double(h * w), acc / vs.clamp_min(1.0), at::full_like(acc, 1000.0));

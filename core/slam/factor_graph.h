@@ -31,6 +31,10 @@ struct GraphConfig {
   // (i = the edge's source slot, FrameBuffer::depth_info), so that pixels whose depth no earlier DBA constrained
   // do not pull the poses (the trajectory filler, SlamOptions::filler_info_thresh). 0 = off.
   double depth_info_thresh = 0;
+  // InducedCoords / Distance on CUDA without autograd run the fused kernel of core/ba/induced_coords.h (one launch)
+  // instead of geo::ProjectiveTransform's ~700 ATen ops (issue 18); same numbers to rounding. false: always the ATen
+  // path (A/B comparison). CPU ignores it (always the ATen path). SlamOptions::fused_projection.
+  bool fused_projection = true;
 };
 
 class FactorGraph {

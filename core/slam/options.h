@@ -108,6 +108,10 @@ struct SlamOptions {
   // (docs/model.md "Inference precision"). Only the network operator reads it (NetUpdateOperator::SetAmp; the
   // evaluator's MakeOperator passes it, as operator_edge_chunk).
   std::string amp = "off";
+  // Induced coordinates and frame distances of the factor graph on CUDA (no autograd) through the fused kernel of
+  // core/ba/induced_coords.h (one launch instead of ~700 ATen ops per call; issue 18), same numbers to rounding.
+  // false: geo::ProjectiveTransform as before, for A/B comparison. The CPU always takes geo::ProjectiveTransform.
+  bool fused_projection = true;
   // Optional observer, called at the end of every Slam::Track (same thread) with the keyframe poses so far; null =
   // off (nothing is copied). For live progress (the evaluation service's WatchJob); not part of Validate.
   std::function<void(const TrackedKeyframes&)> on_track;

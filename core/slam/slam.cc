@@ -108,6 +108,7 @@ void Slam::Setup(const FrameInput& f) {
   c.mode = opt_.mode;
   c.baseline = opt_.baseline;
   c.depth_weight = opt_.depth_weight;
+  c.fused_projection = opt_.fused_projection;
   graph_ = std::make_unique<FactorGraph>(buf_.get(), op_.get(), c);
 }
 
@@ -275,6 +276,7 @@ void Slam::Backend(int64_t steps) {
   c.mode = opt_.mode;
   c.baseline = opt_.baseline;
   c.depth_weight = opt_.depth_weight;
+  c.fused_projection = opt_.fused_projection;
   c.max_factors = 16 * n;
   FactorGraph g(buf_.get(), op_.get(), c);
   g.AddProximity(0, 0, opt_.backend_radius, opt_.backend_nms, opt_.backend_thresh, opt_.beta, false);
@@ -353,6 +355,7 @@ void Slam::Fill(const FrameProvider& provider, SlamResult* r) {
   GraphConfig c;
   c.mode = opt_.mode == Mode::kStereo ? Mode::kMono : opt_.mode;
   c.depth_info_thresh = opt_.filler_info_thresh;
+  c.fused_projection = opt_.fused_projection;
   for (size_t b = 0; b < todo.size(); b += size_t(opt_.filler_batch)) {
     CheckStop();
     const size_t e = std::min(todo.size(), b + size_t(opt_.filler_batch));

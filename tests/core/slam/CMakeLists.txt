@@ -6,4 +6,10 @@ if(TARGET d3flow_slam)
   # The per-stage CUDA peak (skipped without a GPU).
   d3flow_add_test(NAME core/slam/profile_cuda_test TORCH SOURCES profile_test.cc DEPS d3flow_slam TIMEOUT 60
                   DEFINES D3FLOW_TEST_CUDA=1 LABELS cuda)
+  # FactorGraph::InducedCoords / Distance with GraphConfig::fused_projection on and off: identical on the CPU; the
+  # fused CUDA kernel against the ATen path and the CPU (second build, label cuda, skipped without a GPU).
+  d3flow_add_test(NAME core/slam/factor_graph_projection_test TORCH SOURCES factor_graph_projection_test.cc
+                  DEPS d3flow_slam TIMEOUT 60)
+  d3flow_add_test(NAME core/slam/factor_graph_projection_cuda_test TORCH SOURCES factor_graph_projection_test.cc
+                  DEPS d3flow_slam TIMEOUT 120 DEFINES D3FLOW_TEST_CUDA=1 LABELS cuda)
 endif()
