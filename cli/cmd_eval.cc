@@ -68,6 +68,7 @@ struct EvalCommandOptions {
   int64_t edge_chunk = 0;          // SlamOptions::operator_edge_chunk (0: all edges at once)
   int64_t edge_pixels = 0;         // SlamOptions::operator_edge_pixels (0: off)
   std::string amp = "off";         // SlamOptions::amp: off | fp16 | bf16
+  std::string fused_projection = "on";  // SlamOptions::fused_projection: on | off
   double filter_thresh = 0;
   int64_t filter_iters = 1;        // SlamOptions::filter_iters
   double filler_info_thresh = -1;  // < 0: SlamOptions' default
@@ -99,6 +100,7 @@ int RunDatasetEval(const EvalCommandOptions& o) {
     throw InvalidArgument("d3flow eval: --amp fp16 needs --device cuda (the CPU's autocast has no float16): use "
                           "--amp bf16 or off on the CPU");
   r.slam.amp = o.amp;
+  r.slam.fused_projection = o.fused_projection == "on";
   if (o.filler_info_thresh >= 0) r.slam.filler_info_thresh = o.filler_info_thresh;
   if (o.keyframe_thresh >= 0) {
     r.slam.keyframe_thresh = o.keyframe_thresh;
@@ -376,6 +378,12 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                                 "run under autocast; correlation, DBA, poses, depths and the network's outputs stay "
                                 "fp32 (docs/model.md)")
                     ->check(CLI::IsMember({"off", "fp16", "bf16"}));
+                sub->add_option("--fused-projection", opts->fused_projection,
+                                "Induced coordinates and frame distances on CUDA through the fused kernel (on, "
+                                "default) or geo::ProjectiveTransform's ATen ops (off, for A/B timing); same numbers "
+                                "to rounding; the CPU always takes the ATen path (SlamOptions::fused_projection)")
+                    ->capture_default_str()
+                    ->check(CLI::IsMember({"on", "off"}));
                 sub->add_option("--filler-info-thresh", opts->filler_info_thresh,
                                 "Trajectory filler: keyframe pixels with less summed keyframe-edge weight than this "
                                 "pull less (SlamOptions::filler_info_thresh, default 0.1; 0 = off)");

@@ -165,6 +165,22 @@ TEST(AmpCli, BadValuesNameTheFlag) {
   EXPECT_NE(out.find("--amp"), std::string::npos) << out;
 }
 
+// --fused-projection of `d3flow eval` and `d3flow bench-slam` (SlamOptions::fused_projection): on | off, anything
+// else is a usage error naming the flag; bench-slam prints the setting in its header (the A/B rows carry it).
+TEST(FusedProjectionCli, ValuesAreOnOrOff) {
+  std::string out;
+  if (RunCmd(kBin + " bench-slam --help", &out) != 0) GTEST_SKIP() << "no bench-slam in this build";
+  EXPECT_NE(out.find("--fused-projection"), std::string::npos) << out;
+  for (const std::string cmd : {" eval synth:nothing", " bench-slam --frames 2 --sizes 16x16"}) {
+    SCOPED_TRACE(cmd);
+    EXPECT_NE(RunCmd(kBin + cmd + " --fused-projection maybe", &out), 0) << out;
+    EXPECT_NE(out.find("--fused-projection"), std::string::npos) << out;
+    EXPECT_NE(out.find("maybe"), std::string::npos) << out;
+  }
+  ASSERT_EQ(RunCmd(kBin + " eval --help", &out), 0) << out;
+  EXPECT_NE(out.find("--fused-projection"), std::string::npos) << out;
+}
+
 }  // namespace
 }  // namespace eval
 }  // namespace d3flow
