@@ -10,4 +10,7 @@ if(D3FLOW_WITH_CUDA)
   # The torch PCH is a C++ one; nvcc compiles the torch-free kernel file on its own.
   set_source_files_properties(cuda/ba_assembly_kernel.cu cuda/ba_retract_kernel.cu cuda/induced_coords_kernel.cu
                               PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
+  # No multiply-add contraction in the induced coordinates: they reproduce geo::ProjectiveTransform's rounding (ATen
+  # runs every product and sum as its own op); the kernel is bound by memory, so FMA would buy nothing.
+  set_source_files_properties(cuda/induced_coords_kernel.cu PROPERTIES COMPILE_OPTIONS "--fmad=false")
 endif()

@@ -21,14 +21,15 @@ using testref::ExpectMatches;
 using testref::InducedLayout;
 using testref::RandomInputs;
 
-void SkipWithoutKernel() {
-  if (!torch::cuda::is_available()) GTEST_SKIP() << "no CUDA device";
-  if (!HaveInducedCoordsKernel()) GTEST_SKIP() << "built without the CUDA kernels (D3FLOW_WITH_CUDA=OFF)";
-}
+// GTEST_SKIP returns from the test body only when written there, hence a macro.
+#define D3FLOW_SKIP_WITHOUT_KERNEL()                                                  \
+  do {                                                                                \
+    if (!torch::cuda::is_available()) GTEST_SKIP() << "no CUDA device";               \
+    if (!HaveInducedCoordsKernel()) GTEST_SKIP() << "built without the CUDA kernels"; \
+  } while (0)
 
 TEST(InducedCoordsCuda, MatchesProjectiveTransformOnCudaAndCpu) {
-  SkipWithoutKernel();
-  if (IsSkipped()) return;
+  D3FLOW_SKIP_WITHOUT_KERNEL();
   const int64_t n = 6;
   const torch::Device cuda(torch::kCUDA);
   for (auto dt : {at::kFloat, at::kDouble}) {
@@ -80,8 +81,7 @@ TEST(InducedCoordsCuda, MatchesProjectiveTransformOnCudaAndCpu) {
 }
 
 TEST(InducedCoordsCuda, ManyEdgesAndNonContiguousInputs) {
-  SkipWithoutKernel();
-  if (IsSkipped()) return;
+  D3FLOW_SKIP_WITHOUT_KERNEL();
   const torch::Device cuda(torch::kCUDA);
   auto in = RandomInputs(8, 30, 40, at::kFloat, cuda, 5);
   // A non-contiguous poses view and int32 edge lists on the CPU (the wrapper moves and converts them).
@@ -99,8 +99,7 @@ TEST(InducedCoordsCuda, ManyEdgesAndNonContiguousInputs) {
 }
 
 TEST(InducedCoordsCuda, HostEmulationAgrees) {
-  SkipWithoutKernel();
-  if (IsSkipped()) return;
+  D3FLOW_SKIP_WITHOUT_KERNEL();
   auto in = RandomInputs(4, 9, 13, at::kDouble, torch::kCUDA, 9);
   std::vector<int64_t> ii{0, 1, 2, 3, 2}, jj{1, 2, 3, 0, 2};
   InducedOptions o;

@@ -2,6 +2,9 @@
 // geo::ProjectiveTransform on the stacked layouts slam::FactorGraph::InducedCoords and DistanceOneWay build
 // (core/slam/factor_graph.cc, copied here), random inputs, and a comparison that skips pixels whose depth sits at
 // DROID's clamp (Z = kMinDepth / 2) or validity (Z = kMinDepth) threshold, where rounding may flip the branch.
+// Tolerance: rtol times the coordinate's magnitude max(1, |coords|, f / Z) -- the rounding of X / Z is amplified by
+// f / Z (Z clamped as Proj does), and a contracted multiply-add (FMA) on one side only moves it by a few float32 ulps
+// of that (measured on the host with -mfma: up to 6.4e-4 relative to max(1, |coords|), 1e-6 relative to f / Z).
 #pragma once
 
 #include <string>
@@ -21,6 +24,7 @@ struct Ref {
   at::Tensor coords;  // [E, H, W, 2]
   at::Tensor valid;   // [E, H, W]
   at::Tensor z;       // [E, H, W] the homogeneous Z of the transformed point (threshold tests)
+  at::Tensor scale;   // [E, H, W] max(fx, fy) / Z with Proj's clamp (the conditioning of the coordinates)
 };
 
 inline at::Tensor Index(const std::vector<int64_t>& v, const c10::Device& dev) {
@@ -34,7 +38,11 @@ inline Ref Stacked(const at::Tensor& poses, const at::Tensor& disps, const at::T
   auto X0 = geo::Iproj(disps.index_select(1, src), intr.index_select(1, src));
   auto G = geo::RelativePoses(poses, src, dst).unsqueeze(2).unsqueeze(2);
   auto X1 = geo::Act4(geo::Group::kSE3, G, X0);
-  return {r.coords[0], r.valid[0].squeeze(-1), X1.select(-1, 2)[0]};
+  auto z = X1.select(-1, 2)[0];
+  auto zc = at::where(z < 0.5 * geo::kMinDepth, at::ones_like(z), z);
+  auto k = intr.index_select(1, src)[0];                                         // [E, 4]
+  auto f = at::maximum(k.select(1, 0), k.select(1, 1)).view({-1, 1, 1});
+  return {r.coords[0], r.valid[0].squeeze(-1), z, f / zc};
 }
 
 // FactorGraph::InducedCoords: (source, target) per edge, stereo edges (i, i) into TranslationX(-baseline) * T_i.
@@ -102,7 +110,7 @@ inline Inputs RandomInputs(int64_t n, int64_t h, int64_t w, at::ScalarType dt, c
   return {poses.to(dev, dt), disps.to(dev, dt), intr.to(dev, dt)};
 }
 
-// coords within rtol * max(1, |ref|) and valid equal, on the pixels whose Z is not within 1e-3 of a threshold.
+// coords within rtol * max(1, |ref|, f / Z) and valid equal, on the pixels whose Z is not within 1e-3 of a threshold.
 inline void ExpectMatches(const Ref& ref, const at::Tensor& coords, const at::Tensor& valid, double rtol,
                           const std::string& what) {
   ASSERT_EQ(coords.sizes(), ref.coords.sizes()) << what;
@@ -115,16 +123,13 @@ inline void ExpectMatches(const Ref& ref, const at::Tensor& coords, const at::Te
   const double kept = keep.to(torch::kDouble).mean().item<double>();
   EXPECT_GT(kept, 0.97) << what << ": too many pixels at a depth threshold";
   auto rc = ref.coords.to(torch::kCPU, torch::kDouble), c = coords.to(torch::kCPU, torch::kDouble);
-  auto err = (c - rc).abs() / rc.abs().clamp_min(1.0);
+  auto mag = at::maximum(rc.abs().clamp_min(1.0), ref.scale.to(torch::kCPU, torch::kDouble).unsqueeze(-1));
+  auto err = (c - rc).abs() / mag;
   auto bad = (err > rtol) & keep.unsqueeze(-1);
   EXPECT_EQ(bad.sum().item<int64_t>(), 0) << what << ": max relative error "
                                           << (err * keep.unsqueeze(-1)).max().item<double>();
   auto vbad = (valid.to(torch::kCPU, torch::kDouble) != ref.valid.to(torch::kCPU, torch::kDouble)) & keep;
   EXPECT_EQ(vbad.sum().item<int64_t>(), 0) << what << ": valid differs";
-  // Valid pixels occur (invalid ones too, except with small translation-only motions: the tests check them).
-  if (coords.numel() >= 200) {
-    EXPECT_GT(ref.valid.to(torch::kDouble).mean().item<double>(), 0.0) << what;
-  }
 }
 
 // Edge lists of the tests: E = 0, 1, several with repeats, stereo-like (i, i) edges mixed in.

@@ -24,7 +24,7 @@ TEST(InducedCoordsHost, MatchesProjectiveTransformOnFactorGraphLayouts) {
   const int64_t n = 5;
   for (auto dt : {at::kFloat, at::kDouble}) {
     const double rtol = dt == at::kFloat ? 1e-4 : 1e-9;
-    for (auto hw : std::vector<std::pair<int64_t, int64_t>>{{7, 11}, {1, 1}, {30, 40}}) {
+    for (auto hw : std::vector<std::pair<int64_t, int64_t>>{{7, 11}, {1, 1}, {30, 40}, {17, 263}}) {
       auto in = RandomInputs(n, hw.first, hw.second, dt, torch::kCPU, 7 + hw.first);
       for (const auto& el : EdgeLists(n)) {
         const auto& ii = el.first;
