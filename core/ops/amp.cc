@@ -60,6 +60,8 @@ void SetDtype(c10::DeviceType d, c10::ScalarType t) {
 
 }  // namespace
 
+bool AutocastEnabled(c10::DeviceType device_type) { return IsEnabled(device_type); }
+
 c10::ScalarType ResolveInferenceAmp(const std::string& amp, c10::DeviceType device_type, const std::string& field) {
   if (amp != "off" && amp != "fp16" && amp != "bf16") {
     throw InvalidArgument(field + " '" + amp + "': expected off | fp16 | bf16");

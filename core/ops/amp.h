@@ -26,6 +26,10 @@ c10::ScalarType ResolveInferenceAmp(const std::string& amp, c10::DeviceType devi
 // The name of an autocast dtype: "off" (Undefined), "fp16", "bf16", else "other".
 std::string AmpDtypeName(c10::ScalarType dtype);
 
+// Whether autocast is on for `device_type` (CUDA or CPU) on this thread (e.g. the update network's CUDA graphs,
+// net::UpdateGraphCache, run eagerly under autocast).
+bool AutocastEnabled(c10::DeviceType device_type);
+
 // Enables autocast with `dtype` for `device_type` (CUDA or CPU) on this thread for the guard's lifetime and
 // restores the previous state (enabled flag and dtype) afterwards; nesting-aware like Python's torch.autocast
 // (the cast cache is cleared when the outermost autocast region ends). dtype kUndefined: a no-op guard.

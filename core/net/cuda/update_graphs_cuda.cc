@@ -1,0 +1,165 @@
+// net::UpdateGraphCache with CUDA graphs (compiled only with D3FLOW_WITH_CUDA; the header says what it does and
+// when it runs eagerly). at::cuda::CUDAGraph's API used here -- CUDAGraph(), capture_begin(pool), capture_end(),
+// replay(), graph_pool_handle() -- is the same in LibTorch 1.13 and 2.x (2.x adds defaulted arguments: the capture
+// mode, cudaStreamCaptureModeGlobal as in 1.13, which is safe here because the SLAM calls the network from one
+// thread).
+//
+// One memory pool for every graph of a cache (graph_pool_handle(), passed to each capture_begin) so that memory does
+// not grow by a private pool per shape. Sharing is safe with this cache's discipline, although the graphs are
+// replayed in any order (ATen's note asks for the capture order only for graphs that read each other's outputs):
+//   - a graph reads only its static inputs and the module's parameters, both allocated outside the pool before any
+//     capture, so no graph's inputs can alias another graph's memory;
+//   - each graph's static outputs stay referenced by the cache, so no later capture is handed their blocks; what
+//     later captures may reuse are the blocks of earlier graphs' intermediates, which are dead once their replay
+//     has finished;
+//   - every call copies its inputs in, replays and clones the outputs on the one current stream, in that order, so
+//     no two replays overlap and no replay can overwrite a result the caller holds (it holds the clones).
+#include <array>
+#include <map>
+#include <memory>
+#include <vector>
+
+#include <ATen/ATen.h>
+#include <ATen/cuda/CUDAGraph.h>
+#include <c10/cuda/CUDAGuard.h>
+#include <c10/cuda/CUDAStream.h>
+
+#include "common/error.h"
+#include "core/net/update_graphs.h"
+
+namespace d3flow {
+namespace net {
+
+using PoolId = decltype(at::cuda::graph_pool_handle());
+
+struct UpdateGraphCache::Impl {
+  // One shape's graph. Member order matters at destruction: the static outputs (pool blocks) go before the graph.
+  struct Graph {
+    std::unique_ptr<at::cuda::CUDAGraph> graph;
+    std::array<at::Tensor, 5> in;  // views [1, n_e, C, h, w] of the family's buffers
+    UpdateOutput out;              // the captured pass's outputs, overwritten by every replay
+  };
+  // The static input buffers of one family (device, dtype, h, w, the five channel counts): [1, max_edges, C, h, w]
+  // each, allocated outside the pool; a graph of n_e edges reads their first n_e edges (contiguous: B = 1). The
+  // graphs of a family share them: every call copies its own inputs in just before its replay on the same stream.
+  std::map<std::vector<int64_t>, std::array<at::Tensor, 5>> families;
+  std::map<std::vector<int64_t>, std::unique_ptr<Graph>> graphs;
+  PoolId pool{};
+  bool have_pool = false;
+  int64_t replays = 0;
+};
+
+bool HaveUpdateGraphs() { return true; }
+
+UpdateGraphCache::UpdateGraphCache(UpdateModule module, UpdateGraphOptions opts)
+    : module_(std::move(module)), opts_(opts), impl_(std::make_unique<Impl>()) {
+  D3FLOW_CHECK_OPTION(opts_.max_graphs >= 0, "UpdateGraphOptions", "max_graphs", std::to_string(opts_.max_graphs));
+  D3FLOW_CHECK_OPTION(opts_.max_edges >= 1, "UpdateGraphOptions", "max_edges", std::to_string(opts_.max_edges));
+}
+
+UpdateGraphCache::~UpdateGraphCache() = default;
+
+UpdateGraphStats UpdateGraphCache::stats() const {
+  UpdateGraphStats s;
+  s.graphs = int64_t(impl_->graphs.size());
+  s.replays = impl_->replays;
+  s.eager = eager_;
+  return s;
+}
+
+void UpdateGraphCache::Clear() {
+  impl_->graphs.clear();
+  impl_->families.clear();
+}
+
+UpdateOutput UpdateGraphCache::ForwardEdges(const at::Tensor& net, const at::Tensor& inp, const at::Tensor& corr,
+                                            const at::Tensor& motion, const at::Tensor& dyn) {
+  if (!EagerReason(net, inp, corr, motion, dyn).empty()) {
+    ++eager_;
+    return module_->ForwardEdges(net, inp, corr, motion, dyn);
+  }
+  const std::array<const at::Tensor*, 5> xs{&net, &inp, &corr, &motion, &dyn};
+  const auto dev = net.device();
+  const int64_t n_e = net.size(1), h = net.size(3), w = net.size(4);
+  std::vector<int64_t> family{int64_t(dev.index()), int64_t(net.scalar_type()), h, w};
+  for (const at::Tensor* x : xs) {
+    // ForwardEdges' contract: every input [B, n_e, C, h, w]; a mismatch is its error to report, eagerly.
+    if (x->size(0) != 1 || x->size(1) != n_e || x->size(3) != h || x->size(4) != w) {
+      ++eager_;
+      return module_->ForwardEdges(net, inp, corr, motion, dyn);
+    }
+    family.push_back(x->size(2));
+  }
+  std::vector<int64_t> key = family;
+  key.push_back(n_e);
+
+  c10::cuda::CUDAGuard device_guard(dev);
+  Impl& m = *impl_;
+  auto it = m.graphs.find(key);
+  Impl::Graph* g = nullptr;
+  if (it != m.graphs.end()) {
+    g = it->second.get();
+    for (size_t k = 0; k < xs.size(); ++k) g->in[k].copy_(*xs[k]);
+  } else {
+    if (int64_t(m.graphs.size()) >= opts_.max_graphs) {
+      ++eager_;
+      return module_->ForwardEdges(net, inp, corr, motion, dyn);
+    }
+    auto fam = m.families.find(family);
+    if (fam == m.families.end()) {
+      std::array<at::Tensor, 5> bufs;
+      for (size_t k = 0; k < xs.size(); ++k)
+        bufs[k] = at::empty({1, opts_.max_edges, xs[k]->size(2), h, w}, xs[k]->options());
+      fam = m.families.emplace(family, std::move(bufs)).first;
+    }
+    auto owned = std::make_unique<Impl::Graph>();
+    g = owned.get();
+    for (size_t k = 0; k < xs.size(); ++k) {
+      g->in[k] = fam->second[k].narrow(1, 0, n_e);
+      g->in[k].copy_(*xs[k]);
+    }
+    if (!m.have_pool) {
+      m.pool = at::cuda::graph_pool_handle();
+      m.have_pool = true;
+    }
+    // Warm-up and capture on a side stream (capture is not allowed on the default stream, and the warm-up must
+    // run on the capturing stream so that the allocator's and cuDNN's per-stream state exists before capture).
+    // Host fences order it against the current stream: the inputs were copied there, the replay runs there.
+    c10::cuda::CUDAStream current = c10::cuda::getCurrentCUDAStream(dev.index());
+    current.synchronize();
+    c10::cuda::CUDAStream side = c10::cuda::getStreamFromPool(/*isHighPriority=*/false, dev.index());
+    {
+      c10::cuda::CUDAStreamGuard stream_guard(side);
+      for (int k = 0; k < 2; ++k) (void)module_->ForwardEdges(g->in[0], g->in[1], g->in[2], g->in[3], g->in[4]);
+      side.synchronize();
+      g->graph = std::make_unique<at::cuda::CUDAGraph>();
+      g->graph->capture_begin(m.pool);
+      try {
+        g->out = module_->ForwardEdges(g->in[0], g->in[1], g->in[2], g->in[3], g->in[4]);
+      } catch (...) {
+        // End the capture so that the stream leaves capture mode; the first error is the one to report.
+        try {
+          g->graph->capture_end();
+        } catch (...) {
+        }
+        throw;
+      }
+      g->graph->capture_end();
+    }
+    side.synchronize();
+    m.graphs.emplace(std::move(key), std::move(owned));
+  }
+  // replay() launches on the current stream, after the copies above; the clones follow it on the same stream.
+  g->graph->replay();
+  ++m.replays;
+  UpdateOutput r;
+  r.net = g->out.net.clone();
+  r.delta = g->out.delta.clone();
+  r.weight = g->out.weight.clone();
+  r.dyn_flow = g->out.dyn_flow.clone();
+  r.mask_delta = g->out.mask_delta.clone();
+  return r;
+}
+
+}  // namespace net
+}  // namespace d3flow
