@@ -177,6 +177,7 @@ std::shared_ptr<slam::UpdateOperator> MakeOperator(const data::Sequence& seq, co
   op->SetEdgeChunk(o.slam.operator_edge_chunk);
   op->SetEdgePixels(o.slam.operator_edge_pixels);
   op->SetAmp(o.slam.amp);
+  op->SetCudaGraphs(o.slam.cuda_graphs);
   return op;
 }
 

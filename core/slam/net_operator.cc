@@ -35,6 +35,14 @@ void NetUpdateOperator::SetAmp(const std::string& amp) {
   amp_ = ops::ResolveInferenceAmp(amp, torch::Device(device_).type(), "SlamOptions::amp");
 }
 
+void NetUpdateOperator::SetCudaGraphs(bool on, net::UpdateGraphOptions options) {
+  if (on && !torch::Device(device_).is_cuda())
+    throw InvalidArgument(OptionError("SlamOptions", "cuda_graphs", "true",
+                                      "CUDA graphs need a CUDA device (device = " + device_ +
+                                          "): use --cuda-graphs off on the CPU"));
+  graphs_ = on ? std::make_unique<net::UpdateGraphCache>(net_->update(), options) : nullptr;
+}
+
 EncodedFrame NetUpdateOperator::Encode(const FrameInput& f) {
   torch::NoGradGuard ng;
   const torch::Device dev(device_);
@@ -187,6 +195,11 @@ UpdateResult NetUpdateOperator::Update(const FrameBuffer& buffer, const at::Tens
   auto run = [&](int64_t s, int64_t n, Inputs in) {
     auto inp = buffer.Feature("inp").index_select(0, part(ii_dev, s, n)).to(at::kFloat);
     ops::AutocastGuard autocast(dev.type(), amp_);
+    // SlamOptions::cuda_graphs: the cache replays this shape's graph (or runs eagerly: under autocast, beyond its
+    // bounds); its outputs are clones, so the state below may keep them across updates.
+    if (graphs_)
+      return graphs_->ForwardEdges(part(net, s, n).unsqueeze(0), inp.unsqueeze(0), in.corr, in.motion.unsqueeze(0),
+                                   in.dyn.unsqueeze(0));
     return update->ForwardEdges(part(net, s, n).unsqueeze(0), inp.unsqueeze(0), in.corr, in.motion.unsqueeze(0),
                                 in.dyn.unsqueeze(0));
   };

@@ -15,11 +15,13 @@
 // half-precision rounding; only the convolution inputs and the gates are low precision.
 #pragma once
 
+#include <memory>
 #include <string>
 
 #include <c10/core/ScalarType.h>
 
 #include "core/net/d3flow_net.h"
+#include "core/net/update_graphs.h"
 #include "core/slam/update_operator.h"
 
 namespace d3flow {
@@ -43,6 +45,14 @@ class NetUpdateOperator : public UpdateOperator {
   void SetAmp(const std::string& amp);
   // The autocast dtype in use: ScalarType::Undefined (off), kHalf or kBFloat16.
   c10::ScalarType amp_dtype() const { return amp_; }
+  // The update network's per-edge pass (each chunk's, under SetEdgeChunk / SetEdgePixels) through CUDA graphs
+  // captured per input shape (SlamOptions::cuda_graphs; net::UpdateGraphCache: eager under autocast, beyond
+  // `options`' bounds and in a build without CUDA). Off (default): the eager pass, and the graphs are dropped.
+  // Throws InvalidArgument naming SlamOptions::cuda_graphs on a CPU operator.
+  void SetCudaGraphs(bool on, net::UpdateGraphOptions options = {});
+  bool cuda_graphs() const { return graphs_ != nullptr; }
+  // The graph cache's counters (all zero when off).
+  net::UpdateGraphStats graph_stats() const { return graphs_ ? graphs_->stats() : net::UpdateGraphStats{}; }
 
   EncodedFrame Encode(const FrameInput& f) override;
   void Store(const EncodedFrame& e, FrameBuffer& buffer, int64_t slot) override;
@@ -60,6 +70,7 @@ class NetUpdateOperator : public UpdateOperator {
   std::string device_;
   double eta_mask_;  // the eta of w_d actually used
   c10::ScalarType amp_ = c10::ScalarType::Undefined;  // autocast dtype of the network (Undefined: fp32)
+  std::unique_ptr<net::UpdateGraphCache> graphs_;     // SetCudaGraphs(true); null = eager
 };
 
 }  // namespace slam

@@ -77,6 +77,10 @@ void SlamOptions::Validate() const {
   if (amp == "fp16" && device.rfind("cuda", 0) != 0)
     throw InvalidArgument(OptionError("SlamOptions", "amp", amp,
                                       "fp16 needs a CUDA device (device = " + device + "): use bf16 or off on the CPU"));
+  if (cuda_graphs && device.rfind("cuda", 0) != 0)
+    throw InvalidArgument(OptionError("SlamOptions", "cuda_graphs", "true",
+                                      "CUDA graphs need a CUDA device (device = " + device +
+                                          "): use --cuda-graphs off on the CPU"));
   SLAM_CHECK(height >= 0 && height % 8 == 0, "height", height);
   SLAM_CHECK(width >= 0 && width % 8 == 0, "width", width);
 }

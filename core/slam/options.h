@@ -113,6 +113,13 @@ struct SlamOptions {
   // false (the default until the kernel has run on a GPU: its CUDA tests and its speed are not measured yet):
   // geo::ProjectiveTransform as before. The CPU always takes geo::ProjectiveTransform.
   bool fused_projection = false;
+  // The update network's per-edge pass (the frontend's and backend's updates, per edge chunk) through CUDA graphs
+  // captured once per input shape and replayed (net::UpdateGraphCache, core/net/update_graphs.h; issue 18: at
+  // 240x320 that pass is bound by ~433 kernel launches per call, not by the GPU). Eager instead under amp != off,
+  // for more than 96 edges per call and beyond 32 shapes. CUDA only (Validate refuses it on the CPU). false (the
+  // default: not run on a GPU yet): the eager pass. Only the network operator reads it (NetUpdateOperator::
+  // SetCudaGraphs; the evaluator's MakeOperator passes it, as amp).
+  bool cuda_graphs = false;
   // Optional observer, called at the end of every Slam::Track (same thread) with the keyframe poses so far; null =
   // off (nothing is copied). For live progress (the evaluation service's WatchJob); not part of Validate.
   std::function<void(const TrackedKeyframes&)> on_track;

@@ -12,6 +12,10 @@ if(TARGET d3flow_evaluator_slam)
   d3flow_add_test(NAME evaluator/slam_amp_test TORCH SOURCES slam_amp_test.cc DEPS d3flow_evaluator_slam TIMEOUT 120)
   d3flow_add_test(NAME evaluator/slam_amp_cuda_test TORCH SOURCES slam_amp_test.cc DEPS d3flow_evaluator_slam
                   TIMEOUT 300 DEFINES D3FLOW_TEST_CUDA=1 LABELS cuda)
+  # SlamOptions::cuda_graphs: the SLAM with the bundled weights, graphs on vs off on a GPU (label cuda, skipped
+  # without one or without CUDA in the build).
+  d3flow_add_test(NAME evaluator/slam_graphs_cuda_test TORCH SOURCES slam_graphs_cuda_test.cc
+                  DEPS d3flow_evaluator_slam TIMEOUT 300 LABELS cuda)
 endif()
 # --device cuda without a GPU, malformed devices, weights of the wrong variant (issue 17).
 if(TARGET d3flow_evaluator_slam AND TARGET d3flow_net)

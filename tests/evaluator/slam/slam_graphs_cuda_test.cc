@@ -1,0 +1,72 @@
+// SlamOptions::cuda_graphs end to end (issue 18): the SLAM with the bundled weights (models/d3flow_h200_run16a.pt)
+// on a tiny synthetic sequence on a GPU, the update network's per-edge pass through CUDA graphs against the eager
+// pass: the same ATE and camera centres up to float rounding. Label cuda: built everywhere, skipped without a GPU or
+// in a build without CUDA (net::HaveUpdateGraphs()).
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <string>
+#include <vector>
+
+#include "core/geometry/pose.h"
+#include "core/net/update_graphs.h"
+#include "tests/evaluator/slam/test_util.h"
+
+namespace d3flow {
+namespace eval {
+namespace {
+
+SequenceRun RunTiny(bool graphs, slam::Mode mode, const data::SynthOptions& so) {
+  data::Sequence seq = SynthSequence(so, "graphs");
+  SlamRunOptions o = testing::TinyRun(mode);
+  o.oracle = false;
+  o.weights = std::string(D3FLOW_SOURCE_DIR) + "/models/d3flow_h200_run16a.pt";
+  o.slam.device = "cuda";
+  o.slam.cuda_graphs = graphs;
+  SequenceRun r = RunSequence(seq, o);
+  std::printf("[cuda graphs %s] %s: frames %zu keyframes %lld  ATE %.5g m  path %.3f m  %.1f s\n",
+              graphs ? "on" : "off", slam::ToString(mode).c_str(), r.estimate.size(),
+              (long long)r.result.stats.keyframes, r.ate_rmse, r.path_length, r.seconds);
+  return r;
+}
+
+// The largest distance between the camera positions of two runs of the same frames (T_cw -> centre -R^T t).
+double MaxCentreDistance(const slam::SlamResult& a, const slam::SlamResult& b) {
+  double worst = 0;
+  for (size_t k = 0; k < a.poses_cw.size() && k < b.poses_cw.size(); ++k) {
+    const Eigen::Vector3d ca = geo::PoseFromVec7(a.poses_cw[k]).inverse().translation();
+    const Eigen::Vector3d cb = geo::PoseFromVec7(b.poses_cw[k]).inverse().translation();
+    worst = std::max(worst, (ca - cb).norm());
+  }
+  return worst;
+}
+
+TEST(SlamCudaGraphs, EndToEndMatchesEager) {
+  if (!torch::cuda::is_available()) GTEST_SKIP() << "no CUDA device (ctest -L cuda)";
+  if (!net::HaveUpdateGraphs()) GTEST_SKIP() << "built without CUDA (D3FLOW_WITH_CUDA)";
+  // 12 frames of 160x120 (a 20x15 grid), 6 keyframes: motion filter, warm-up, frontend, backend and filler run.
+  const data::SynthOptions so = testing::TinyScene(12, 0, 1);
+  for (slam::Mode mode : {slam::Mode::kMono, slam::Mode::kStereo}) {
+    SCOPED_TRACE(slam::ToString(mode));
+    const SequenceRun ref = RunTiny(false, mode, so);
+    const SequenceRun got = RunTiny(true, mode, so);
+    ASSERT_TRUE(ref.evaluated) << ref.note;
+    ASSERT_TRUE(got.evaluated) << got.note;
+    ASSERT_EQ(got.estimate.size(), ref.estimate.size());
+    EXPECT_EQ(got.result.stats.keyframes, ref.result.stats.keyframes);
+    const double moved = MaxCentreDistance(got.result, ref.result);
+    std::printf("[cuda graphs] %s: ATE %.6f m vs eager %.6f m, camera centres up to %.3g m apart (path %.3f m)\n",
+                slam::ToString(mode).c_str(), got.ate_rmse, ref.ate_rmse, moved, ref.path_length);
+    // A replay runs the captured kernels on copies of the same inputs: only rounding may differ (the eager pass
+    // convolves the strided motion features in place, the graph their contiguous copy).
+    EXPECT_LE(std::abs(got.ate_rmse - ref.ate_rmse), 1e-3 * ref.ate_rmse + 1e-9);
+    EXPECT_LE(moved, 1e-3 * ref.path_length);
+  }
+}
+
+}  // namespace
+}  // namespace eval
+}  // namespace d3flow
