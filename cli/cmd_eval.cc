@@ -69,6 +69,7 @@ struct EvalCommandOptions {
   int64_t edge_pixels = 0;         // SlamOptions::operator_edge_pixels (0: off)
   std::string amp = "off";         // SlamOptions::amp: off | fp16 | bf16
   std::string fused_projection = "off";  // SlamOptions::fused_projection: on | off
+  std::string cuda_graphs = "off";       // SlamOptions::cuda_graphs: on | off
   double filter_thresh = 0;
   int64_t filter_iters = 1;        // SlamOptions::filter_iters
   double filler_info_thresh = -1;  // < 0: SlamOptions' default
@@ -101,6 +102,7 @@ int RunDatasetEval(const EvalCommandOptions& o) {
                           "--amp bf16 or off on the CPU");
   r.slam.amp = o.amp;
   r.slam.fused_projection = o.fused_projection == "on";
+  r.slam.cuda_graphs = o.cuda_graphs == "on";
   if (o.filler_info_thresh >= 0) r.slam.filler_info_thresh = o.filler_info_thresh;
   if (o.keyframe_thresh >= 0) {
     r.slam.keyframe_thresh = o.keyframe_thresh;
@@ -382,6 +384,12 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                                 "Induced coordinates and frame distances on CUDA through the fused kernel (on; "
                                 "not yet run on a GPU) or geo::ProjectiveTransform's ATen ops (off, the default); same "
                                 "numbers to rounding; the CPU always takes the ATen path (SlamOptions::fused_projection)")
+                    ->capture_default_str()
+                    ->check(CLI::IsMember({"on", "off"}));
+                sub->add_option("--cuda-graphs", opts->cuda_graphs,
+                                "The update network's per-edge pass through CUDA graphs captured per input shape "
+                                "(on) or eagerly (off, default); eager anyway under --amp fp16|bf16 and beyond 96 "
+                                "edges or 32 shapes; CUDA only (SlamOptions::cuda_graphs, docs/slam.md)")
                     ->capture_default_str()
                     ->check(CLI::IsMember({"on", "off"}));
                 sub->add_option("--filler-info-thresh", opts->filler_info_thresh,

@@ -181,6 +181,27 @@ TEST(FusedProjectionCli, ValuesAreOnOrOff) {
   EXPECT_NE(out.find("--fused-projection"), std::string::npos) << out;
 }
 
+// --cuda-graphs of `d3flow eval` and `d3flow bench-slam` (SlamOptions::cuda_graphs): on | off, anything else is a
+// usage error naming the flag; on with a CPU device is refused by SlamOptions::Validate naming the field and the
+// flag; bench-slam prints the setting in its header.
+TEST(CudaGraphsCli, ValuesAreOnOrOffAndCudaOnly) {
+  std::string out;
+  if (RunCmd(kBin + " bench-slam --help", &out) != 0) GTEST_SKIP() << "no bench-slam in this build";
+  EXPECT_NE(out.find("--cuda-graphs"), std::string::npos) << out;
+  for (const std::string cmd : {" eval synth:nothing", " bench-slam --frames 2 --sizes 16x16"}) {
+    SCOPED_TRACE(cmd);
+    EXPECT_NE(RunCmd(kBin + cmd + " --cuda-graphs maybe", &out), 0) << out;
+    EXPECT_NE(out.find("--cuda-graphs"), std::string::npos) << out;
+    EXPECT_NE(out.find("maybe"), std::string::npos) << out;
+  }
+  ASSERT_EQ(RunCmd(kBin + " eval --help", &out), 0) << out;
+  EXPECT_NE(out.find("--cuda-graphs"), std::string::npos) << out;
+  EXPECT_NE(RunCmd(kBin + " bench-slam --frames 2 --sizes 16x16 --device cpu --cuda-graphs on", &out), 0) << out;
+  EXPECT_NE(out.find("SlamOptions::cuda_graphs"), std::string::npos) << out;
+  EXPECT_NE(out.find("--cuda-graphs off"), std::string::npos) << out;
+  EXPECT_NE(out.find("cuda graphs on"), std::string::npos) << out;  // the header, printed before the run
+}
+
 }  // namespace
 }  // namespace eval
 }  // namespace d3flow
