@@ -6,6 +6,7 @@
 #include <ATen/Dispatch.h>
 
 #include "core/ba/cuda/induced_coords.cuh"
+#include "core/ba/induced_coords_args.h"
 
 namespace d3flow {
 namespace ba {
@@ -61,18 +62,7 @@ at::Tensor InducedCoordsHost(const at::Tensor& poses, const at::Tensor& disps, c
   auto coords = at::empty({e, h, w, 2}, disps.options());
   auto vd = at::empty({e, h, w}, disps.options());
   AT_DISPATCH_FLOATING_TYPES(disps.scalar_type(), "induced_coords_host", [&] {
-    cuda::InducedArgs<scalar_t> a;
-    a.poses = ps.data_ptr<scalar_t>();
-    a.disps = ds.data_ptr<scalar_t>();
-    a.intrinsics = ks.data_ptr<scalar_t>();
-    a.ii = iic.data_ptr<int64_t>();
-    a.jj = jjc.data_ptr<int64_t>();
-    a.n = n, a.e = e, a.ht = h, a.wd = w;
-    a.stereo_self_edges = opts.stereo_self_edges;
-    a.stereo_tx = static_cast<scalar_t>(opts.stereo_tx);
-    a.translation_only = opts.translation_only;
-    a.coords = coords.data_ptr<scalar_t>();
-    a.valid = vd.data_ptr<scalar_t>();
+    const auto a = detail::MakeInducedArgs<scalar_t>(ps, ds, ks, iic, jjc, opts, coords, vd);
     for (int64_t k = 0; k < e; ++k) {
       const auto s = cuda::MakeInducedEdge(a, k);
       for (int64_t p = 0; p < h * w; ++p) cuda::InducedPixel(a, s, k, p);

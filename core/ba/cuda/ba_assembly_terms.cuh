@@ -54,6 +54,22 @@ D3FLOW_HD inline void QuatMul4(const T a[4], const T b[4], T out[4]) {
   out[3] = a[3] * b[3] - (av[0] * bv[0] + av[1] * bv[1] + av[2] * bv[2]);
 }
 
+// G = T_j T_i^-1 of two poses (tx ty tz qx qy qz qw): T_i^-1 = (-R_i^T t_i, conj(q_i)), then G = (q_j q_i^-1,
+// t_j + R_j t_i^-1), as geo::Inv / geo::Mul compute it (the DBA assembly and the fused induced coordinates).
+template <typename T>
+D3FLOW_HD inline void RelativePose(const T pi[7], const T pj[7], T q[4], T t[3]) {
+  const T qi_inv[4] = {-pi[3], -pi[4], -pi[5], pi[6]};
+  const T ti[3] = {pi[0], pi[1], pi[2]};
+  T ti_inv[3];
+  QuatRotate3(qi_inv, ti, ti_inv);
+  ti_inv[0] = -ti_inv[0], ti_inv[1] = -ti_inv[1], ti_inv[2] = -ti_inv[2];
+  const T qj[4] = {pj[3], pj[4], pj[5], pj[6]};
+  QuatMul4(qj, qi_inv, q);
+  T rt[3];
+  QuatRotate3(qj, ti_inv, rt);
+  for (int c = 0; c < 3; ++c) t[c] = pj[c] + rt[c];
+}
+
 // Per-edge constants: the relative pose G_ij = T_j T_i^-1 and frame i's intrinsics and data.
 template <typename T>
 struct EdgeSetup {
@@ -72,16 +88,7 @@ D3FLOW_HD inline EdgeSetup<T> MakeEdgeSetup(const AssemblyArgs<T>& a, int64_t bt
   const T* pi = a.poses + (bt * a.n + i) * 7;
   const T* pj = a.poses + (bt * a.n + j) * 7;
   EdgeSetup<T> s;
-  const T qi_inv[4] = {-pi[3], -pi[4], -pi[5], pi[6]};
-  const T ti[3] = {pi[0], pi[1], pi[2]};
-  T ti_inv[3];
-  QuatRotate3(qi_inv, ti, ti_inv);
-  ti_inv[0] = -ti_inv[0], ti_inv[1] = -ti_inv[1], ti_inv[2] = -ti_inv[2];
-  const T qj[4] = {pj[3], pj[4], pj[5], pj[6]};
-  QuatMul4(qj, qi_inv, s.q);
-  T rt[3];
-  QuatRotate3(qj, ti_inv, rt);
-  for (int c = 0; c < 3; ++c) s.t[c] = pj[c] + rt[c];
+  RelativePose(pi, pj, s.q, s.t);
   s.qc[0] = -s.q[0], s.qc[1] = -s.q[1], s.qc[2] = -s.q[2], s.qc[3] = s.q[3];
   const T* K = a.intrinsics + (bt * a.n + i) * 4;  // frame ii's intrinsics for both views (DROID)
   s.fx = K[0], s.fy = K[1], s.cx = K[2], s.cy = K[3];

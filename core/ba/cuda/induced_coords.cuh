@@ -12,7 +12,7 @@
 
 #include <cstdint>
 
-#include "core/ba/cuda/ba_assembly_terms.cuh"  // Cross3, QuatRotate3, QuatMul4, D3FLOW_HD, kMinDepth
+#include "core/ba/cuda/ba_assembly_terms.cuh"  // QuatRotate3, RelativePose, D3FLOW_HD, kMinDepth
 
 namespace d3flow {
 namespace ba {
@@ -58,17 +58,7 @@ D3FLOW_HD inline InducedEdge<T> MakeInducedEdge(const InducedArgs<T>& a, int64_t
     pj[0] = a.stereo_tx + pi[0];
   }
   InducedEdge<T> s;
-  // T_i^-1 = (-R_i^T t_i, conj(q_i)), then G = T_j T_i^-1 = (t_j + R_j t_i^-1, q_j q_i^-1) as geo::Inv / geo::Mul.
-  const T qi_inv[4] = {-pi[3], -pi[4], -pi[5], pi[6]};
-  const T ti[3] = {pi[0], pi[1], pi[2]};
-  T ti_inv[3];
-  QuatRotate3(qi_inv, ti, ti_inv);
-  ti_inv[0] = -ti_inv[0], ti_inv[1] = -ti_inv[1], ti_inv[2] = -ti_inv[2];
-  const T qj[4] = {pj[3], pj[4], pj[5], pj[6]};
-  QuatMul4(qj, qi_inv, s.q);
-  T rt[3];
-  QuatRotate3(qj, ti_inv, rt);
-  for (int c = 0; c < 3; ++c) s.t[c] = pj[c] + rt[c];
+  RelativePose(pi, pj, s.q, s.t);  // G = T_j T_i^-1
   if (a.translation_only) s.q[0] = T(0), s.q[1] = T(0), s.q[2] = T(0), s.q[3] = T(1);
   const T* K = a.intrinsics + i * 4;  // frame ii's intrinsics for both views (DROID)
   s.fx = K[0], s.fy = K[1], s.cx = K[2], s.cy = K[3];

@@ -8,6 +8,7 @@
 
 #include "core/ba/cuda/induced_coords_kernel.h"
 #include "core/ba/induced_coords.h"
+#include "core/ba/induced_coords_args.h"
 
 namespace d3flow {
 namespace ba {
@@ -18,7 +19,7 @@ at::Tensor InducedCoordsCuda(const at::Tensor& poses, const at::Tensor& disps, c
                              const at::Tensor& ii, const at::Tensor& jj, const InducedOptions& opts,
                              at::Tensor* valid) {
   detail::CheckInducedArgs(poses, disps, intrinsics, ii, jj, true, "ba::InducedCoordsCuda");
-  const int64_t n = disps.size(0), h = disps.size(1), w = disps.size(2), e = ii.size(0);
+  const int64_t h = disps.size(1), w = disps.size(2), e = ii.size(0);
   c10::cuda::CUDAGuard guard(disps.device());
   auto ps = poses.contiguous(), ds = disps.contiguous(), ks = intrinsics.contiguous();
   auto iic = ii.to(disps.device(), at::kLong).contiguous(), jjc = jj.to(disps.device(), at::kLong).contiguous();
@@ -30,18 +31,7 @@ at::Tensor InducedCoordsCuda(const at::Tensor& poses, const at::Tensor& disps, c
   TORCH_CHECK(h * w <= int64_t(2147483647) * 256, "ba::InducedCoordsCuda: frame too large (", h, " x ", w, ")");
   cudaStream_t stream = c10::cuda::getCurrentCUDAStream(disps.device().index()).stream();
   AT_DISPATCH_FLOATING_TYPES(disps.scalar_type(), "induced_coords_cuda", [&] {
-    cuda::InducedArgs<scalar_t> a;
-    a.poses = ps.data_ptr<scalar_t>();
-    a.disps = ds.data_ptr<scalar_t>();
-    a.intrinsics = ks.data_ptr<scalar_t>();
-    a.ii = iic.data_ptr<int64_t>();
-    a.jj = jjc.data_ptr<int64_t>();
-    a.n = n, a.e = e, a.ht = h, a.wd = w;
-    a.stereo_self_edges = opts.stereo_self_edges;
-    a.stereo_tx = static_cast<scalar_t>(opts.stereo_tx);
-    a.translation_only = opts.translation_only;
-    a.coords = coords.data_ptr<scalar_t>();
-    a.valid = vd.data_ptr<scalar_t>();
+    const auto a = detail::MakeInducedArgs<scalar_t>(ps, ds, ks, iic, jjc, opts, coords, vd);
     C10_CUDA_CHECK(cuda::LaunchInducedCoords<scalar_t>(a, stream));
   });
   return coords;
