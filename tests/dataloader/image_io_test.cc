@@ -10,6 +10,7 @@
 #include "common/error.h"
 #include "dataloader/image_io.h"
 #include "dataloader/jpeg.h"
+#include "tests/shared_data.h"
 
 namespace d3flow {
 namespace data {
@@ -93,9 +94,8 @@ TEST(ImageIo, FilesAndErrorsNameThePath) {
 // A real camera JPEG (TUM RGB-D fr1_rpy, 640x480, q90): decodes to its size; a smooth image, so neighbouring
 // pixels are close (a wrong decode -- swapped channels aside -- is not).
 TEST(ImageIo, RealTumJpegDecodes) {
-  const char* env = std::getenv("D3FLOW_SHARED_DATA");
-  const fs::path dir = fs::path(env ? env : std::string(D3FLOW_SOURCE_DIR) + "/../shared/data") / "real/tum_fr1_rpy/rgb";
-  if (!fs::is_directory(dir)) GTEST_SKIP() << dir << " not found";
+  D3FLOW_REQUIRE_SHARED_DATA("real/tum_fr1_rpy/rgb");
+  const fs::path dir = shared_data::Path("real/tum_fr1_rpy/rgb");
   fs::path first;
   for (const auto& e : fs::directory_iterator(dir))
     if (first.empty() || e.path() < first) first = e.path();

@@ -27,15 +27,13 @@
 #include "dataloader/file_util.h"
 #include "dataloader/image_io.h"
 #include "dataloader/readers.h"
+#include "tests/shared_data.h"
 
 namespace d3flow {
 namespace data {
 namespace {
 
-std::string EurocDir() {
-  const char* env = std::getenv("D3FLOW_SHARED_DATA");
-  return (env ? std::string(env) : std::string(D3FLOW_SOURCE_DIR) + "/../shared/data") + "/euroc_v101_first12";
-}
+std::string EurocDir() { return shared_data::Path("euroc_v101_first12"); }
 
 struct StereoCalib {
   Intrinsics K0, K1;
@@ -172,7 +170,7 @@ TEST(Rectify, MapsInvertTheRectification) {
 // OpenCV build gives (docs/datasets.md: K 436.2346 436.2346 364.4412 256.9517, baseline 0.11008 m = ORB-SLAM2's
 // Stereo_EuRoC.yaml 47.906 / 435.205), the right images load.
 TEST(Rectify, EurocReaderGivesStereo) {
-  if (!IsFile(EurocDir() + "/mav0/cam0/data.csv")) GTEST_SKIP() << EurocDir() << " absent";
+  D3FLOW_REQUIRE_SHARED_DATA("euroc_v101_first12/mav0/cam0/data.csv");
   const Sequence s = ReadEuroc(EurocDir());
   std::printf("ReadEuroc (%s): K %.6f %.6f %.6f %.6f, baseline %.8f m\n", ImageCodecName(), s.intrinsics[0].fx,
               s.intrinsics[0].fy, s.intrinsics[0].cx, s.intrinsics[0].cy, s.baseline);

@@ -35,6 +35,7 @@ int RunCmd(const std::string& cmd, std::string* out) {
 const std::string kBin = D3FLOW_BIN;
 
 TEST(EvalCli, DetectsKittiAndTumByContentAndMatchesEvo) {
+  D3FLOW_REQUIRE_SHARED_DATA("trajectories_evo");
   const std::string dir = TrajectoriesDir();
   std::string out;
   // evo_ape kitti KITTI_00_gt.txt KITTI_00_ORB.txt -a -s: rmse=0.937709 (REFERENCE_VALUES.txt) -- no --format given.
@@ -66,6 +67,7 @@ TEST(EvalCli, DetectsKittiAndTumByContentAndMatchesEvo) {
 }
 
 TEST(EvalCli, EurocCsvGroundTruthAndPosYaw) {
+  D3FLOW_REQUIRE_SHARED_DATA("euroc_v101_first12/groundtruth_body_tum.txt");
   // The EuRoC sample's body poses as a state_groundtruth_estimate0/data.csv (w first, ns) against the same poses
   // in TUM, yawed by 90 degrees about z and shifted: posyaw (and SE(3)) undo it; without alignment the APE is the
   // offset.

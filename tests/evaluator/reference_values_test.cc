@@ -140,9 +140,10 @@ void RunTumAteCase(const std::vector<std::string>& a, int want_pairs, double wan
 }
 
 TEST(ReferenceValues, EveryLineIsReproduced) {
+  D3FLOW_REQUIRE_SHARED_DATA("trajectories_evo/REFERENCE_VALUES.txt");
   const std::string path = TrajectoriesDir() + "/REFERENCE_VALUES.txt";
   std::ifstream in(path);
-  ASSERT_TRUE(in.good()) << "cannot open " << path << " (set D3FLOW_SHARED_DATA)";
+  ASSERT_TRUE(in.good()) << "cannot open " << path;
   std::vector<std::string> lines;
   for (std::string l; std::getline(in, l);) lines.push_back(l);
 
@@ -194,6 +195,7 @@ TEST(ReferenceValues, EveryLineIsReproduced) {
 // The unlabeled lines do not come from any pair of the files present: no association of two TUM files here
 // gives 798 or 2760 pairs (evo rule, max_diff 0.01 s as in the header of REFERENCE_VALUES.txt).
 TEST(ReferenceValues, UnlabeledLinesAreNotFromTheFilesPresent) {
+  D3FLOW_REQUIRE_SHARED_DATA("trajectories_evo");
   const std::vector<std::string> tum = {"fr2_desk_ORB.txt", "fr2_desk_ORB_kf_mono.txt", "fr2_desk_groundtruth.txt",
                                         "freiburg1_xyz-ORB_kf_mono.txt", "freiburg1_xyz-groundtruth.txt",
                                         "freiburg1_xyz-rgbdslam.txt", "freiburg1_xyz-rgbdslam_drift_short.txt"};

@@ -1,4 +1,5 @@
-// Where the evaluator tests find ../shared/data (override with $D3FLOW_SHARED_DATA) and scratch files.
+// Where the evaluator tests find ../shared/data (tests/shared_data.h: $D3FLOW_SHARED_DATA overrides; a test that
+// reads it starts with D3FLOW_REQUIRE_SHARED_DATA) and scratch files.
 #pragma once
 
 #include <cstdlib>
@@ -7,15 +8,13 @@
 
 #include <unistd.h>
 
+#include "tests/shared_data.h"
+
 namespace d3flow {
 namespace eval {
 namespace testing {
 
-// CI clones the repository with shared/ as a sibling: <repo>/../shared/data.
-inline std::string SharedDataDir() {
-  if (const char* env = std::getenv("D3FLOW_SHARED_DATA")) return env;
-  return std::string(D3FLOW_SOURCE_DIR) + "/../shared/data";
-}
+inline std::string SharedDataDir() { return shared_data::Dir(); }
 
 inline std::string TrajectoriesDir() { return SharedDataDir() + "/trajectories_evo"; }
 

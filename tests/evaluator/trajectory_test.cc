@@ -134,6 +134,7 @@ TEST(TrajectoryIo, ErrorsNameFileAndLine) {
 }
 
 TEST(TrajectoryIo, ReadsTheSharedEvoFiles) {
+  D3FLOW_REQUIRE_SHARED_DATA("trajectories_evo");
   const std::string dir = testing::TrajectoriesDir();
   EXPECT_EQ(ReadTrajectory(dir + "/KITTI_00_gt.txt", TrajectoryFormat::kKitti).size(), 4541u);
   EXPECT_EQ(ReadTrajectory(dir + "/freiburg1_xyz-rgbdslam.txt", TrajectoryFormat::kTum).size(), 788u);
@@ -141,6 +142,8 @@ TEST(TrajectoryIo, ReadsTheSharedEvoFiles) {
 }
 
 TEST(TrajectoryFormatDetection, TellsTheSharedRealFilesByContent) {
+  D3FLOW_REQUIRE_SHARED_DATA("trajectories_evo", "kitti00_first6", "real/kitti_seq1", "real/tum_fr1_rpy",
+                             "euroc_v101_first12");
   const std::string data = testing::SharedDataDir(), evo = testing::TrajectoriesDir();
   const std::pair<std::string, TrajectoryFormat> cases[] = {
       {evo + "/KITTI_00_gt.txt", TrajectoryFormat::kKitti},
@@ -173,6 +176,7 @@ TEST(TrajectoryFormatDetection, TellsTheSharedRealFilesByContent) {
 }
 
 TEST(TrajectoryFormatDetection, EurocGroundTruthCsvAndTartanAirPoseFiles) {
+  D3FLOW_REQUIRE_SHARED_DATA("euroc_v101_first12/groundtruth_body_tum.txt");
   // The EuRoC V1_01 body poses of the shared sample, written the way the dataset's
   // mav0/state_groundtruth_estimate0/data.csv is: its header, ns timestamps, p, q (w first), then velocity and
   // biases (17 columns). Built here field by field from the TUM file, not with WriteTrajectory.

@@ -9,6 +9,7 @@
 
 #include "evaluator/trajectory.h"
 #include "tests/server/test_util.h"
+#include "tests/shared_data.h"
 
 namespace d3flow {
 namespace server {
@@ -75,10 +76,8 @@ TEST(SubmitCliTest, FindsRealLayoutsAndNamesWhatItTried) {
   EXPECT_NE(RunCommand(std::string(D3FLOW_BIN) + " submit " + dir + "/empty --server 127.0.0.1:1 --quiet", &out), 0);
   for (const char* k : {"tartanair", "pointodyssey", "tum", "euroc", "kitti", "vkitti2"})
     EXPECT_NE(out.find(std::string("[") + k + ":"), std::string::npos) << k << " missing from: " << out;
-  const char* env = std::getenv("D3FLOW_SHARED_DATA");
-  const std::string euroc =
-      (env ? std::string(env) : std::string(D3FLOW_SOURCE_DIR) + "/../shared/data") + "/euroc_v101_first12";
-  if (!std::ifstream(euroc + "/mav0/cam0/data.csv").good()) GTEST_SKIP() << euroc << " absent";
+  D3FLOW_REQUIRE_SHARED_DATA("euroc_v101_first12/mav0/cam0/data.csv");
+  const std::string euroc = shared_data::Path("euroc_v101_first12");
   TestServer ts(LoopbackOptions());
   ASSERT_EQ(RunCommand(std::string(D3FLOW_BIN) + " submit " + euroc + " --mode stereo --frames 6 --server " +
                            ts.target() + " --out " + dir + "/euroc.txt --quiet", &out), 0) << out;

@@ -15,21 +15,16 @@
 #include <string>
 
 #include "common/error.h"
+#include "tests/shared_data.h"
 
 namespace d3flow {
 namespace geo {
 namespace {
 
-// ../shared/data beside the repository (CI clones it as a sibling), or $D3FLOW_SHARED_DATA.
-std::string SharedDataDir() {
-  if (const char* env = std::getenv("D3FLOW_SHARED_DATA")) return env;
-  return std::string(D3FLOW_SOURCE_DIR) + "/../shared/data";
-}
-
 // KITTI poses file -> 3xN translations (the last column of each row-major 3x4 matrix).
 Eigen::Matrix3Xd ReadKittiPositions(const std::string& path) {
   std::ifstream in(path);
-  EXPECT_TRUE(in.good()) << "cannot open " << path << " (set D3FLOW_SHARED_DATA)";
+  EXPECT_TRUE(in.good()) << "cannot open " << path;
   std::vector<Eigen::Vector3d> pts;
   std::string line;
   while (std::getline(in, line)) {
@@ -238,7 +233,8 @@ TEST(PosYawAlignment, RejectsTooFewAndDegeneratePoints) {
 }
 
 TEST(UmeyamaAlignment, ReproducesEvoOnKitti00Orb) {
-  const std::string dir = SharedDataDir() + "/trajectories_evo/";
+  D3FLOW_REQUIRE_SHARED_DATA("trajectories_evo/KITTI_00_gt.txt", "trajectories_evo/KITTI_00_ORB.txt");
+  const std::string dir = shared_data::Path("trajectories_evo/");
   const Eigen::Matrix3Xd gt = ReadKittiPositions(dir + "KITTI_00_gt.txt");
   const Eigen::Matrix3Xd est = ReadKittiPositions(dir + "KITTI_00_ORB.txt");
   ASSERT_EQ(gt.cols(), 4541);

@@ -1,6 +1,7 @@
 // Readers on the shipped real data: KITTI 00 frames 0-5 (calibration, poses, a disparity-based warp) and EuRoC
 // V1_01's first 12 stereo frames (rectified rows align, body-to-camera transform applied).
-// Data: $D3FLOW_SHARED_DATA or D3FLOW_SOURCE_DIR/../shared/data; tests skip when it is absent.
+// Data: $D3FLOW_SHARED_DATA or D3FLOW_SOURCE_DIR/../shared/data; tests skip when it is absent (fail under CI=true,
+// tests/shared_data.h).
 #include <gtest/gtest.h>
 
 #include <opencv2/calib3d.hpp>
@@ -18,6 +19,7 @@
 #include "dataloader/file_util.h"
 #include "dataloader/readers.h"
 #include "tests/dataloader/test_util.h"
+#include "tests/shared_data.h"
 
 namespace d3flow {
 namespace data {
@@ -25,11 +27,6 @@ namespace {
 
 namespace fs = std::filesystem;
 using testing::ScratchDir;
-
-std::string SharedData() {
-  const char* env = std::getenv("D3FLOW_SHARED_DATA");
-  return env ? std::string(env) : std::string(D3FLOW_SOURCE_DIR) + "/../shared/data";
-}
 
 void Link(const std::string& target, const std::string& link) {
   std::error_code ec;
@@ -67,8 +64,8 @@ std::string KittiLayout(const std::string& src, const std::string& root) {
 }
 
 TEST(RealData, Kitti00CalibrationPosesAndDisparityWarp) {
-  const std::string src = SharedData() + "/kitti00_first6";
-  if (!IsDir(src)) GTEST_SKIP() << src << " not found (set D3FLOW_SHARED_DATA)";
+  D3FLOW_REQUIRE_SHARED_DATA("kitti00_first6");
+  const std::string src = shared_data::Path("kitti00_first6");
   ScratchDir dir("kitti00");
   const Sequence s = ReadKitti(KittiLayout(src, dir.path));
   ASSERT_EQ(s.num_frames, 6);
@@ -189,8 +186,8 @@ double MeanAbsDy(const cv::Mat& l, const cv::Mat& r, int* n, double* median) {
 }
 
 TEST(RealData, EurocV101RectificationAndBodyToCamera) {
-  const std::string src = SharedData() + "/euroc_v101_first12";
-  if (!IsDir(src)) GTEST_SKIP() << src << " not found (set D3FLOW_SHARED_DATA)";
+  D3FLOW_REQUIRE_SHARED_DATA("euroc_v101_first12");
+  const std::string src = shared_data::Path("euroc_v101_first12");
   ScratchDir dir("euroc_v101");
   const std::string seq = EurocLayout(src, dir.path);
   const Sequence s = ReadEuroc(seq);

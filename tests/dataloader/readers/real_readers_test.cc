@@ -15,6 +15,7 @@
 #include "dataloader/readers.h"
 #include "dataloader/synth.h"
 #include "tests/dataloader/test_util.h"
+#include "tests/shared_data.h"
 
 namespace d3flow {
 namespace data {
@@ -152,11 +153,10 @@ TEST(RealReaders, TumWarpAndAssociation) {
 }
 
 TEST(RealReaders, TumCalibrationMatchesOrbSlamFiles) {
-  const char* env = std::getenv("D3FLOW_SHARED_DATA");
-  const std::string root = env ? env : std::string(D3FLOW_SOURCE_DIR) + "/../shared/data";
   for (int fr = 1; fr <= 3; ++fr) {
-    const std::string p = root + "/calibration/RGB-D_TUM" + std::to_string(fr) + ".yaml";
-    if (!IsFile(p)) GTEST_SKIP() << p << " not found (set D3FLOW_SHARED_DATA)";
+    const std::string rel = "calibration/RGB-D_TUM" + std::to_string(fr) + ".yaml";
+    D3FLOW_REQUIRE_SHARED_DATA(rel);
+    const std::string p = shared_data::Path(rel);
     std::map<std::string, double> kv;
     for (const auto& l : ReadLines(p)) {
       const size_t c = l.find(':');

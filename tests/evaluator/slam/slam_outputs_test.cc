@@ -16,6 +16,7 @@
 #include "evaluator/ply.h"
 #include "evaluator/report.h"
 #include "tests/evaluator/slam/test_util.h"
+#include "tests/shared_data.h"
 #ifdef D3FLOW_EVALUATOR_HAS_OPENCV
 #include "evaluator/baseline_vo.h"
 #include "evaluator/plot.h"
@@ -215,9 +216,7 @@ TEST(SynthSpec, ParsesAndNamesBadKeys) {
 // `d3flow eval <folder>` finds the real-dataset layouts by itself: the EuRoC sample of ../shared/data opens as a
 // stereo EuRoC sequence with kind auto, and a folder holding nothing names every layout it looked for.
 TEST(OpenDatasetKinds, AutoFindsRealLayoutsAndNamesWhatItTried) {
-  const char* env = std::getenv("D3FLOW_SHARED_DATA");
-  const std::string euroc =
-      (env ? std::string(env) : std::string(D3FLOW_SOURCE_DIR) + "/../shared/data") + "/euroc_v101_first12";
+  const std::string euroc = shared_data::Path("euroc_v101_first12");
   const std::string empty = (fs::temp_directory_path() / ("d3flow_kinds_" + std::to_string(::getpid()))).string();
   fs::create_directories(empty);
   std::string detected;
@@ -230,7 +229,7 @@ TEST(OpenDatasetKinds, AutoFindsRealLayoutsAndNamesWhatItTried) {
       EXPECT_NE(m.find(std::string("[") + k + ":"), std::string::npos) << k << " missing from: " << m;
   }
   RemoveAll(empty);
-  if (!fs::exists(euroc)) GTEST_SKIP() << euroc << " absent (set D3FLOW_SHARED_DATA)";
+  D3FLOW_REQUIRE_SHARED_DATA("euroc_v101_first12");
   const auto seqs = OpenDataset(euroc, "auto", &detected);
   EXPECT_EQ(detected, "euroc");
   ASSERT_EQ(seqs.size(), 1u);
