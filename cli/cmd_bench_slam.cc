@@ -14,6 +14,7 @@
 #include <torch/torch.h>
 
 #include "cli/commands.h"
+#include "cli/slam_flags.h"
 #include "common/error.h"
 #include "core/net/weights.h"
 #include "core/ops/device_memory.h"
@@ -40,15 +41,7 @@ struct BenchArgs {
   int64_t filler_cache_mb = 2048; // SlamOptions::filler_cache_mb (0: the filler re-renders and re-encodes)
   int64_t edge_chunk = 0;         // SlamOptions::operator_edge_chunk
   int64_t edge_pixels = 0;        // SlamOptions::operator_edge_pixels
-  std::string amp = "off";        // SlamOptions::amp: off | fp16 | bf16
-  std::string fused_projection = "on";  // SlamOptions::fused_projection: on | off
-  std::string cuda_graphs = "off";       // SlamOptions::cuda_graphs: on | off
-  std::string cudnn_benchmark = "off";   // SlamOptions::cudnn_benchmark: on | off
-  std::string corr_half = "off";         // SlamOptions::corr_half: on | off
-  std::string net_dtype = "float32";     // SlamOptions::net_dtype: float32 | float16 | bfloat16
-  std::string channels_last = "off";     // SlamOptions::channels_last: on | off
-  std::string ba_graphs = "off";         // SlamOptions::ba_graphs: on | off
-  std::string frontend_corr = "alt";     // SlamOptions::frontend_corr: alt | volume
+  SlamSpeedFlags speed;           // --amp, --fused-projection, ... --frontend-corr (cli/slam_flags.h)
   int64_t keyframe_every = 4;
   int64_t samples = 4;
   bool profile = false;          // a second, synchronised run per size with the stage breakdown
@@ -136,18 +129,17 @@ int RunBench(const BenchArgs& a) {
   if (a.keyframe_every < 0)
     throw InvalidArgument(OptionError("bench-slam", "--keyframe-every", std::to_string(a.keyframe_every), ">= 0"));
   const bool cuda = a.device.rfind("cuda", 0) == 0;
-  if (a.amp == "fp16" && !cuda)
-    throw InvalidArgument("bench-slam: --amp fp16 needs --device cuda (the CPU's autocast has no float16): use "
-                          "--amp bf16 or off on the CPU");
+  a.speed.CheckDevice("bench-slam", a.device);
   const int dev_index = cuda && a.device.size() > 5 ? std::stoi(a.device.substr(5)) : 0;
   const c10::Device dev = cuda ? c10::Device(c10::kCUDA, c10::DeviceIndex(dev_index)) : c10::Device(c10::kCPU);
   std::printf("bench-slam: %lld frames, device %s, %s, amp %s, fused projection %s, cuda graphs %s, ba graphs %s, "
               "cudnn benchmark %s, cudnn tf32 %s, corr half %s, frontend corr %s, net dtype %s, channels last %s, "
               "max_keyframes %lld, keyframe every %lld frames, torch %s\n",
-              (long long)a.frames, a.device.c_str(), a.oracle ? "oracle" : "d3flow-net", a.amp.c_str(),
-              a.fused_projection.c_str(), a.cuda_graphs.c_str(), a.ba_graphs.c_str(), a.cudnn_benchmark.c_str(),
-              at::globalContext().allowTF32CuDNN() ? "on" : "off", a.corr_half.c_str(), a.frontend_corr.c_str(),
-              a.net_dtype.c_str(), a.channels_last.c_str(), (long long)a.max_keyframes, (long long)a.keyframe_every,
+              (long long)a.frames, a.device.c_str(), a.oracle ? "oracle" : "d3flow-net", a.speed.amp.c_str(),
+              a.speed.fused_projection.c_str(), a.speed.cuda_graphs.c_str(), a.speed.ba_graphs.c_str(),
+              a.speed.cudnn_benchmark.c_str(), at::globalContext().allowTF32CuDNN() ? "on" : "off",
+              a.speed.corr_half.c_str(), a.speed.frontend_corr.c_str(), a.speed.net_dtype.c_str(),
+              a.speed.channels_last.c_str(), (long long)a.max_keyframes, (long long)a.keyframe_every,
               TORCH_VERSION);
   std::stringstream ss(a.sizes);
   std::string sz;
@@ -177,15 +169,7 @@ int RunBench(const BenchArgs& a) {
     ro.slam.filter_iters = a.filter_iters;
     ro.slam.operator_edge_chunk = a.edge_chunk;
     ro.slam.operator_edge_pixels = a.edge_pixels;
-    ro.slam.amp = a.amp;
-    ro.slam.fused_projection = a.fused_projection == "on";
-    ro.slam.cuda_graphs = a.cuda_graphs == "on";
-    ro.slam.cudnn_benchmark = a.cudnn_benchmark == "on";
-    ro.slam.corr_half = a.corr_half == "on";
-    ro.slam.net_dtype = a.net_dtype;
-    ro.slam.channels_last = a.channels_last == "on";
-    ro.slam.ba_graphs = a.ba_graphs == "on";
-    ro.slam.frontend_corr = a.frontend_corr;
+    a.speed.ApplyTo(&ro.slam);
     // Forced keyframes are kept (no removal of near-duplicates, which an untrained network's near-zero flow would
     // trigger every time), so the buffer fills and the oldest keyframes are evicted: the bounded-memory path runs.
     if (a.keyframe_every > 0) ro.slam.keyframe_thresh = 0;
@@ -296,59 +280,23 @@ Registrar reg{"bench-slam", [](CLI::App& app, CommandFn* fn) {
                                 "whole at 240x320, 25 edges at 240x808; 0 = off)")
                     ->capture_default_str()
                     ->check(CLI::NonNegativeNumber);
-                sub->add_option("--amp", a->amp,
+                sub->add_option("--amp", a->speed.amp,
                                 "Inference precision of the network: off (fp32) | fp16 (CUDA only) | bf16 (CUDA; CPU "
                                 "for tests, slow); the geometry stays fp32 (SlamOptions::amp, docs/model.md)")
                     ->capture_default_str()
                     ->check(CLI::IsMember({"off", "fp16", "bf16"}));
-                sub->add_option("--fused-projection", a->fused_projection,
-                                "Induced coordinates and frame distances on CUDA through the fused kernel (on, the "
-                                "default) or geo::ProjectiveTransform's ATen ops (off); CPU: always ATen "
-                                "(SlamOptions::fused_projection)")
-                    ->capture_default_str()
-                    ->check(CLI::IsMember({"on", "off"}));
-                sub->add_option("--cuda-graphs", a->cuda_graphs,
-                                "The update network's per-edge pass through CUDA graphs captured per input shape "
-                                "(on) or eagerly (off, default: the A/B baseline); eager anyway under --amp and "
-                                "beyond 96 edges or 32 shapes; CUDA only (SlamOptions::cuda_graphs)")
-                    ->capture_default_str()
-                    ->check(CLI::IsMember({"on", "off"}));
-                sub->add_option("--cudnn-benchmark", a->cudnn_benchmark,
-                                "cuDNN's autotuner for the convolutions (on: every new input shape is timed once "
-                                "over cuDNN's algorithms, the fastest kept; process-wide) or its heuristic choice "
-                                "(off, default); CUDA only (SlamOptions::cudnn_benchmark)")
-                    ->capture_default_str()
-                    ->check(CLI::IsMember({"on", "off"}));
-                sub->add_option("--corr-half", a->corr_half,
-                                "The update's correlation lookup on float16 feature levels, float32 arithmetic (on) "
-                                "or float32 levels (off, default) (SlamOptions::corr_half)")
-                    ->capture_default_str()
-                    ->check(CLI::IsMember({"on", "off"}));
-                sub->add_option("--net-dtype", a->net_dtype,
-                                "The network's own dtype for inference, weights converted once (not autocast): "
-                                "float32 (default) | float16 (CUDA) | bfloat16 (SlamOptions::net_dtype)")
-                    ->capture_default_str()
-                    ->check(CLI::IsMember({"float32", "float16", "bfloat16"}));
-                sub->add_option("--channels-last", a->channels_last,
-                                "The network's convolution weights in channels-last (NHWC) layout for cuDNN (on) or "
-                                "NCHW (off, default); CUDA only (SlamOptions::channels_last)")
-                    ->capture_default_str()
-                    ->check(CLI::IsMember({"on", "off"}));
-                sub->add_option("--ba-graphs", a->ba_graphs,
-                                "The frontend's DBA steps (all steps of one bundle adjustment) through CUDA graphs "
-                                "captured per shape (on) or eagerly (off, default: the A/B baseline); eager anyway "
-                                "beyond 256 edges or 64 shapes and after a capture failure; CUDA only "
-                                "(SlamOptions::ba_graphs; stderr: captured / replays / eager)")
-                    ->capture_default_str()
-                    ->check(CLI::IsMember({"on", "off"}));
-                sub->add_option("--frontend-corr", a->frontend_corr,
-                                "The frontend's correlation: recomputed from the feature maps at every update (alt, "
-                                "default) or each edge's all-pairs volume pyramid built once and looked up (volume, "
-                                "DROID-SLAM's frontend; (H/8 W/8)^2 * 4/3 * 4 bytes per edge, 7.7 MB at 240x320); "
-                                "the backend and filler stay alt; not yet measured on a GPU "
-                                "(SlamOptions::frontend_corr, docs/slam.md)")
-                    ->capture_default_str()
-                    ->check(CLI::IsMember({"alt", "volume"}));
+                AddSlamSpeedFlags(
+                    sub, &a->speed,
+                    {/*fused_projection=*/"Induced coordinates and frame distances on CUDA through the fused kernel "
+                                          "(on, the default) or geo::ProjectiveTransform's ATen ops (off); CPU: "
+                                          "always ATen (SlamOptions::fused_projection)",
+                     /*cuda_graphs=*/"The update network's per-edge pass through CUDA graphs captured per input "
+                                     "shape (on) or eagerly (off, default: the A/B baseline); eager anyway under "
+                                     "--amp and beyond 96 edges or 32 shapes; CUDA only (SlamOptions::cuda_graphs)",
+                     /*ba_graphs=*/"The frontend's DBA steps (all steps of one bundle adjustment) through CUDA "
+                                   "graphs captured per shape (on) or eagerly (off, default: the A/B baseline); "
+                                   "eager anyway beyond 256 edges or 64 shapes and after a capture failure; CUDA "
+                                   "only (SlamOptions::ba_graphs; stderr: captured / replays / eager)"});
                 sub->add_option("--samples", a->samples, "Memory samples along the run (table and stderr lines)")
                     ->capture_default_str()
                     ->check(CLI::Range(int64_t{1}, int64_t{1000}));

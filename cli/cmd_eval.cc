@@ -16,6 +16,7 @@
 #include <string>
 
 #include "cli/commands.h"
+#include "cli/slam_flags.h"
 #include "common/error.h"
 #include "evaluator/evaluate.h"
 #ifdef D3FLOW_EVALUATOR_SLAM_AVAILABLE
@@ -67,15 +68,7 @@ struct EvalCommandOptions {
   int64_t filler_cache_mb = -1;    // < 0: SlamOptions' default
   int64_t edge_chunk = 0;          // SlamOptions::operator_edge_chunk (0: all edges at once)
   int64_t edge_pixels = 0;         // SlamOptions::operator_edge_pixels (0: off)
-  std::string amp = "off";         // SlamOptions::amp: off | fp16 | bf16
-  std::string fused_projection = "on";  // SlamOptions::fused_projection: on | off
-  std::string cuda_graphs = "off";       // SlamOptions::cuda_graphs: on | off
-  std::string cudnn_benchmark = "off";   // SlamOptions::cudnn_benchmark: on | off
-  std::string corr_half = "off";         // SlamOptions::corr_half: on | off
-  std::string net_dtype = "float32";     // SlamOptions::net_dtype: float32 | float16 | bfloat16
-  std::string channels_last = "off";     // SlamOptions::channels_last: on | off
-  std::string ba_graphs = "off";         // SlamOptions::ba_graphs: on | off
-  std::string frontend_corr = "alt";     // SlamOptions::frontend_corr: alt | volume
+  SlamSpeedFlags speed;            // --amp, --fused-projection, ... --frontend-corr (cli/slam_flags.h)
   double filter_thresh = 0;
   int64_t filter_iters = 1;        // SlamOptions::filter_iters
   double filler_info_thresh = -1;  // < 0: SlamOptions' default
@@ -103,18 +96,8 @@ int RunDatasetEval(const EvalCommandOptions& o) {
   if (o.filler_cache_mb >= 0) r.slam.filler_cache_mb = o.filler_cache_mb;
   r.slam.operator_edge_chunk = o.edge_chunk;
   r.slam.operator_edge_pixels = o.edge_pixels;
-  if (o.amp == "fp16" && o.device.rfind("cuda", 0) != 0)
-    throw InvalidArgument("d3flow eval: --amp fp16 needs --device cuda (the CPU's autocast has no float16): use "
-                          "--amp bf16 or off on the CPU");
-  r.slam.amp = o.amp;
-  r.slam.fused_projection = o.fused_projection == "on";
-  r.slam.cuda_graphs = o.cuda_graphs == "on";
-  r.slam.cudnn_benchmark = o.cudnn_benchmark == "on";
-  r.slam.corr_half = o.corr_half == "on";
-  r.slam.net_dtype = o.net_dtype;
-  r.slam.channels_last = o.channels_last == "on";
-  r.slam.ba_graphs = o.ba_graphs == "on";
-  r.slam.frontend_corr = o.frontend_corr;
+  o.speed.CheckDevice("d3flow eval", o.device);
+  o.speed.ApplyTo(&r.slam);
   if (o.filler_info_thresh >= 0) r.slam.filler_info_thresh = o.filler_info_thresh;
   if (o.keyframe_thresh >= 0) {
     r.slam.keyframe_thresh = o.keyframe_thresh;
@@ -386,60 +369,26 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                                 "The same by size: at most this many edges x (H/8) x (W/8) at a time (SlamOptions::"
                                 "operator_edge_pixels, e.g. 76800: whole at 240x320, 25 edges at 240x808; 0 = off)")
                     ->check(CLI::NonNegativeNumber);
-                sub->add_option("--amp", opts->amp,
+                sub->add_option("--amp", opts->speed.amp,
                                 "Inference precision of the network (SlamOptions::amp): off (fp32, default) | fp16 "
                                 "(CUDA only) | bf16 (CUDA; CPU for tests, slow). The encoders and the update network "
                                 "run under autocast; correlation, DBA, poses, depths and the network's outputs stay "
                                 "fp32 (docs/model.md)")
                     ->check(CLI::IsMember({"off", "fp16", "bf16"}));
-                sub->add_option("--fused-projection", opts->fused_projection,
-                                "Induced coordinates and frame distances on CUDA through the fused kernel (on, the "
-                                "default) or geo::ProjectiveTransform's ATen ops (off); same numbers to rounding; the "
-                                "CPU always takes the ATen path (SlamOptions::fused_projection)")
-                    ->capture_default_str()
-                    ->check(CLI::IsMember({"on", "off"}));
-                sub->add_option("--cuda-graphs", opts->cuda_graphs,
-                                "The update network's per-edge pass through CUDA graphs captured per input shape "
-                                "(on) or eagerly (off, default); eager anyway under --amp fp16|bf16 and beyond 96 "
-                                "edges or 32 shapes; CUDA only (SlamOptions::cuda_graphs, docs/slam.md)")
-                    ->capture_default_str()
-                    ->check(CLI::IsMember({"on", "off"}));
-                sub->add_option("--cudnn-benchmark", opts->cudnn_benchmark,
-                                "cuDNN's autotuner for the convolutions (on: every new input shape is timed once "
-                                "over cuDNN's algorithms, the fastest kept; process-wide) or its heuristic choice "
-                                "(off, default); CUDA only (SlamOptions::cudnn_benchmark)")
-                    ->capture_default_str()
-                    ->check(CLI::IsMember({"on", "off"}));
-                sub->add_option("--corr-half", opts->corr_half,
-                                "The update's correlation lookup on float16 feature levels, float32 arithmetic (on) "
-                                "or float32 levels (off, default) (SlamOptions::corr_half)")
-                    ->capture_default_str()
-                    ->check(CLI::IsMember({"on", "off"}));
-                sub->add_option("--net-dtype", opts->net_dtype,
-                                "The network's own dtype for inference, weights converted once (not autocast): "
-                                "float32 (default) | float16 (CUDA) | bfloat16 (SlamOptions::net_dtype)")
-                    ->capture_default_str()
-                    ->check(CLI::IsMember({"float32", "float16", "bfloat16"}));
-                sub->add_option("--channels-last", opts->channels_last,
-                                "The network's convolution weights in channels-last (NHWC) layout for cuDNN (on) or "
-                                "NCHW (off, default); CUDA only (SlamOptions::channels_last)")
-                    ->capture_default_str()
-                    ->check(CLI::IsMember({"on", "off"}));
-                sub->add_option("--ba-graphs", opts->ba_graphs,
-                                "The frontend's DBA steps (all steps of one bundle adjustment) through CUDA graphs "
-                                "captured per shape (on) or eagerly (off, default); eager anyway beyond 256 edges or "
-                                "64 shapes and after a capture failure; CUDA only (SlamOptions::ba_graphs, "
-                                "docs/slam.md)")
-                    ->capture_default_str()
-                    ->check(CLI::IsMember({"on", "off"}));
-                sub->add_option("--frontend-corr", opts->frontend_corr,
-                                "The frontend's correlation: recomputed from the feature maps at every update (alt, "
-                                "default) or each edge's all-pairs volume pyramid built once and looked up (volume, "
-                                "DROID-SLAM's frontend; (H/8 W/8)^2 * 4/3 * 4 bytes per edge, 7.7 MB at 240x320); "
-                                "the backend and filler stay alt; not yet measured on a GPU "
-                                "(SlamOptions::frontend_corr, docs/slam.md)")
-                    ->capture_default_str()
-                    ->check(CLI::IsMember({"alt", "volume"}));
+                AddSlamSpeedFlags(
+                    sub, &opts->speed,
+                    {/*fused_projection=*/"Induced coordinates and frame distances on CUDA through the fused kernel "
+                                          "(on, the default) or geo::ProjectiveTransform's ATen ops (off); same "
+                                          "numbers to rounding; the CPU always takes the ATen path "
+                                          "(SlamOptions::fused_projection)",
+                     /*cuda_graphs=*/"The update network's per-edge pass through CUDA graphs captured per input "
+                                     "shape (on) or eagerly (off, default); eager anyway under --amp fp16|bf16 and "
+                                     "beyond 96 edges or 32 shapes; CUDA only (SlamOptions::cuda_graphs, "
+                                     "docs/slam.md)",
+                     /*ba_graphs=*/"The frontend's DBA steps (all steps of one bundle adjustment) through CUDA "
+                                   "graphs captured per shape (on) or eagerly (off, default); eager anyway beyond "
+                                   "256 edges or 64 shapes and after a capture failure; CUDA only "
+                                   "(SlamOptions::ba_graphs, docs/slam.md)"});
                 sub->add_option("--filler-info-thresh", opts->filler_info_thresh,
                                 "Trajectory filler: keyframe pixels with less summed keyframe-edge weight than this "
                                 "pull less (SlamOptions::filler_info_thresh, default 0.1; 0 = off)");
