@@ -132,11 +132,13 @@ int RunBench(const BenchArgs& a) {
   a.speed.CheckDevice("bench-slam", a.device);
   const int dev_index = cuda && a.device.size() > 5 ? std::stoi(a.device.substr(5)) : 0;
   const c10::Device dev = cuda ? c10::Device(c10::kCUDA, c10::DeviceIndex(dev_index)) : c10::Device(c10::kCPU);
-  std::printf("bench-slam: %lld frames, device %s, %s, amp %s, fused projection %s, cuda graphs %s, ba graphs %s, "
+  std::printf("bench-slam: %lld frames, device %s, %s, amp %s, fused projection %s, cuda graphs %s, encoder graphs %s, "
+              "ba graphs %s, "
               "cudnn benchmark %s, cudnn tf32 %s, corr half %s, frontend corr %s, net dtype %s, channels last %s, "
               "max_keyframes %lld, keyframe every %lld frames, torch %s\n",
               (long long)a.frames, a.device.c_str(), a.oracle ? "oracle" : "d3flow-net", a.speed.amp.c_str(),
-              a.speed.fused_projection.c_str(), a.speed.cuda_graphs.c_str(), a.speed.ba_graphs.c_str(),
+              a.speed.fused_projection.c_str(), a.speed.cuda_graphs.c_str(), a.speed.encoder_graphs.c_str(),
+              a.speed.ba_graphs.c_str(),
               a.speed.cudnn_benchmark.c_str(), at::globalContext().allowTF32CuDNN() ? "on" : "off",
               a.speed.corr_half.c_str(), a.speed.frontend_corr.c_str(), a.speed.net_dtype.c_str(),
               a.speed.channels_last.c_str(), (long long)a.max_keyframes, (long long)a.keyframe_every,
@@ -177,6 +179,7 @@ int RunBench(const BenchArgs& a) {
     auto run = [&](int64_t n, bool profiled) {
       net::CheckpointMeta meta;
       auto op = eval::MakeOperator(seq, ro, h, w, &meta);
+      const auto net_op = std::dynamic_pointer_cast<slam::NetUpdateOperator>(op);  // null for the oracle
       slam::SlamOptions so = ro.slam;
       if (a.keyframe_every > 0) {
         op = std::make_shared<EveryK>(op, a.keyframe_every);
@@ -243,6 +246,13 @@ int RunBench(const BenchArgs& a) {
         std::fprintf(stderr, "bench-slam %dx%d: ba graphs %lld captured, %lld replays, %lld eager, %lld failed\n", h, w,
                      (long long)r.stats.ba_graphs, (long long)r.stats.ba_graph_replays,
                      (long long)r.stats.ba_graph_eager, (long long)r.stats.ba_graph_failures);
+      }
+      if (ro.slam.encoder_graphs && net_op) {
+        // The encoder and motion-filter graphs (SlamOptions::encoder_graphs): how many frames a graph answered.
+        for (const auto& [what, g] : {std::make_pair("encoder", net_op->encoder_graph_stats()),
+                                      std::make_pair("motion filter", net_op->motion_graph_stats())})
+          std::fprintf(stderr, "bench-slam %dx%d: %s graphs %lld captured, %lld replays, %lld eager, %lld failed\n", h,
+                       w, what, (long long)g.graphs, (long long)g.replays, (long long)g.eager, (long long)g.failures);
       }
     };
     run(a.frames, false);

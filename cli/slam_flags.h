@@ -1,5 +1,6 @@
 // The SLAM's speed and precision flags shared by `d3flow eval` and `d3flow bench-slam` (SlamOptions::amp,
-// fused_projection, cuda_graphs, cudnn_benchmark, corr_half, net_dtype, channels_last, ba_graphs, frontend_corr):
+// fused_projection, cuda_graphs, encoder_graphs, cudnn_benchmark, corr_half, net_dtype, channels_last, ba_graphs,
+// frontend_corr):
 // one definition of their names, defaults, allowed values and the way they reach SlamOptions, so the two commands
 // agree. (`d3flow serve --net-dtype` is not one of them: it has no default and goes to the runner as a setting.)
 #pragma once
@@ -19,6 +20,7 @@ struct SlamSpeedFlags {
   std::string amp = "off";               // SlamOptions::amp: off | fp16 | bf16
   std::string fused_projection = "on";   // SlamOptions::fused_projection: on | off
   std::string cuda_graphs = "off";       // SlamOptions::cuda_graphs: on | off
+  std::string encoder_graphs = "off";    // SlamOptions::encoder_graphs: on | off
   std::string cudnn_benchmark = "off";   // SlamOptions::cudnn_benchmark: on | off
   std::string corr_half = "off";         // SlamOptions::corr_half: on | off
   std::string net_dtype = "float32";     // SlamOptions::net_dtype: float32 | float16 | bfloat16
@@ -38,6 +40,7 @@ struct SlamSpeedFlags {
     s->amp = amp;
     s->fused_projection = fused_projection == "on";
     s->cuda_graphs = cuda_graphs == "on";
+    s->encoder_graphs = encoder_graphs == "on";
     s->cudnn_benchmark = cudnn_benchmark == "on";
     s->corr_half = corr_half == "on";
     s->net_dtype = net_dtype;
@@ -52,7 +55,7 @@ struct SlamSpeedHelp {
   std::string fused_projection, cuda_graphs, ba_graphs;
 };
 
-// Registers --fused-projection, --cuda-graphs, --cudnn-benchmark, --corr-half, --net-dtype, --channels-last,
+// Registers --fused-projection, --cuda-graphs, --encoder-graphs, --cudnn-benchmark, --corr-half, --net-dtype, --channels-last,
 // --ba-graphs and --frontend-corr, in that order, with their defaults shown. --amp stays with each command (its help
 // and whether it shows the default differ); it is read from f->amp all the same.
 inline void AddSlamSpeedFlags(CLI::App* cmd, SlamSpeedFlags* f, const SlamSpeedHelp& help) {
@@ -61,6 +64,10 @@ inline void AddSlamSpeedFlags(CLI::App* cmd, SlamSpeedFlags* f, const SlamSpeedH
   };
   on_off("--fused-projection", &f->fused_projection, help.fused_projection);
   on_off("--cuda-graphs", &f->cuda_graphs, help.cuda_graphs);
+  on_off("--encoder-graphs", &f->encoder_graphs,
+         "The encoder pass of each new frame and the motion filter's flow estimate through CUDA graphs captured on "
+         "the first frame of a shape and replayed (on) or eager (off, default); eager under --amp; CUDA only; not "
+         "yet measured on a GPU (SlamOptions::encoder_graphs, docs/slam.md)");
   on_off("--cudnn-benchmark", &f->cudnn_benchmark,
          "cuDNN's autotuner for the convolutions (on: every new input shape is timed once over cuDNN's algorithms, "
          "the fastest kept; process-wide) or its heuristic choice (off, default); CUDA only "

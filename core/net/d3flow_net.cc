@@ -49,7 +49,10 @@ Features D3FlowNetImpl::ExtractFeatures(const at::Tensor& images) {
                   .view({1, 1, 3, 1, 1});
   auto std = ops::HostToDevice(torch::tensor({0.229, 0.224, 0.225}, opt.device(at::kCPU)), opt.device())
                  .view({1, 1, 3, 1, 1});
-  auto x = (images / 255.0 - mean) / std;
+  return ExtractNormalized((images / 255.0 - mean) / std);
+}
+
+Features D3FlowNetImpl::ExtractNormalized(const at::Tensor& x) {
   Features f;
   f.fmaps = fnet_->forward(x);
   auto c = cnet_->forward(x);

@@ -78,6 +78,9 @@ class D3FlowNetImpl : public torch::nn::Module {
   // images: [B, N, 3, H, W] float RGB in [0, 255] (H, W multiples of 8), any device. DROID reads BGR and flips
   // to RGB; we take RGB directly. Normalised by the ImageNet mean/std.
   Features ExtractFeatures(const at::Tensor& images);
+  // ExtractFeatures after its normalisation: x = (images / 255 - mean) / std, made by the caller (the SLAM's encoder
+  // graph, whose captured pass must not upload the mean and std from the host at each call).
+  Features ExtractNormalized(const at::Tensor& x);
 
   // K update iterations. poses [B, N, 7] T_cw; disps [B, N, h, w] (h = H/8); intrinsics [B, N, 4] at 1/8
   // resolution; ii, jj [E] int64 edges (source, target). Float inputs share the features' dtype and device.

@@ -54,6 +54,10 @@ void NetUpdateOperator::SetNetDtype(const std::string& dtype, bool channels_last
   net_->to(t);
   if (channels_last) net::ParametersToChannelsLast(*net_);
   net_dtype_ = t;
+  // Graphs hold the parameters by address, and the conversion replaced their storage: captured again on next use.
+  if (graphs_) graphs_->Clear();
+  if (encoder_graphs_) encoder_graphs_->Clear();
+  if (motion_graphs_) motion_graphs_->Clear();
 }
 
 void NetUpdateOperator::SetCudaGraphs(bool on, net::UpdateGraphOptions options) {
@@ -64,9 +68,51 @@ void NetUpdateOperator::SetCudaGraphs(bool on, net::UpdateGraphOptions options) 
   graphs_ = on ? std::make_unique<net::UpdateGraphCache>(net_->update(), options) : nullptr;
 }
 
+void NetUpdateOperator::SetEncoderGraphs(bool on) {
+  if (on && !torch::Device(device_).is_cuda())
+    throw InvalidArgument(OptionError("SlamOptions", "encoder_graphs", "true",
+                                      "CUDA graphs need a CUDA device (device = " + device_ +
+                                          "): use --encoder-graphs off on the CPU"));
+  encoder_graphs_ = on ? std::make_unique<net::CallGraphCache>("encoder") : nullptr;
+  motion_graphs_ = on ? std::make_unique<net::CallGraphCache>("motion filter") : nullptr;
+}
+
+std::vector<at::Tensor> NetUpdateOperator::EncodeImages(const std::vector<at::Tensor>& images) {
+  // The eager Encode's operations in its order (cast, stack, ExtractFeatures' normalisation), with the mean and std
+  // made beforehand (ExtractFeatures uploads them from the host at each call, which a graph must not replay).
+  std::vector<at::Tensor> imgs;
+  for (const auto& t : images) imgs.push_back(t.to(net_dtype_));
+  auto x = (at::stack(imgs, 0).unsqueeze(0) / 255.0 - image_mean_) / image_std_;  // [1, 1|2, 3, H, W]
+  net::Features feats = net_->ExtractNormalized(x);
+  std::vector<at::Tensor> out{F32(feats.fmaps[0][0]), F32(feats.net[0][0]), F32(feats.inp[0][0])};
+  if (stereo_) out.push_back(F32(feats.fmaps[0][1]));
+  return out;
+}
+
 EncodedFrame NetUpdateOperator::Encode(const FrameInput& f) {
   torch::NoGradGuard ng;
   const torch::Device dev(device_);
+  EncodedFrame e;
+  e.index = f.index;
+  // SlamOptions::encoder_graphs (not under amp: autocast's weight-cast cache would be captured): the images go
+  // through pinned memory to the device (outside the graph), are copied into the graph's static inputs, and the
+  // features come back as clones of its static outputs.
+  if (encoder_graphs_ && amp_ == c10::ScalarType::Undefined) {
+    std::vector<at::Tensor> imgs{ops::HostToDevice(f.image, dev)};
+    if (stereo_) imgs.push_back(ops::HostToDevice(f.image_right, dev));
+    if (!image_mean_.defined() || image_mean_.device() != imgs[0].device() ||
+        image_mean_.scalar_type() != net_dtype_) {
+      // The graphs read the old constants by address: dropped with them.
+      encoder_graphs_->Clear();
+      const auto o = torch::TensorOptions().dtype(net_dtype_);
+      image_mean_ = ops::HostToDevice(torch::tensor({0.485, 0.456, 0.406}, o), imgs[0].device()).view({1, 1, 3, 1, 1});
+      image_std_ = ops::HostToDevice(torch::tensor({0.229, 0.224, 0.225}, o), imgs[0].device()).view({1, 1, 3, 1, 1});
+    }
+    // The tag: the network's dtype (the graph casts the images to it; SetNetDtype may change it).
+    e.tensors = encoder_graphs_->Run(imgs, [this](const std::vector<at::Tensor>& in) { return EncodeImages(in); },
+                                     int64_t(net_dtype_));
+    return e;
+  }
   // Host images through pinned memory (no host synchronisation on a GPU), cast on the device.
   std::vector<at::Tensor> imgs{ops::HostToDevice(f.image, dev).to(net_dtype_)};
   if (stereo_) imgs.push_back(ops::HostToDevice(f.image_right, dev).to(net_dtype_));
@@ -75,8 +121,6 @@ EncodedFrame NetUpdateOperator::Encode(const FrameInput& f) {
     ops::AutocastGuard autocast(dev.type(), amp_);
     feats = net_->ExtractFeatures(at::stack(imgs, 0).unsqueeze(0));  // [1, 1|2, C, h, w]
   }
-  EncodedFrame e;
-  e.index = f.index;
   e.tensors = {F32(feats.fmaps[0][0]), F32(feats.net[0][0]), F32(feats.inp[0][0])};
   if (stereo_) e.tensors.push_back(F32(feats.fmaps[0][1]));
   return e;
@@ -99,22 +143,20 @@ EncodedFrame NetUpdateOperator::ForFiller(const EncodedFrame& e) const {
   return f;
 }
 
-double NetUpdateOperator::MotionMagnitude(const FrameBuffer& buffer, int64_t ref_slot, const EncodedFrame& e) {
-  torch::NoGradGuard ng;
+at::Tensor NetUpdateOperator::MotionFlowMean(const at::Tensor& fmap_ref, const at::Tensor& net_ref,
+                                             const at::Tensor& inp_ref, const at::Tensor& fmap_new,
+                                             const at::Tensor& grid) {
   const auto& opt = net_->options();
-  auto f1 = buffer.Feature("fmap")[ref_slot].to(at::kFloat).view({1, 1, -1, buffer.ht(), buffer.wd()});
-  auto f2 = e.tensors[0].to(at::kFloat).view({1, 1, -1, buffer.ht(), buffer.wd()});
+  const int64_t h = fmap_ref.size(-2), w = fmap_ref.size(-1);
+  auto f1 = fmap_ref.to(at::kFloat).view({1, 1, -1, h, w});
+  auto f2 = fmap_new.to(at::kFloat).view({1, 1, -1, h, w});
   ops::CorrPyramid vol(f1, f2, opt.corr_levels, opt.corr_radius);
-  if (!grid_.defined() || grid_.size(0) != buffer.ht() || grid_.size(1) != buffer.wd() ||
-      grid_.device() != f1.device())
-    grid_ = geo::CoordsGrid(buffer.ht(), buffer.wd(), f1.options());  // never written in place
-  auto coords0 = grid_.view({1, 1, buffer.ht(), buffer.wd(), 2});
+  auto coords0 = grid.view({1, 1, h, w, 2});
   auto corr = vol.Lookup(coords0);
-  auto net = buffer.Feature("net")[ref_slot].to(at::kFloat).view({1, 1, -1, buffer.ht(), buffer.wd()});
-  auto inp = buffer.Feature("inp")[ref_slot].to(at::kFloat).view({1, 1, -1, buffer.ht(), buffer.wd()});
-  auto motion = at::zeros({1, 1, 4, buffer.ht(), buffer.wd()}, f1.options());
-  auto dyn = at::cat({at::zeros({1, 1, 2, buffer.ht(), buffer.wd()}, f1.options()),
-                      at::full({1, 1, 2, buffer.ht(), buffer.wd()}, 0.5, f1.options())}, 2);
+  auto net = net_ref.to(at::kFloat).view({1, 1, -1, h, w});
+  auto inp = inp_ref.to(at::kFloat).view({1, 1, -1, h, w});
+  auto motion = at::zeros({1, 1, 4, h, w}, f1.options());
+  auto dyn = at::cat({at::zeros({1, 1, 2, h, w}, f1.options()), at::full({1, 1, 2, h, w}, 0.5, f1.options())}, 2);
   // The network under autocast (SlamOptions::amp); the lookups and the flow stay fp32. The per-edge pass only:
   // the graph aggregation (eta) of UpdateModule::forward is unused here (and its unique() of the edge's frames
   // synchronised the host with a GPU).
@@ -124,7 +166,7 @@ double NetUpdateOperator::MotionMagnitude(const FrameBuffer& buffer, int64_t ref
     return net_->update()->ForwardEdges(n(hidden), n(inp), n(corr), n(motion), n(dyn));
   };
   net::UpdateOutput up = forward(net);
-  if (motion_iters_ <= 1) return F32(up.delta).norm(2, -1).mean().item<double>();
+  if (motion_iters_ <= 1) return F32(up.delta).norm(2, -1).mean();
   // k updates on the one edge without a BA: coords1 moves by each delta (motion features: the flow so far, and the
   // target minus coords1 = 0 since coords1 is the target), the hidden state carries over, as the SLAM's updates.
   auto flow = F32(up.delta);  // [1, 1, h, w, 2]
@@ -137,7 +179,32 @@ double NetUpdateOperator::MotionMagnitude(const FrameBuffer& buffer, int64_t ref
     up = forward(F32(up.net));
     flow = flow + F32(up.delta);
   }
-  return flow.norm(2, -1).mean().item<double>();
+  return flow.norm(2, -1).mean();
+}
+
+double NetUpdateOperator::MotionMagnitude(const FrameBuffer& buffer, int64_t ref_slot, const EncodedFrame& e) {
+  torch::NoGradGuard ng;
+  const auto& fmap = buffer.Feature("fmap");
+  const auto fopt = fmap.options().dtype(at::kFloat);
+  if (!grid_.defined() || grid_.size(0) != buffer.ht() || grid_.size(1) != buffer.wd() ||
+      grid_.device() != fmap.device())
+    grid_ = geo::CoordsGrid(buffer.ht(), buffer.wd(), fopt);  // never written in place
+  const auto f1 = fmap[ref_slot].view({-1, buffer.ht(), buffer.wd()});
+  const auto net = buffer.Feature("net")[ref_slot].view({-1, buffer.ht(), buffer.wd()});
+  const auto inp = buffer.Feature("inp")[ref_slot].view({-1, buffer.ht(), buffer.wd()});
+  const auto& f2 = e.tensors[0];
+  // SlamOptions::encoder_graphs (not under amp): the whole estimate replayed from static copies of the four
+  // feature maps and the grid (an input too, so that no graph holds a grid the operator has since remade); the one
+  // host read of the mean stays outside it.
+  if (motion_graphs_ && amp_ == c10::ScalarType::Undefined) {
+    auto fn = [this](const std::vector<at::Tensor>& in) {
+      return std::vector<at::Tensor>{MotionFlowMean(in[0], in[1], in[2], in[3], in[4])};
+    };
+    // The tag: what the graph bakes in besides its inputs (the network's dtype, the update iterations).
+    const int64_t tag = int64_t(net_dtype_) * 1000 + motion_iters_;
+    return motion_graphs_->Run({f1, net, inp, f2, grid_}, fn, tag)[0].item<double>();
+  }
+  return MotionFlowMean(f1, net, inp, f2, grid_).item<double>();
 }
 
 void NetUpdateOperator::SetMotionIterations(int64_t iters) {

@@ -20,6 +20,7 @@
 
 #include <c10/core/ScalarType.h>
 
+#include "core/net/call_graphs.h"
 #include "core/net/d3flow_net.h"
 #include "core/net/update_graphs.h"
 #include "core/slam/update_operator.h"
@@ -53,6 +54,20 @@ class NetUpdateOperator : public UpdateOperator {
   bool cuda_graphs() const { return graphs_ != nullptr; }
   // The graph cache's counters (all zero when off).
   net::UpdateGraphStats graph_stats() const { return graphs_ ? graphs_->stats() : net::UpdateGraphStats{}; }
+  // The per-frame encoder pass (Encode: from the uploaded images to the float32 features) and the motion filter's
+  // flow estimate (MotionMagnitude up to its host read of the mean flow) through CUDA graphs captured on the first
+  // call of a shape / dtype (SlamOptions::encoder_graphs; net::CallGraphCache: clones of the static outputs are
+  // returned, eager under amp, after a capture failure and in a build without CUDA). Off (default): the eager
+  // passes, and the graphs are dropped. Throws InvalidArgument naming SlamOptions::encoder_graphs on a CPU operator.
+  void SetEncoderGraphs(bool on);
+  bool encoder_graphs() const { return encoder_graphs_ != nullptr; }
+  // The two caches' counters (all zero when off).
+  net::CallGraphStats encoder_graph_stats() const {
+    return encoder_graphs_ ? encoder_graphs_->stats() : net::CallGraphStats{};
+  }
+  net::CallGraphStats motion_graph_stats() const {
+    return motion_graphs_ ? motion_graphs_->stats() : net::CallGraphStats{};
+  }
   // The update's correlation lookup reads float16 feature levels (SlamOptions::corr_half; ops::AltCorrPyramid's
   // half storage): pooled in float32, kept as float16, dot products in float32. Off (default): float32 levels.
   void SetCorrHalf(bool on) { corr_half_ = on; }
@@ -94,6 +109,15 @@ class NetUpdateOperator : public UpdateOperator {
   c10::ScalarType amp_ = c10::ScalarType::Undefined;  // autocast dtype of the network (Undefined: fp32)
   std::unique_ptr<net::UpdateGraphCache> graphs_;     // SetCudaGraphs(true); null = eager
   bool corr_half_ = false;                             // SetCorrHalf
+  std::unique_ptr<net::CallGraphCache> encoder_graphs_, motion_graphs_;  // SetEncoderGraphs(true); null = eager
+  at::Tensor image_mean_, image_std_;  // the encoder graph's normalisation [1, 1, 3, 1, 1] (device, net_dtype_)
+  // The encoder pass from the device images [3, H, W] (1 or 2) to EncodedFrame::tensors (Encode's graph function).
+  std::vector<at::Tensor> EncodeImages(const std::vector<at::Tensor>& images);
+  // The motion filter's mean flow magnitude as a 0-dim float32 device tensor from the reference frame's fmap, net,
+  // inp [C, h, w] (the buffer's rows), the new frame's fmap and the coordinate grid [h, w, 2] (MotionMagnitude's
+  // graph function).
+  at::Tensor MotionFlowMean(const at::Tensor& fmap_ref, const at::Tensor& net_ref, const at::Tensor& inp_ref,
+                            const at::Tensor& fmap_new, const at::Tensor& grid);
   c10::ScalarType net_dtype_ = at::kFloat;             // SetNetDtype: the network's parameters and inputs
   at::Tensor grid_;  // MotionMagnitude's geo::CoordsGrid [h, w, 2], remade when the grid or the device changes
   at::Tensor update_grid_;  // Update's geo::CoordsGrid in the buffer's options, remade when they change

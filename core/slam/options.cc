@@ -95,6 +95,10 @@ void SlamOptions::Validate() const {
     throw InvalidArgument(OptionError("SlamOptions", "cuda_graphs", "true",
                                       "CUDA graphs need a CUDA device (device = " + device +
                                           "): use --cuda-graphs off on the CPU"));
+  if (encoder_graphs && device.rfind("cuda", 0) != 0)
+    throw InvalidArgument(OptionError("SlamOptions", "encoder_graphs", "true",
+                                      "CUDA graphs need a CUDA device (device = " + device +
+                                          "): use --encoder-graphs off on the CPU"));
   if (cudnn_benchmark && device.rfind("cuda", 0) != 0)
     throw InvalidArgument(OptionError("SlamOptions", "cudnn_benchmark", "true",
                                       "cuDNN's autotuner needs a CUDA device (device = " + device +

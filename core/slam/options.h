@@ -121,6 +121,17 @@ struct SlamOptions {
   // default; measured in session 26: no faster, 1.4 GB more): the eager pass. Only the network operator reads it (NetUpdateOperator::
   // SetCudaGraphs; the evaluator's MakeOperator passes it, as amp).
   bool cuda_graphs = false;
+  // The per-frame encoder pass of each new frame (feature and context encoders, from the uploaded image to the
+  // float32 features) and the motion filter's flow estimate (its correlation, one or filter_iters update passes and
+  // the mean flow, up to but excluding the host read of that mean: its one synchronisation stays outside) through
+  // CUDA graphs captured on the first frame of a shape / dtype and replayed for the later frames (net::CallGraphCache,
+  // core/net/call_graphs.h; issue 18: at 240x320 on an H100 the two are 4.8 ms / ~670 ATen ops and 2.7 ms / ~413 ops
+  // per frame, bound by kernel launches). The outputs are clones of the graph's static outputs (the keyframe store and
+  // the filler cache keep them). Eager instead under amp != off, and after a capture failure (logged once; the run
+  // goes on). Respects net_dtype and channels_last. CUDA only (Validate refuses it on the CPU). false (the default;
+  // not yet measured on a GPU): the eager passes. Only the network operator reads it (NetUpdateOperator::
+  // SetEncoderGraphs; the evaluator's MakeOperator passes it).
+  bool encoder_graphs = false;
   // cuDNN's autotuner for the encoders' and the update network's convolutions (at::globalContext().
   // setBenchmarkCuDNN): each new input shape (the update network's edge count varies from call to call) is timed
   // once over cuDNN's algorithms and the fastest kept, instead of cuDNN's heuristic choice. PROCESS-WIDE: it is set

@@ -254,6 +254,29 @@ TEST(BaGraphsCli, ValuesAreOnOrOffAndCudaOnly) {
   EXPECT_NE(out.find("ba graphs off"), std::string::npos) << out;  // the default
 }
 
+// --encoder-graphs of `d3flow eval` and `d3flow bench-slam` (SlamOptions::encoder_graphs): on | off, anything else
+// is a usage error naming the flag; on with a CPU device is refused by SlamOptions::Validate naming the field and
+// the flag; bench-slam prints the setting in its header (off by default).
+TEST(EncoderGraphsCli, ValuesAreOnOrOffAndCudaOnly) {
+  std::string out;
+  if (RunCmd(kBin + " bench-slam --help", &out) != 0) GTEST_SKIP() << "no bench-slam in this build";
+  EXPECT_NE(out.find("--encoder-graphs"), std::string::npos) << out;
+  for (const std::string cmd : {" eval synth:nothing", " bench-slam --frames 2 --sizes 16x16"}) {
+    SCOPED_TRACE(cmd);
+    EXPECT_NE(RunCmd(kBin + cmd + " --encoder-graphs maybe", &out), 0) << out;
+    EXPECT_NE(out.find("--encoder-graphs"), std::string::npos) << out;
+    EXPECT_NE(out.find("maybe"), std::string::npos) << out;
+  }
+  ASSERT_EQ(RunCmd(kBin + " eval --help", &out), 0) << out;
+  EXPECT_NE(out.find("--encoder-graphs"), std::string::npos) << out;
+  EXPECT_NE(RunCmd(kBin + " bench-slam --frames 2 --sizes 16x16 --device cpu --encoder-graphs on", &out), 0) << out;
+  EXPECT_NE(out.find("SlamOptions::encoder_graphs"), std::string::npos) << out;
+  EXPECT_NE(out.find("--encoder-graphs off"), std::string::npos) << out;
+  EXPECT_NE(out.find("encoder graphs on"), std::string::npos) << out;  // the header, printed before the run
+  ASSERT_EQ(RunCmd(kBin + " bench-slam --device cpu --frames 2 --sizes 16x16", &out), 0) << out;
+  EXPECT_NE(out.find("encoder graphs off"), std::string::npos) << out;  // the default
+}
+
 // --frontend-corr of `d3flow eval` and `d3flow bench-slam` (SlamOptions::frontend_corr): alt | volume, anything
 // else is a usage error naming the flag and the value; bench-slam prints the setting in its header (alt by default)
 // and, with volume, the frontend's edge state peak.

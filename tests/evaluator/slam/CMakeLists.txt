@@ -38,6 +38,13 @@ if(TARGET d3flow_evaluator_slam)
                   DEPS d3flow_evaluator_slam TIMEOUT 300)
   d3flow_add_test(NAME evaluator/slam_frontend_corr_cuda_test TORCH SOURCES slam_frontend_corr_test.cc
                   DEPS d3flow_evaluator_slam TIMEOUT 300 DEFINES D3FLOW_TEST_CUDA=1 LABELS cuda)
+  # SlamOptions::encoder_graphs: the option, its Validate refusal and the --encoder-graphs flag on the CPU; replayed
+  # encoder / motion-filter outputs against eager ones and the SLAM on vs off on a GPU (label cuda, skipped without
+  # one or without CUDA in the build).
+  d3flow_add_test(NAME evaluator/slam_encoder_graphs_test TORCH SOURCES slam_encoder_graphs_test.cc
+                  DEPS d3flow_evaluator_slam CLI11::CLI11 TIMEOUT 120)
+  d3flow_add_test(NAME evaluator/slam_encoder_graphs_cuda_test TORCH SOURCES slam_encoder_graphs_test.cc
+                  DEPS d3flow_evaluator_slam CLI11::CLI11 TIMEOUT 300 DEFINES D3FLOW_TEST_CUDA=1 LABELS cuda)
 endif()
 # --device cuda without a GPU, malformed devices, weights of the wrong variant (issue 17).
 if(TARGET d3flow_evaluator_slam AND TARGET d3flow_net)
