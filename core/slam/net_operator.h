@@ -60,6 +60,12 @@ class NetUpdateOperator : public UpdateOperator {
   // returned, eager under amp, after a capture failure and in a build without CUDA). Off (default): the eager
   // passes, and the graphs are dropped. Throws InvalidArgument naming SlamOptions::encoder_graphs on a CPU operator.
   void SetEncoderGraphs(bool on);
+  // For the CPU tests: SetEncoderGraphs(true) without the device check, so that Encode and MotionMagnitude take the
+  // graph path's functions, which the caches run eagerly on CPU tensors (net::CallGraphCache::EagerReason "cpu").
+  void SetEncoderGraphFunctionsForTest() {
+    encoder_graphs_ = std::make_unique<net::CallGraphCache>("encoder");
+    motion_graphs_ = std::make_unique<net::CallGraphCache>("motion filter");
+  }
   bool encoder_graphs() const { return encoder_graphs_ != nullptr; }
   // The two caches' counters (all zero when off).
   net::CallGraphStats encoder_graph_stats() const {

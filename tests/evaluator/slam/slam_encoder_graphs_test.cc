@@ -85,6 +85,37 @@ TEST(SlamEncoderGraphs, CpuOperatorRefusesAndCacheRunsEagerly) {
   op.SetEncoderGraphs(false);
   EXPECT_EQ(op.encoder_graph_stats().replays + op.encoder_graph_stats().eager, 0);
 
+  // The graph path's own functions (the normalisation made beforehand, the motion estimate from copies of the
+  // buffer rows and the grid), run eagerly by the caches on the CPU: the eager path's numbers bit for bit.
+  torch::manual_seed(3);
+  net::D3FlowNet model(net::D3FlowNetOptions{});
+  for (const std::string dtype : {"float32", "bfloat16"}) {
+    SCOPED_TRACE(dtype);
+    slam::NetUpdateOperator eager(model, false, "cpu"), graphed(model, false, "cpu");
+    eager.SetNetDtype(dtype, false);
+    graphed.SetNetDtype(dtype, false);
+    graphed.SetEncoderGraphFunctionsForTest();
+    slam::FrameBuffer buf(2, 4, 5, torch::TensorOptions().dtype(torch::kFloat), at::kFloat);
+    auto frame = [](int64_t k) {
+      slam::FrameInput f;
+      f.index = k;
+      f.image = torch::randint(0, 256, {3, 32, 40}, torch::kByte);
+      return f;
+    };
+    const slam::EncodedFrame ref = eager.Encode(frame(0));
+    eager.Store(ref, buf, buf.Append(0, 0.0));
+    for (int64_t k = 1; k <= 3; ++k) {
+      const slam::FrameInput f = frame(k);
+      const slam::EncodedFrame a = graphed.Encode(f), b = eager.Encode(f);
+      ASSERT_EQ(a.tensors.size(), b.tensors.size());
+      for (size_t j = 0; j < a.tensors.size(); ++j) EXPECT_TRUE(a.tensors[j].equal(b.tensors[j])) << k << " " << j;
+      EXPECT_EQ(graphed.MotionMagnitude(buf, 0, a), eager.MotionMagnitude(buf, 0, b)) << k;
+    }
+    EXPECT_EQ(graphed.encoder_graph_stats().eager, 3);
+    EXPECT_EQ(graphed.motion_graph_stats().eager, 3);
+    EXPECT_EQ(graphed.encoder_graph_stats().graphs, 0);
+  }
+
   EXPECT_THROW(net::CallGraphCache("bad", -1), InvalidArgument);
   net::CallGraphCache cache("test");
   const std::vector<at::Tensor> in{torch::arange(6, torch::kFloat), torch::ones({6})};
