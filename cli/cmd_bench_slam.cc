@@ -233,7 +233,9 @@ int RunBench(const BenchArgs& a) {
                   (long long)n, (long long)r.stats.keyframes, (long long)r.stats.evicted, n / slam_s,
                   n / track_s, r.stats.seconds_backend, r.stats.seconds_filler, r.stats.buffer_bytes / 1048576.0,
                   peak / 1048576.0, rss.c_str());
-      if (ro.slam.frontend_corr == "volume") {
+      std::fprintf(stderr, "bench-slam %dx%d: frontend corr %s, net dtype %s\n", h, w,
+                   ro.slam.FrontendCorrVolume(h / 8, w / 8) ? "volume" : "alt", ro.slam.ResolvedNetDtype().c_str());
+      if (ro.slam.FrontendCorrVolume(h / 8, w / 8)) {
         // SlamOptions::frontend_corr = volume: the frontend's per-edge state (GRU state + volumes) at its largest.
         std::fprintf(stderr, "bench-slam %dx%d: frontend edge state peak %.1f MB (volumes)\n", h, w,
                      r.stats.frontend_state_peak_bytes / 1048576.0);

@@ -125,9 +125,10 @@ Registrar reg{"serve", [](CLI::App& app, CommandFn* fn) {
                                 "What --weights must be: auto (default: as the checkpoint says) | full | df | sf; "
                                 "a mismatch stops the server at start");
                 sub->add_option("--net-dtype", a->net_dtype,
-                                "The SLAM network's dtype: float32 (default) | float16 (CUDA) | bfloat16 (~1.9x "
-                                "faster on a CPU with AVX512-BF16; SlamOptions::net_dtype)")
-                    ->check(CLI::IsMember({"float32", "float16", "bfloat16"}));
+                                "The SLAM network's dtype: auto (default: float16 on CUDA, float32 on the CPU) | "
+                                "float32 | float16 (CUDA) | bfloat16 (~1.9x faster on a CPU with AVX512-BF16; "
+                                "SlamOptions::net_dtype)")
+                    ->check(CLI::IsMember({"auto", "float32", "float16", "bfloat16"}));
                 sub->add_option("--preset", a->preset, "Default SLAM preset (demo | tum | euroc | tartanair | eth3d)");
                 sub->add_option("--runner-option", a->runner_settings, "Extra runner setting key=value (repeatable)");
                 sub->add_flag("--verbose", a->verbose, "Debug logging (every failed call)");

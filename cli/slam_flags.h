@@ -21,10 +21,10 @@ struct SlamSpeedFlags {
   std::string cuda_graphs = "off";       // SlamOptions::cuda_graphs: on | off
   std::string cudnn_benchmark = "off";   // SlamOptions::cudnn_benchmark: on | off
   std::string corr_half = "off";         // SlamOptions::corr_half: on | off
-  std::string net_dtype = "float32";     // SlamOptions::net_dtype: float32 | float16 | bfloat16
+  std::string net_dtype = "auto";        // SlamOptions::net_dtype: auto | float32 | float16 | bfloat16
   std::string channels_last = "off";     // SlamOptions::channels_last: on | off
   std::string ba_graphs = "off";         // SlamOptions::ba_graphs: on | off
-  std::string frontend_corr = "alt";     // SlamOptions::frontend_corr: alt | volume
+  std::string frontend_corr = "auto";    // SlamOptions::frontend_corr: auto | alt | volume
 
   // --amp fp16 on a non-CUDA device: InvalidArgument "<command>: --amp fp16 needs --device cuda ...", before
   // anything runs.
@@ -69,21 +69,23 @@ inline void AddSlamSpeedFlags(CLI::App* cmd, SlamSpeedFlags* f, const SlamSpeedH
          "The update's correlation lookup on float16 feature levels, float32 arithmetic (on) or float32 levels (off, "
          "default) (SlamOptions::corr_half)");
   cmd->add_option("--net-dtype", f->net_dtype,
-                  "The network's own dtype for inference, weights converted once (not autocast): float32 (default) | "
-                  "float16 (CUDA) | bfloat16 (SlamOptions::net_dtype)")
+                  "The network's own dtype for inference, weights converted once (not autocast): auto (default: "
+                  "float16 on CUDA without --amp, else float32) | float32 | float16 (CUDA) | bfloat16 "
+                  "(SlamOptions::net_dtype)")
       ->capture_default_str()
-      ->check(CLI::IsMember({"float32", "float16", "bfloat16"}));
+      ->check(CLI::IsMember({"auto", "float32", "float16", "bfloat16"}));
   on_off("--channels-last", &f->channels_last,
          "The network's convolution weights in channels-last (NHWC) layout for cuDNN (on) or NCHW (off, default); "
          "CUDA only (SlamOptions::channels_last)");
   on_off("--ba-graphs", &f->ba_graphs, help.ba_graphs);
   cmd->add_option("--frontend-corr", f->frontend_corr,
-                  "The frontend's correlation: recomputed from the feature maps at every update (alt, default) or "
-                  "each edge's all-pairs volume pyramid built once and looked up (volume, DROID-SLAM's frontend; "
-                  "(H/8 W/8)^2 * 4/3 * 4 bytes per edge, 7.7 MB at 240x320); the backend and filler stay alt; not "
-                  "yet measured on a GPU (SlamOptions::frontend_corr, docs/slam.md)")
+                  "The frontend's correlation: recomputed from the feature maps at every update (alt) or each "
+                  "edge's all-pairs volume pyramid built once and looked up (volume, DROID-SLAM's frontend; "
+                  "~(H/8 W/8)^2 * 4/3 * 4 bytes per edge: 7.6 MB at 240x320, 48 MB at 240x808); auto (default): "
+                  "volume up to 16 MiB per edge (240x320 and below), else alt; the backend and filler stay alt "
+                  "(SlamOptions::frontend_corr, docs/slam.md)")
       ->capture_default_str()
-      ->check(CLI::IsMember({"alt", "volume"}));
+      ->check(CLI::IsMember({"auto", "alt", "volume"}));
 }
 
 }  // namespace cli

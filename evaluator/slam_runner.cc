@@ -179,7 +179,7 @@ std::shared_ptr<slam::UpdateOperator> MakeOperator(const data::Sequence& seq, co
   op->SetAmp(o.slam.amp);
   op->SetCudaGraphs(o.slam.cuda_graphs);
   op->SetCorrHalf(o.slam.corr_half);
-  op->SetNetDtype(o.slam.net_dtype, o.slam.channels_last);
+  op->SetNetDtype(o.slam.ResolvedNetDtype(), o.slam.channels_last);  // "auto": float16 on CUDA
   // SlamOptions::cudnn_benchmark: process-wide, for a CUDA device (SlamOptions::Validate refuses it on the CPU).
   if (o.slam.cudnn_benchmark && o.slam.device.rfind("cuda", 0) == 0) at::globalContext().setBenchmarkCuDNN(true);
   return op;

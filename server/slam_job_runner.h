@@ -31,7 +31,7 @@ class SlamJobRunner : public JobRunner {
 
  private:
   std::map<std::string, std::string> settings_;
-  std::string weights_, device_ = "cpu", preset_, variant_ = "auto", net_dtype_ = "float32";
+  std::string weights_, device_ = "cpu", preset_, variant_ = "auto", net_dtype_ = "auto";
   bool droid_weights_ = false, oracle_ = false;
 };
 

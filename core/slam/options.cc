@@ -77,13 +77,13 @@ void SlamOptions::Validate() const {
   if (amp == "fp16" && device.rfind("cuda", 0) != 0)
     throw InvalidArgument(OptionError("SlamOptions", "amp", amp,
                                       "fp16 needs a CUDA device (device = " + device + "): use bf16 or off on the CPU"));
-  if (net_dtype != "float32" && net_dtype != "float16" && net_dtype != "bfloat16")
-    throw InvalidArgument(OptionError("SlamOptions", "net_dtype", net_dtype, "float32 | float16 | bfloat16"));
+  if (net_dtype != "auto" && net_dtype != "float32" && net_dtype != "float16" && net_dtype != "bfloat16")
+    throw InvalidArgument(OptionError("SlamOptions", "net_dtype", net_dtype, "auto | float32 | float16 | bfloat16"));
   if (net_dtype == "float16" && device.rfind("cuda", 0) != 0)
     throw InvalidArgument(OptionError("SlamOptions", "net_dtype", net_dtype,
                                       "float16 convolutions need a CUDA device (device = " + device +
                                           "): use bfloat16 or float32 on the CPU"));
-  if (net_dtype != "float32" && amp != "off")
+  if (net_dtype != "auto" && net_dtype != "float32" && amp != "off")
     throw InvalidArgument(OptionError("SlamOptions", "net_dtype", net_dtype,
                                       "a network dtype other than float32 excludes autocast (amp = " + amp +
                                           "): use one of the two"));
@@ -103,8 +103,8 @@ void SlamOptions::Validate() const {
     throw InvalidArgument(OptionError("SlamOptions", "ba_graphs", "true",
                                       "CUDA graphs need a CUDA device (device = " + device +
                                           "): use --ba-graphs off on the CPU"));
-  if (frontend_corr != "alt" && frontend_corr != "volume")
-    throw InvalidArgument(OptionError("SlamOptions", "frontend_corr", frontend_corr, "alt | volume"));
+  if (frontend_corr != "auto" && frontend_corr != "alt" && frontend_corr != "volume")
+    throw InvalidArgument(OptionError("SlamOptions", "frontend_corr", frontend_corr, "auto | alt | volume"));
   SLAM_CHECK(height >= 0 && height % 8 == 0, "height", height);
   SLAM_CHECK(width >= 0 && width % 8 == 0, "width", width);
 }
@@ -145,6 +145,22 @@ void PresetResolution(Preset p, int64_t h0, int64_t w0, int64_t* h, int64_t* w) 
   const double s = std::sqrt(384.0 * 512.0 / double(std::max<int64_t>(1, h0 * w0)));
   *h = std::max<int64_t>(8, int64_t(std::lround(h0 * s / 8.0)) * 8);
   *w = std::max<int64_t>(8, int64_t(std::lround(w0 * s / 8.0)) * 8);
+}
+
+std::string SlamOptions::ResolvedNetDtype() const {
+  if (net_dtype != "auto") return net_dtype;
+  return device.rfind("cuda", 0) == 0 && amp == "off" ? "float16" : "float32";
+}
+
+int64_t FrontendVolumeBytesPerEdge(int64_t h8, int64_t w8, int64_t levels) {
+  int64_t cells = 0;
+  for (int64_t l = 0; l < levels; ++l) cells += (h8 >> l) * (w8 >> l);
+  return h8 * w8 * cells * int64_t(sizeof(float));
+}
+
+bool SlamOptions::FrontendCorrVolume(int64_t h8, int64_t w8) const {
+  if (frontend_corr != "auto") return frontend_corr == "volume";
+  return FrontendVolumeBytesPerEdge(h8, w8) <= kAutoVolumeMaxBytesPerEdge;
 }
 
 }  // namespace slam

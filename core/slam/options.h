@@ -134,12 +134,16 @@ struct SlamOptions {
   // same values as the float32 path (the frame buffer keeps the features as float16 on CUDA); the pooled levels
   // are rounded to float16 once. CPU and CUDA. false (the default): float32 levels.
   bool corr_half = false;
-  // The network's own dtype for inference (issue 18): "float32" (default) | "float16" (CUDA only) | "bfloat16". Not
-  // autocast: the weights are converted once when the operator is made and the network's inputs are cast to that
-  // dtype at each call (autocast re-casts the weights and adds a cast per convolution at every call). The geometry
-  // stays float32 as under amp: the correlation, the GRU hidden state between calls, the operator's outputs. Not with
-  // amp != off (Validate refuses the pair).
-  std::string net_dtype = "float32";
+  // The network's own dtype for inference (issue 18): "auto" (the default: float16 on a CUDA device when amp is off,
+  // else float32 -- ResolvedNetDtype) | "float32" | "float16" (CUDA only) | "bfloat16". Not autocast: the weights are
+  // converted once when the operator is made and the network's inputs are cast to that dtype at each call (autocast
+  // re-casts the weights and adds a cast per convolution at every call). The geometry stays float32 as under amp: the
+  // correlation, the GRU hidden state between calls, the operator's outputs. An explicit dtype other than float32
+  // excludes amp != off (Validate refuses the pair). Why float16 by default on CUDA (docs/benchmarks.md, session 28,
+  // one H100): the update pass 3.27 -> 2.08 ms at 240x320 (7.85 -> 4.95 at 240x808), the SLAM 16.0 -> 17.2 fps at
+  // 240x320, 7.1 -> 8.7 fps at 240x808 with the peak 5.0 -> 2.8 GB, TUM / KITTI ATE within the run-to-run spread.
+  // On the CPU auto stays float32 (bfloat16 is faster only where the CPU has native bf16: opt in).
+  std::string net_dtype = "auto";
   // The network's convolution weights in channels-last (NHWC) layout, so that cuDNN runs its convolutions in NHWC
   // (its tensor-core kernels' native layout) and hands NHWC activations on. CUDA only. false (default): NCHW.
   bool channels_last = false;
@@ -150,22 +154,34 @@ struct SlamOptions {
   // refuses it on the CPU). false (the default; on an H100 it was slower, the shapes repeat too little: docs/slam.md):
   // the eager loop.
   bool ba_graphs = false;
-  // The frontend's correlation (issue 18): "alt" (the default) recomputes it at every update from the frames'
-  // feature maps (ops::AltCorrPyramid, built per update call: 2.5 ms of a 12.4 ms call at 240x320 on an H100);
-  // "volume" builds each frontend edge's all-pairs volume pyramid once when the edge is added (ops::CorrPyramid,
-  // DROID-SLAM's frontend) and only looks it up at each update: the same correlation to float rounding, for
-  // (h/8 w/8)^2 * 4/3 * 4 bytes per edge of memory (float32; 7.7 MB at 240x320, 70 MB at 240x808 -- times the
-  // frontend's edges, ~50), and corr_half does not apply to it. The frontend's graph and its initialisation only:
-  // the backend's global BA and the trajectory filler keep "alt" (many edges). CPU and CUDA; not yet measured on a
-  // GPU (docs/slam.md).
-  std::string frontend_corr = "alt";
+  // The frontend's correlation (issue 18): "alt" recomputes it at every update from the frames' feature maps
+  // (ops::AltCorrPyramid, built per update call); "volume" builds each frontend edge's all-pairs volume pyramid once
+  // when the edge is added (ops::CorrPyramid, DROID-SLAM's frontend) and only looks it up at each update: the same
+  // correlation to float rounding, for (h/8 w/8) * sum_l (h/8 >> l)(w/8 >> l) * 4 bytes per edge of memory
+  // (FrontendVolumeBytesPerEdge: 7.6 MB at 240x320, 48 MB at 240x808 -- times the frontend's edges, ~50-130), and
+  // corr_half does not apply to it. "auto" (the default): volume where one edge's volume is at most
+  // kAutoVolumeMaxBytesPerEdge (16 MiB: 240x320 and below), else alt. The frontend's graph and its initialisation
+  // only: the backend's global BA and the trajectory filler keep "alt" (many edges). CPU and CUDA. Measured on one
+  // H100 (docs/benchmarks.md, session 28): at 240x320 the corr stage 2.54 -> 0.62 ms per update call and the SLAM
+  // +6-10 %; at 240x808 +20 % fps but a 6.2 GB frontend edge state (12.7 GB peak), over issue 18's 4 GB: hence auto.
+  std::string frontend_corr = "auto";
   // Optional observer, called at the end of every Slam::Track (same thread) with the keyframe poses so far; null =
   // off (nothing is copied). For live progress (the evaluation service's WatchJob); not part of Validate.
   std::function<void(const TrackedKeyframes&)> on_track;
 
   // Throws d3flow::InvalidArgument "Invalid configuration. SlamOptions::<field> = <v>. Violated constraint: ...".
   void Validate() const;
+
+  // net_dtype with "auto" resolved: float16 on a CUDA device when amp is off, else float32; other values as they are.
+  std::string ResolvedNetDtype() const;
+  // frontend_corr with "auto" resolved for the 1/8 grid h8 x w8: whether the frontend stores correlation volumes.
+  bool FrontendCorrVolume(int64_t h8, int64_t w8) const;
 };
+
+// Bytes of one frontend edge's stored correlation volume pyramid (float32, 4 levels: ops::CorrPyramid) on the 1/8
+// grid h8 x w8, and the largest that frontend_corr = "auto" stores.
+int64_t FrontendVolumeBytesPerEdge(int64_t h8, int64_t w8, int64_t levels = 4);
+constexpr int64_t kAutoVolumeMaxBytesPerEdge = int64_t(16) << 20;
 
 // DROID's defaults for a dataset kind (frontend/backend thresholds, warm-up, beta); other fields untouched.
 void ApplyPreset(Preset p, SlamOptions* o);

@@ -133,7 +133,7 @@ void Slam::Setup(const FrameInput& f) {
   c.depth_weight = opt_.depth_weight;
   c.fused_projection = opt_.fused_projection;
   c.ba_graphs = opt_.ba_graphs;
-  c.corr_volume = opt_.frontend_corr == "volume";  // the frontend's graph only (the backend's, filler's: alt)
+  c.corr_volume = opt_.FrontendCorrVolume(H_ / 8, W_ / 8);  // the frontend's graph only (backend, filler: alt)
   graph_ = std::make_unique<FactorGraph>(buf_.get(), op_.get(), c);
 }
 

@@ -254,10 +254,11 @@ TEST(BaGraphsCli, ValuesAreOnOrOffAndCudaOnly) {
   EXPECT_NE(out.find("ba graphs off"), std::string::npos) << out;  // the default
 }
 
-// --frontend-corr of `d3flow eval` and `d3flow bench-slam` (SlamOptions::frontend_corr): alt | volume, anything
-// else is a usage error naming the flag and the value; bench-slam prints the setting in its header (alt by default)
-// and, with volume, the frontend's edge state peak.
-TEST(FrontendCorrCli, ValuesAreAltOrVolume) {
+// --frontend-corr of `d3flow eval` and `d3flow bench-slam` (SlamOptions::frontend_corr): auto | alt | volume,
+// anything else is a usage error naming the flag and the value; bench-slam prints the setting in its header (auto by
+// default), what it resolved to per size (a 16x16 image: volume; and the net dtype auto's float32 on the CPU) and,
+// with volumes, the frontend's edge state peak.
+TEST(FrontendCorrCli, ValuesAreAutoAltOrVolume) {
   std::string out;
   if (RunCmd(kBin + " bench-slam --help", &out) != 0) GTEST_SKIP() << "no bench-slam in this build";
   EXPECT_NE(out.find("--frontend-corr"), std::string::npos) << out;
@@ -270,7 +271,13 @@ TEST(FrontendCorrCli, ValuesAreAltOrVolume) {
   ASSERT_EQ(RunCmd(kBin + " eval --help", &out), 0) << out;
   EXPECT_NE(out.find("--frontend-corr"), std::string::npos) << out;
   ASSERT_EQ(RunCmd(kBin + " bench-slam --device cpu --frames 2 --sizes 16x16", &out), 0) << out;
+  EXPECT_NE(out.find("frontend corr auto"), std::string::npos) << out;
+  EXPECT_NE(out.find("16x16: frontend corr volume, net dtype float32"), std::string::npos) << out;
+  EXPECT_NE(out.find("frontend edge state peak"), std::string::npos) << out;
+  ASSERT_EQ(RunCmd(kBin + " bench-slam --device cpu --frames 2 --sizes 16x16 --frontend-corr alt", &out), 0) << out;
   EXPECT_NE(out.find("frontend corr alt"), std::string::npos) << out;
+  EXPECT_NE(out.find("16x16: frontend corr alt"), std::string::npos) << out;
+  EXPECT_EQ(out.find("frontend edge state peak"), std::string::npos) << out;
   ASSERT_EQ(RunCmd(kBin + " bench-slam --device cpu --frames 2 --sizes 16x16 --frontend-corr volume", &out), 0)
       << out;
   EXPECT_NE(out.find("frontend corr volume"), std::string::npos) << out;

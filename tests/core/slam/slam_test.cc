@@ -557,9 +557,13 @@ TEST(Slam, FrontendCorrVolumeGivesTheSamePoses) {
       for (const auto& p : res.poses_cw) v.insert(v.end(), p.begin(), p.end());
       return v;
     };
-    SlamStats sa, sv;
-    const auto alt = run("alt", &sa), vol = run("volume", &sv);
+    SlamStats sa, sv, su;
+    const auto alt = run("alt", &sa), vol = run("volume", &sv), au = run("auto", &su);
     ASSERT_EQ(alt.size(), size_t(7 * n));
+    // auto (the default) on this 8x12 grid (a 48 KB volume per edge, far under 16 MiB) stores volumes:
+    // the same poses and edge state as volume, bit for bit (the same code path).
+    EXPECT_EQ(au, vol);
+    EXPECT_EQ(su.frontend_state_peak_bytes, sv.frontend_state_peak_bytes);
     ASSERT_EQ(vol.size(), alt.size());
     double moved = 0, diff = 0;
     for (size_t k = 0; k < alt.size(); ++k) {
@@ -587,7 +591,55 @@ TEST(Slam, FrontendCorrVolumeGivesTheSamePoses) {
     EXPECT_NE(std::string(e.what()).find("SlamOptions::frontend_corr"), std::string::npos) << e.what();
     EXPECT_NE(std::string(e.what()).find("alt | volume"), std::string::npos) << e.what();
   }
-  EXPECT_EQ(SlamOptions().frontend_corr, "alt");  // the default until GPU measurements decide
+  EXPECT_EQ(SlamOptions().frontend_corr, "auto");  // the default since session 28's GPU measurements
+}
+
+// frontend_corr = "auto": FrontendVolumeBytesPerEdge is the size of what ops::CorrPyramid stores for one edge (an
+// independent count: the built levels' bytes), and auto stores volumes up to kAutoVolumeMaxBytesPerEdge (16 MiB):
+// 240x320 (30x40 grid, 7.6 MB) yes, 240x808 (30x101, 48 MB) no; alt / volume are not resolved by size.
+TEST(SlamOptions, FrontendCorrAutoStoresVolumesUpTo16MiBPerEdge) {
+  torch::manual_seed(3);
+  for (const auto& g : std::vector<std::pair<int64_t, int64_t>>{{8, 12}, {30, 40}, {30, 101}, {15, 20}}) {
+    SCOPED_TRACE(std::to_string(g.first) + "x" + std::to_string(g.second));
+    const auto f1 = torch::randn({1, 1, 2, g.first, g.second}), f2 = torch::randn({1, 1, 2, g.first, g.second});
+    const ops::CorrPyramid pyr(f1, f2);
+    int64_t bytes = 0;
+    for (const auto& l : pyr.levels()) bytes += l.numel() * int64_t(l.element_size());
+    EXPECT_EQ(FrontendVolumeBytesPerEdge(g.first, g.second), bytes);
+  }
+  EXPECT_NEAR(FrontendVolumeBytesPerEdge(30, 40) / 1e6, 7.608, 0.001);  // 1200 x (1200 + 300 + 70 + 15) x 4
+  SlamOptions o;
+  ASSERT_EQ(o.frontend_corr, "auto");
+  EXPECT_TRUE(o.FrontendCorrVolume(30, 40));    // 240x320
+  EXPECT_TRUE(o.FrontendCorrVolume(30, 53));    // 240x424: 13.3 MB
+  EXPECT_FALSE(o.FrontendCorrVolume(30, 101));  // 240x808: 48 MB
+  EXPECT_FALSE(o.FrontendCorrVolume(60, 80));   // 480x640: 122 MB
+  o.frontend_corr = "alt";
+  EXPECT_FALSE(o.FrontendCorrVolume(30, 40));
+  o.frontend_corr = "volume";
+  EXPECT_TRUE(o.FrontendCorrVolume(30, 101));
+}
+
+// net_dtype = "auto" (the default): float16 on a CUDA device with amp off, float32 on the CPU or under amp (the two
+// exclude each other); explicit values pass through; Validate accepts auto with amp.
+TEST(SlamOptions, NetDtypeAutoIsFloat16OnCudaOnly) {
+  SlamOptions o;
+  ASSERT_EQ(o.net_dtype, "auto");
+  EXPECT_EQ(o.ResolvedNetDtype(), "float32");  // device cpu
+  o.device = "cuda";
+  EXPECT_EQ(o.ResolvedNetDtype(), "float16");
+  o.device = "cuda:1";
+  EXPECT_EQ(o.ResolvedNetDtype(), "float16");
+  o.amp = "bf16";
+  EXPECT_EQ(o.ResolvedNetDtype(), "float32");
+  o.device = "cpu";
+  EXPECT_NO_THROW(o.Validate());  // auto + amp: auto yields to autocast
+  o.amp = "off";
+  o.net_dtype = "bfloat16";
+  EXPECT_EQ(o.ResolvedNetDtype(), "bfloat16");
+  o.device = "cuda";
+  o.net_dtype = "float32";
+  EXPECT_EQ(o.ResolvedNetDtype(), "float32");
 }
 
 // NetUpdateOperator::Update over chunks of edges (the correlation lookup, the per-edge inputs, the network and
