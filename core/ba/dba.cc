@@ -11,6 +11,7 @@
 #include <torch/torch.h>
 
 #include "core/ba/ba_assembly.h"
+#include "core/ba/fused_step.h"
 
 #include "common/error.h"
 #include "core/geometry/lie.h"
@@ -590,6 +591,15 @@ std::pair<at::Tensor, at::Tensor> DenseBAStep(const StepPlan& plan, const at::Te
   const bool kernel = UseKernel(backend, disps, needs_grad);
   if (needs_grad || !FastPathDevice(disps))
     return SparseStep(target, weight, eta, poses, disps, intrinsics, ii, jj, d.ix.ii_host, d.ix.jj_host, opts, kernel);
+  if (opts.fused_step && backend == Backend::kAuto && (disps.is_cpu() || HaveFusedStepKernel())) {
+    part.Begin("dba::fused");
+    FusedLayout fl;
+    fl.n = d.n, fl.e = d.e, fl.P = d.L.P, fl.fixed = d.L.fixed, fl.M = d.L.M, fl.nmax = d.L.nmax;
+    fl.ii = d.ix.ii, fl.jj = d.ix.jj, fl.kx = d.L.kx, fl.kk = d.L.kk, fl.ez_slot = d.L.ez_slot;
+    fl.slot_pose = d.L.slot_pose, fl.pair_idx = d.L.pair_idx, fl.hidx = d.L.hidx, fl.vidx = d.L.vidx;
+    return disps.is_cpu() ? FusedStepHost(fl, target, weight, eta, poses, disps, intrinsics, opts)
+                          : FusedStepCuda(fl, target, weight, eta, poses, disps, intrinsics, opts);
+  }
   return FastStep(d, target, weight, eta, poses, disps, intrinsics, opts, kernel);
 }
 

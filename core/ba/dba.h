@@ -46,6 +46,10 @@ struct Options {
   double weight_scale = 1e-3;  // DROID's 0.001 * weight, > 0
   double min_disp = 1e-3;      // disparity clamp, >= 0
   double max_disp = 10.0;      // disparities above are reset to 0 (DROID), > min_disp
+  // Opt-in: the no-grad planned step (Backend::kAuto) runs the fused step of core/ba/fused_step.h -- on CUDA a few
+  // custom kernels per step instead of ~450 ATen ops, on the CPU the same arithmetic in host loops -- equal to the
+  // default path to rounding. Ignored with gradients and by MotionOnlyBAStep. (SlamOptions::dba_fused.)
+  bool fused_step = false;
   // Throws d3flow::InvalidArgument naming the field and the violated constraint.
   void Validate() const;
 };

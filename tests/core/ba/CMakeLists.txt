@@ -20,6 +20,12 @@ d3flow_add_test(NAME core/ba/dba_ops_test TORCH SOURCES dba_ops_test.cc DEPS d3f
 # The no-grad step (StepPlan, fused pose update) against the differentiable step, and the pose update's arithmetic
 # (core/ba/cuda/se3_retract.cuh) against geo::Retr (every build).
 d3flow_add_test(NAME core/ba/dba_fast_test TORCH SOURCES dba_fast_test.cc DEPS d3flow_ba TIMEOUT 120)
+# The fused no-grad step (ba::Options::fused_step): the host loops over the kernels' functions against FastStep, and
+# its ops per step (every build).
+d3flow_add_test(NAME core/ba/dba_fused_test TORCH SOURCES dba_fused_test.cc DEPS d3flow_ba TIMEOUT 120)
+# The fused step's CUDA kernels against FastStep on the GPU (built everywhere, skipped without a GPU; `ctest -L cuda`).
+d3flow_add_test(NAME core/ba/dba_fused_cuda_test TORCH SOURCES dba_fused_cuda_test.cc DEPS d3flow_ba LABELS cuda
+                TIMEOUT 300)
 # The fused induced coordinates of the SLAM (issue 18): the kernel's arithmetic on the host against
 # geo::ProjectiveTransform and the argument checks (every build); the kernel on the GPU against the ATen path on the
 # same CUDA tensors and against the CPU (built everywhere, skipped without a GPU; `ctest -L cuda`).

@@ -1,0 +1,102 @@
+// The fused no-grad DBA step on the CPU: the kernels' functions (cuda/ba_assembly_terms.cuh, cuda/ba_fused_terms.cuh,
+// cuda/se3_retract.cuh) in host loops, one "thread" at a time, in the order the kernels' barriers impose.
+#include "core/ba/fused_step.h"
+
+#include <ATen/ATen.h>
+#include <ATen/Dispatch.h>
+
+#include "core/ba/ba_assembly.h"
+#include "core/ba/cuda/ba_assembly_terms.cuh"
+#include "core/ba/fused_step_args.h"
+
+namespace d3flow {
+namespace ba {
+
+#ifndef D3FLOW_HAVE_CUDA
+bool HaveFusedStepKernel() { return false; }
+
+std::pair<at::Tensor, at::Tensor> FusedStepCuda(const FusedLayout&, const at::Tensor&, const at::Tensor&,
+                                                const at::Tensor&, const at::Tensor&, const at::Tensor&,
+                                                const at::Tensor&, const Options&) {
+  TORCH_CHECK(false, "ba::FusedStepCuda: this build has no CUDA kernels (configure with D3FLOW_WITH_CUDA=ON)");
+}
+#endif
+
+namespace {
+
+template <typename T>
+void RunHost(const cuda::AssemblyArgs<T>& as, const cuda::FusedArgs<T>& a) {
+  const int64_t b = a.batch, hw = a.hw, nm = a.nmax;
+  // The assembly kernel: one block per (edge, batch); its pixel sums, in pixel order.
+  for (int64_t bt = 0; bt < b; ++bt)
+    for (int64_t k = 0; k < as.e; ++k) {
+      const auto s = cuda::MakeEdgeSetup(as, bt, k);
+      T acc[cuda::kAcc] = {};
+      for (int64_t p = 0; p < hw; ++p) cuda::AccumulatePixel(as, s, p, acc);
+      for (int l = 0; l < cuda::kAcc; ++l) cuda::WriteSum(as, s.edge, l, acc[l]);
+    }
+  for (int64_t bt = 0; bt < b; ++bt)
+    for (int64_t m = 0; m < a.M; ++m)
+      for (int64_t p = 0; p < hw; ++p) cuda::DepthPixel(a, bt, m, p);
+  if (a.P > 0) {
+    for (int64_t bt = 0; bt < b; ++bt)
+      for (int64_t m = 0; m < a.M; ++m)
+        for (int64_t r = 0; r < nm; ++r)
+          for (int64_t s = 0; s < nm; ++s) {
+            if (!cuda::SchurPairUsed(a, m, r, s)) continue;
+            for (int l = 0; l < cuda::kSchurEntries; ++l) cuda::SchurEntry(a, bt, m, r, s, l);
+          }
+    const int64_t n6 = a.P * 6;
+    for (int64_t bt = 0; bt < b; ++bt) {
+      cuda::SystemZero(a, bt, 0, 1);
+      cuda::SystemScatterEdges(a, bt, 0, 1);
+      cuda::SystemDamp(a, bt, 0, 1);
+      cuda::SystemScatterSchur(a, bt, 0, 1);
+      T* S = a.S + bt * n6 * n6;
+      int ok = 1;
+      for (int64_t j = 0; j < n6 && ok; ++j) {
+        if (!cuda::CholeskyPivot(S, n6, j)) {
+          ok = 0;
+          break;
+        }
+        for (int64_t i = j + 1; i < n6; ++i) cuda::CholeskyBelow(S, n6, j, i);
+      }
+      a.ok[bt] = ok;
+      cuda::CholeskySubstitute(a, bt);
+    }
+  }
+  for (int64_t bt = 0; bt < b; ++bt)
+    for (int64_t f = 0; f < a.n; ++f)
+      for (int64_t p = 0; p < hw; ++p) cuda::DispPixel(a, bt, f, p);
+}
+
+}  // namespace
+
+std::pair<at::Tensor, at::Tensor> FusedStepHost(const FusedLayout& L, const at::Tensor& target,
+                                                const at::Tensor& weight, const at::Tensor& eta,
+                                                const at::Tensor& poses, const at::Tensor& disps,
+                                                const at::Tensor& intrinsics, const Options& opts) {
+  TORCH_CHECK(disps.is_cpu(), "ba::FusedStepHost: CPU tensors expected, got ", disps.device());
+  TORCH_CHECK(disps.scalar_type() == at::kFloat || disps.scalar_type() == at::kDouble,
+              "ba::FusedStepHost: float32 or float64 expected, got ", disps.scalar_type());
+  const int64_t b = disps.size(0), hw = disps.size(2) * disps.size(3);
+  detail::FusedTensors t;
+  t.target = target.contiguous(), t.weight = weight.contiguous(), t.poses = poses.contiguous();
+  t.disps = disps.contiguous(), t.intrinsics = intrinsics.contiguous();
+  if (eta.defined()) t.eta = eta.contiguous();
+  const detail::FusedWorkspace W = detail::MakeFusedWorkspace(b, L.e, hw, L.P, L.M, L.nmax);
+  t.ws = at::empty({W.total}, disps.options());
+  t.out_disps = at::empty(disps.sizes(), disps.options());
+  AT_DISPATCH_FLOATING_TYPES(disps.scalar_type(), "ba_fused_step_host", [&] {
+    cuda::AssemblyArgs<scalar_t> as;
+    cuda::FusedArgs<scalar_t> a;
+    detail::FillFusedArgs(L, t, W, opts, &as, &a);
+    RunHost(as, a);
+  });
+  if (L.P == 0) return {poses, t.out_disps};
+  auto dx = t.ws.narrow(0, W.dx, b * 6 * L.P).view({b, L.P * 6});
+  return {RetractPosesHost(poses, dx, L.fixed), t.out_disps};
+}
+
+}  // namespace ba
+}  // namespace d3flow

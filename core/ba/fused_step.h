@@ -1,0 +1,64 @@
+// The fused no-grad DBA step (ba::Options::fused_step, opt-in): FastStep's system (core/ba/dba.cc) computed by a
+// handful of custom loops instead of ~450 ATen ops. The arithmetic is the __host__ __device__ functions of
+// core/ba/cuda/ba_fused_terms.cuh (and ba_assembly_terms.cuh for the per-edge terms, se3_retract.cuh for the pose
+// update): on CUDA tensors six kernel launches per step (assembly, depth terms, Schur blocks, the pose system with
+// its Cholesky solve, the disparities, the pose update; ba_fused_cuda.cc), on CPU tensors the same functions in host
+// loops (fused_step.cc) -- so the CPU tests check the code the kernels run. Used by DenseBAStep's no-grad path when
+// opts.fused_step is set; equal to FastStep to rounding (tests/core/ba/dba_fused_test.cc).
+#pragma once
+
+#include <cstdint>
+#include <utility>
+
+#include <ATen/core/Tensor.h>
+
+#include "core/ba/dba.h"
+
+namespace d3flow {
+namespace ba {
+
+// The plan's sizes and device index tensors (dba.cc's SparseLayout, on the data's device, int64, contiguous).
+struct FusedLayout {
+  int64_t n = 0, e = 0, P = 0, fixed = 0, M = 0, nmax = 0;
+  at::Tensor ii, jj, kx, kk, ez_slot, slot_pose, pair_idx, hidx, vidx;
+};
+
+// One step; inputs as DenseBAStep's (checked by the caller), no autograd. Returns (poses, disps).
+// FusedStepHost: CPU tensors. FusedStepCuda: CUDA tensors (throws c10::Error in a build without the CUDA kernels).
+std::pair<at::Tensor, at::Tensor> FusedStepHost(const FusedLayout& L, const at::Tensor& target,
+                                                const at::Tensor& weight, const at::Tensor& eta,
+                                                const at::Tensor& poses, const at::Tensor& disps,
+                                                const at::Tensor& intrinsics, const Options& opts);
+std::pair<at::Tensor, at::Tensor> FusedStepCuda(const FusedLayout& L, const at::Tensor& target,
+                                                const at::Tensor& weight, const at::Tensor& eta,
+                                                const at::Tensor& poses, const at::Tensor& disps,
+                                                const at::Tensor& intrinsics, const Options& opts);
+// True when this build has the fused kernels (D3FLOW_WITH_CUDA).
+bool HaveFusedStepKernel();
+
+namespace detail {
+// The workspace of one fused step in one buffer of T: sizes in elements, offsets of every array.
+struct FusedWorkspace {
+  int64_t H = 0, v = 0, Ez = 0, C = 0, w = 0, Q = 0, wm = 0, Epad = 0, Sg = 0, EQw = 0, S = 0, y = 0, ok = 0, dx = 0;
+  int64_t total = 0;
+};
+inline FusedWorkspace MakeFusedWorkspace(int64_t b, int64_t e, int64_t hw, int64_t P, int64_t M, int64_t nmax) {
+  FusedWorkspace w;
+  int64_t off = 0;
+  auto take = [&](int64_t n) {
+    const int64_t o = off;
+    off += (n + 7) / 8 * 8;  // 8-element alignment of every array
+    return o;
+  };
+  const int64_t ns = M * nmax;
+  w.H = take(b * e * 144), w.v = take(b * e * 12), w.Ez = take(b * e * 12 * hw), w.C = take(b * e * hw);
+  w.w = take(b * e * hw), w.Q = take(b * M * hw), w.wm = take(b * M * hw), w.Epad = take(b * ns * 6 * hw);
+  w.Sg = take(b * ns * nmax * 36), w.EQw = take(b * ns * 6), w.S = take(b * 36 * P * P), w.y = take(b * 6 * P);
+  w.ok = take(b), w.dx = take(b * 6 * P);
+  w.total = off;
+  return w;
+}
+}  // namespace detail
+
+}  // namespace ba
+}  // namespace d3flow
