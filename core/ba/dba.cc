@@ -591,7 +591,8 @@ std::pair<at::Tensor, at::Tensor> DenseBAStep(const StepPlan& plan, const at::Te
   const bool kernel = UseKernel(backend, disps, needs_grad);
   if (needs_grad || !FastPathDevice(disps))
     return SparseStep(target, weight, eta, poses, disps, intrinsics, ii, jj, d.ix.ii_host, d.ix.jj_host, opts, kernel);
-  if (opts.fused_step && backend == Backend::kAuto && (disps.is_cpu() || HaveFusedStepKernel())) {
+  if (opts.fused_step && backend == Backend::kAuto && d.L.P <= kFusedMaxFreePoses &&
+      (disps.is_cpu() || HaveFusedStepKernel())) {
     part.Begin("dba::fused");
     FusedLayout fl;
     fl.n = d.n, fl.e = d.e, fl.P = d.L.P, fl.fixed = d.L.fixed, fl.M = d.L.M, fl.nmax = d.L.nmax;

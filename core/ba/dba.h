@@ -48,7 +48,8 @@ struct Options {
   double max_disp = 10.0;      // disparities above are reset to 0 (DROID), > min_disp
   // Opt-in: the no-grad planned step (Backend::kAuto) runs the fused step of core/ba/fused_step.h -- on CUDA a few
   // custom kernels per step instead of ~450 ATen ops, on the CPU the same arithmetic in host loops -- equal to the
-  // default path to rounding. Ignored with gradients and by MotionOnlyBAStep. (SlamOptions::dba_fused.)
+  // default path to rounding. Ignored with gradients, by MotionOnlyBAStep and for more than kFusedMaxFreePoses (32)
+  // free poses (the default step then). (SlamOptions::dba_fused.)
   bool fused_step = false;
   // Throws d3flow::InvalidArgument naming the field and the violated constraint.
   void Validate() const;

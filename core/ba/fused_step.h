@@ -17,6 +17,11 @@
 namespace d3flow {
 namespace ba {
 
+// The fused step solves the 6P x 6P pose system in one thread block per batch (an unblocked Cholesky): meant for the
+// frontend's windows. DenseBAStep takes it only for P <= kFusedMaxFreePoses free poses (the default step beyond:
+// larger systems, e.g. the backend's global BA over all keyframes, keep cuSOLVER / LAPACK). Not tuned on a GPU.
+constexpr int64_t kFusedMaxFreePoses = 32;
+
 // The plan's sizes and device index tensors (dba.cc's SparseLayout, on the data's device, int64, contiguous).
 struct FusedLayout {
   int64_t n = 0, e = 0, P = 0, fixed = 0, M = 0, nmax = 0;

@@ -5,6 +5,8 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <algorithm>
+#include <chrono>
 #include <iostream>
 #include <string>
 #include <utility>
@@ -169,6 +171,25 @@ TEST(FusedBA, GradientPathIgnoresTheFlag) {
   EXPECT_TRUE(r.first.requires_grad());
 }
 
+TEST(FusedBA, LargeSystemsTakeTheDefaultStep) {
+  // Beyond kFusedMaxFreePoses free poses the flag is ignored: the same ops as the default step, the same result.
+  const int64_t n = kFusedMaxFreePoses + 2;
+  std::vector<int64_t> ii, jj;
+  testing::BandGraph(n, 1, 2 * n, &ii, &jj);
+  const Problem p = testing::MakeProblemOnGraph(1, n, 2, 3, ii, jj, 4);
+  Options opts;
+  opts.fixedp = 1;  // P = n - 1 > kFusedMaxFreePoses
+  const auto ref = Step(p, p.eta, opts, false);
+  const auto got = Step(p, p.eta, opts, true);
+  EXPECT_TRUE(ref.first.equal(got.first) && ref.second.equal(got.second));
+  opts.fixedp = 2;  // P = kFusedMaxFreePoses: fused
+  const auto ref2 = Step(p, p.eta, opts, false);
+  const auto got2 = Step(p, p.eta, opts, true);
+  EXPECT_LT(MaxDiff(ref2.first, got2.first), 1e-10);
+  EXPECT_LT(MaxDiff(ref2.second, got2.second), 1e-10);
+  EXPECT_FALSE(ref2.first.equal(got2.first) && ref2.second.equal(got2.second));  // another implementation ran
+}
+
 TEST(FusedBA, OpsPerStep) {
   std::vector<int64_t> ii, jj;
   testing::BandGraph(8, 3, 24, &ii, &jj);
@@ -186,6 +207,31 @@ TEST(FusedBA, OpsPerStep) {
   testing::PrintOps("fused step (CPU)", f);
   EXPECT_LE(testing::Get(f, "total"), 20);
   EXPECT_LT(testing::Get(f, "total"), testing::Get(base, "total"));
+}
+
+TEST(FusedBA, CpuTimePrinted) {
+  // Not asserted: the CPU time of one step at the frontend's 240x320 (30x40 at 1/8), 10 frames, 40 edges, float32.
+  std::vector<int64_t> ii, jj;
+  testing::BandGraph(10, 3, 40, &ii, &jj);
+  const Problem p = testing::MakeProblemOnGraph(1, 10, 30, 40, ii, jj, 9).To(torch::kCPU, torch::kFloat32);
+  torch::NoGradGuard ng;
+  Options opts, fused;
+  opts.fixedp = fused.fixedp = 1;
+  fused.fused_step = true;
+  const StepPlan plan = MakeStepPlan(p.ii, p.jj, 10, opts.fixedp, p.disps.device());
+  auto time = [&](const Options& o) {
+    std::vector<double> ms;
+    for (int r = 0; r < 7; ++r) {
+      const auto t0 = std::chrono::steady_clock::now();
+      DenseBAStep(plan, p.target, p.weight, p.eta, p.poses, p.disps, p.intrinsics, o);
+      ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+    }
+    std::sort(ms.begin(), ms.end());
+    return ms[ms.size() / 2];
+  };
+  const double a = time(opts), b = time(fused);
+  std::cout << "CPU step at 30x40, 10 frames, 40 edges (median of 7): FastStep " << a << " ms, fused " << b
+            << " ms\n";
 }
 
 }  // namespace
