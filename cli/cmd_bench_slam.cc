@@ -133,12 +133,12 @@ int RunBench(const BenchArgs& a) {
   const int dev_index = cuda && a.device.size() > 5 ? std::stoi(a.device.substr(5)) : 0;
   const c10::Device dev = cuda ? c10::Device(c10::kCUDA, c10::DeviceIndex(dev_index)) : c10::Device(c10::kCPU);
   std::printf("bench-slam: %lld frames, device %s, %s, amp %s, fused projection %s, cuda graphs %s, ba graphs %s, "
-              "cudnn benchmark %s, cudnn tf32 %s, corr half %s, frontend corr %s, net dtype %s, channels last %s, "
+              "cudnn benchmark %s, cudnn tf32 %s, corr half %s, frontend corr %s, dba fused %s, net dtype %s, channels last %s, "
               "max_keyframes %lld, keyframe every %lld frames, torch %s\n",
               (long long)a.frames, a.device.c_str(), a.oracle ? "oracle" : "d3flow-net", a.speed.amp.c_str(),
               a.speed.fused_projection.c_str(), a.speed.cuda_graphs.c_str(), a.speed.ba_graphs.c_str(),
               a.speed.cudnn_benchmark.c_str(), at::globalContext().allowTF32CuDNN() ? "on" : "off",
-              a.speed.corr_half.c_str(), a.speed.frontend_corr.c_str(), a.speed.net_dtype.c_str(),
+              a.speed.corr_half.c_str(), a.speed.frontend_corr.c_str(), a.speed.dba_fused.c_str(), a.speed.net_dtype.c_str(),
               a.speed.channels_last.c_str(), (long long)a.max_keyframes, (long long)a.keyframe_every,
               TORCH_VERSION);
   std::stringstream ss(a.sizes);

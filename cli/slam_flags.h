@@ -1,5 +1,6 @@
 // The SLAM's speed and precision flags shared by `d3flow eval` and `d3flow bench-slam` (SlamOptions::amp,
-// fused_projection, cuda_graphs, cudnn_benchmark, corr_half, net_dtype, channels_last, ba_graphs, frontend_corr):
+// fused_projection, cuda_graphs, cudnn_benchmark, corr_half, net_dtype, channels_last, ba_graphs, frontend_corr,
+// dba_fused):
 // one definition of their names, defaults, allowed values and the way they reach SlamOptions, so the two commands
 // agree. (`d3flow serve --net-dtype` is not one of them: it has no default and goes to the runner as a setting.)
 #pragma once
@@ -25,6 +26,7 @@ struct SlamSpeedFlags {
   std::string channels_last = "off";     // SlamOptions::channels_last: on | off
   std::string ba_graphs = "off";         // SlamOptions::ba_graphs: on | off
   std::string frontend_corr = "alt";     // SlamOptions::frontend_corr: alt | volume
+  std::string dba_fused = "off";         // SlamOptions::dba_fused: on | off
 
   // --amp fp16 on a non-CUDA device: InvalidArgument "<command>: --amp fp16 needs --device cuda ...", before
   // anything runs.
@@ -44,6 +46,7 @@ struct SlamSpeedFlags {
     s->channels_last = channels_last == "on";
     s->ba_graphs = ba_graphs == "on";
     s->frontend_corr = frontend_corr;
+    s->dba_fused = dba_fused == "on";
   }
 };
 
@@ -53,7 +56,7 @@ struct SlamSpeedHelp {
 };
 
 // Registers --fused-projection, --cuda-graphs, --cudnn-benchmark, --corr-half, --net-dtype, --channels-last,
-// --ba-graphs and --frontend-corr, in that order, with their defaults shown. --amp stays with each command (its help
+// --ba-graphs, --frontend-corr and --dba-fused, in that order, with their defaults shown. --amp stays with each command (its help
 // and whether it shows the default differ); it is read from f->amp all the same.
 inline void AddSlamSpeedFlags(CLI::App* cmd, SlamSpeedFlags* f, const SlamSpeedHelp& help) {
   auto on_off = [cmd](const std::string& name, std::string* value, const std::string& text) {
@@ -84,6 +87,10 @@ inline void AddSlamSpeedFlags(CLI::App* cmd, SlamSpeedFlags* f, const SlamSpeedH
                   "yet measured on a GPU (SlamOptions::frontend_corr, docs/slam.md)")
       ->capture_default_str()
       ->check(CLI::IsMember({"alt", "volume"}));
+  on_off("--dba-fused", &f->dba_fused,
+         "The DBA's steps (frontend and backend) through the fused step: a few custom CUDA kernels per step instead "
+         "of ~450 ATen ops, the same arithmetic in host loops on the CPU (on), or the ATen step (off, default); equal "
+         "to rounding; not yet measured on a GPU (SlamOptions::dba_fused, docs/slam.md)");
 }
 
 }  // namespace cli

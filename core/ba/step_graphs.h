@@ -10,7 +10,8 @@
 // its final poses and disps are returned. The key holds every size the captured kernels were launched with (b, n,
 // h, w, dtype, device, the plan's shape {n, fixedp, e, P, fixed, M, nmax}, steps, nv, eta present) and every
 // ba::Options value that ATen bakes into the captured kernels as a scalar argument (lm, ep, weight_scale,
-// min_disp, max_disp; bit patterns), so that a replay runs exactly the kernels an eager run of that call would.
+// min_disp, max_disp; bit patterns) and fused_step (another implementation), so that a replay runs exactly the
+// kernels an eager run of that call would.
 // A new key is run eagerly once on a side stream (warm-up: cuBLAS / cuSOLVER handles and workspaces, the lazy
 // linalg library, the allocator's blocks), then captured there; capture fences with host synchronisations, a
 // replay adds none.

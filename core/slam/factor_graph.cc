@@ -789,6 +789,7 @@ void FactorGraph::Ba(const at::Tensor& target, const at::Tensor& weight, const s
   bo.fixedp = nv + std::clamp<int64_t>(t0 - lo, 0, nf);
   bo.lm = lm;
   bo.ep = ep;
+  bo.fused_step = cfg_.dba_fused;
   // Host edge lists: the DBA checks them and builds its layout on the host, then copies them without a sync.
   const auto& ti = cached(bx.ti, [&] { return ToTensor(ei); });
   const auto& tj = cached(bx.tj, [&] { return ToTensor(ej); });

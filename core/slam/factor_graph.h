@@ -49,6 +49,8 @@ struct GraphConfig {
   // SlamOptions::frontend_corr = "volume", the frontend's graph only (the backend's and the filler's have many
   // edges: (h w)^2 * 4/3 * 4 bytes each, 7.7 MB at 240x320). false (the default): the on-the-fly lookup.
   bool corr_volume = false;
+  // Ba's full DBA steps through ba::Options::fused_step (SlamOptions::dba_fused; motion-only BAs ignore it).
+  bool dba_fused = false;
 };
 
 class FactorGraph {

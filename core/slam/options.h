@@ -159,6 +159,13 @@ struct SlamOptions {
   // the backend's global BA and the trajectory filler keep "alt" (many edges). CPU and CUDA; not yet measured on a
   // GPU (docs/slam.md).
   std::string frontend_corr = "alt";
+  // The DBA's no-grad steps (the frontend's and the backend's; the filler's motion-only BA is unchanged) through the
+  // fused step of core/ba/fused_step.h (ba::Options::fused_step; issue 18: at 240x320 the steps are bound by ~450
+  // ATen ops per call, 2.1 ms on an H100): on CUDA a few custom kernels per step (assembly, depth terms, Schur
+  // blocks, the pose system with its Cholesky solve in one thread block per batch, the disparities, the pose update),
+  // on the CPU the same arithmetic in host loops. Equal to the default path to rounding. false (the default): the
+  // ATen step. CPU and CUDA; measured on the CPU only, the GPU timing is to come (docs/slam.md).
+  bool dba_fused = false;
   // Optional observer, called at the end of every Slam::Track (same thread) with the keyframe poses so far; null =
   // off (nothing is copied). For live progress (the evaluation service's WatchJob); not part of Validate.
   std::function<void(const TrackedKeyframes&)> on_track;

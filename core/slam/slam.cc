@@ -133,6 +133,7 @@ void Slam::Setup(const FrameInput& f) {
   c.depth_weight = opt_.depth_weight;
   c.fused_projection = opt_.fused_projection;
   c.ba_graphs = opt_.ba_graphs;
+  c.dba_fused = opt_.dba_fused;
   c.corr_volume = opt_.frontend_corr == "volume";  // the frontend's graph only (the backend's, filler's: alt)
   graph_ = std::make_unique<FactorGraph>(buf_.get(), op_.get(), c);
 }
@@ -324,6 +325,7 @@ void Slam::Backend(int64_t steps) {
   c.baseline = opt_.baseline;
   c.depth_weight = opt_.depth_weight;
   c.fused_projection = opt_.fused_projection;
+  c.dba_fused = opt_.dba_fused;
   c.max_factors = 16 * n;
   FactorGraph g(buf_.get(), op_.get(), c);
   g.AddProximity(0, 0, opt_.backend_radius, opt_.backend_nms, opt_.backend_thresh, opt_.beta, false);

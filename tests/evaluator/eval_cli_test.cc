@@ -277,6 +277,27 @@ TEST(FrontendCorrCli, ValuesAreAltOrVolume) {
   EXPECT_NE(out.find("frontend edge state peak"), std::string::npos) << out;
 }
 
+// --dba-fused of `d3flow eval` and `d3flow bench-slam` (SlamOptions::dba_fused): on | off, anything else is a usage
+// error naming the flag and the value; bench-slam prints the setting in its header (off by default) and runs with it
+// on the CPU.
+TEST(DbaFusedCli, ValuesAreOnOrOff) {
+  std::string out;
+  if (RunCmd(kBin + " bench-slam --help", &out) != 0) GTEST_SKIP() << "no bench-slam in this build";
+  EXPECT_NE(out.find("--dba-fused"), std::string::npos) << out;
+  for (const std::string cmd : {" eval synth:nothing", " bench-slam --frames 2 --sizes 16x16"}) {
+    SCOPED_TRACE(cmd);
+    EXPECT_NE(RunCmd(kBin + cmd + " --dba-fused maybe", &out), 0) << out;
+    EXPECT_NE(out.find("--dba-fused"), std::string::npos) << out;
+    EXPECT_NE(out.find("maybe"), std::string::npos) << out;
+  }
+  ASSERT_EQ(RunCmd(kBin + " eval --help", &out), 0) << out;
+  EXPECT_NE(out.find("--dba-fused"), std::string::npos) << out;
+  ASSERT_EQ(RunCmd(kBin + " bench-slam --device cpu --frames 2 --sizes 16x16", &out), 0) << out;
+  EXPECT_NE(out.find("dba fused off"), std::string::npos) << out;
+  ASSERT_EQ(RunCmd(kBin + " bench-slam --device cpu --frames 2 --sizes 16x16 --dba-fused on", &out), 0) << out;
+  EXPECT_NE(out.find("dba fused on"), std::string::npos) << out;
+}
+
 }  // namespace
 }  // namespace eval
 }  // namespace d3flow

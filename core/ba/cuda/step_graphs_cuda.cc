@@ -130,6 +130,7 @@ std::pair<at::Tensor, at::Tensor> StepGraphCache::Run(const StepPlan& plan, cons
   for (const at::Tensor* x : xs) PushSizes(&key, x ? *x : at::Tensor());
   for (double v : {opts.lm, opts.ep, opts.weight_scale, opts.min_disp, opts.max_disp}) key.push_back(Bits(v));
   key.push_back(opts.fixedp);
+  key.push_back(opts.fused_step ? 1 : 0);  // another implementation captured (ba::Options::fused_step)
 
   c10::cuda::CUDAGuard device_guard(dev);
   Impl& m = *impl_;

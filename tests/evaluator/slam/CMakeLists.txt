@@ -38,6 +38,12 @@ if(TARGET d3flow_evaluator_slam)
                   DEPS d3flow_evaluator_slam TIMEOUT 300)
   d3flow_add_test(NAME evaluator/slam_frontend_corr_cuda_test TORCH SOURCES slam_frontend_corr_test.cc
                   DEPS d3flow_evaluator_slam TIMEOUT 300 DEFINES D3FLOW_TEST_CUDA=1 LABELS cuda)
+  # SlamOptions::dba_fused: the DBA's fused step against the default ATen step, end to end (mono), on the CPU and
+  # (label cuda, skipped without one) on a GPU.
+  d3flow_add_test(NAME evaluator/slam_dba_fused_test TORCH SOURCES slam_dba_fused_test.cc
+                  DEPS d3flow_evaluator_slam TIMEOUT 300)
+  d3flow_add_test(NAME evaluator/slam_dba_fused_cuda_test TORCH SOURCES slam_dba_fused_test.cc
+                  DEPS d3flow_evaluator_slam TIMEOUT 300 DEFINES D3FLOW_TEST_CUDA=1 LABELS cuda)
 endif()
 # --device cuda without a GPU, malformed devices, weights of the wrong variant (issue 17).
 if(TARGET d3flow_evaluator_slam AND TARGET d3flow_net)
