@@ -25,7 +25,7 @@ std::pair<at::Tensor, at::Tensor> FusedStepCuda(const FusedLayout&, const at::Te
 namespace {
 
 template <typename T>
-void RunHost(const cuda::AssemblyArgs<T>& as, const cuda::FusedArgs<T>& a) {
+void RunHost(const cuda::AssemblyArgs<T>& as, const cuda::FusedArgs<T>& a, int nt) {
   const int64_t b = a.batch, hw = a.hw, nm = a.nmax;
   // The assembly kernel: one block per (edge, batch); its pixel sums, in pixel order.
   for (int64_t bt = 0; bt < b; ++bt)
@@ -48,10 +48,11 @@ void RunHost(const cuda::AssemblyArgs<T>& as, const cuda::FusedArgs<T>& a) {
           }
     const int64_t n6 = a.P * 6;
     for (int64_t bt = 0; bt < b; ++bt) {
-      cuda::SystemZero(a, bt, 0, 1);
-      cuda::SystemScatterEdges(a, bt, 0, 1);
-      cuda::SystemDamp(a, bt, 0, 1);
-      cuda::SystemScatterSchur(a, bt, 0, 1);
+      // The solve kernel's phases, each run by "threads" t = 0..nt-1 in turn (a barrier between phases).
+      for (int t = 0; t < nt; ++t) cuda::SystemZero(a, bt, t, nt);
+      for (int t = 0; t < nt; ++t) cuda::SystemScatterEdges(a, bt, t, nt);
+      for (int t = 0; t < nt; ++t) cuda::SystemDamp(a, bt, t, nt);
+      for (int t = 0; t < nt; ++t) cuda::SystemScatterSchur(a, bt, t, nt);
       T* S = a.S + bt * n6 * n6;
       int ok = 1;
       for (int64_t j = 0; j < n6 && ok; ++j) {
@@ -59,7 +60,8 @@ void RunHost(const cuda::AssemblyArgs<T>& as, const cuda::FusedArgs<T>& a) {
           ok = 0;
           break;
         }
-        for (int64_t i = j + 1; i < n6; ++i) cuda::CholeskyBelow(S, n6, j, i);
+        for (int t = 0; t < nt; ++t)
+          for (int64_t i = j + 1 + t; i < n6; i += nt) cuda::CholeskyBelow(S, n6, j, i);
       }
       a.ok[bt] = ok;
       cuda::CholeskySubstitute(a, bt);
@@ -75,7 +77,9 @@ void RunHost(const cuda::AssemblyArgs<T>& as, const cuda::FusedArgs<T>& a) {
 std::pair<at::Tensor, at::Tensor> FusedStepHost(const FusedLayout& L, const at::Tensor& target,
                                                 const at::Tensor& weight, const at::Tensor& eta,
                                                 const at::Tensor& poses, const at::Tensor& disps,
-                                                const at::Tensor& intrinsics, const Options& opts) {
+                                                const at::Tensor& intrinsics, const Options& opts,
+                                                int emulated_threads) {
+  TORCH_CHECK(emulated_threads >= 1, "ba::FusedStepHost: emulated_threads must be >= 1");
   TORCH_CHECK(disps.is_cpu(), "ba::FusedStepHost: CPU tensors expected, got ", disps.device());
   TORCH_CHECK(disps.scalar_type() == at::kFloat || disps.scalar_type() == at::kDouble,
               "ba::FusedStepHost: float32 or float64 expected, got ", disps.scalar_type());
@@ -91,7 +95,7 @@ std::pair<at::Tensor, at::Tensor> FusedStepHost(const FusedLayout& L, const at::
     cuda::AssemblyArgs<scalar_t> as;
     cuda::FusedArgs<scalar_t> a;
     detail::FillFusedArgs(L, t, W, opts, &as, &a);
-    RunHost(as, a);
+    RunHost(as, a, emulated_threads);
   });
   if (L.P == 0) return {poses, t.out_disps};
   auto dx = t.ws.narrow(0, W.dx, b * 6 * L.P).view({b, L.P * 6});

@@ -29,11 +29,13 @@ struct FusedLayout {
 };
 
 // One step; inputs as DenseBAStep's (checked by the caller), no autograd. Returns (poses, disps).
-// FusedStepHost: CPU tensors. FusedStepCuda: CUDA tensors (throws c10::Error in a build without the CUDA kernels).
+// FusedStepHost: CPU tensors; emulated_threads > 1 runs the solve kernel's phases as that many "threads" one after
+// the other (the kernel's strided split of the work, for tests; the same result bit for bit). FusedStepCuda: CUDA tensors (throws c10::Error in a build without the CUDA kernels).
 std::pair<at::Tensor, at::Tensor> FusedStepHost(const FusedLayout& L, const at::Tensor& target,
                                                 const at::Tensor& weight, const at::Tensor& eta,
                                                 const at::Tensor& poses, const at::Tensor& disps,
-                                                const at::Tensor& intrinsics, const Options& opts);
+                                                const at::Tensor& intrinsics, const Options& opts,
+                                                int emulated_threads = 1);
 std::pair<at::Tensor, at::Tensor> FusedStepCuda(const FusedLayout& L, const at::Tensor& target,
                                                 const at::Tensor& weight, const at::Tensor& eta,
                                                 const at::Tensor& poses, const at::Tensor& disps,
