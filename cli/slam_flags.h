@@ -1,6 +1,6 @@
 // The SLAM's speed and precision flags shared by `d3flow eval` and `d3flow bench-slam` (SlamOptions::amp,
 // fused_projection, cuda_graphs, encoder_graphs, cudnn_benchmark, corr_half, net_dtype, channels_last, ba_graphs,
-// frontend_corr):
+// frontend_corr, dba_fused):
 // one definition of their names, defaults, allowed values and the way they reach SlamOptions, so the two commands
 // agree. (`d3flow serve --net-dtype` is not one of them: it has no default and goes to the runner as a setting.)
 #pragma once
@@ -27,6 +27,7 @@ struct SlamSpeedFlags {
   std::string channels_last = "off";     // SlamOptions::channels_last: on | off
   std::string ba_graphs = "off";         // SlamOptions::ba_graphs: on | off
   std::string frontend_corr = "auto";    // SlamOptions::frontend_corr: auto | alt | volume
+  std::string dba_fused = "off";         // SlamOptions::dba_fused: on | off
 
   // --amp fp16 on a non-CUDA device: InvalidArgument "<command>: --amp fp16 needs --device cuda ...", before
   // anything runs.
@@ -47,6 +48,7 @@ struct SlamSpeedFlags {
     s->channels_last = channels_last == "on";
     s->ba_graphs = ba_graphs == "on";
     s->frontend_corr = frontend_corr;
+    s->dba_fused = dba_fused == "on";
   }
 };
 
@@ -55,9 +57,9 @@ struct SlamSpeedHelp {
   std::string fused_projection, cuda_graphs, ba_graphs;
 };
 
-// Registers --fused-projection, --cuda-graphs, --encoder-graphs, --cudnn-benchmark, --corr-half, --net-dtype, --channels-last,
-// --ba-graphs and --frontend-corr, in that order, with their defaults shown. --amp stays with each command (its help
-// and whether it shows the default differ); it is read from f->amp all the same.
+// Registers --fused-projection, --cuda-graphs, --encoder-graphs, --cudnn-benchmark, --corr-half, --net-dtype,
+// --channels-last, --ba-graphs, --frontend-corr and --dba-fused, in that order, with their defaults shown. --amp stays
+// with each command (its help and whether it shows the default differ); it is read from f->amp all the same.
 inline void AddSlamSpeedFlags(CLI::App* cmd, SlamSpeedFlags* f, const SlamSpeedHelp& help) {
   auto on_off = [cmd](const std::string& name, std::string* value, const std::string& text) {
     cmd->add_option(name, *value, text)->capture_default_str()->check(CLI::IsMember({"on", "off"}));
@@ -93,6 +95,10 @@ inline void AddSlamSpeedFlags(CLI::App* cmd, SlamSpeedFlags* f, const SlamSpeedH
                   "(SlamOptions::frontend_corr, docs/slam.md)")
       ->capture_default_str()
       ->check(CLI::IsMember({"auto", "alt", "volume"}));
+  on_off("--dba-fused", &f->dba_fused,
+         "The DBA's steps (frontend and backend) through the fused step: a few custom CUDA kernels per step instead "
+         "of ~450 ATen ops, the same arithmetic in host loops on the CPU (on), or the ATen step (off, default); equal "
+         "to rounding; not yet measured on a GPU (SlamOptions::dba_fused, docs/slam.md)");
 }
 
 }  // namespace cli
