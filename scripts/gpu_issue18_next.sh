@@ -3,8 +3,8 @@
 # (--encoder-graphs on: CUDA graphs of the per-frame encoders and the motion filter; --dba-fused on: the fused no-grad
 # DBA step, where this build has it) against this tree's defaults (float16 network on CUDA, stored frontend volumes at
 # 240x320) and an older binary, in one call on one GPU:
-#  - t=0: build this tree (d3flow + the cuda-labelled tests); meanwhile OLD, when given, runs TUM for its ATE;
-#  - the cuda-labelled tests (ctest -L cuda);
+#  - t=0: build this tree (d3flow + the CUDA tests named in TESTS); meanwhile OLD, when given, runs TUM for its ATE;
+#  - the cuda twins of the levers and of the defaults, the oracle SLAM on CUDA;
 #  - bench-slam 240x320 rows alternating OLD (with OLDFLAGS) / the defaults / each lever / all levers, with a
 #    --profile row of all levers; 240x808 defaults and all levers; TUM with the defaults and all levers.
 # Usage (GPU machine, repo root): scripts/gpu_issue18_next.sh OUT [OLD.tgz]
@@ -22,15 +22,20 @@ stamp "$(nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,no
 wall() { python3 -c "print('%.1f' % ($(date +%s.%N) - $1))"; }
 left() { echo $(( 585 - $(el) )); }
 tum() { local n=$1 b=$2; shift 2; [ "$(el)" -lt "$LIMIT" ] || return 0; local s=$(date +%s.%N); timeout "$(left)" "$b" eval $VAL/val_tum.h5 --device cuda --weights $M --preset tum --height 240 --width 320 --no-baseline --quiet --out "$O/t/tum_$n" "$@" > "$O/t/tum_$n.txt" 2>&1; stamp "TUM $n rc=$? wall $(wall $s) s ($*)"; tail -1 "$O/t/tum_$n.txt"; }
+# The cuda twins of the session-28 levers and defaults, and the oracle SLAM end to end on CUDA (a full test build
+# takes too long for one call).
+TESTS="core_ba_dba_fused_cuda_test evaluator_slam_dba_fused_cuda_test evaluator_slam_encoder_graphs_cuda_test
+  evaluator_slam_net_dtype_cuda_test evaluator_slam_frontend_corr_cuda_test evaluator_slam_cuda_test"; TESTS=$(echo $TESTS)
 op=""; if [ -n "$OLD" ]; then ( tum old $OLD $OLDFLAGS ) & op=$!; fi
 D3FLOW_GRPC_PACK=/nonexistent \
 D3FLOW_CMAKE_ARGS="-DD3FLOW_LAYERS=dataloader;evaluator -DD3FLOW_CORE_PARTS=ops;net;ba;slam -DD3FLOW_BUILD_TESTS=ON" \
+D3FLOW_BUILD_ARGS="--target d3flow $TESTS" \
   nice -n 5 scripts/gpu_build.sh build-gpu > "$O/t/build.log" 2>&1 || { tail -40 "$O/t/build.log"; stamp "build failed"; }
 stamp "built"; NEW=$PWD/build-gpu/bin/d3flow
 [ -x "$NEW" ] && (cd build-gpu && tar czf "$O/gpubin_new.tgz" bin/d3flow $(find . -name '*.so*' -not -path './_deps/*'))
 [ -n "$op" ] && wait $op
 [ -x "$NEW" ] || { tar czf "$O/t.tgz" -C "$O" t; exit 1; }
-(cd build-gpu && timeout 200 ctest -L cuda --output-on-failure --timeout 120) > "$O/t/ctest.log" 2>&1
+(cd build-gpu && timeout 200 ctest -R "dba_fused_cuda|slam_dba_fused_cuda|encoder_graphs_cuda|net_dtype_cuda|frontend_corr_cuda|evaluator/slam_cuda" --output-on-failure --timeout 120) > "$O/t/ctest.log" 2>&1
 stamp "cuda tests: $(grep -E "tests passed|tests failed" "$O/t/ctest.log")"; grep -E "\*\*\*Failed|FAILED|Failure|Not Run|Timeout" "$O/t/ctest.log" | head -20
 HELP=$("$NEW" bench-slam --help 2>&1)
 ENC=""; echo "$HELP" | grep -q -- "--encoder-graphs" && ENC="--encoder-graphs on"
