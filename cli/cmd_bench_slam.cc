@@ -236,8 +236,9 @@ int RunBench(const BenchArgs& a) {
                   (long long)n, (long long)r.stats.keyframes, (long long)r.stats.evicted, n / slam_s,
                   n / track_s, r.stats.seconds_backend, r.stats.seconds_filler, r.stats.buffer_bytes / 1048576.0,
                   peak / 1048576.0, rss.c_str());
-      std::fprintf(stderr, "bench-slam %dx%d: frontend corr %s, net dtype %s\n", h, w,
-                   ro.slam.FrontendCorrVolume(h / 8, w / 8) ? "volume" : "alt", ro.slam.ResolvedNetDtype().c_str());
+      std::fprintf(stderr, "bench-slam %dx%d: frontend corr %s, net dtype %s, encoder graphs %s\n", h, w,
+                   ro.slam.FrontendCorrVolume(h / 8, w / 8) ? "volume" : "alt", ro.slam.ResolvedNetDtype().c_str(),
+                   ro.slam.ResolvedEncoderGraphs() ? "on" : "off");
       if (ro.slam.FrontendCorrVolume(h / 8, w / 8)) {
         // SlamOptions::frontend_corr = volume: the frontend's per-edge state (GRU state + volumes) at its largest.
         std::fprintf(stderr, "bench-slam %dx%d: frontend edge state peak %.1f MB (volumes)\n", h, w,
@@ -249,7 +250,7 @@ int RunBench(const BenchArgs& a) {
                      (long long)r.stats.ba_graphs, (long long)r.stats.ba_graph_replays,
                      (long long)r.stats.ba_graph_eager, (long long)r.stats.ba_graph_failures);
       }
-      if (ro.slam.encoder_graphs && net_op) {
+      if (ro.slam.ResolvedEncoderGraphs() && net_op) {
         // The encoder and motion-filter graphs (SlamOptions::encoder_graphs): how many frames a graph answered.
         for (const auto& [what, g] : {std::make_pair("encoder", net_op->encoder_graph_stats()),
                                       std::make_pair("motion filter", net_op->motion_graph_stats())})

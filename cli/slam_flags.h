@@ -20,7 +20,7 @@ struct SlamSpeedFlags {
   std::string amp = "off";               // SlamOptions::amp: off | fp16 | bf16
   std::string fused_projection = "on";   // SlamOptions::fused_projection: on | off
   std::string cuda_graphs = "off";       // SlamOptions::cuda_graphs: on | off
-  std::string encoder_graphs = "off";    // SlamOptions::encoder_graphs: on | off
+  std::string encoder_graphs = "auto";   // SlamOptions::encoder_graphs: auto | on | off
   std::string cudnn_benchmark = "off";   // SlamOptions::cudnn_benchmark: on | off
   std::string corr_half = "off";         // SlamOptions::corr_half: on | off
   std::string net_dtype = "auto";        // SlamOptions::net_dtype: auto | float32 | float16 | bfloat16
@@ -41,7 +41,7 @@ struct SlamSpeedFlags {
     s->amp = amp;
     s->fused_projection = fused_projection == "on";
     s->cuda_graphs = cuda_graphs == "on";
-    s->encoder_graphs = encoder_graphs == "on";
+    s->encoder_graphs = encoder_graphs;
     s->cudnn_benchmark = cudnn_benchmark == "on";
     s->corr_half = corr_half == "on";
     s->net_dtype = net_dtype;
@@ -66,10 +66,12 @@ inline void AddSlamSpeedFlags(CLI::App* cmd, SlamSpeedFlags* f, const SlamSpeedH
   };
   on_off("--fused-projection", &f->fused_projection, help.fused_projection);
   on_off("--cuda-graphs", &f->cuda_graphs, help.cuda_graphs);
-  on_off("--encoder-graphs", &f->encoder_graphs,
-         "The encoder pass of each new frame and the motion filter's flow estimate through CUDA graphs captured on "
-         "the first frame of a shape and replayed (on) or eager (off, default); eager under --amp; CUDA only; not "
-         "yet measured on a GPU (SlamOptions::encoder_graphs, docs/slam.md)");
+  cmd->add_option("--encoder-graphs", f->encoder_graphs,
+                  "The encoder pass of each new frame and the motion filter's flow estimate through CUDA graphs "
+                  "captured on the first frame of a shape and replayed (on; CUDA only) or eager (off); auto (default): "
+                  "on for --device cuda without --amp, else off (SlamOptions::encoder_graphs, docs/slam.md)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"auto", "on", "off"}));
   on_off("--cudnn-benchmark", &f->cudnn_benchmark,
          "cuDNN's autotuner for the convolutions (on: every new input shape is timed once over cuDNN's algorithms, "
          "the fastest kept; process-wide) or its heuristic choice (off, default); CUDA only "

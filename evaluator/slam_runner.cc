@@ -178,7 +178,7 @@ std::shared_ptr<slam::UpdateOperator> MakeOperator(const data::Sequence& seq, co
   op->SetEdgePixels(o.slam.operator_edge_pixels);
   op->SetAmp(o.slam.amp);
   op->SetCudaGraphs(o.slam.cuda_graphs);
-  op->SetEncoderGraphs(o.slam.encoder_graphs);
+  op->SetEncoderGraphs(o.slam.ResolvedEncoderGraphs());  // "auto": on for CUDA without amp
   op->SetCorrHalf(o.slam.corr_half);
   op->SetNetDtype(o.slam.ResolvedNetDtype(), o.slam.channels_last);  // "auto": float16 on CUDA
   // SlamOptions::cudnn_benchmark: process-wide, for a CUDA device (SlamOptions::Validate refuses it on the CPU).

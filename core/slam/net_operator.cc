@@ -70,7 +70,7 @@ void NetUpdateOperator::SetCudaGraphs(bool on, net::UpdateGraphOptions options) 
 
 void NetUpdateOperator::SetEncoderGraphs(bool on) {
   if (on && !torch::Device(device_).is_cuda())
-    throw InvalidArgument(OptionError("SlamOptions", "encoder_graphs", "true",
+    throw InvalidArgument(OptionError("SlamOptions", "encoder_graphs", "on",
                                       "CUDA graphs need a CUDA device (device = " + device_ +
                                           "): use --encoder-graphs off on the CPU"));
   encoder_graphs_ = on ? std::make_unique<net::CallGraphCache>("encoder") : nullptr;

@@ -95,8 +95,10 @@ void SlamOptions::Validate() const {
     throw InvalidArgument(OptionError("SlamOptions", "cuda_graphs", "true",
                                       "CUDA graphs need a CUDA device (device = " + device +
                                           "): use --cuda-graphs off on the CPU"));
-  if (encoder_graphs && device.rfind("cuda", 0) != 0)
-    throw InvalidArgument(OptionError("SlamOptions", "encoder_graphs", "true",
+  if (encoder_graphs != "auto" && encoder_graphs != "on" && encoder_graphs != "off")
+    throw InvalidArgument(OptionError("SlamOptions", "encoder_graphs", encoder_graphs, "auto | on | off"));
+  if (encoder_graphs == "on" && device.rfind("cuda", 0) != 0)
+    throw InvalidArgument(OptionError("SlamOptions", "encoder_graphs", "on",
                                       "CUDA graphs need a CUDA device (device = " + device +
                                           "): use --encoder-graphs off on the CPU"));
   if (cudnn_benchmark && device.rfind("cuda", 0) != 0)
@@ -154,6 +156,11 @@ void PresetResolution(Preset p, int64_t h0, int64_t w0, int64_t* h, int64_t* w) 
 std::string SlamOptions::ResolvedNetDtype() const {
   if (net_dtype != "auto") return net_dtype;
   return device.rfind("cuda", 0) == 0 && amp == "off" ? "float16" : "float32";
+}
+
+bool SlamOptions::ResolvedEncoderGraphs() const {
+  if (encoder_graphs != "auto") return encoder_graphs == "on";
+  return device.rfind("cuda", 0) == 0 && amp == "off";
 }
 
 int64_t FrontendVolumeBytesPerEdge(int64_t h8, int64_t w8, int64_t levels) {

@@ -128,10 +128,13 @@ struct SlamOptions {
   // core/net/call_graphs.h; issue 18: at 240x320 on an H100 the two are 4.8 ms / ~670 ATen ops and 2.7 ms / ~413 ops
   // per frame, bound by kernel launches). The outputs are clones of the graph's static outputs (the keyframe store and
   // the filler cache keep them). Eager instead under amp != off, and after a capture failure (logged once; the run
-  // goes on). Respects net_dtype and channels_last. CUDA only (Validate refuses it on the CPU). false (the default;
-  // not yet measured on a GPU): the eager passes. Only the network operator reads it (NetUpdateOperator::
-  // SetEncoderGraphs; the evaluator's MakeOperator passes it).
-  bool encoder_graphs = false;
+  // goes on). Respects net_dtype and channels_last. "auto" (the default since session 29; ResolvedEncoderGraphs):
+  // on for a CUDA device with amp off, off otherwise -- measured on an H200 in session 29, faster in every
+  // neighbouring pair (+0.4 to +1.1 fps at 240x320, +0.5 at 240x808), the same TUM ATE, +35 MB
+  // (docs/benchmarks.md "Session 29") | "on" (CUDA only: Validate refuses it on the CPU) | "off": the eager passes.
+  // Only the network operator reads it (NetUpdateOperator::SetEncoderGraphs; the evaluator's MakeOperator passes
+  // ResolvedEncoderGraphs()).
+  std::string encoder_graphs = "auto";
   // cuDNN's autotuner for the encoders' and the update network's convolutions (at::globalContext().
   // setBenchmarkCuDNN): each new input shape (the update network's edge count varies from call to call) is timed
   // once over cuDNN's algorithms and the fastest kept, instead of cuDNN's heuristic choice. PROCESS-WIDE: it is set
@@ -192,6 +195,9 @@ struct SlamOptions {
 
   // net_dtype with "auto" resolved: float16 on a CUDA device when amp is off, else float32; other values as they are.
   std::string ResolvedNetDtype() const;
+  // encoder_graphs with "auto" resolved: true on a CUDA device when amp is off (the graphs run eagerly under amp
+  // anyway), else false; "on" / "off" as they are.
+  bool ResolvedEncoderGraphs() const;
   // frontend_corr with "auto" resolved for the 1/8 grid h8 x w8: whether the frontend stores correlation volumes.
   bool FrontendCorrVolume(int64_t h8, int64_t w8) const;
 };

@@ -256,8 +256,8 @@ TEST(BaGraphsCli, ValuesAreOnOrOffAndCudaOnly) {
 
 // --encoder-graphs of `d3flow eval` and `d3flow bench-slam` (SlamOptions::encoder_graphs): on | off, anything else
 // is a usage error naming the flag; on with a CPU device is refused by SlamOptions::Validate naming the field and
-// the flag; bench-slam prints the setting in its header (off by default).
-TEST(EncoderGraphsCli, ValuesAreOnOrOffAndCudaOnly) {
+// the flag; bench-slam prints the setting in its header (auto by default) and what auto resolved to (off on the CPU).
+TEST(EncoderGraphsCli, ValuesAreAutoOnOrOffAndOnIsCudaOnly) {
   std::string out;
   if (RunCmd(kBin + " bench-slam --help", &out) != 0) GTEST_SKIP() << "no bench-slam in this build";
   EXPECT_NE(out.find("--encoder-graphs"), std::string::npos) << out;
@@ -274,7 +274,8 @@ TEST(EncoderGraphsCli, ValuesAreOnOrOffAndCudaOnly) {
   EXPECT_NE(out.find("--encoder-graphs off"), std::string::npos) << out;
   EXPECT_NE(out.find("encoder graphs on"), std::string::npos) << out;  // the header, printed before the run
   ASSERT_EQ(RunCmd(kBin + " bench-slam --device cpu --frames 2 --sizes 16x16", &out), 0) << out;
-  EXPECT_NE(out.find("encoder graphs off"), std::string::npos) << out;  // the default
+  EXPECT_NE(out.find("encoder graphs auto"), std::string::npos) << out;  // the default, in the header
+  EXPECT_NE(out.find("net dtype float32, encoder graphs off"), std::string::npos) << out;  // auto on the CPU: off
 }
 
 // --frontend-corr of `d3flow eval` and `d3flow bench-slam` (SlamOptions::frontend_corr): auto | alt | volume,

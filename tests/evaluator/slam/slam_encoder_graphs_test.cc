@@ -33,10 +33,35 @@ const char* const kDevice = "cuda";
 const char* const kDevice = "cpu";
 #endif
 
-TEST(SlamEncoderGraphs, OffByDefaultAndValidateRefusesTheCpu) {
+TEST(SlamEncoderGraphs, AutoByDefaultOnCudaWithoutAmpOnly) {
   slam::SlamOptions s;
-  EXPECT_FALSE(s.encoder_graphs);
-  s.encoder_graphs = true;
+  EXPECT_EQ(s.encoder_graphs, "auto");
+  s.device = "cpu";
+  EXPECT_FALSE(s.ResolvedEncoderGraphs());
+  EXPECT_NO_THROW(s.Validate());  // auto is fine on the CPU: it resolves to off
+  s.device = "cuda:0";
+  EXPECT_TRUE(s.ResolvedEncoderGraphs());
+  s.amp = "bf16";
+  EXPECT_FALSE(s.ResolvedEncoderGraphs());  // autocast's cache would be captured: eager under amp
+  s.amp = "off";
+  s.encoder_graphs = "off";
+  EXPECT_FALSE(s.ResolvedEncoderGraphs());
+  s.device = "cpu";
+  s.encoder_graphs = "on";
+  EXPECT_TRUE(s.ResolvedEncoderGraphs());
+  s.encoder_graphs = "sometimes";
+  try {
+    s.Validate();
+    FAIL() << "encoder_graphs = sometimes accepted";
+  } catch (const InvalidArgument& e) {
+    EXPECT_NE(std::string(e.what()).find("SlamOptions::encoder_graphs"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("auto | on | off"), std::string::npos) << e.what();
+  }
+}
+
+TEST(SlamEncoderGraphs, ValidateRefusesOnForTheCpu) {
+  slam::SlamOptions s;
+  s.encoder_graphs = "on";
   s.device = "cpu";
   try {
     s.Validate();
@@ -59,14 +84,14 @@ TEST(SlamEncoderGraphs, CliFlagReachesSlamOptions) {
     f.ApplyTo(s);
   };
   slam::SlamOptions s;
-  s.encoder_graphs = true;
+  s.encoder_graphs = "on";
   parse({}, &s);
-  EXPECT_FALSE(s.encoder_graphs);  // the flag's default
+  EXPECT_EQ(s.encoder_graphs, "auto");  // the flag's default
   parse({"--encoder-graphs", "on"}, &s);
-  EXPECT_TRUE(s.encoder_graphs);
+  EXPECT_EQ(s.encoder_graphs, "on");
   EXPECT_FALSE(s.cuda_graphs);  // a flag of its own
   parse({"--encoder-graphs", "off", "--cuda-graphs", "on"}, &s);
-  EXPECT_FALSE(s.encoder_graphs);
+  EXPECT_EQ(s.encoder_graphs, "off");
   EXPECT_TRUE(s.cuda_graphs);
   EXPECT_THROW(parse({"--encoder-graphs", "maybe"}, &s), CLI::ParseError);
 }
@@ -223,7 +248,7 @@ TEST(SlamEncoderGraphs, EndToEndMatchesEager) {
   const data::SynthOptions so = testing::TinyScene(12, 0, 1);
   auto run = [&](bool on) {
     SlamRunOptions o = testing::TinyNetRun(slam::Mode::kMono, kDevice);
-    o.slam.encoder_graphs = on;
+    o.slam.encoder_graphs = on ? "on" : "off";
     return testing::RunAndReport(so, "encoder_graphs", o, on ? "encoder graphs on" : "encoder graphs off");
   };
   const SequenceRun ref = run(false), got = run(true);

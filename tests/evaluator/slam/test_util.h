@@ -50,10 +50,12 @@ inline SlamRunOptions TinyNetRun(slam::Mode mode, const std::string& device) {
   r.weights = std::string(D3FLOW_SOURCE_DIR) + "/models/d3flow_h200_run16a.pt";
   r.slam.device = device;
   // The A/B tests built on this compare one lever at a time against the float32 network and the on-the-fly
-  // correlation, as before the "auto" defaults (float16 on CUDA, stored volumes at small sizes) of session 28; the
-  // defaults have their own tests (slam_net_dtype_test, slam_frontend_corr_test, core/slam/slam_test).
+  // correlation and eager encoders, as before the "auto" defaults (float16 on CUDA, stored volumes at small sizes)
+  // of session 28 and the encoder graphs on CUDA of session 29; the defaults have their own tests
+  // (slam_net_dtype_test, slam_frontend_corr_test, slam_encoder_graphs_test, core/slam/slam_test).
   r.slam.net_dtype = "float32";
   r.slam.frontend_corr = "alt";
+  r.slam.encoder_graphs = "off";
   return r;
 }
 
