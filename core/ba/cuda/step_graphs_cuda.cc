@@ -20,13 +20,14 @@
 #include "common/error.h"
 #include "common/log.h"
 #include "core/ba/step_graphs.h"
+#include "core/ops/cuda/graph_capture.h"
 
 namespace d3flow {
 namespace ba {
 
 namespace {
 
-using PoolId = decltype(at::cuda::graph_pool_handle());
+using cuda_graphs::PoolId;
 
 int64_t Bits(double v) {
   int64_t b = 0;
@@ -49,28 +50,6 @@ at::Tensor StaticLike(const at::Tensor& t) {
 }
 
 }  // namespace
-
-// After a failed capture, the caching allocator must stop routing allocations to the graph's pool. LibTorch 1.13's
-// capture_end tells the allocator before it calls cudaStreamEndCapture, so a failing end leaves nothing behind; some
-// 2.x releases call cudaStreamEndCapture first and throw before CUDACachingAllocator::endAllocateToPool, leaving
-// the pool's routing entry active (with a filter that points at the CUDAGraph). EndAllocateToPool calls
-// endAllocateToPool(device, pool) where this LibTorch declares it (found by unqualified lookup through the
-// using-directive; absent in 1.13, where the overload below is chosen) and ignores its error when capture_end has
-// already done it (newer releases). The failed CUDAGraph object itself is leaked on purpose (once per run: the
-// cache then disables itself), so that nothing the allocator or ATen's capture registry still holds can dangle.
-namespace pool_cleanup {
-using namespace c10::cuda::CUDACachingAllocator;
-template <typename Pool>
-auto EndAllocateToPool(int, c10::DeviceIndex device, const Pool& pool) -> decltype(endAllocateToPool(device, pool),
-                                                                                  void()) {
-  try {
-    endAllocateToPool(device, pool);
-  } catch (...) {
-  }
-}
-template <typename Pool>
-void EndAllocateToPool(long, c10::DeviceIndex, const Pool&) {}
-}  // namespace pool_cleanup
 
 struct StepGraphCache::Impl {
   // One key's graph. Member order matters at destruction: the outputs (pool blocks) go before the graph.
@@ -165,41 +144,11 @@ std::pair<at::Tensor, at::Tensor> StepGraphCache::Run(const StepPlan& plan, cons
       m.pool = at::cuda::graph_pool_handle();
       m.have_pool = true;
     }
-    // Warm-up and capture on a side stream (capture is not allowed on the legacy default stream; the warm-up runs
-    // on the capturing stream so that the per-stream cuBLAS / cuSOLVER state and the allocator's blocks exist
-    // before the capture). Host fences order it against the current stream.
-    c10::cuda::CUDAStream current = c10::cuda::getCurrentCUDAStream(dev.index());
-    current.synchronize();
-    c10::cuda::CUDAStream side = c10::cuda::getStreamFromPool(/*isHighPriority=*/false, dev.index());
-    std::string error;
-    {
-      c10::cuda::CUDAStreamGuard stream_guard(side);
-      // An error of the warm-up is the eager loop's own (the same call would throw it eagerly): it propagates.
-      (void)run_static(g);
-      side.synchronize();
-      try {
-        g->graph = std::make_unique<at::cuda::CUDAGraph>();
-        g->graph->capture_begin(m.pool);
-        try {
-          std::tie(g->poses, g->disps) = run_static(g);
-        } catch (...) {
-          // End the capture so that the stream leaves capture mode; the first error is the one to report.
-          try {
-            g->graph->capture_end();
-          } catch (...) {
-          }
-          throw;
-        }
-        g->graph->capture_end();
-      } catch (const std::exception& ex) {
-        error = ex.what();
-      }
-      if (!error.empty()) {
-        (void)cudaGetLastError();  // a launch refused during capture leaves its error pending
-        pool_cleanup::EndAllocateToPool(0, dev.index(), m.pool);
-        (void)g->graph.release();  // leaked on purpose (above)
-      }
-    }
+    // Warm-up (once; an error of it is the eager loop's own and propagates) and capture on a side stream, the
+    // clean-up after a failed capture: core/ops/cuda/graph_capture.h.
+    const std::string error = cuda_graphs::CaptureOnSideStream(
+        &g->graph, m.pool, dev.index(), [&] { (void)run_static(g); },
+        [&] { std::tie(g->poses, g->disps) = run_static(g); });
     if (!error.empty()) {
       // Never stop the SLAM for a capture failure: disable the cache (logged once) and run this call eagerly.
       ++m.failures;
@@ -211,7 +160,6 @@ std::pair<at::Tensor, at::Tensor> StepGraphCache::Run(const StepPlan& plan, cons
       ++eager_;
       return RunStepsEager(plan, target, weight, eta, poses, disps, intrinsics, opts, steps, tie);
     }
-    side.synchronize();
     // The warm-up may have written the static poses in place (the re-tie after a step with no free pose): copy
     // the inputs again before the first replay.
     copy_in(g);

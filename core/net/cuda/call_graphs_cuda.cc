@@ -11,7 +11,7 @@
 //
 // A capture failure (an operation that is not capturable, a host synchronisation inside fn) disables the cache,
 // logged once, and the call runs eagerly -- the SLAM never stops for it (ba::StepGraphCache's policy, whose
-// allocator clean-up after a failed capture this repeats: see core/ba/cuda/step_graphs_cuda.cc).
+// allocator clean-up after a failed capture it shares: core/ops/cuda/graph_capture.h).
 #include <map>
 #include <memory>
 #include <string>
@@ -27,30 +27,14 @@
 #include "common/error.h"
 #include "common/log.h"
 #include "core/net/call_graphs.h"
+#include "core/ops/cuda/graph_capture.h"
 
 namespace d3flow {
 namespace net {
 
 namespace {
 
-using PoolId = decltype(at::cuda::graph_pool_handle());
-
-// After a failed capture the caching allocator must stop routing allocations to the graph's pool: LibTorch 1.13's
-// capture_end does it before cudaStreamEndCapture, some 2.x releases throw first. endAllocateToPool where this
-// LibTorch declares it (unqualified lookup through the using-directive), else nothing (the long overload).
-namespace pool_cleanup {
-using namespace c10::cuda::CUDACachingAllocator;
-template <typename Pool>
-auto EndAllocateToPool(int, c10::DeviceIndex device, const Pool& pool) -> decltype(endAllocateToPool(device, pool),
-                                                                                  void()) {
-  try {
-    endAllocateToPool(device, pool);
-  } catch (...) {
-  }
-}
-template <typename Pool>
-void EndAllocateToPool(long, c10::DeviceIndex, const Pool&) {}
-}  // namespace pool_cleanup
+using cuda_graphs::PoolId;
 
 // A static buffer like t: same sizes, dtype and device, and t's strides where they are dense (a channels-last
 // input stays so); contiguous otherwise (an expanded or overlapping view).
@@ -130,43 +114,15 @@ std::vector<at::Tensor> CallGraphCache::Run(const std::vector<at::Tensor>& input
       m.pool = at::cuda::graph_pool_handle();
       m.have_pool = true;
     }
-    // Warm-up and capture on a side stream (capture is not allowed on the default stream, and the warm-up must run
-    // on the capturing stream so that the allocator's and cuDNN's per-stream state exists before capture). Host
-    // fences order it against the current stream: the inputs were copied there, the replay runs there.
-    c10::cuda::CUDAStream current = c10::cuda::getCurrentCUDAStream(dev.index());
-    current.synchronize();
-    c10::cuda::CUDAStream side = c10::cuda::getStreamFromPool(/*isHighPriority=*/false, dev.index());
-    std::string error;
-    {
-      c10::cuda::CUDAStreamGuard stream_guard(side);
-      // An error of the warm-up is fn's own (the same call would throw it eagerly): it propagates.
-      for (int k = 0; k < 2; ++k) (void)fn(g->in);
-      side.synchronize();
-      try {
-        g->graph = std::make_unique<at::cuda::CUDAGraph>();
-        g->graph->capture_begin(m.pool);
-        try {
-          g->out = fn(g->in);
-        } catch (...) {
-          // End the capture so that the stream leaves capture mode; the first error is the one to report.
-          try {
-            g->graph->capture_end();
-          } catch (...) {
-          }
-          throw;
-        }
-        g->graph->capture_end();
-      } catch (const std::exception& ex) {
-        error = ex.what();
-      }
-      if (!error.empty()) {
-        (void)cudaGetLastError();  // a launch refused during capture leaves its error pending
-        pool_cleanup::EndAllocateToPool(0, dev.index(), m.pool);
-        g->out.clear();
-        (void)g->graph.release();  // leaked on purpose: nothing the allocator or ATen still holds may dangle
-      }
-    }
+    // Warm-up (twice) and capture on a side stream, the clean-up after a failed capture: core/ops/cuda/graph_capture.h.
+    const std::string error = cuda_graphs::CaptureOnSideStream(
+        &g->graph, m.pool, dev.index(),
+        [&] {
+          for (int k = 0; k < 2; ++k) (void)fn(g->in);
+        },
+        [&] { g->out = fn(g->in); });
     if (!error.empty()) {
+      g->out.clear();
       ++m.failures;
       disabled_ = true;
       owned.reset();
@@ -176,7 +132,6 @@ std::vector<at::Tensor> CallGraphCache::Run(const std::vector<at::Tensor>& input
       ++eager_;
       return fn(inputs);
     }
-    side.synchronize();
     m.graphs.emplace(std::move(key), std::move(owned));
   }
   // replay() launches on the current stream, after the copies above; the clones follow it on the same stream.
