@@ -175,16 +175,6 @@ SequenceRun RunTiny(const std::string& amp, slam::Mode mode, const data::SynthOp
   return r;
 }
 
-// The largest distance between the camera positions of two runs of the same frames (T_cw -> centre -R^T t).
-double MaxCentreDistance(const slam::SlamResult& a, const slam::SlamResult& b) {
-  double worst = 0;
-  for (size_t k = 0; k < a.poses_cw.size() && k < b.poses_cw.size(); ++k) {
-    const Eigen::Vector3d ca = geo::PoseFromVec7(a.poses_cw[k]).inverse().translation();
-    const Eigen::Vector3d cb = geo::PoseFromVec7(b.poses_cw[k]).inverse().translation();
-    worst = std::max(worst, (ca - cb).norm());
-  }
-  return worst;
-}
 
 // On the CPU mono only (about 20 s per run at 12 frames of 160x120); on CUDA mono and stereo.
 TEST(SlamAmp, EndToEndAteCloseToFp32) {
@@ -207,7 +197,7 @@ TEST(SlamAmp, EndToEndAteCloseToFp32) {
       ASSERT_EQ(got.estimate.size(), ref.estimate.size());
       for (const auto& p : got.result.poses_cw)
         for (double v : p) ASSERT_TRUE(std::isfinite(v));
-      const double moved = MaxCentreDistance(got.result, ref.result);
+      const double moved = testing::MaxCentreDistance(got.result, ref.result);
       std::printf("[%s amp %s] %s: ATE %.5f m vs fp32 %.5f m (|diff| %.2g m), camera centres up to %.3g m from "
                   "fp32's (path %.3f m)\n",
                   kDevice.c_str(), amp.c_str(), slam::ToString(mode).c_str(), got.ate_rmse, ref.ate_rmse,

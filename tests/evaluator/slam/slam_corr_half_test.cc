@@ -17,11 +17,7 @@ namespace d3flow {
 namespace eval {
 namespace {
 
-#ifdef D3FLOW_TEST_CUDA
-const char* const kDevice = "cuda";
-#else
-const char* const kDevice = "cpu";
-#endif
+const char* const kDevice = testing::kTwinDevice;
 
 SequenceRun RunTiny(bool half, const data::SynthOptions& so) {
   SlamRunOptions o = testing::TinyNetRun(slam::Mode::kMono, kDevice);

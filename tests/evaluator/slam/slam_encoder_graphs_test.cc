@@ -27,11 +27,7 @@ namespace d3flow {
 namespace eval {
 namespace {
 
-#ifdef D3FLOW_TEST_CUDA
-const char* const kDevice = "cuda";
-#else
-const char* const kDevice = "cpu";
-#endif
+const char* const kDevice = testing::kTwinDevice;
 
 TEST(SlamEncoderGraphs, AutoByDefaultOnCudaWithoutAmpOnly) {
   slam::SlamOptions s;
@@ -230,16 +226,6 @@ TEST(SlamEncoderGraphs, ReplayedOutputsEqualEagerForThreeFrames) {
   }
 }
 
-// The largest distance between the camera positions of two runs of the same frames (T_cw -> centre -R^T t).
-double MaxCentreDistance(const slam::SlamResult& a, const slam::SlamResult& b) {
-  double worst = 0;
-  for (size_t k = 0; k < a.poses_cw.size() && k < b.poses_cw.size(); ++k) {
-    const Eigen::Vector3d ca = geo::PoseFromVec7(a.poses_cw[k]).inverse().translation();
-    const Eigen::Vector3d cb = geo::PoseFromVec7(b.poses_cw[k]).inverse().translation();
-    worst = std::max(worst, (ca - cb).norm());
-  }
-  return worst;
-}
 
 TEST(SlamEncoderGraphs, EndToEndMatchesEager) {
   if (!torch::cuda::is_available()) GTEST_SKIP() << "no CUDA device (ctest -L cuda)";
@@ -263,7 +249,7 @@ TEST(SlamEncoderGraphs, EndToEndMatchesEager) {
       EXPECT_NEAR(got.result.motion[k], ref.result.motion[k], 1e-4 * std::max(1.0, ref.result.motion[k])) << k;
     }
   }
-  const double moved = MaxCentreDistance(got.result, ref.result);
+  const double moved = testing::MaxCentreDistance(got.result, ref.result);
   std::printf("[encoder graphs] mono: ATE %.6f m vs eager %.6f m, camera centres up to %.3g m apart (path %.3f m)\n",
               got.ate_rmse, ref.ate_rmse, moved, ref.path_length);
   // The graphs replay the eager kernels on copies of the same inputs: only rounding may differ (and the

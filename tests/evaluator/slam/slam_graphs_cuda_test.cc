@@ -25,16 +25,6 @@ SequenceRun RunTiny(bool graphs, slam::Mode mode, const data::SynthOptions& so) 
   return testing::RunAndReport(so, "graphs", o, graphs ? "cuda graphs on" : "cuda graphs off");
 }
 
-// The largest distance between the camera positions of two runs of the same frames (T_cw -> centre -R^T t).
-double MaxCentreDistance(const slam::SlamResult& a, const slam::SlamResult& b) {
-  double worst = 0;
-  for (size_t k = 0; k < a.poses_cw.size() && k < b.poses_cw.size(); ++k) {
-    const Eigen::Vector3d ca = geo::PoseFromVec7(a.poses_cw[k]).inverse().translation();
-    const Eigen::Vector3d cb = geo::PoseFromVec7(b.poses_cw[k]).inverse().translation();
-    worst = std::max(worst, (ca - cb).norm());
-  }
-  return worst;
-}
 
 TEST(SlamCudaGraphs, EndToEndMatchesEager) {
   if (!torch::cuda::is_available()) GTEST_SKIP() << "no CUDA device (ctest -L cuda)";
@@ -49,7 +39,7 @@ TEST(SlamCudaGraphs, EndToEndMatchesEager) {
     ASSERT_TRUE(got.evaluated) << got.note;
     ASSERT_EQ(got.estimate.size(), ref.estimate.size());
     EXPECT_EQ(got.result.stats.keyframes, ref.result.stats.keyframes);
-    const double moved = MaxCentreDistance(got.result, ref.result);
+    const double moved = testing::MaxCentreDistance(got.result, ref.result);
     std::printf("[cuda graphs] %s: ATE %.6f m vs eager %.6f m, camera centres up to %.3g m apart (path %.3f m)\n",
                 slam::ToString(mode).c_str(), got.ate_rmse, ref.ate_rmse, moved, ref.path_length);
     // A replay runs the captured kernels on copies of the same inputs: only rounding may differ (the eager pass

@@ -1,9 +1,11 @@
 // Shared helpers of the SLAM end-to-end tests: tiny synthetic scenes and SLAM options tuned for them.
 #pragma once
 
+#include <algorithm>
 #include <cstdio>
 #include <string>
 
+#include "core/geometry/pose.h"
 #include "core/slam/options.h"
 #include "dataloader/synth.h"
 #include "evaluator/dataset_source.h"
@@ -12,6 +14,25 @@
 namespace d3flow {
 namespace eval {
 namespace testing {
+
+// The device of a test source built twice: the plain test (CPU) and its `_cuda` twin (D3FLOW_TEST_CUDA, ctest label
+// cuda).
+#ifdef D3FLOW_TEST_CUDA
+constexpr const char* kTwinDevice = "cuda";
+#else
+constexpr const char* kTwinDevice = "cpu";
+#endif
+
+// The largest distance between the camera positions of two runs of the same frames (T_cw -> centre -R^T t).
+inline double MaxCentreDistance(const slam::SlamResult& a, const slam::SlamResult& b) {
+  double worst = 0;
+  for (size_t k = 0; k < a.poses_cw.size() && k < b.poses_cw.size(); ++k) {
+    const Eigen::Vector3d ca = geo::PoseFromVec7(a.poses_cw[k]).inverse().translation();
+    const Eigen::Vector3d cb = geo::PoseFromVec7(b.poses_cw[k]).inverse().translation();
+    worst = std::max(worst, (ca - cb).norm());
+  }
+  return worst;
+}
 
 inline data::SynthOptions TinyScene(int frames, int dynamic, uint64_t seed) {
   data::SynthOptions o;
