@@ -35,7 +35,7 @@ std::pair<at::Tensor, at::Tensor> FusedStepHost(const FusedLayout& L, const at::
                                                 const at::Tensor& weight, const at::Tensor& eta,
                                                 const at::Tensor& poses, const at::Tensor& disps,
                                                 const at::Tensor& intrinsics, const Options& opts,
-                                                int emulated_threads = 1);
+                                                int emulated_threads = 1, bool cuda_order = false);
 std::pair<at::Tensor, at::Tensor> FusedStepCuda(const FusedLayout& L, const at::Tensor& target,
                                                 const at::Tensor& weight, const at::Tensor& eta,
                                                 const at::Tensor& poses, const at::Tensor& disps,
@@ -43,10 +43,33 @@ std::pair<at::Tensor, at::Tensor> FusedStepCuda(const FusedLayout& L, const at::
 // True when this build has the fused kernels (D3FLOW_WITH_CUDA).
 bool HaveFusedStepKernel();
 
+// FusedStepHost's cuda_order = true runs the CUDA kernels' parallel form instead (phase by phase, their thread
+// counts: the Schur blocks' block-wide reduction over the pixels in the kernel's order, the chained scatters, the
+// right-looking Cholesky, the one-warp substitutions; emulated_threads = the solve block's thread count, any value
+// gives the same result bit for bit). For tests: the CUDA kernels' logic checked on the CPU.
+
+// Where the CUDA solve kernel keeps the 6P x 6P matrix: kAuto = in (dynamic) shared memory when it fits the
+// device's opt-in limit per block, else in the global workspace; kGlobal = always global (tests of the fallback).
+// Process-wide.
+enum class FusedSolveMemory { kAuto, kGlobal };
+void SetFusedSolveMemory(FusedSolveMemory m);
+FusedSolveMemory GetFusedSolveMemory();
+
+// Per-kernel CUDA event times of FusedStepCuda (d3flow bench-dba): while a timer is set, every FusedStepCuda call
+// records events around its launches, synchronises and adds the elapsed ms (not capturable: benchmarks only).
+struct FusedKernelTimes {
+  double assembly = 0, depth = 0, schur = 0, solve = 0, disp = 0, retract = 0;
+  int64_t steps = 0;
+  bool solve_shared = false;  // the last step's solve kept the matrix in shared memory
+};
+void SetFusedKernelTimer(FusedKernelTimes* t);  // nullptr: off
+FusedKernelTimes* GetFusedKernelTimer();
+
 namespace detail {
 // The workspace of one fused step in one buffer of T: sizes in elements, offsets of every array.
 struct FusedWorkspace {
   int64_t H = 0, v = 0, Ez = 0, C = 0, w = 0, Q = 0, wm = 0, Epad = 0, Sg = 0, EQw = 0, S = 0, y = 0, ok = 0, dx = 0;
+  int64_t link_head = 0, link_next = 0, col = 0, z = 0;
   int64_t total = 0;
 };
 inline FusedWorkspace MakeFusedWorkspace(int64_t b, int64_t e, int64_t hw, int64_t P, int64_t M, int64_t nmax) {
@@ -62,6 +85,8 @@ inline FusedWorkspace MakeFusedWorkspace(int64_t b, int64_t e, int64_t hw, int64
   w.w = take(b * e * hw), w.Q = take(b * M * hw), w.wm = take(b * M * hw), w.Epad = take(b * ns * 6 * hw);
   w.Sg = take(b * ns * nmax * 36), w.EQw = take(b * ns * 6), w.S = take(b * 36 * P * P), w.y = take(b * 6 * P);
   w.ok = take(b), w.dx = take(b * 6 * P);
+  const int64_t links = 6 * e + M * nmax * nmax + M * nmax;  // cuda::SolveLinkCount (int32 in T-sized slots)
+  w.link_head = take(b * links), w.link_next = take(b * links), w.col = take(b * 6 * P), w.z = take(b * 6 * P);
   w.total = off;
   return w;
 }

@@ -48,6 +48,8 @@ void FillFusedArgs(const FusedLayout& L, const FusedTensors& t, const FusedWorks
   a->disps = as->disps;
   a->Q = ws + W.Q, a->wm = ws + W.wm, a->Epad = ws + W.Epad, a->Sg = ws + W.Sg, a->EQw = ws + W.EQw;
   a->S = ws + W.S, a->y = ws + W.y, a->ok = reinterpret_cast<int*>(ws + W.ok), a->dx = ws + W.dx;
+  a->link_head = reinterpret_cast<int*>(ws + W.link_head), a->link_next = reinterpret_cast<int*>(ws + W.link_next);
+  a->col = ws + W.col, a->z = ws + W.z;
   a->out_disps = t.out_disps.data_ptr<T>();
 }
 

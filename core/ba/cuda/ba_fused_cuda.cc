@@ -1,6 +1,7 @@
 // Tensor-facing wrapper of the fused no-grad DBA step's CUDA kernels (compiled only with D3FLOW_WITH_CUDA): one
 // workspace allocation, the assembly kernel writing into it, the four fused kernels (ba_fused_kernel.cu) and the
-// pose-update kernel, all on the current stream (capturable into the SLAM's CUDA graphs: no host synchronisation).
+// pose-update kernel, all on the current stream (capturable into the SLAM's CUDA graphs: no host synchronisation,
+// except while a SetFusedKernelTimer timer is set, for benchmarks).
 #include <ATen/ATen.h>
 #include <ATen/Dispatch.h>
 #include <c10/cuda/CUDAException.h>
@@ -44,11 +45,32 @@ std::pair<at::Tensor, at::Tensor> FusedStepCuda(const FusedLayout& L, const at::
     cuda::AssemblyArgs<scalar_t> as;
     cuda::FusedArgs<scalar_t> a;
     detail::FillFusedArgs(L, t, W, opts, &as, &a);
+    const bool force_global = GetFusedSolveMemory() == FusedSolveMemory::kGlobal;
+    FusedKernelTimes* timer = b > 0 ? GetFusedKernelTimer() : nullptr;
+    cudaEvent_t ev[7];
+    if (timer != nullptr) {
+      for (auto& e : ev) C10_CUDA_CHECK(cudaEventCreate(&e));
+      C10_CUDA_CHECK(cudaEventRecord(ev[0], stream));
+    }
     C10_CUDA_CHECK(cuda::LaunchAssembly<scalar_t>(as, stream));
-    C10_CUDA_CHECK(cuda::LaunchFusedStep<scalar_t>(a, stream));
+    if (timer != nullptr) C10_CUDA_CHECK(cudaEventRecord(ev[1], stream));
+    bool shared = false;
+    C10_CUDA_CHECK(
+        cuda::LaunchFusedStep<scalar_t>(a, stream, force_global, timer != nullptr ? ev + 2 : nullptr, &shared));
     if (L.P > 0) {
       scalar_t* out = new_poses.data_ptr<scalar_t>();
       C10_CUDA_CHECK(cuda::LaunchRetract<scalar_t>(out, a.dx, out, b, L.n, L.fixed, stream));
+    }
+    if (timer != nullptr) {
+      C10_CUDA_CHECK(cudaEventRecord(ev[6], stream));
+      C10_CUDA_CHECK(cudaEventSynchronize(ev[6]));
+      float ms[6];
+      for (int k = 0; k < 6; ++k) C10_CUDA_CHECK(cudaEventElapsedTime(&ms[k], ev[k], ev[k + 1]));
+      timer->assembly += ms[0], timer->depth += ms[1], timer->schur += ms[2], timer->solve += ms[3];
+      timer->disp += ms[4], timer->retract += ms[5];
+      timer->steps += 1;
+      timer->solve_shared = shared;
+      for (auto& e : ev) C10_CUDA_CHECK(cudaEventDestroy(e));
     }
   });
   return {new_poses, t.out_disps};

@@ -66,6 +66,10 @@ struct FusedArgs {
   T* S = nullptr;     // [B, 6P, 6P] (its lower triangle becomes the Cholesky factor)
   T* y = nullptr;     // [B, 6P] (becomes the solution)
   int* ok = nullptr;  // [B] 1 = positive definite
+  // Workspace of the parallel solve (kernels, FusedStepHost's cuda_order): per batch SolveLinkCount ints each, and
+  // 6P values each.
+  int *link_head = nullptr, *link_next = nullptr;
+  T *col = nullptr, *z = nullptr;
   // Outputs.
   T* dx = nullptr;         // [B, 6P]
   T* out_disps = nullptr;  // [B, N, hw]
@@ -232,6 +236,184 @@ D3FLOW_FHD inline void CholeskySubstitute(const FusedArgs<T>& a, int64_t b) {
     y[i] = s / L[i * n6 + i];
   }
   for (int64_t i = 0; i < n6; ++i) dx[i] = y[i];
+}
+
+// ---- The parallel form the CUDA kernels run (ba_fused_kernel.cu); the CPU emulates it with
+// FusedStepHost(..., cuda_order = true), phase by phase, so its logic is tested without a GPU. ----
+constexpr int kSchurThreads = 128;  // threads per Schur block (a block-wide reduction over the pixels)
+constexpr int kSolveThreads = 256;  // threads per solve block
+constexpr int kSubstituteThreads = 32;  // one warp substitutes
+
+// 2'. Thread t's partial sums (of nt threads) of the 42 entries of slot pair (r, s): pixels t, t + nt, ...;
+// entries 36.. only for s == 0. The kernel then sums the threads by warp shuffles (lane + 16, + 8, ... + 1) and
+// the warps in order (SchurReduceOrder).
+template <typename T>
+D3FLOW_FHD inline void SchurPartial(const FusedArgs<T>& a, int64_t b, int64_t m, int64_t r, int64_t s, int t, int nt,
+                                    T acc[kSchurEntries]) {
+  const int64_t hw = a.hw, nm = a.nmax, ns = a.M * nm;
+  const T* Q = a.Q + (b * a.M + m) * hw;
+  const T* w = a.wm + (b * a.M + m) * hw;
+  const T* er = a.Epad + ((b * ns + m * nm + r) * 6) * hw;
+  const T* es = a.Epad + ((b * ns + m * nm + s) * 6) * hw;
+  for (int l = 0; l < kSchurEntries; ++l) acc[l] = T(0);
+  const bool with_w = (s == 0);
+  for (int64_t p = t; p < hw; p += nt) {
+    const T q = Q[p];
+    T eq[6], e2[6];
+    for (int i = 0; i < 6; ++i) eq[i] = er[i * hw + p] * q, e2[i] = es[i * hw + p];
+    for (int i = 0; i < 6; ++i)
+      for (int j = 0; j < 6; ++j) acc[i * 6 + j] += eq[i] * e2[j];
+    if (with_w) {
+      const T qw = q * w[p];
+      for (int i = 0; i < 6; ++i) acc[36 + i] += er[i * hw + p] * qw;
+    }
+  }
+}
+// Where the reduced entry l of pair (r, s) goes (false: not written, l >= 36 with s != 0).
+template <typename T>
+D3FLOW_FHD inline void SchurStore(const FusedArgs<T>& a, int64_t b, int64_t m, int64_t r, int64_t s, int l, T v) {
+  const int64_t nm = a.nmax, ns = a.M * nm;
+  if (l < 36) a.Sg[((b * ns + m * nm + r) * nm + s) * 36 + l] = v;
+  else if (s == 0) a.EQw[(b * ns + m * nm + r) * 6 + (l - 36)] = v;
+}
+
+// 3'. The solve of one batch, phase by phase (a barrier between phases), thread t of nt. The scatters walk, per
+// destination, the chain of the index entries with that destination in index order (SolveLinks: head flag and next
+// index), so every S / y entry is owned by one thread and summed in FastStep's (edge / slot) order; no atomics.
+// Work arrays (int32, per batch): links [4E + 2E + M nmax nmax + M nmax] heads, the same count of nexts.
+D3FLOW_FHD inline int64_t SolveLinkCount(int64_t e, int64_t M, int64_t nmax) {
+  return 6 * e + M * nmax * nmax + M * nmax;
+}
+D3FLOW_FHD inline void LinkOne(const int64_t* idx, int64_t n, int64_t i, int* head, int* next) {
+  const int64_t d = idx[i];
+  int h = 1;
+  for (int64_t k = 0; k < i; ++k)
+    if (idx[k] == d) {
+      h = 0;
+      break;
+    }
+  int nx = -1;
+  for (int64_t k = i + 1; k < n; ++k)
+    if (idx[k] == d) {
+      nx = static_cast<int>(k);
+      break;
+    }
+  head[i] = h;
+  next[i] = nx;
+}
+// Phase A: the links and S = 0, y = 0.
+template <typename T>
+D3FLOW_FHD inline void SolveLinksZero(const FusedArgs<T>& a, int* head, int* next, T* S, T* y, int t, int nt) {
+  const int64_t e4 = 4 * a.e, e2 = 2 * a.e, np = a.M * a.nmax * a.nmax, ns = a.M * a.nmax;
+  const int64_t total = e4 + e2 + np + ns;
+  for (int64_t i = t; i < total; i += nt) {
+    if (i < e4) LinkOne(a.hidx, e4, i, head, next);
+    else if (i < e4 + e2) LinkOne(a.vidx, e2, i - e4, head + e4, next + e4);
+    else if (i < e4 + e2 + np) LinkOne(a.pair_idx, np, i - e4 - e2, head + e4 + e2, next + e4 + e2);
+    else LinkOne(a.slot_pose, ns, i - e4 - e2 - np, head + e4 + e2 + np, next + e4 + e2 + np);
+  }
+  const int64_t n6 = a.P * 6;
+  for (int64_t l = t; l < n6 * n6; l += nt) S[l] = T(0);
+  for (int64_t l = t; l < n6; l += nt) y[l] = T(0);
+}
+template <typename T>
+D3FLOW_FHD inline T& SolveEntry(const FusedArgs<T>& a, T* S, int64_t dest, int l) {
+  const int64_t n6 = a.P * 6, pi = dest / a.P, pj = dest % a.P;
+  return S[(pi * 6 + l / 6) * n6 + pj * 6 + l % 6];
+}
+// Phase B: S = scatter(H), y = scatter(v) (work items: chain head x entry).
+template <typename T>
+D3FLOW_FHD inline void SolveScatterEdges(const FusedArgs<T>& a, int64_t b, const int* head, const int* next, T* S,
+                                         T* y, int t, int nt) {
+  const int64_t e4 = 4 * a.e, e2 = 2 * a.e, PP = a.P * a.P;
+  for (int64_t q = t; q < (e4 + e2) * 36; q += nt) {
+    const int64_t i = q / 36;
+    const int l = static_cast<int>(q % 36);
+    if (i < e4) {
+      if (!head[i] || a.hidx[i] >= PP) continue;
+      T acc = T(0);
+      for (int64_t h = i; h >= 0; h = next[h]) acc += a.H[(b * e4 + h) * 36 + l];
+      SolveEntry(a, S, a.hidx[i], l) = acc;
+    } else {
+      const int64_t g0 = i - e4;
+      if (l >= 6 || !head[e4 + g0] || a.vidx[g0] >= a.P) continue;
+      T acc = T(0);
+      for (int64_t g = g0; g >= 0; g = next[e4 + g]) acc += a.v[(b * e2 + g) * 6 + l];
+      y[a.vidx[g0] * 6 + l] = acc;
+    }
+  }
+}
+// Phase C: the damping (SystemDamp on S).
+template <typename T>
+D3FLOW_FHD inline void SolveDamp(const FusedArgs<T>& a, T* S, int t, int nt) {
+  const int64_t n6 = a.P * 6;
+  for (int64_t d = t; d < n6; d += nt) {
+    T& s = S[d * n6 + d];
+    s += s * a.lm + a.ep;
+  }
+}
+// Phase D: S -= scatter(Sg), y -= scatter(EQw).
+template <typename T>
+D3FLOW_FHD inline void SolveScatterSchur(const FusedArgs<T>& a, int64_t b, const int* head, const int* next, T* S,
+                                         T* y, int t, int nt) {
+  const int64_t e6 = 6 * a.e, np = a.M * a.nmax * a.nmax, ns = a.M * a.nmax, PP = a.P * a.P;
+  const int* hp = head + e6;
+  const int* np_ = next + e6;
+  const int* hs = head + e6 + np;
+  const int* ns_ = next + e6 + np;
+  for (int64_t q = t; q < (np + ns) * 36; q += nt) {
+    const int64_t i = q / 36;
+    const int l = static_cast<int>(q % 36);
+    if (i < np) {
+      if (!hp[i] || a.pair_idx[i] >= PP) continue;
+      T& dst = SolveEntry(a, S, a.pair_idx[i], l);
+      T acc = dst;
+      for (int64_t pr = i; pr >= 0; pr = np_[pr]) acc -= a.Sg[(b * np + pr) * 36 + l];
+      dst = acc;
+    } else {
+      const int64_t s0 = i - np;
+      if (l >= 6 || !hs[s0] || a.slot_pose[s0] >= a.P) continue;
+      T& dst = y[a.slot_pose[s0] * 6 + l];
+      T acc = dst;
+      for (int64_t sl = s0; sl >= 0; sl = ns_[sl]) acc -= a.EQw[(b * ns + sl) * 6 + l];
+      dst = acc;
+    }
+  }
+}
+// Right-looking Cholesky of the lower triangle, column j (the caller checks S[j, j] > 0 first, on every thread):
+// phase E1 scales the column below the pivot (into S and col), phase E2 writes the pivot and updates the trailing
+// lower triangle, S[i, k] -= col[i] col[k] (j < k <= i).
+template <typename T>
+D3FLOW_FHD inline void CholScaleColumn(T* S, T* col, int64_t n6, int64_t j, int t, int nt) {
+  const T ljj = FusedSqrt(S[j * n6 + j]);
+  for (int64_t i = j + 1 + t; i < n6; i += nt) {
+    const T v = S[i * n6 + j] / ljj;
+    S[i * n6 + j] = v;
+    col[i] = v;
+  }
+}
+template <typename T>
+D3FLOW_FHD inline void CholTrailing(T* S, const T* col, int64_t n6, int64_t j, int t, int nt) {
+  if (t == 0) S[j * n6 + j] = FusedSqrt(S[j * n6 + j]);
+  const int64_t r = n6 - j - 1;
+  for (int64_t q = t; q < r * r; q += nt) {
+    const int64_t i = j + 1 + q / r, k = j + 1 + q % r;
+    if (k <= i) S[i * n6 + k] -= col[i] * col[k];
+  }
+}
+// Substitutions, one column per phase: forward L z = y (y updated in place below j), back L^T x = z (z updated in
+// place above i); x is written to dx.
+template <typename T>
+D3FLOW_FHD inline void ForwardColumn(const T* L, T* y, T* z, int64_t n6, int64_t j, int t, int nt) {
+  const T zj = y[j] / L[j * n6 + j];
+  if (t == 0) z[j] = zj;
+  for (int64_t i = j + 1 + t; i < n6; i += nt) y[i] -= L[i * n6 + j] * zj;
+}
+template <typename T>
+D3FLOW_FHD inline void BackColumn(const T* L, T* z, T* x, int64_t n6, int64_t i, int t, int nt) {
+  const T xi = z[i] / L[i * n6 + i];
+  if (t == 0) x[i] = xi;
+  for (int64_t k = t; k < i; k += nt) z[k] -= L[i * n6 + k] * xi;
 }
 
 // 4. The disparity of frame f at pixel p of batch b after the step, with the clamps.

@@ -232,6 +232,86 @@ TEST(FusedBA, KernelThreadSplitCoversEveryEntryOnce) {
   }
 }
 
+FusedLayout LayoutOf(const Problem& p, const Options& opts) {
+  const StepPlan plan = MakeStepPlan(p.ii, p.jj, p.disps.size(1), opts.fixedp, p.disps.device());
+  const std::vector<at::Tensor> ix = PlanIndexTensors(plan);
+  const std::vector<int64_t> shape = PlanShape(plan);  // {n, fixedp, e, P, fixed, M, nmax}
+  FusedLayout L;
+  L.n = shape[0], L.e = shape[2], L.P = shape[3], L.fixed = shape[4], L.M = shape[5], L.nmax = shape[6];
+  L.ii = ix[0], L.jj = ix[1], L.kx = ix[2], L.kk = ix[3], L.ez_slot = ix[4], L.slot_pose = ix[5];
+  L.pair_idx = ix[6], L.hidx = ix[7], L.vidx = ix[8];
+  return L;
+}
+
+TEST(FusedBA, CudaOrderMatchesFastStep) {
+  // The CUDA kernels' parallel form (FusedStepHost's cuda_order: the Schur blocks' block-wide pixel reduction in the
+  // kernel's shuffle order, the chained scatters, the right-looking Cholesky, the one-warp substitutions), emulated
+  // phase by phase on the host: FastStep to rounding on mono / batch-2 / fixed-pose / eta / P = 0 / P = 32 /
+  // frontend-sized problems, and the same bits for any solve thread count (every entry owned by one thread).
+  torch::NoGradGuard ng;
+  struct Case {
+    const char* name;
+    Problem p;
+    int64_t fixedp;
+  };
+  std::vector<Case> cases;
+  for (int64_t fixedp : {0, 1, 2, 6}) cases.push_back({"batch 2, repeated / self edges", testing::MakeProblem(2, 6, 5, 7, 27), fixedp});
+  {
+    std::vector<int64_t> ii, jj;
+    testing::BandGraph(12, 3, 48, &ii, &jj);  // the frontend: 12 frames, 48 edges, P = 10
+    cases.push_back({"frontend 12 frames 48 edges 30x40", testing::MakeProblemOnGraph(1, 12, 30, 40, ii, jj, 13), 2});
+    ii.clear(), jj.clear();
+    testing::BandGraph(12, 4, 60, &ii, &jj);
+    cases.push_back({"frontend 12 frames 60 edges 6x101", testing::MakeProblemOnGraph(1, 12, 6, 101, ii, jj, 14), 1});
+    ii.clear(), jj.clear();
+    const int64_t n = kFusedMaxFreePoses + 1;
+    testing::BandGraph(n, 2, 4 * n, &ii, &jj);  // P = 32
+    cases.push_back({"P = 32", testing::MakeProblemOnGraph(1, n, 3, 4, ii, jj, 15), 1});
+  }
+  for (auto dtype : {torch::kFloat64, torch::kFloat32}) {
+    const double tol = dtype == torch::kFloat64 ? 1e-10 : 2e-5;
+    double worst_p = 0, worst_d = 0;
+    for (const auto& c : cases) {
+      SCOPED_TRACE(std::string(c.name) + " fixedp=" + std::to_string(c.fixedp) + " " + c10::toString(dtype));
+      const Problem p = c.p.To(torch::kCPU, dtype);
+      Options opts;
+      opts.fixedp = c.fixedp;
+      const FusedLayout L = LayoutOf(p, opts);
+      const auto ref = Step(p, p.eta, opts, false);
+      const auto got = FusedStepHost(L, p.target, p.weight, p.eta, p.poses, p.disps, p.intrinsics, opts,
+                                     256, true);
+      const double dp = MaxDiff(ref.first, got.first), dd = MaxDiff(ref.second, got.second);
+      EXPECT_LT(dp, tol);
+      EXPECT_LT(dd, tol);
+      worst_p = std::max(worst_p, dp), worst_d = std::max(worst_d, dd);
+      if (L.P > 0) {
+        EXPECT_GT(MaxDiff(got.first, p.poses), 1e-6);
+      }
+      for (int nt : {1, 7, 64}) {
+        const auto r = FusedStepHost(L, p.target, p.weight, p.eta, p.poses, p.disps, p.intrinsics, opts, nt, true);
+        EXPECT_TRUE(r.first.equal(got.first) && r.second.equal(got.second)) << nt << " threads";
+      }
+    }
+    std::cout << "CUDA-order fused step (host emulation) vs FastStep (" << c10::toString(dtype) << ", "
+              << cases.size() << " problems): max |d poses| = " << worst_p << ", max |d disps| = " << worst_d
+              << "\n";
+  }
+}
+
+TEST(FusedBA, CudaOrderNonPositiveDefinite) {
+  // The parallel Cholesky's uniform break: batch 1 not positive definite -> dx = 0 there, as FastStep.
+  Problem p = testing::MakeProblem(2, 5, 5, 7, 3);
+  p.weight.select(0, 1).mul_(-100.0);
+  torch::NoGradGuard ng;
+  Options opts;
+  const auto ref = Step(p, p.eta, opts, false);
+  const auto got = FusedStepHost(LayoutOf(p, opts), p.target, p.weight, p.eta, p.poses, p.disps, p.intrinsics, opts,
+                                 256, true);
+  EXPECT_TRUE(got.first.select(0, 1).equal(p.poses.select(0, 1)));
+  EXPECT_LT(MaxDiff(ref.first, got.first), 1e-10);
+  EXPECT_LT(MaxDiff(ref.second, got.second), 1e-10);
+}
+
 TEST(FusedBA, CpuTimePrinted) {
   // Not asserted: the CPU time of one step at the frontend's 240x320 (30x40 at 1/8), 10 frames, 40 edges, float32.
   std::vector<int64_t> ii, jj;
