@@ -22,6 +22,10 @@ std::pair<at::Tensor, at::Tensor> FusedStepCuda(const FusedLayout&, const at::Te
                                                 const at::Tensor&, const Options&) {
   TORCH_CHECK(false, "ba::FusedStepCuda: this build has no CUDA kernels (configure with D3FLOW_WITH_CUDA=ON)");
 }
+
+double CudaEventTimeMs(const std::function<void()>&, int, int) {
+  TORCH_CHECK(false, "ba::CudaEventTimeMs: this build has no CUDA kernels (configure with D3FLOW_WITH_CUDA=ON)");
+}
 #endif
 
 namespace {

@@ -8,6 +8,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <utility>
 
 #include <ATen/core/Tensor.h>
@@ -64,6 +65,9 @@ struct FusedKernelTimes {
 };
 void SetFusedKernelTimer(FusedKernelTimes* t);  // nullptr: off
 FusedKernelTimes* GetFusedKernelTimer();
+// Mean ms per call of fn() over `repeats` calls, by CUDA events on the current stream of CUDA device
+// `device_index` (bench-dba; throws in a build without the CUDA kernels).
+double CudaEventTimeMs(const std::function<void()>& fn, int repeats, int device_index);
 
 namespace detail {
 // The workspace of one fused step in one buffer of T: sizes in elements, offsets of every array.

@@ -20,6 +20,24 @@ namespace ba {
 
 bool HaveFusedStepKernel() { return true; }
 
+double CudaEventTimeMs(const std::function<void()>& fn, int repeats, int device_index) {
+  TORCH_CHECK(repeats >= 1, "ba::CudaEventTimeMs: repeats must be >= 1");
+  c10::cuda::CUDAGuard guard(static_cast<c10::DeviceIndex>(device_index));
+  cudaStream_t stream = c10::cuda::getCurrentCUDAStream(static_cast<c10::DeviceIndex>(device_index)).stream();
+  cudaEvent_t e0, e1;
+  C10_CUDA_CHECK(cudaEventCreate(&e0));
+  C10_CUDA_CHECK(cudaEventCreate(&e1));
+  C10_CUDA_CHECK(cudaEventRecord(e0, stream));
+  for (int r = 0; r < repeats; ++r) fn();
+  C10_CUDA_CHECK(cudaEventRecord(e1, stream));
+  C10_CUDA_CHECK(cudaEventSynchronize(e1));
+  float ms = 0;
+  C10_CUDA_CHECK(cudaEventElapsedTime(&ms, e0, e1));
+  C10_CUDA_CHECK(cudaEventDestroy(e0));
+  C10_CUDA_CHECK(cudaEventDestroy(e1));
+  return static_cast<double>(ms) / repeats;
+}
+
 std::pair<at::Tensor, at::Tensor> FusedStepCuda(const FusedLayout& L, const at::Tensor& target,
                                                 const at::Tensor& weight, const at::Tensor& eta,
                                                 const at::Tensor& poses, const at::Tensor& disps,

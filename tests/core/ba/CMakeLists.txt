@@ -32,3 +32,9 @@ d3flow_add_test(NAME core/ba/dba_fused_cuda_test TORCH SOURCES dba_fused_cuda_te
 d3flow_add_test(NAME core/ba/induced_coords_test TORCH SOURCES induced_coords_test.cc DEPS d3flow_ba TIMEOUT 120)
 d3flow_add_test(NAME core/ba/induced_coords_cuda_test TORCH SOURCES induced_coords_cuda_test.cc DEPS d3flow_ba
                 LABELS cuda TIMEOUT 120)
+# `d3flow bench-dba` (FastStep vs the fused step; its table and usage errors) run as a user runs it, on the CPU.
+if(TARGET d3flow)
+  d3flow_add_test(NAME core/ba/bench_dba_cli_test SOURCES bench_dba_cli_test.cc TIMEOUT 120
+                  DEFINES D3FLOW_BIN="$<TARGET_FILE:d3flow>")
+  add_dependencies(core_ba_bench_dba_cli_test d3flow)
+endif()
