@@ -395,10 +395,13 @@ D3FLOW_FHD inline void CholScaleColumn(T* S, T* col, int64_t n6, int64_t j, int 
 template <typename T>
 D3FLOW_FHD inline void CholTrailing(T* S, const T* col, int64_t n6, int64_t j, int t, int nt) {
   if (t == 0) S[j * n6 + j] = FusedSqrt(S[j * n6 + j]);
-  const int64_t r = n6 - j - 1;
-  for (int64_t q = t; q < r * r; q += nt) {
-    const int64_t i = j + 1 + q / r, k = j + 1 + q % r;
-    if (k <= i) S[i * n6 + k] -= col[i] * col[k];
+  // Threads as a (nt / tw) x tw grid over (rows, columns) of the trailing triangle: no division per entry; every
+  // entry gets one subtraction, so any nt gives the same bits.
+  const int tw = nt < 32 ? nt : 32, rows = nt / tw;
+  if (t >= rows * tw) return;
+  for (int64_t i = j + 1 + t / tw; i < n6; i += rows) {
+    const T ci = col[i];
+    for (int64_t k = j + 1 + t % tw; k <= i; k += tw) S[i * n6 + k] -= ci * col[k];
   }
 }
 // Substitutions, one column per phase: forward L z = y (y updated in place below j), back L^T x = z (z updated in
