@@ -3,7 +3,8 @@
 // core/ba/cuda/ba_fused_terms.cuh (and ba_assembly_terms.cuh for the per-edge terms, se3_retract.cuh for the pose
 // update): on CUDA tensors six kernel launches per step (assembly, depth terms, Schur blocks, the pose system with
 // its Cholesky solve, the disparities, the pose update; ba_fused_cuda.cc), on CPU tensors the same functions in host
-// loops (fused_step.cc) -- so the CPU tests check the code the kernels run. Used by DenseBAStep's no-grad path when
+// loops (fused_step.cc; the kernels' parallel reductions and solve with cuda_order = true) -- so the CPU tests check
+// the code the kernels run. Used by DenseBAStep's no-grad path when
 // opts.fused_step is set; equal to FastStep to rounding (tests/core/ba/dba_fused_test.cc).
 #pragma once
 
@@ -18,9 +19,10 @@
 namespace d3flow {
 namespace ba {
 
-// The fused step solves the 6P x 6P pose system in one thread block per batch (an unblocked Cholesky): meant for the
-// frontend's windows. DenseBAStep takes it only for P <= kFusedMaxFreePoses free poses (the default step beyond:
-// larger systems, e.g. the backend's global BA over all keyframes, keep cuSOLVER / LAPACK). Not tuned on a GPU.
+// The fused step solves the 6P x 6P pose system in one thread block per batch (a right-looking Cholesky, the matrix
+// in shared memory when it fits): meant for the frontend's windows. DenseBAStep takes it only for P <=
+// kFusedMaxFreePoses free poses (the default step beyond: larger systems, e.g. the backend's global BA over all
+// keyframes, keep cuSOLVER / LAPACK). Not yet timed on a GPU since the kernels were parallelised (d3flow bench-dba).
 constexpr int64_t kFusedMaxFreePoses = 32;
 
 // The plan's sizes and device index tensors (dba.cc's SparseLayout, on the data's device, int64, contiguous).

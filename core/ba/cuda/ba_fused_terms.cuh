@@ -17,6 +17,10 @@
 // The pose update Exp(dx) T of the free frames is se3_retract.cuh (ba::RetractPosesHost / RetractPosesCuda).
 // Same order of every sum as FastStep's scatters (edge order); the pixel sums of Sg and EQw and the Cholesky run
 // sequentially, where FastStep's matmul / LAPACK block them: equal to rounding.
+// The CUDA kernels run the parallel form further down (SchurPartial / SchurStore, Solve*, Chol*, *Column): the pixel
+// sums as a block-wide reduction, the scatters by chains (same edge order), a right-looking Cholesky and one-warp
+// substitutions -- another rounding order than the host loops above, the same to rounding; FusedStepHost's
+// cuda_order emulates it on the CPU.
 #pragma once
 
 #include <cmath>
