@@ -17,12 +17,15 @@
 // Torch-free: compiles with nvcc alone (the tensor wrapper is ba_fused_cuda.cc).
 #include "core/ba/cuda/ba_fused_kernel.h"
 
+#include <atomic>
+
 namespace d3flow {
 namespace ba {
 namespace cuda {
 namespace {
 
 constexpr int kPixelThreads = 256;
+constexpr int kMaxDevices = 64;
 
 template <typename T>
 __global__ void DepthKernel(FusedArgs<T> a) {
@@ -146,9 +149,15 @@ cudaError_t LaunchFusedStep(const FusedArgs<T>& a, cudaStream_t stream, bool for
         return err;
       shared = smem <= static_cast<size_t>(optin);
       if (shared && smem > 48 * 1024) {
-        if ((err = cudaFuncSetAttribute(SolveKernel<T, true>, cudaFuncAttributeMaxDynamicSharedMemorySize,
-                                        static_cast<int>(smem))) != cudaSuccess)
-          return err;
+        // Raised once per device to the opt-in limit (the first, eager step; nothing to do later, e.g. while a graph
+        // captures): the attribute only permits launches up to that size.
+        static std::atomic<bool> raised[kMaxDevices];
+        if (dev >= kMaxDevices || !raised[dev].load()) {
+          if ((err = cudaFuncSetAttribute(SolveKernel<T, true>, cudaFuncAttributeMaxDynamicSharedMemorySize, optin)) !=
+              cudaSuccess)
+            return err;
+          if (dev < kMaxDevices) raised[dev].store(true);
+        }
       }
     }
     if (solve_shared != nullptr) *solve_shared = shared;
