@@ -288,8 +288,14 @@ D3FLOW_FHD inline void SchurStore(const FusedArgs<T>& a, int64_t b, int64_t m, i
 D3FLOW_FHD inline int64_t SolveLinkCount(int64_t e, int64_t M, int64_t nmax) {
   return 6 * e + M * nmax * nmax + M * nmax;
 }
-D3FLOW_FHD inline void LinkOne(const int64_t* idx, int64_t n, int64_t i, int* head, int* next) {
+// Entries with a destination >= limit (a fixed pose, an unused slot pair) are no one's: no head, no scan.
+D3FLOW_FHD inline void LinkOne(const int64_t* idx, int64_t n, int64_t i, int64_t limit, int* head, int* next) {
   const int64_t d = idx[i];
+  if (d >= limit) {
+    head[i] = 0;
+    next[i] = -1;
+    return;
+  }
   int h = 1;
   for (int64_t k = 0; k < i; ++k)
     if (idx[k] == d) {
@@ -309,12 +315,12 @@ D3FLOW_FHD inline void LinkOne(const int64_t* idx, int64_t n, int64_t i, int* he
 template <typename T>
 D3FLOW_FHD inline void SolveLinksZero(const FusedArgs<T>& a, int* head, int* next, T* S, T* y, int t, int nt) {
   const int64_t e4 = 4 * a.e, e2 = 2 * a.e, np = a.M * a.nmax * a.nmax, ns = a.M * a.nmax;
-  const int64_t total = e4 + e2 + np + ns;
+  const int64_t total = e4 + e2 + np + ns, PP = a.P * a.P;
   for (int64_t i = t; i < total; i += nt) {
-    if (i < e4) LinkOne(a.hidx, e4, i, head, next);
-    else if (i < e4 + e2) LinkOne(a.vidx, e2, i - e4, head + e4, next + e4);
-    else if (i < e4 + e2 + np) LinkOne(a.pair_idx, np, i - e4 - e2, head + e4 + e2, next + e4 + e2);
-    else LinkOne(a.slot_pose, ns, i - e4 - e2 - np, head + e4 + e2 + np, next + e4 + e2 + np);
+    if (i < e4) LinkOne(a.hidx, e4, i, PP, head, next);
+    else if (i < e4 + e2) LinkOne(a.vidx, e2, i - e4, a.P, head + e4, next + e4);
+    else if (i < e4 + e2 + np) LinkOne(a.pair_idx, np, i - e4 - e2, PP, head + e4 + e2, next + e4 + e2);
+    else LinkOne(a.slot_pose, ns, i - e4 - e2 - np, a.P, head + e4 + e2 + np, next + e4 + e2 + np);
   }
   const int64_t n6 = a.P * 6;
   for (int64_t l = t; l < n6 * n6; l += nt) S[l] = T(0);
