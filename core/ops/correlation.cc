@@ -1,6 +1,8 @@
 // Schemas of the d3flow correlation ops, their C++ entry points, and the argument checks of the kernels.
 #include "core/ops/correlation.h"
 
+#include <atomic>
+
 #include <torch/library.h>
 #include <torch/torch.h>
 
@@ -45,7 +47,20 @@ at::Tensor AltCorrLevels(at::TensorList levels, const at::Tensor& coords, const 
   return op.call(levels, coords, ii, jj, radius);
 }
 
+namespace {
+std::atomic<bool> g_alt_corr_levels_tiled{false};  // SetAltCorrLevelsKernel: "warp" (false, default) | "tiled"
+}  // namespace
+
+void SetAltCorrLevelsKernel(const std::string& name) {
+  TORCH_CHECK(name == "warp" || name == "tiled", "alt_corr_levels kernel must be warp or tiled, got '", name, "'");
+  g_alt_corr_levels_tiled.store(name == "tiled");
+}
+
+std::string GetAltCorrLevelsKernel() { return g_alt_corr_levels_tiled.load() ? "tiled" : "warp"; }
+
 namespace detail {
+bool AltCorrLevelsTiled() { return g_alt_corr_levels_tiled.load(); }
+
 namespace {
 void CheckFloating(const at::Tensor& t, const char* name) {
   TORCH_CHECK(t.defined(), name, " is undefined");

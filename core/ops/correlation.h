@@ -12,6 +12,7 @@
 #pragma once
 
 #include <cstdint>
+#include <string>
 
 #include <ATen/core/ATen_fwd.h>
 #include <ATen/core/Tensor.h>
@@ -50,6 +51,18 @@ constexpr int64_t kAltCorrLevelsMaxRadius = 4;
 constexpr int64_t kAltCorrLevelsMaxChannels = 256;
 at::Tensor AltCorrLevels(at::TensorList levels, const at::Tensor& coords, const at::Tensor& ii, const at::Tensor& jj,
                          int64_t radius);
+
+// Which CUDA kernel AltCorrLevels runs (process-wide; the CPU kernel, the reference, ignores it):
+//   "warp" (default): one warp per (edge, source pixel), the lanes splitting the channels, a shuffle reduction per tap.
+//   "tiled": one block per (edge, 4x8 tile of source pixels); per level, the target features of the union of the
+//           tile's windows are staged through shared memory in chunks of 16 channels (each read once per tile) and
+//           each thread accumulates its own taps (no reductions); a tile whose union of windows exceeds the staging
+//           capacity (incoherent flow) reads its taps from global memory instead. float32 arithmetic only: float64
+//           levels keep the warp kernel. Equal to the warp kernel to float rounding (another summation order).
+// SetAltCorrLevelsKernel throws c10::Error for any other name. Thread-safe (an atomic); meant to be set once, from a
+// command's flags (--alt-corr-kernel), before the lookups run.
+void SetAltCorrLevelsKernel(const std::string& name);
+std::string GetAltCorrLevelsKernel();
 
 }  // namespace ops
 }  // namespace d3flow

@@ -16,6 +16,9 @@ void CheckCorrIndexBackwardArgs(const at::Tensor& grad, const at::Tensor& coords
                                 int64_t w2);
 void CheckAltCorrArgs(const at::Tensor& fmap1, const at::Tensor& fmap2, const at::Tensor& coords,
                       int64_t radius);
+// True when SetAltCorrLevelsKernel("tiled") is in effect (read by the CUDA kernel file at each launch).
+bool AltCorrLevelsTiled();
+
 void CheckAltCorrLevelsArgs(at::TensorList levels, const at::Tensor& coords, const at::Tensor& ii,
                             const at::Tensor& jj, int64_t radius);
 

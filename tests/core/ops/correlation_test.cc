@@ -380,6 +380,35 @@ TEST(AltCorrLevels, BadInputIsNamed) {
   EXPECT_EQ(empty.sizes(), torch::IntArrayRef({1, 0, 98, 6, 6}));
 }
 
+// SetAltCorrLevelsKernel (the CUDA kernel choice, "warp" by default): names other than warp / tiled are refused,
+// naming both; the CPU kernel ignores the choice (bit for bit the same result, float32 and float16 storage).
+TEST(AltCorrLevels, KernelChoiceIsWarpOrTiledAndTheCpuIgnoresIt) {
+  EXPECT_EQ(GetAltCorrLevelsKernel(), "warp");
+  try {
+    SetAltCorrLevelsKernel("fast");
+    FAIL() << "accepted 'fast'";
+  } catch (const c10::Error& e) {
+    EXPECT_NE(std::string(e.what_without_backtrace()).find("must be warp or tiled, got 'fast'"), std::string::npos)
+        << e.what_without_backtrace();
+  }
+  EXPECT_EQ(GetAltCorrLevelsKernel(), "warp");  // unchanged by the refusal
+  torch::manual_seed(11);
+  for (bool half : {false, true}) {
+    auto lv = RandomLevels(1, 3, 40, 9, 13, 4, torch::kFloat32);
+    if (half)
+      for (auto& l : lv) l = l.to(torch::kHalf);
+    auto ii = torch::tensor({0, 1, 2}, torch::kLong), jj = torch::tensor({1, 2, 0}, torch::kLong);
+    auto coords = (torch::rand({1, 3, 9, 13, 2}) * 20 - 4).contiguous();
+    auto warp = AltCorrLevels(lv, coords, ii, jj, 3);
+    SetAltCorrLevelsKernel("tiled");
+    EXPECT_EQ(GetAltCorrLevelsKernel(), "tiled");
+    auto tiled = AltCorrLevels(lv, coords, ii, jj, 3);
+    SetAltCorrLevelsKernel("warp");
+    EXPECT_TRUE(torch::equal(warp, tiled)) << "half " << half;
+  }
+  EXPECT_EQ(GetAltCorrLevelsKernel(), "warp");
+}
+
 }  // namespace
 }  // namespace ops
 }  // namespace d3flow
