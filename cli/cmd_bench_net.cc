@@ -16,11 +16,13 @@
 #include <torch/torch.h>
 
 #include "cli/commands.h"
+#include "cli/slam_flags.h"
 #include "common/error.h"
 #include "core/geometry/lie.h"
 #include "core/net/d3flow_net.h"
 #include "core/ops/amp.h"
 #include "core/ops/corr_pyramid.h"
+#include "core/ops/correlation.h"
 #include "core/ops/device_memory.h"
 
 namespace d3flow {
@@ -39,6 +41,7 @@ struct BenchNetArgs {
   // memory layout (fp32, autocast fp16 / bf16, fp16 / bf16 weights, channels-last).
   std::string slam_pass;
   int edges = 48;
+  std::string alt_corr_kernel = "warp";  // ops::SetAltCorrLevelsKernel for the runs (--slam-pass times both as well)
 };
 
 // Peak memory since the last reset: CUDA allocator peak on GPU, process peak RSS (VmHWM) on CPU.
@@ -122,10 +125,10 @@ int RunSlamPass(const BenchNetArgs& a, const torch::Device& dev) {
     return t[t.size() / 2];
   };
   std::printf("bench-net --slam-pass %dx%d on %s: 1/8 grid %lldx%lld, %lld edges, median of %d runs after 3 warm-ups;"
-              " cudnn tf32 %s, matmul tf32 %s, cudnn benchmark %s\n",
+              " cudnn tf32 %s, matmul tf32 %s, cudnn benchmark %s, alt corr kernel %s\n",
               ht, wd, dev.str().c_str(), (long long)h, (long long)w, (long long)e, a.repeats,
               at::globalContext().allowTF32CuDNN() ? "on" : "off", at::globalContext().allowTF32CuBLAS() ? "on" : "off",
-              at::globalContext().benchmarkCuDNN() ? "on" : "off");
+              at::globalContext().benchmarkCuDNN() ? "on" : "off", a.alt_corr_kernel.c_str());
   std::vector<PassVariant> variants{{"fp32", at::kFloat, at::ScalarType::Undefined, false},
                                     {"fp32 channels-last", at::kFloat, at::ScalarType::Undefined, true},
                                     {"autocast fp16", at::kFloat, at::kHalf, false},
@@ -187,6 +190,37 @@ int RunSlamPass(const BenchNetArgs& a, const torch::Device& dev) {
                 "(all %lld edges), volume lookup %.3f ms; volume %.1f MB; max abs diff volume vs alt %.3g\n",
                 (long long)e, alt_ms, alt_half_ms, build_ms, (long long)e, look_ms,
                 double(e) * double(h * w) * double(h * w) * 4.0 * 4.0 / 3.0 / 1e6, diff);
+    // The lookup alone (ops::AltCorrLevels, the pyramid built once) by each CUDA kernel (SetAltCorrLevelsKernel), on
+    // the random coordinates above (incoherent: the tiled kernel mostly reads global memory) and on smooth ones (the
+    // SLAM's case: a shifted grid with a slowly varying offset), float32 and float16 storage, with the largest
+    // difference between the two kernels. The CPU has one kernel: the line is printed on CUDA only.
+    if (dev.is_cuda()) {
+      auto gy = torch::arange(h, o).view({1, 1, h, 1}).expand({1, e, h, w});
+      auto gx = torch::arange(w, o).view({1, 1, 1, w}).expand({1, e, h, w});
+      auto ph = torch::arange(e, o).view({1, e, 1, 1});
+      auto smooth = torch::stack({gx + 2.5 * torch::sin(gy / 7 + ph) + 0.3 * ph - 1.0,
+                                  gy + 1.5 * torch::cos(gx / 9 - ph) + 0.2 * ph - 0.5}, -1).contiguous();
+      const std::string saved = ops::GetAltCorrLevelsKernel();
+      for (bool half : {false, true}) {
+        ops::AltCorrPyramid pyr(fmaps, 4, 3, half);
+        for (int kind = 0; kind < 2; ++kind) {
+          const at::Tensor& c = kind == 0 ? coords : smooth;
+          double ms[2];
+          at::Tensor res[2];
+          const char* names[2] = {"warp", "tiled"};
+          for (int k = 0; k < 2; ++k) {
+            ops::SetAltCorrLevelsKernel(names[k]);
+            ms[k] = median_ms([&] { pyr.Lookup(c, ti, tj); });
+            res[k] = pyr.Lookup(c, ti, tj);
+          }
+          std::printf("correlation lookup only (alt_corr_levels, %lld edges, %s storage, %s coords): warp %.3f ms, "
+                      "tiled %.3f ms (x%.2f); max abs diff tiled vs warp %.3g\n",
+                      (long long)e, half ? "float16" : "float32", kind == 0 ? "random" : "smooth", ms[0], ms[1],
+                      ms[1] > 0 ? ms[0] / ms[1] : 0.0, (res[1] - res[0]).abs().max().item<double>());
+        }
+      }
+      ops::SetAltCorrLevelsKernel(saved);
+    }
   }
   return 0;
 }
@@ -198,13 +232,14 @@ int RunBenchNet(const BenchNetArgs& a) {
   if (a.device == "cuda" || (a.device == "auto" && torch::cuda::is_available())) dev = torch::Device(torch::kCUDA, 0);
   else if (a.device != "cpu" && a.device != "auto")
     throw InvalidArgument(OptionError("bench-net", "--device", a.device, "one of auto, cpu, cuda"));
+  ops::SetAltCorrLevelsKernel(a.alt_corr_kernel);  // CUDA only: the CPU lookup ignores it
   if (!a.slam_pass.empty()) return RunSlamPass(a, dev);
   net::D3FlowNetOptions opt;
   opt.alt_corr = a.alt;
   net::D3FlowNet model(opt);
   model->to(dev);
-  std::printf("bench-net on %s (%s correlation), %d timed runs after 1 warm-up\n", dev.str().c_str(),
-              a.alt ? "alt" : "volume", a.repeats);
+  std::printf("bench-net on %s (%s correlation, alt corr kernel %s), %d timed runs after 1 warm-up\n",
+              dev.str().c_str(), a.alt ? "alt" : "volume", a.alt_corr_kernel.c_str(), a.repeats);
   std::printf("peak memory: %s\n", dev.is_cuda() ? "CUDA allocator peak (allocated bytes)" : "process peak RSS (VmHWM)");
   std::stringstream ss(a.sizes);
   std::string item;
@@ -253,6 +288,7 @@ Registrar reg{"bench-net", [](CLI::App& app, CommandFn* fn) {
                                 "in each precision / layout instead");
                 sub->add_option("--edges", a->edges, "Edges of the --slam-pass update pass (48: the frontend's)");
                 sub->add_flag("--alt", a->alt, "On-the-fly correlation instead of the stored volume");
+                AddAltCorrKernelFlag(sub, &a->alt_corr_kernel);
                 sub->callback([fn, a] { *fn = [a] { return RunBenchNet(*a); }; });
               }};
 

@@ -1,6 +1,6 @@
 // The SLAM's speed and precision flags shared by `d3flow eval` and `d3flow bench-slam` (SlamOptions::amp,
 // fused_projection, cuda_graphs, encoder_graphs, cudnn_benchmark, corr_half, net_dtype, channels_last, ba_graphs,
-// frontend_corr, dba_fused):
+// frontend_corr, dba_fused) and --alt-corr-kernel (process-wide, not a SlamOptions field: ops::SetAltCorrLevelsKernel):
 // one definition of their names, defaults, allowed values and the way they reach SlamOptions, so the two commands
 // agree. (`d3flow serve --net-dtype` is not one of them: it has no default and goes to the runner as a setting.)
 #pragma once
@@ -10,6 +10,7 @@
 #include <string>
 
 #include "common/error.h"
+#include "core/ops/correlation.h"
 #include "core/slam/options.h"
 
 namespace d3flow {
@@ -28,6 +29,9 @@ struct SlamSpeedFlags {
   std::string ba_graphs = "off";         // SlamOptions::ba_graphs: on | off
   std::string frontend_corr = "auto";    // SlamOptions::frontend_corr: auto | alt | volume
   std::string dba_fused = "off";         // SlamOptions::dba_fused: on | off
+  // The CUDA kernel of the on-the-fly correlation lookup (ops::AltCorrLevels): warp (default) | tiled. Process-wide,
+  // set by ApplyTo; CUDA only: on the CPU the lookup is the CPU kernel whatever the value (a documented no-op).
+  std::string alt_corr_kernel = "warp";
 
   // --amp fp16 on a non-CUDA device: InvalidArgument "<command>: --amp fp16 needs --device cuda ...", before
   // anything runs.
@@ -49,8 +53,22 @@ struct SlamSpeedFlags {
     s->ba_graphs = ba_graphs == "on";
     s->frontend_corr = frontend_corr;
     s->dba_fused = dba_fused == "on";
+    ops::SetAltCorrLevelsKernel(alt_corr_kernel);  // not a SlamOptions field: the op's process-wide choice
   }
 };
+
+// --alt-corr-kernel warp|tiled (default warp), also registered by `d3flow bench-net`; the caller passes the value to
+// ops::SetAltCorrLevelsKernel.
+inline void AddAltCorrKernelFlag(CLI::App* cmd, std::string* value) {
+  cmd->add_option("--alt-corr-kernel", *value,
+                  "The CUDA kernel of the on-the-fly correlation lookup (the alt pyramid's, every level of every edge "
+                  "in one launch): warp (default: one warp per edge and source pixel, a shuffle reduction per tap) | "
+                  "tiled (one block per 4x8 tile of source pixels, the target features of the tile's windows staged "
+                  "through shared memory; float32 arithmetic, float64 keeps warp); equal to rounding; not yet "
+                  "measured on a GPU; CUDA only, no effect on the CPU (ops::SetAltCorrLevelsKernel, docs/slam.md)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"warp", "tiled"}));
+}
 
 // The help of the flags each command words for itself (what the setting means for that command's output).
 struct SlamSpeedHelp {
@@ -58,7 +76,7 @@ struct SlamSpeedHelp {
 };
 
 // Registers --fused-projection, --cuda-graphs, --encoder-graphs, --cudnn-benchmark, --corr-half, --net-dtype,
-// --channels-last, --ba-graphs, --frontend-corr and --dba-fused, in that order, with their defaults shown. --amp stays
+// --channels-last, --ba-graphs, --frontend-corr, --dba-fused and --alt-corr-kernel, in that order, with their defaults shown. --amp stays
 // with each command (its help and whether it shows the default differ); it is read from f->amp all the same.
 inline void AddSlamSpeedFlags(CLI::App* cmd, SlamSpeedFlags* f, const SlamSpeedHelp& help) {
   auto on_off = [cmd](const std::string& name, std::string* value, const std::string& text) {
@@ -99,6 +117,7 @@ inline void AddSlamSpeedFlags(CLI::App* cmd, SlamSpeedFlags* f, const SlamSpeedH
          "The DBA's steps (frontend and backend) through the fused step: a few custom CUDA kernels per step instead "
          "of ~450 ATen ops, the same arithmetic in host loops on the CPU (on), or the ATen step (off, default); equal "
          "to rounding; not yet measured on a GPU (SlamOptions::dba_fused, docs/slam.md)");
+  AddAltCorrKernelFlag(cmd, &f->alt_corr_kernel);
 }
 
 }  // namespace cli

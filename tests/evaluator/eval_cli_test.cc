@@ -328,6 +328,39 @@ TEST(DbaFusedCli, ValuesAreOnOrOff) {
   EXPECT_NE(out.find("dba fused on"), std::string::npos) << out;
 }
 
+// --alt-corr-kernel of `d3flow eval`, `d3flow bench-slam` and `d3flow bench-net` (ops::SetAltCorrLevelsKernel, the
+// CUDA kernel of the on-the-fly correlation lookup): warp | tiled, anything else is a usage error naming the flag and
+// the value; CUDA only: on the CPU both values run (the CPU lookup has one kernel), and bench-net prints the setting.
+TEST(AltCorrKernelCli, ValuesAreWarpOrTiledAndANoOpOnTheCpu) {
+  std::string out;
+  if (RunCmd(kBin + " bench-slam --help", &out) != 0) GTEST_SKIP() << "no bench-slam in this build";
+  EXPECT_NE(out.find("--alt-corr-kernel"), std::string::npos) << out;
+  for (const std::string cmd : {" eval synth:nothing", " bench-slam --frames 2 --sizes 16x16", " bench-net --device cpu"}) {
+    SCOPED_TRACE(cmd);
+    EXPECT_NE(RunCmd(kBin + cmd + " --alt-corr-kernel fastest", &out), 0) << out;
+    EXPECT_NE(out.find("--alt-corr-kernel"), std::string::npos) << out;
+    EXPECT_NE(out.find("fastest"), std::string::npos) << out;
+  }
+  for (const std::string cmd : {" eval --help", " bench-net --help"}) {
+    ASSERT_EQ(RunCmd(kBin + cmd, &out), 0) << out;
+    EXPECT_NE(out.find("--alt-corr-kernel"), std::string::npos) << cmd << ": " << out;
+    EXPECT_NE(out.find("CUDA only"), std::string::npos) << cmd << ": " << out;
+  }
+  for (const std::string k : {"warp", "tiled"}) {
+    SCOPED_TRACE(k);
+    ASSERT_EQ(RunCmd(kBin + " bench-slam --device cpu --frames 2 --sizes 16x16 --frontend-corr alt --alt-corr-kernel " + k,
+                     &out),
+              0)
+        << out;
+    EXPECT_NE(out.find("16x16: frontend corr alt"), std::string::npos) << out;
+    ASSERT_EQ(RunCmd(kBin + " bench-net --device cpu --slam-pass 16x16 --edges 2 --repeats 1 --alt-corr-kernel " + k,
+                     &out),
+              0)
+        << out;
+    EXPECT_NE(out.find("alt corr kernel " + k), std::string::npos) << out;
+  }
+}
+
 }  // namespace
 }  // namespace eval
 }  // namespace d3flow
