@@ -17,6 +17,7 @@
 #include "cli/slam_flags.h"
 #include "common/error.h"
 #include "core/net/weights.h"
+#include "core/ops/correlation.h"
 #include "core/ops/device_memory.h"
 #include "core/slam/net_operator.h"
 #include "core/slam/profile.h"
@@ -236,9 +237,10 @@ int RunBench(const BenchArgs& a) {
                   (long long)n, (long long)r.stats.keyframes, (long long)r.stats.evicted, n / slam_s,
                   n / track_s, r.stats.seconds_backend, r.stats.seconds_filler, r.stats.buffer_bytes / 1048576.0,
                   peak / 1048576.0, rss.c_str());
-      std::fprintf(stderr, "bench-slam %dx%d: frontend corr %s, net dtype %s, encoder graphs %s\n", h, w,
-                   ro.slam.FrontendCorrVolume(h / 8, w / 8) ? "volume" : "alt", ro.slam.ResolvedNetDtype().c_str(),
-                   ro.slam.ResolvedEncoderGraphs() ? "on" : "off");
+      std::fprintf(stderr, "bench-slam %dx%d: frontend corr %s, net dtype %s, encoder graphs %s, alt corr kernel %s\n",
+                   h, w, ro.slam.FrontendCorrVolume(h / 8, w / 8) ? "volume" : "alt",
+                   ro.slam.ResolvedNetDtype().c_str(), ro.slam.ResolvedEncoderGraphs() ? "on" : "off",
+                   ops::GetAltCorrLevelsKernel().c_str());
       if (ro.slam.FrontendCorrVolume(h / 8, w / 8)) {
         // SlamOptions::frontend_corr = volume: the frontend's per-edge state (GRU state + volumes) at its largest.
         std::fprintf(stderr, "bench-slam %dx%d: frontend edge state peak %.1f MB (volumes)\n", h, w,
