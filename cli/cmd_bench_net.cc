@@ -42,6 +42,9 @@ struct BenchNetArgs {
   std::string slam_pass;
   int edges = 48;
   std::string alt_corr_kernel = "warp";  // ops::SetAltCorrLevelsKernel for the runs (--slam-pass times both as well)
+  // cuDNN's autotuner (at::globalContext().setBenchmarkCuDNN) for the whole run: the warm-ups pay the tuning, the
+  // timed runs show the steady state of fixed shapes (issue 18: what bucketed edge counts would buy the SLAM).
+  std::string cudnn_benchmark = "off";
 };
 
 // Peak memory since the last reset: CUDA allocator peak on GPU, process peak RSS (VmHWM) on CPU.
@@ -233,6 +236,12 @@ int RunBenchNet(const BenchNetArgs& a) {
   else if (a.device != "cpu" && a.device != "auto")
     throw InvalidArgument(OptionError("bench-net", "--device", a.device, "one of auto, cpu, cuda"));
   ops::SetAltCorrLevelsKernel(a.alt_corr_kernel);  // CUDA only: the CPU lookup ignores it
+  if (a.cudnn_benchmark == "on") {
+    if (!dev.is_cuda())
+      throw InvalidArgument(OptionError("bench-net", "--cudnn-benchmark", "on",
+                                        "cuDNN's autotuner needs a CUDA device: use --device cuda"));
+    at::globalContext().setBenchmarkCuDNN(true);
+  }
   if (!a.slam_pass.empty()) return RunSlamPass(a, dev);
   net::D3FlowNetOptions opt;
   opt.alt_corr = a.alt;
@@ -289,6 +298,12 @@ Registrar reg{"bench-net", [](CLI::App& app, CommandFn* fn) {
                 sub->add_option("--edges", a->edges, "Edges of the --slam-pass update pass (48: the frontend's)");
                 sub->add_flag("--alt", a->alt, "On-the-fly correlation instead of the stored volume");
                 AddAltCorrKernelFlag(sub, &a->alt_corr_kernel);
+                sub->add_option("--cudnn-benchmark", a->cudnn_benchmark,
+                                "cuDNN's autotuner for every convolution of the run (on: the warm-ups tune each shape, "
+                                "the timed runs show the fixed-shape steady state; CUDA only) or cuDNN's heuristic "
+                                "(off)")
+                    ->capture_default_str()
+                    ->check(CLI::IsMember({"on", "off"}));
                 sub->callback([fn, a] { *fn = [a] { return RunBenchNet(*a); }; });
               }};
 

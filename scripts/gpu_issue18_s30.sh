@@ -7,7 +7,8 @@
 #   - t=0: build d3flow + the CUDA tests in TESTS; meanwhile OLD, when given, runs TUM for its ATE;
 #   - the CUDA twins (the parallel fused DBA, the tiled correlation, the shared graph-capture step of the encoder and
 #     BA graph caches, the oracle SLAM);
-#   - `d3flow bench-dba` (FastStep vs fused, per kernel) and `bench-net --slam-pass` at both sizes;
+#   - `d3flow bench-dba` (FastStep vs fused, per kernel) and `bench-net --slam-pass` at both sizes, also with
+#     `--cudnn-benchmark on` (the update network at fixed shapes after cuDNN's autotuner);
 #   - bench-slam 240x320 rows alternating OLD / defaults / --dba-fused on, a --profile row of --dba-fused on;
 #     240x808: defaults / tiled / fused / both; TUM with the defaults and with --dba-fused on.
 #  MODE=long (a second call on the warm machine, reusing build-gpu): 2,000 frames with the motion filter at both
@@ -76,6 +77,9 @@ stamp "tiled: '${TILED}'"
 for s in 240x320 240x808; do
   timeout 60 "$NEW" bench-net --device cuda --slam-pass $s > "$O/t/net_$s.txt" 2>&1; stamp "bench-net --slam-pass $s rc=$?"
   grep -iE "corr|update pass" "$O/t/net_$s.txt" | head -8
+  # cuDNN's autotuner at fixed shapes (the warm-ups tune): what bucketed edge counts could buy the update network.
+  timeout 90 "$NEW" bench-net --device cuda --slam-pass $s --cudnn-benchmark on > "$O/t/net_${s}_cudnnbench.txt" 2>&1
+  stamp "bench-net --slam-pass $s --cudnn-benchmark on rc=$?"; grep -iE "update pass|encoder" "$O/t/net_${s}_cudnnbench.txt" | head -6
 done
 DBA="--dba-fused on"
 [ -n "$OLD" ] && bs 320_old1 $OLD 200 --sizes 240x320 $OLDFLAGS

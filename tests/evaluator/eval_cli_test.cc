@@ -354,12 +354,30 @@ TEST(AltCorrKernelCli, ValuesAreWarpOrTiledAndANoOpOnTheCpu) {
               0)
         << out;
     EXPECT_NE(out.find("16x16: frontend corr alt"), std::string::npos) << out;
+    EXPECT_NE(out.find("alt corr kernel " + k + "\n"), std::string::npos) << out;  // what bench-slam ran, per size
     ASSERT_EQ(RunCmd(kBin + " bench-net --device cpu --slam-pass 16x16 --edges 2 --repeats 1 --alt-corr-kernel " + k,
                      &out),
               0)
         << out;
     EXPECT_NE(out.find("alt corr kernel " + k), std::string::npos) << out;
   }
+}
+
+// --cudnn-benchmark of `d3flow bench-net` (cuDNN's autotuner for the run; issue 18): on | off (default, printed in
+// the --slam-pass header), anything else is a usage error; on is CUDA only, refused on the CPU naming the flag.
+TEST(BenchNetCli, CudnnBenchmarkIsOnOrOffAndCudaOnly) {
+  std::string out;
+  if (RunCmd(kBin + " bench-net --help", &out) != 0) GTEST_SKIP() << "no bench-net in this build";
+  EXPECT_NE(out.find("--cudnn-benchmark"), std::string::npos) << out;
+  EXPECT_NE(RunCmd(kBin + " bench-net --device cpu --cudnn-benchmark maybe", &out), 0) << out;
+  EXPECT_NE(out.find("--cudnn-benchmark"), std::string::npos) << out;
+  EXPECT_NE(RunCmd(kBin + " bench-net --device cpu --slam-pass 16x16 --edges 2 --repeats 1 --cudnn-benchmark on", &out),
+            0)
+      << out;
+  EXPECT_NE(out.find("--cudnn-benchmark"), std::string::npos) << out;
+  EXPECT_NE(out.find("--device cuda"), std::string::npos) << out;
+  ASSERT_EQ(RunCmd(kBin + " bench-net --device cpu --slam-pass 16x16 --edges 2 --repeats 1", &out), 0) << out;
+  EXPECT_NE(out.find("cudnn benchmark off"), std::string::npos) << out;
 }
 
 }  // namespace
