@@ -43,7 +43,9 @@ struct BenchArgs {
   int64_t edge_chunk = 0;         // SlamOptions::operator_edge_chunk
   int64_t edge_pixels = 0;        // SlamOptions::operator_edge_pixels
   SlamSpeedFlags speed;           // --amp, --fused-projection, ... --frontend-corr (cli/slam_flags.h)
-  int64_t keyframe_every = 4;
+  // -1 (the default): 0 with --weights (the SLAM's own keyframes with the weights' recorded settings, as `d3flow eval`
+  // runs them: issue 18's setting), 4 without (random weights: their near-zero flow would never pass the filter).
+  int64_t keyframe_every = -1;
   int64_t samples = 4;
   bool profile = false;          // a second, synchronised run per size with the stage breakdown
   int64_t profile_frames = 300;  // frames of that run (at most --frames)
@@ -127,8 +129,12 @@ void Sync(const std::string& device) {
 
 int RunBench(const BenchArgs& a) {
   if (a.frames < 2) throw InvalidArgument(OptionError("bench-slam", "--frames", std::to_string(a.frames), ">= 2"));
-  if (a.keyframe_every < 0)
-    throw InvalidArgument(OptionError("bench-slam", "--keyframe-every", std::to_string(a.keyframe_every), ">= 0"));
+  if (a.keyframe_every < -1)
+    throw InvalidArgument(OptionError("bench-slam", "--keyframe-every", std::to_string(a.keyframe_every),
+                                      ">= 0, or -1 (auto: 0 with --weights, else 4)"));
+  const int64_t every = a.keyframe_every >= 0 ? a.keyframe_every : (a.weights.empty() ? 4 : 0);
+  const char* every_note = a.keyframe_every >= 0 ? "" : (a.weights.empty() ? " (auto: forced, random weights)"
+                                                                            : " (auto: the weights' motion filter)");
   const bool cuda = a.device.rfind("cuda", 0) == 0;
   a.speed.CheckDevice("bench-slam", a.device);
   const int dev_index = cuda && a.device.size() > 5 ? std::stoi(a.device.substr(5)) : 0;
@@ -136,14 +142,14 @@ int RunBench(const BenchArgs& a) {
   std::printf("bench-slam: %lld frames, device %s, %s, amp %s, fused projection %s, cuda graphs %s, encoder graphs %s, "
               "ba graphs %s, cudnn benchmark %s, cudnn tf32 %s, corr half %s, frontend corr %s, dba fused %s, "
               "net dtype %s, channels last %s, "
-              "max_keyframes %lld, keyframe every %lld frames, torch %s\n",
+              "max_keyframes %lld, keyframe every %lld frames%s, torch %s\n",
               (long long)a.frames, a.device.c_str(), a.oracle ? "oracle" : "d3flow-net", a.speed.amp.c_str(),
               a.speed.fused_projection.c_str(), a.speed.cuda_graphs.c_str(), a.speed.encoder_graphs.c_str(),
               a.speed.ba_graphs.c_str(),
               a.speed.cudnn_benchmark.c_str(), at::globalContext().allowTF32CuDNN() ? "on" : "off",
               a.speed.corr_half.c_str(), a.speed.frontend_corr.c_str(), a.speed.dba_fused.c_str(), a.speed.net_dtype.c_str(),
-              a.speed.channels_last.c_str(), (long long)a.max_keyframes, (long long)a.keyframe_every,
-              TORCH_VERSION);
+              a.speed.channels_last.c_str(), (long long)a.max_keyframes, (long long)every,
+              every_note, TORCH_VERSION);
   std::stringstream ss(a.sizes);
   std::string sz;
   std::printf("| size (HxW) | frames | keyframes | evicted | fps | track fps | backend s | filler s | buffer MB | "
@@ -175,15 +181,15 @@ int RunBench(const BenchArgs& a) {
     a.speed.ApplyTo(&ro.slam);
     // Forced keyframes are kept (no removal of near-duplicates, which an untrained network's near-zero flow would
     // trigger every time), so the buffer fills and the oldest keyframes are evicted: the bounded-memory path runs.
-    if (a.keyframe_every > 0) ro.slam.keyframe_thresh = 0;
+    if (every > 0) ro.slam.keyframe_thresh = 0;
     // One run over n frames: the table row (profiled = false) or the stage breakdown (profiled = true).
     auto run = [&](int64_t n, bool profiled) {
       net::CheckpointMeta meta;
       auto op = eval::MakeOperator(seq, ro, h, w, &meta);
       const auto net_op = std::dynamic_pointer_cast<slam::NetUpdateOperator>(op);  // null for the oracle
       slam::SlamOptions so = ro.slam;
-      if (a.keyframe_every > 0) {
-        op = std::make_shared<EveryK>(op, a.keyframe_every);
+      if (every > 0) {
+        op = std::make_shared<EveryK>(op, every);
       } else {
         eval::SlamRunOptions ko = ro;  // the flags given, else the weights' recorded settings, else the defaults
         if (a.filter_thresh >= 0) ko.slam.filter_thresh = a.filter_thresh;
@@ -316,7 +322,8 @@ Registrar reg{"bench-slam", [](CLI::App& app, CommandFn* fn) {
                     ->capture_default_str()
                     ->check(CLI::Range(int64_t{1}, int64_t{1000}));
                 sub->add_option("--keyframe-every", a->keyframe_every,
-                                "Force a keyframe every N frames, kept (0 = the operator's motion filter)")
+                                "Force a keyframe every N frames, kept (0 = the operator's motion filter with the "
+                                "weights' recorded settings; -1, the default: 0 with --weights, else 4)")
                     ->capture_default_str();
                 sub->add_option("--filter-thresh", a->filter_thresh,
                                 "Motion filter threshold (mean flow, px at 1/8) used with --keyframe-every 0 "

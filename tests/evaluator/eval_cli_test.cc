@@ -363,6 +363,27 @@ TEST(AltCorrKernelCli, ValuesAreWarpOrTiledAndANoOpOnTheCpu) {
   }
 }
 
+// --keyframe-every of `d3flow bench-slam`: -1 (the default) resolves to the weights' motion filter (0) with --weights
+// (issue 18's setting) and to a forced keyframe every 4 frames with random weights; the header says which; < -1 is
+// refused naming the flag.
+TEST(BenchSlamCli, KeyframeEveryAutoFollowsTheWeights) {
+  std::string out;
+  if (RunCmd(kBin + " bench-slam --help", &out) != 0) GTEST_SKIP() << "no bench-slam in this build";
+  ASSERT_EQ(RunCmd(kBin + " bench-slam --device cpu --frames 2 --sizes 16x16", &out), 0) << out;
+  EXPECT_NE(out.find("keyframe every 4 frames (auto: forced, random weights)"), std::string::npos) << out;
+  ASSERT_EQ(RunCmd(kBin + " bench-slam --device cpu --frames 2 --sizes 16x16 --keyframe-every 2", &out), 0) << out;
+  EXPECT_NE(out.find("keyframe every 2 frames, torch"), std::string::npos) << out;
+  ASSERT_EQ(RunCmd(kBin + " bench-slam --device cpu --frames 3 --sizes 32x32 --weights " + std::string(D3FLOW_SOURCE_DIR) +
+                       "/models/d3flow_h200_run16a.pt",
+                   &out),
+            0)
+      << out;
+  EXPECT_NE(out.find("keyframe every 0 frames (auto: the weights' motion filter)"), std::string::npos) << out;
+  EXPECT_NE(out.find("filter 0.3 (weights)"), std::string::npos) << out;  // the recorded settings ran
+  EXPECT_NE(RunCmd(kBin + " bench-slam --device cpu --frames 2 --sizes 16x16 --keyframe-every -2", &out), 0) << out;
+  EXPECT_NE(out.find("--keyframe-every"), std::string::npos) << out;
+}
+
 // --cudnn-benchmark of `d3flow bench-net` (cuDNN's autotuner for the run; issue 18): on | off (default, printed in
 // the --slam-pass header), anything else is a usage error; on is CUDA only, refused on the CPU naming the flag.
 TEST(BenchNetCli, CudnnBenchmarkIsOnOrOffAndCudaOnly) {
