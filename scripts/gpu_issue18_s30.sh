@@ -54,7 +54,8 @@ if [ "$MODE" = long ]; then
   tar czf "$O/t.tgz" -C "$O" t && rm -rf "$O/t"; stamp done; exit 0
 fi
 TESTS="core_ba_dba_fused_cuda_test evaluator_slam_dba_fused_cuda_test core_ops_correlation_cuda_test
-  evaluator_slam_encoder_graphs_cuda_test core_slam_ba_graphs_cuda_test evaluator_slam_cuda_test"; TESTS=$(echo $TESTS)
+  evaluator_slam_encoder_graphs_cuda_test core_slam_ba_graphs_cuda_test core_slam_update_graphs_cuda_test evaluator_slam_cuda_test
+  evaluator_slam_graphs_cuda_test"; TESTS=$(echo $TESTS)
 op=""; if [ -n "$OLD" ]; then ( ev old $OLD $VAL/val_tum.h5 $OLDFLAGS ) & op=$!; fi
 D3FLOW_GRPC_PACK=/nonexistent \
 D3FLOW_CMAKE_ARGS="-DD3FLOW_LAYERS=dataloader;evaluator -DD3FLOW_CORE_PARTS=ops;net;ba;slam -DD3FLOW_BUILD_TESTS=ON" \
@@ -64,7 +65,7 @@ stamp "built"
 [ -x "$NEW" ] && (cd build-gpu && tar czf "$O/gpubin_new.tgz" bin/d3flow $(find . -name '*.so*' -not -path './_deps/*'))
 [ -n "$op" ] && wait $op
 [ -x "$NEW" ] || { tar czf "$O/t.tgz" -C "$O" t; exit 1; }
-(cd build-gpu && timeout 200 ctest -R "dba_fused_cuda|correlation_cuda|encoder_graphs_cuda|ba_graphs_cuda|evaluator/slam_cuda" \
+(cd build-gpu && timeout 200 ctest -R "dba_fused_cuda|correlation_cuda|encoder_graphs_cuda|ba_graphs_cuda|update_graphs_cuda|slam_graphs_cuda|evaluator/slam_cuda" \
   --output-on-failure --timeout 150) > "$O/t/ctest.log" 2>&1
 stamp "cuda tests: $(grep -E "tests passed|tests failed" "$O/t/ctest.log")"; grep -E "\*\*\*Failed|FAILED|Failure|Not Run|Timeout" "$O/t/ctest.log" | head -20
 if "$NEW" bench-dba --help > /dev/null 2>&1; then

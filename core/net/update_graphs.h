@@ -43,7 +43,9 @@ struct UpdateGraphStats {
 
 class UpdateGraphCache {
  public:
-  // Throws InvalidArgument naming UpdateGraphOptions::<field> for out-of-range options.
+  // Throws InvalidArgument naming UpdateGraphOptions::<field> for out-of-range options. A failed capture throws
+  // std::runtime_error "net::UpdateGraphCache: capturing the update pass failed: ..." after the allocator clean-up
+  // (core/ops/cuda/graph_capture.h); an error of the eager warm-up propagates as it is.
   explicit UpdateGraphCache(UpdateModule module, UpdateGraphOptions opts = {});
   ~UpdateGraphCache();
   UpdateGraphCache(const UpdateGraphCache&) = delete;

@@ -17,6 +17,8 @@
 #include <array>
 #include <map>
 #include <memory>
+#include <stdexcept>
+#include <string>
 #include <vector>
 
 #include <ATen/ATen.h>
@@ -26,11 +28,12 @@
 
 #include "common/error.h"
 #include "core/net/update_graphs.h"
+#include "core/ops/cuda/graph_capture.h"
 
 namespace d3flow {
 namespace net {
 
-using PoolId = decltype(at::cuda::graph_pool_handle());
+using cuda_graphs::PoolId;
 
 struct UpdateGraphCache::Impl {
   // One shape's graph. Member order matters at destruction: the static outputs (pool blocks) go before the graph.
@@ -122,31 +125,15 @@ UpdateOutput UpdateGraphCache::ForwardEdges(const at::Tensor& net, const at::Ten
       m.pool = at::cuda::graph_pool_handle();
       m.have_pool = true;
     }
-    // Warm-up and capture on a side stream (capture is not allowed on the default stream, and the warm-up must
-    // run on the capturing stream so that the allocator's and cuDNN's per-stream state exists before capture).
-    // Host fences order it against the current stream: the inputs were copied there, the replay runs there.
-    c10::cuda::CUDAStream current = c10::cuda::getCurrentCUDAStream(dev.index());
-    current.synchronize();
-    c10::cuda::CUDAStream side = c10::cuda::getStreamFromPool(/*isHighPriority=*/false, dev.index());
-    {
-      c10::cuda::CUDAStreamGuard stream_guard(side);
-      for (int k = 0; k < 2; ++k) (void)module_->ForwardEdges(g->in[0], g->in[1], g->in[2], g->in[3], g->in[4]);
-      side.synchronize();
-      g->graph = std::make_unique<at::cuda::CUDAGraph>();
-      g->graph->capture_begin(m.pool);
-      try {
-        g->out = module_->ForwardEdges(g->in[0], g->in[1], g->in[2], g->in[3], g->in[4]);
-      } catch (...) {
-        // End the capture so that the stream leaves capture mode; the first error is the one to report.
-        try {
-          g->graph->capture_end();
-        } catch (...) {
-        }
-        throw;
-      }
-      g->graph->capture_end();
-    }
-    side.synchronize();
+    // Warm-up (twice) and capture on a side stream, the clean-up after a failed capture: core/ops/cuda/graph_capture.h.
+    // A failed capture is an error of the call (this cache does not fall back to the eager pass).
+    const std::string error = cuda_graphs::CaptureOnSideStream(
+        &g->graph, m.pool, dev.index(),
+        [&] {
+          for (int k = 0; k < 2; ++k) (void)module_->ForwardEdges(g->in[0], g->in[1], g->in[2], g->in[3], g->in[4]);
+        },
+        [&] { g->out = module_->ForwardEdges(g->in[0], g->in[1], g->in[2], g->in[3], g->in[4]); });
+    if (!error.empty()) throw std::runtime_error("net::UpdateGraphCache: capturing the update pass failed: " + error);
     m.graphs.emplace(std::move(key), std::move(owned));
   }
   // replay() launches on the current stream, after the copies above; the clones follow it on the same stream.

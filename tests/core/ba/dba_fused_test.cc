@@ -209,29 +209,7 @@ TEST(FusedBA, OpsPerStep) {
   EXPECT_LT(testing::Get(f, "total"), testing::Get(base, "total"));
 }
 
-TEST(FusedBA, KernelThreadSplitCoversEveryEntryOnce) {
-  // The solve kernel's strided split (thread t of nt owns entries t, t + nt, ...; the Cholesky's rows below the pivot
-  // likewise), emulated on the host with 2, 7, 36, 256 threads: bit for bit the single-thread result (every entry's
-  // sum keeps its order), so the split writes every entry exactly once.
-  const Problem p = testing::MakeProblem(2, 6, 5, 7, 31);
-  torch::NoGradGuard ng;
-  Options opts;
-  const StepPlan plan = MakeStepPlan(p.ii, p.jj, 6, opts.fixedp, p.disps.device());
-  const std::vector<at::Tensor> ix = PlanIndexTensors(plan);
-  const std::vector<int64_t> shape = PlanShape(plan);  // {n, fixedp, e, P, fixed, M, nmax}
-  FusedLayout L;
-  L.n = shape[0], L.e = shape[2], L.P = shape[3], L.fixed = shape[4], L.M = shape[5], L.nmax = shape[6];
-  L.ii = ix[0], L.jj = ix[1], L.kx = ix[2], L.kk = ix[3], L.ez_slot = ix[4], L.slot_pose = ix[5];
-  L.pair_idx = ix[6], L.hidx = ix[7], L.vidx = ix[8];
-  const auto one = FusedStepHost(L, p.target, p.weight, p.eta, p.poses, p.disps, p.intrinsics, opts, 1);
-  const auto via_plan = Step(p, p.eta, opts, true);
-  EXPECT_TRUE(one.first.equal(via_plan.first) && one.second.equal(via_plan.second));
-  for (int nt : {2, 7, 36, 256}) {
-    const auto r = FusedStepHost(L, p.target, p.weight, p.eta, p.poses, p.disps, p.intrinsics, opts, nt);
-    EXPECT_TRUE(r.first.equal(one.first) && r.second.equal(one.second)) << nt << " threads";
-  }
-}
-
+// The fused step's layout of problem p (the plan's index tensors and shape).
 FusedLayout LayoutOf(const Problem& p, const Options& opts) {
   const StepPlan plan = MakeStepPlan(p.ii, p.jj, p.disps.size(1), opts.fixedp, p.disps.device());
   const std::vector<at::Tensor> ix = PlanIndexTensors(plan);
@@ -241,6 +219,23 @@ FusedLayout LayoutOf(const Problem& p, const Options& opts) {
   L.ii = ix[0], L.jj = ix[1], L.kx = ix[2], L.kk = ix[3], L.ez_slot = ix[4], L.slot_pose = ix[5];
   L.pair_idx = ix[6], L.hidx = ix[7], L.vidx = ix[8];
   return L;
+}
+
+TEST(FusedBA, KernelThreadSplitCoversEveryEntryOnce) {
+  // The solve kernel's strided split (thread t of nt owns entries t, t + nt, ...; the Cholesky's rows below the pivot
+  // likewise), emulated on the host with 2, 7, 36, 256 threads: bit for bit the single-thread result (every entry's
+  // sum keeps its order), so the split writes every entry exactly once.
+  const Problem p = testing::MakeProblem(2, 6, 5, 7, 31);
+  torch::NoGradGuard ng;
+  Options opts;
+  const FusedLayout L = LayoutOf(p, opts);
+  const auto one = FusedStepHost(L, p.target, p.weight, p.eta, p.poses, p.disps, p.intrinsics, opts, 1);
+  const auto via_plan = Step(p, p.eta, opts, true);
+  EXPECT_TRUE(one.first.equal(via_plan.first) && one.second.equal(via_plan.second));
+  for (int nt : {2, 7, 36, 256}) {
+    const auto r = FusedStepHost(L, p.target, p.weight, p.eta, p.poses, p.disps, p.intrinsics, opts, nt);
+    EXPECT_TRUE(r.first.equal(one.first) && r.second.equal(one.second)) << nt << " threads";
+  }
 }
 
 TEST(FusedBA, CudaOrderMatchesFastStep) {
