@@ -27,7 +27,6 @@ namespace ba {
 
 namespace {
 
-using cuda_graphs::PoolId;
 
 int64_t Bits(double v) {
   int64_t b = 0;
@@ -64,8 +63,7 @@ struct StepGraphCache::Impl {
     at::Tensor poses, disps;  // the captured loop's outputs, overwritten by every replay
   };
   std::map<std::vector<int64_t>, std::unique_ptr<Graph>> graphs;
-  PoolId pool{};
-  bool have_pool = false;
+  cuda_graphs::SharedPool pool;
   int64_t replays = 0, failures = 0;
 };
 
@@ -140,14 +138,10 @@ std::pair<at::Tensor, at::Tensor> StepGraphCache::Run(const StepPlan& plan, cons
     for (const at::Tensor& t : index) g->index.push_back(StaticLike(t));
     g->plan = PlanWithIndexTensors(plan, g->index);
     copy_in(g);
-    if (!m.have_pool) {
-      m.pool = at::cuda::graph_pool_handle();
-      m.have_pool = true;
-    }
     // Warm-up (once; an error of it is the eager loop's own and propagates) and capture on a side stream, the
     // clean-up after a failed capture: core/ops/cuda/graph_capture.h.
     const std::string error = cuda_graphs::CaptureOnSideStream(
-        &g->graph, m.pool, dev.index(), [&] { (void)run_static(g); },
+        &g->graph, m.pool.Get(), dev.index(), [&] { (void)run_static(g); },
         [&] { std::tie(g->poses, g->disps) = run_static(g); });
     if (!error.empty()) {
       // Never stop the SLAM for a capture failure: disable the cache (logged once) and run this call eagerly.

@@ -34,7 +34,6 @@ namespace net {
 
 namespace {
 
-using cuda_graphs::PoolId;
 
 // A static buffer like t: same sizes, dtype and device, and t's strides where they are dense (a channels-last
 // input stays so); contiguous otherwise (an expanded or overlapping view).
@@ -54,8 +53,7 @@ struct CallGraphCache::Impl {
     std::vector<at::Tensor> out;  // the captured call's outputs, overwritten by every replay
   };
   std::map<std::vector<int64_t>, std::unique_ptr<Graph>> graphs;
-  PoolId pool{};
-  bool have_pool = false;
+  cuda_graphs::SharedPool pool;
   int64_t replays = 0, failures = 0;
 };
 
@@ -110,13 +108,9 @@ std::vector<at::Tensor> CallGraphCache::Run(const std::vector<at::Tensor>& input
       g->in.push_back(StaticLike(t));
       g->in.back().copy_(t);
     }
-    if (!m.have_pool) {
-      m.pool = at::cuda::graph_pool_handle();
-      m.have_pool = true;
-    }
     // Warm-up (twice) and capture on a side stream, the clean-up after a failed capture: core/ops/cuda/graph_capture.h.
     const std::string error = cuda_graphs::CaptureOnSideStream(
-        &g->graph, m.pool, dev.index(),
+        &g->graph, m.pool.Get(), dev.index(),
         [&] {
           for (int k = 0; k < 2; ++k) (void)fn(g->in);
         },

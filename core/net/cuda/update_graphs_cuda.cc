@@ -33,7 +33,6 @@
 namespace d3flow {
 namespace net {
 
-using cuda_graphs::PoolId;
 
 struct UpdateGraphCache::Impl {
   // One shape's graph. Member order matters at destruction: the static outputs (pool blocks) go before the graph.
@@ -47,8 +46,7 @@ struct UpdateGraphCache::Impl {
   // graphs of a family share them: every call copies its own inputs in just before its replay on the same stream.
   std::map<std::vector<int64_t>, std::array<at::Tensor, 5>> families;
   std::map<std::vector<int64_t>, std::unique_ptr<Graph>> graphs;
-  PoolId pool{};
-  bool have_pool = false;
+  cuda_graphs::SharedPool pool;
   int64_t replays = 0;
 };
 
@@ -121,14 +119,10 @@ UpdateOutput UpdateGraphCache::ForwardEdges(const at::Tensor& net, const at::Ten
       g->in[k] = fam->second[k].narrow(1, 0, n_e);
       g->in[k].copy_(*xs[k]);
     }
-    if (!m.have_pool) {
-      m.pool = at::cuda::graph_pool_handle();
-      m.have_pool = true;
-    }
     // Warm-up (twice) and capture on a side stream, the clean-up after a failed capture: core/ops/cuda/graph_capture.h.
     // A failed capture is an error of the call (this cache does not fall back to the eager pass).
     const std::string error = cuda_graphs::CaptureOnSideStream(
-        &g->graph, m.pool, dev.index(),
+        &g->graph, m.pool.Get(), dev.index(),
         [&] {
           for (int k = 0; k < 2; ++k) (void)module_->ForwardEdges(g->in[0], g->in[1], g->in[2], g->in[3], g->in[4]);
         },

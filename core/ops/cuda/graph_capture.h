@@ -20,6 +20,23 @@ namespace cuda_graphs {
 
 using PoolId = decltype(at::cuda::graph_pool_handle());
 
+// One memory pool for every graph of a cache, made at the first capture (not at construction: a cache that never
+// captures takes no pool).
+class SharedPool {
+ public:
+  const PoolId& Get() {
+    if (!made_) {
+      id_ = at::cuda::graph_pool_handle();
+      made_ = true;
+    }
+    return id_;
+  }
+
+ private:
+  PoolId id_{};
+  bool made_ = false;
+};
+
 // After a failed capture, the caching allocator must stop routing allocations to the graph's pool. LibTorch 1.13's
 // capture_end tells the allocator before it calls cudaStreamEndCapture, so a failing end leaves nothing behind; some
 // 2.x releases call cudaStreamEndCapture first and throw before CUDACachingAllocator::endAllocateToPool, leaving

@@ -42,14 +42,9 @@ TEST(SlamDbaFused, FusedStepGivesTheDefaultTrajectoryMono) {
   ASSERT_TRUE(got.evaluated) << got.note;
   ASSERT_EQ(got.result.poses_cw.size(), ref.result.poses_cw.size());
   EXPECT_EQ(got.result.stats.keyframes, ref.result.stats.keyframes);
-  const double scale = std::max(1.0, ref.path_length);
-  double diff = 0;
-  for (size_t k = 0; k < ref.result.poses_cw.size(); ++k)
-    for (size_t j = 0; j < 7; ++j) {
-      const double d = std::abs(got.result.poses_cw[k][j] - ref.result.poses_cw[k][j]) / (j < 3 ? scale : 1.0);
-      diff = std::max(diff, d);
-      EXPECT_LT(d, 1e-4) << "frame " << k << " pose value " << j;
-    }
+  // Poses T_cw: translations relative to the path's scale, quaternions absolute.
+  const double diff = testing::MaxRelativePoseDifference(ref, got);
+  EXPECT_LT(diff, 1e-4);
   std::printf("[dba fused] mono: max pose difference %.3g (relative), ATE %.6g (off) vs %.6g (on)\n", diff,
               ref.ate_rmse, got.ate_rmse);
   EXPECT_GT(diff, 0.0);  // the fused step ran (another summation order)

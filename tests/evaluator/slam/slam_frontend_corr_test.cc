@@ -43,14 +43,8 @@ void ExpectSameRun(slam::Mode mode) {
   ASSERT_EQ(got.result.poses_cw.size(), ref.result.poses_cw.size());
   EXPECT_EQ(got.result.stats.keyframes, ref.result.stats.keyframes);
   // Poses T_cw: translations relative to the path's scale, quaternions absolute.
-  const double scale = std::max(1.0, ref.path_length);
-  double diff = 0;
-  for (size_t k = 0; k < ref.result.poses_cw.size(); ++k)
-    for (size_t j = 0; j < 7; ++j) {
-      const double d = std::abs(got.result.poses_cw[k][j] - ref.result.poses_cw[k][j]) / (j < 3 ? scale : 1.0);
-      diff = std::max(diff, d);
-      EXPECT_LT(d, 1e-4) << "frame " << k << " pose value " << j;
-    }
+  const double diff = testing::MaxRelativePoseDifference(ref, got);
+  EXPECT_LT(diff, 1e-4);
   std::printf("[frontend corr] %s: max pose difference %.3g (relative)\n", slam::ToString(mode).c_str(), diff);
   EXPECT_LE(std::abs(got.ate_rmse - ref.ate_rmse), 1e-3 * ref.ate_rmse + 1e-6);
   // 160x120: a 20x15 grid, 300 source pixels with 15x20 + 7x10 + 3x5 + 1x2 = 387 target values each (float32).

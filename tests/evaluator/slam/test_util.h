@@ -2,6 +2,7 @@
 #pragma once
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <string>
 
@@ -22,6 +23,17 @@ constexpr const char* kTwinDevice = "cuda";
 #else
 constexpr const char* kTwinDevice = "cpu";
 #endif
+
+// The largest difference between the keyframe poses T_cw of two runs of the same frames: translations relative to
+// the reference's path length (at least 1), quaternion components absolute. The runs must have as many poses.
+inline double MaxRelativePoseDifference(const SequenceRun& ref, const SequenceRun& got) {
+  const double scale = std::max(1.0, ref.path_length);
+  double diff = 0;
+  for (size_t k = 0; k < ref.result.poses_cw.size() && k < got.result.poses_cw.size(); ++k)
+    for (size_t j = 0; j < 7; ++j)
+      diff = std::max(diff, std::abs(got.result.poses_cw[k][j] - ref.result.poses_cw[k][j]) / (j < 3 ? scale : 1.0));
+  return diff;
+}
 
 // The largest distance between the camera positions of two runs of the same frames (T_cw -> centre -R^T t).
 inline double MaxCentreDistance(const slam::SlamResult& a, const slam::SlamResult& b) {
