@@ -19,12 +19,15 @@
 #   to run it as the defaults run now).
 # Env: VAL (folder with val_tum.h5 / val_kitti.h5, default .gpu/s27/val), WEIGHTS (models/d3flow_h200_run16a.pt),
 #      LIMIT (seconds after which no new row starts, default 520), OLDFLAGS, FLAGS (MODE=long).
-# Then the service (a third call): STEPS=1 LIMIT=570 scripts/gpu_service_run.sh OUT .deps/data/tum_fr1_rpy
-#   (carry .deps/grpc.tar.xz and .deps/data; its WatchJob Progress.fps and /metrics d3flow_slam_fps, issue 18 item 4).
+# SERVICE=1 (both modes; carry .deps/grpc.tar.xz and .deps/data/tum_fr1_rpy): MODE=ab builds the server too (the
+#   gRPC pack, the server layer), and MODE=long ends with the service on that binary (scripts/gpu_service_run.sh
+#   step 1, USE_BUILT: WatchJob's Progress.fps and /metrics d3flow_slam_fps against the in-process eval, issue 18
+#   item 4) in the time its rows leave. Without it: a third call, STEPS=1 LIMIT=570 scripts/gpu_service_run.sh OUT
+#   .deps/data/tum_fr1_rpy.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 O=${1:?usage: gpu_issue18_s30.sh OUT [OLD.tgz]}; OLDTGZ=${2:-}; VAL=${VAL:-.gpu/s27/val}; M=${WEIGHTS:-models/d3flow_h200_run16a.pt}
-MODE=${MODE:-ab}; LIMIT=${LIMIT:-520}; OLDFLAGS=${OLDFLAGS:-}; FLAGS=${FLAGS:-}
+MODE=${MODE:-ab}; LIMIT=${LIMIT:-520}; OLDFLAGS=${OLDFLAGS:-}; FLAGS=${FLAGS:-}; SERVICE=${SERVICE:-0}
 mkdir -p "$O/t"; t0=$(date +%s); stamp() { echo "[s30 +$(( $(date +%s) - t0 )) s] $*"; }
 el() { echo $(( $(date +%s) - t0 )); }
 left() { echo $(( 585 - $(el) )); }
@@ -51,14 +54,21 @@ if [ "$MODE" = long ]; then
   ev tum_flags $NEW $VAL/val_tum.h5 $FLAGS
   ev kitti_flags $NEW $VAL/val_kitti.h5 $FLAGS
   ev kitti_def $NEW $VAL/val_kitti.h5
+  if [ "$SERVICE" = 1 ] && "$NEW" serve --help > /dev/null 2>&1; then
+    stamp "service (step 1, $(( 580 - $(el) )) s left)"
+    USE_BUILT=1 BUILD_DIR=build-gpu STEPS=1 LIMIT=$(( 580 - $(el) )) WORK=/tmp/d3flow_service_s30 \
+      scripts/gpu_service_run.sh "$O/svc" .deps/data/tum_fr1_rpy 2>&1 | tee "$O/t/service.txt" | grep -E "^(submit|progress|eval|service|d3flow_slam_fps|run:)|fps" | head -20
+  fi
   tar czf "$O/t.tgz" -C "$O" t && rm -rf "$O/t"; stamp done; exit 0
 fi
 TESTS="core_ba_dba_fused_cuda_test evaluator_slam_dba_fused_cuda_test core_ops_correlation_cuda_test
   evaluator_slam_encoder_graphs_cuda_test core_slam_ba_graphs_cuda_test core_slam_update_graphs_cuda_test evaluator_slam_cuda_test
   evaluator_slam_graphs_cuda_test"; TESTS=$(echo $TESTS)
 op=""; if [ -n "$OLD" ]; then ( ev old $OLD $VAL/val_tum.h5 $OLDFLAGS ) & op=$!; fi
-D3FLOW_GRPC_PACK=/nonexistent \
-D3FLOW_CMAKE_ARGS="-DD3FLOW_LAYERS=dataloader;evaluator -DD3FLOW_CORE_PARTS=ops;net;ba;slam -DD3FLOW_BUILD_TESTS=ON" \
+PACK=/nonexistent; LAYERS="dataloader;evaluator"
+[ "$SERVICE" = 1 ] && { PACK=.deps/grpc; LAYERS="dataloader;evaluator;server"; }
+D3FLOW_GRPC_PACK=$PACK \
+D3FLOW_CMAKE_ARGS="-DD3FLOW_LAYERS=$LAYERS -DD3FLOW_CORE_PARTS=ops;net;ba;slam -DD3FLOW_BUILD_TESTS=ON" \
 D3FLOW_BUILD_ARGS="--target d3flow $TESTS" \
   nice -n 5 scripts/gpu_build.sh build-gpu > "$O/t/build.log" 2>&1 || { tail -40 "$O/t/build.log"; stamp "build failed"; }
 stamp "built"
