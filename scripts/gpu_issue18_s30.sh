@@ -18,7 +18,7 @@
 #   OLD.tgz: e.g. .gpu/s29/gpubin_s29.tgz (session 29's call-1 build, 304ed33: give OLDFLAGS="--encoder-graphs on"
 #   to run it as the defaults run now).
 # Env: VAL (folder with val_tum.h5 / val_kitti.h5, default .gpu/s27/val), WEIGHTS (models/d3flow_h200_run16a.pt),
-#      LIMIT (seconds after which no new row starts, default 520), OLDFLAGS, FLAGS (MODE=long).
+#      LIMIT (seconds after which no new row starts, default 555), OLDFLAGS, FLAGS (MODE=long).
 # SERVICE=1 (both modes; carry .deps/grpc.tar.xz and .deps/data/tum_fr1_rpy): MODE=ab builds the server too (the
 #   gRPC pack, the server layer), and MODE=long ends with the service on that binary (scripts/gpu_service_run.sh
 #   step 1, USE_BUILT: WatchJob's Progress.fps and /metrics d3flow_slam_fps against the in-process eval, issue 18
@@ -27,7 +27,7 @@
 set -uo pipefail
 cd "$(dirname "$0")/.."
 O=${1:?usage: gpu_issue18_s30.sh OUT [OLD.tgz]}; OLDTGZ=${2:-}; VAL=${VAL:-.gpu/s27/val}; M=${WEIGHTS:-models/d3flow_h200_run16a.pt}
-MODE=${MODE:-ab}; LIMIT=${LIMIT:-520}; OLDFLAGS=${OLDFLAGS:-}; FLAGS=${FLAGS:-}; SERVICE=${SERVICE:-0}
+MODE=${MODE:-ab}; LIMIT=${LIMIT:-555}; OLDFLAGS=${OLDFLAGS:-}; FLAGS=${FLAGS:-}; SERVICE=${SERVICE:-0}
 mkdir -p "$O/t"; t0=$(date +%s); stamp() { echo "[s30 +$(( $(date +%s) - t0 )) s] $*"; }
 el() { echo $(( $(date +%s) - t0 )); }
 left() { echo $(( 585 - $(el) )); }
@@ -79,31 +79,37 @@ stamp "built"
   --output-on-failure --timeout 150) > "$O/t/ctest.log" 2>&1
 stamp "cuda tests: $(grep -E "tests passed|tests failed" "$O/t/ctest.log")"; grep -E "\*\*\*Failed|FAILED|Failure|Not Run|Timeout" "$O/t/ctest.log" | head -20
 if "$NEW" bench-dba --help > /dev/null 2>&1; then
-  timeout 60 "$NEW" bench-dba --device cuda > "$O/t/bench_dba.txt" 2>&1; stamp "bench-dba rc=$?"; grep -E "^\|" "$O/t/bench_dba.txt" | head -12
-  timeout 40 "$NEW" bench-dba --device cuda --frames 33 --fixed 1 --edges 120 > "$O/t/bench_dba_p32.txt" 2>&1; stamp "bench-dba P=32 rc=$?"
-  grep -E "^\|" "$O/t/bench_dba_p32.txt" | head -6
+  timeout 40 "$NEW" bench-dba --device cuda > "$O/t/bench_dba.txt" 2>&1; stamp "bench-dba rc=$?"; grep -E "^\|" "$O/t/bench_dba.txt" | head -12
 fi
 TILED=""; "$NEW" bench-slam --help 2>&1 | grep -q -- "--alt-corr-kernel" && TILED="--alt-corr-kernel tiled"
 stamp "tiled: '${TILED}'"
-for s in 240x320 240x808; do
-  timeout 60 "$NEW" bench-net --device cuda --slam-pass $s > "$O/t/net_$s.txt" 2>&1; stamp "bench-net --slam-pass $s rc=$?"
-  grep -iE "corr|update pass" "$O/t/net_$s.txt" | head -8
-  # cuDNN's autotuner at fixed shapes (the warm-ups tune): what bucketed edge counts could buy the update network.
-  timeout 90 "$NEW" bench-net --device cuda --slam-pass $s --cudnn-benchmark on > "$O/t/net_${s}_cudnnbench.txt" 2>&1
-  stamp "bench-net --slam-pass $s --cudnn-benchmark on rc=$?"; grep -iE "update pass|encoder" "$O/t/net_${s}_cudnnbench.txt" | head -6
-done
+# The rows in the order of what they decide (the build takes ~340 s of the call): old / new / fused DBA at 240x320,
+# the tiled correlation at 240x808, then the repeats, TUM, the per-kernel benches and the profile.
 DBA="--dba-fused on"
 [ -n "$OLD" ] && bs 320_old1 $OLD 200 --sizes 240x320 $OLDFLAGS
 bs 320_def1 $NEW 200 --sizes 240x320
 bs 320_dba1 $NEW 200 --sizes 240x320 $DBA
-bs 320_def2 $NEW 200 --sizes 240x320
-bs 320_dba2 $NEW 200 --sizes 240x320 $DBA
-bs 320_dba_prof $NEW 200 --sizes 240x320 $DBA --profile --profile-frames 200
-[ -n "$OLD" ] && bs 320_old2 $OLD 200 --sizes 240x320 $OLDFLAGS
 bs 808_def $NEW 200 --sizes 240x808
 [ -n "$TILED" ] && bs 808_tiled $NEW 200 --sizes 240x808 $TILED
+bs 320_def2 $NEW 200 --sizes 240x320
+bs 320_dba2 $NEW 200 --sizes 240x320 $DBA
+[ -n "$OLD" ] && bs 320_old2 $OLD 200 --sizes 240x320 $OLDFLAGS
 bs 808_dba $NEW 200 --sizes 240x808 $DBA
 [ -n "$TILED" ] && bs 808_both $NEW 200 --sizes 240x808 $TILED $DBA
 ev tum_def $NEW $VAL/val_tum.h5
 ev tum_dba $NEW $VAL/val_tum.h5 $DBA
+for s in 240x320 240x808; do
+  [ "$(el)" -lt "$LIMIT" ] || break
+  timeout 40 "$NEW" bench-net --device cuda --slam-pass $s > "$O/t/net_$s.txt" 2>&1; stamp "bench-net --slam-pass $s rc=$?"
+  grep -iE "corr|update pass" "$O/t/net_$s.txt" | head -8
+done
+for s in 240x320 240x808; do
+  # cuDNN's autotuner at fixed shapes (the warm-ups tune): what bucketed edge counts could buy the update network.
+  [ "$(el)" -lt "$LIMIT" ] || break
+  timeout "$(left)" "$NEW" bench-net --device cuda --slam-pass $s --cudnn-benchmark on > "$O/t/net_${s}_cudnnbench.txt" 2>&1
+  stamp "bench-net --slam-pass $s --cudnn-benchmark on rc=$?"; grep -iE "update pass|encoder" "$O/t/net_${s}_cudnnbench.txt" | head -6
+done
+bs 320_dba_prof $NEW 200 --sizes 240x320 $DBA --profile --profile-frames 200
+[ "$(el)" -lt "$LIMIT" ] && timeout "$(left)" "$NEW" bench-dba --device cuda --frames 33 --fixed 1 --edges 120 > "$O/t/bench_dba_p32.txt" 2>&1 \
+  && { stamp "bench-dba P=32"; grep -E "^\|" "$O/t/bench_dba_p32.txt" | head -6; }
 tar czf "$O/t.tgz" -C "$O" t && rm -rf "$O/t"; stamp done
