@@ -41,10 +41,13 @@ at::Tensor Pool2(const at::Tensor& x) {
 }
 }  // namespace
 
-CorrPyramid::CorrPyramid(const at::Tensor& fmap1, const at::Tensor& fmap2, int64_t num_levels, int64_t radius)
-    : num_levels_(num_levels), radius_(radius) {
+CorrPyramid::CorrPyramid(const at::Tensor& fmap1, const at::Tensor& fmap2, int64_t num_levels, int64_t radius,
+                         int64_t first_level)
+    : num_levels_(num_levels), radius_(radius), first_level_(first_level) {
   EnsureOpsRegistered();
   CheckPyramidOptions(num_levels, radius);
+  TORCH_CHECK(first_level >= 0 && first_level < num_levels, "CorrPyramid: first_level must be in [0, ", num_levels,
+              "), got ", first_level);
   TORCH_CHECK(fmap1.dim() == 5 && fmap1.sizes() == fmap2.sizes(),
               "CorrPyramid: fmap1 and fmap2 must both be [B, E, C, h, w], got ", fmap1.sizes(), " and ",
               fmap2.sizes());
@@ -54,39 +57,48 @@ CorrPyramid::CorrPyramid(const at::Tensor& fmap1, const at::Tensor& fmap2, int64
   wd_ = fmap1.size(4);
   const int64_t c = fmap1.size(2), be = batch_ * edges_, hw = ht_ * wd_;
   auto f1 = fmap1.reshape({be, c, hw}) * kCorrFeatureScale;
-  auto f2 = fmap2.reshape({be, c, hw}) * kCorrFeatureScale;
-  auto corr = at::matmul(f1.transpose(1, 2), f2);  // [BE, hw, hw]
-  corr = corr.reshape({be * hw, 1, ht_, wd_});
-  for (int64_t l = 0; l < num_levels_; ++l) {
+  // first_level > 0: the target features pooled to that level first (pooling the volume over its target dims equals
+  // pooling the target features: the dot product is linear), so level 0's volume is never built.
+  auto t2 = fmap2.reshape({be, c, ht_, wd_}) * kCorrFeatureScale;
+  for (int64_t l = 0; l < first_level_; ++l) t2 = Pool2(t2);
+  const int64_t h2 = t2.size(2), w2 = t2.size(3);
+  auto corr = at::matmul(f1.transpose(1, 2), t2.reshape({be, c, h2 * w2}));  // [BE, hw, h2 w2]
+  corr = corr.reshape({be * hw, 1, h2, w2});
+  for (int64_t l = first_level_; l < num_levels_; ++l) {
     levels_.push_back(corr.reshape({be, ht_, wd_, corr.size(2), corr.size(3)}));
     if (l + 1 < num_levels_) corr = Pool2(corr);
   }
 }
 
-CorrPyramid CorrPyramid::FromLevels(std::vector<at::Tensor> levels, int64_t radius, int64_t batch) {
+CorrPyramid CorrPyramid::FromLevels(std::vector<at::Tensor> levels, int64_t radius, int64_t batch,
+                                    int64_t first_level) {
   EnsureOpsRegistered();
-  const int64_t num_levels = int64_t(levels.size());
-  CheckPyramidOptions(num_levels, radius);
+  const int64_t stored = int64_t(levels.size()), f = first_level;
+  TORCH_CHECK(f >= 0 && stored >= 1, "CorrPyramid::FromLevels: at least one level and first_level >= 0, got ",
+              stored, " levels, first_level ", f);
+  CheckPyramidOptions(f + stored, radius);
   const auto& l0 = levels[0];
-  TORCH_CHECK(l0.defined() && l0.dim() == 5 && l0.size(1) == l0.size(3) && l0.size(2) == l0.size(4),
-              "CorrPyramid::FromLevels: levels[0] must be [B*E, h, w, h, w], got ",
+  TORCH_CHECK(l0.defined() && l0.dim() == 5 && (l0.size(1) >> f) == l0.size(3) && (l0.size(2) >> f) == l0.size(4),
+              "CorrPyramid::FromLevels: levels[0] must be [B*E, h, w, h >> ", f, ", w >> ", f, "], got ",
               l0.defined() ? l0.sizes() : at::IntArrayRef{});
   TORCH_CHECK(l0.scalar_type() == at::kFloat || l0.scalar_type() == at::kDouble,
               "CorrPyramid::FromLevels: levels must be float32/float64, got ", l0.scalar_type());
   TORCH_CHECK(batch >= 1 && l0.size(0) % batch == 0, "CorrPyramid::FromLevels: batch ", batch,
               " must divide the levels' rows ", l0.size(0));
   const int64_t rows = l0.size(0), h = l0.size(1), w = l0.size(2);
-  for (int64_t l = 1; l < num_levels; ++l) {
-    const auto& lv = levels[size_t(l)];
+  for (int64_t k = 1; k < stored; ++k) {
+    const auto& lv = levels[size_t(k)];
+    const int64_t l = f + k;
     TORCH_CHECK(lv.defined() && lv.dim() == 5 && lv.size(0) == rows && lv.size(1) == h && lv.size(2) == w &&
                     lv.size(3) == (h >> l) && lv.size(4) == (w >> l),
-                "CorrPyramid::FromLevels: levels[", l, "] must be [", rows, ", ", h, ", ", w, ", ", h >> l, ", ",
-                w >> l, "], got ", lv.defined() ? lv.sizes() : at::IntArrayRef{});
+                "CorrPyramid::FromLevels: levels[", k, "] (level ", l, ") must be [", rows, ", ", h, ", ", w, ", ",
+                h >> l, ", ", w >> l, "], got ", lv.defined() ? lv.sizes() : at::IntArrayRef{});
     TORCH_CHECK(lv.scalar_type() == l0.scalar_type() && lv.device() == l0.device(),
                 "CorrPyramid::FromLevels: levels must share one dtype and device");
   }
   CorrPyramid p;
-  p.num_levels_ = num_levels;
+  p.num_levels_ = f + stored;
+  p.first_level_ = f;
   p.radius_ = radius;
   p.batch_ = batch;
   p.edges_ = rows / batch;
@@ -105,11 +117,11 @@ at::Tensor CorrPyramid::Lookup(const at::Tensor& coords) const {
   // per level: division by 2^l is exact; fewer ops per lookup, which the SLAM frontend runs at every update).
   const auto c0 = LevelCoords(coords.to(levels_[0].scalar_type()), 0);
   std::vector<at::Tensor> out;
-  for (int64_t l = 0; l < num_levels_; ++l) {
+  for (int64_t l = first_level_; l < num_levels_; ++l) {
     auto c = l == 0 ? c0 : c0 / static_cast<double>(1 << l);
-    out.push_back(CorrIndex(levels_[l], c, radius_).reshape({batch_, edges_, -1, ht_, wd_}));
+    out.push_back(CorrIndex(levels_[size_t(l - first_level_)], c, radius_).reshape({batch_, edges_, -1, ht_, wd_}));
   }
-  return at::cat(out, 2);
+  return out.size() == 1 ? out[0] : at::cat(out, 2);
 }
 
 AltCorrPyramid::AltCorrPyramid(const at::Tensor& fmaps, int64_t num_levels, int64_t radius, bool half_storage)

@@ -22,28 +22,38 @@ class CorrPyramid {
  public:
   // fmap1, fmap2: [B, E, C, h, w] float32/float64, same device: source (frame ii) and target (frame jj)
   // features of each edge. Memory: B*E*(h*w)^2 * 4/3 elements.
-  CorrPyramid(const at::Tensor& fmap1, const at::Tensor& fmap2, int64_t num_levels = 4, int64_t radius = 3);
+  // first_level (0 <= first_level < num_levels; SlamOptions::frontend_corr = "hybrid": 1) keeps only levels
+  // first_level..num_levels-1 (level 0 is then looked up on the fly: AltCorrPyramid with num_levels = first_level).
+  // The first kept level is then the volume of fmap1 against fmap2 pooled 2^first_level x 2^first_level (the dot
+  // product is linear: the pooled volume to float rounding) and the finer levels are never built, so that level
+  // 0's (h*w)^2 entries are not even held while building.
+  CorrPyramid(const at::Tensor& fmap1, const at::Tensor& fmap2, int64_t num_levels = 4, int64_t radius = 3,
+              int64_t first_level = 0);
 
   // coords: [B, E, h, w, 2] (x, y) target pixel coordinates at level 0 (1/8 image resolution).
-  // returns [B, E, num_levels * (2r+1)^2, h, w].
+  // returns [B, E, (num_levels - first_level) * (2r+1)^2, h, w]: the full pyramid's channels from level
+  // first_level on.
   at::Tensor Lookup(const at::Tensor& coords) const;
 
-  int64_t num_channels() const { return num_levels_ * (2 * radius_ + 1) * (2 * radius_ + 1); }
+  int64_t num_channels() const { return (num_levels_ - first_level_) * (2 * radius_ + 1) * (2 * radius_ + 1); }
+  int64_t first_level() const { return first_level_; }
 
-  // The stored volume levels, [B*E, h, w, h >> l, w >> l] each (l = 0..L-1; already scaled by
+  // The stored volume levels, [B*E, h, w, h >> l, w >> l] each (l = first_level..L-1; already scaled by
   // kCorrFeatureScale^2), rows edge-major within a batch. Their rows may be kept, index-selected and concatenated
   // per edge (the SLAM frontend keeps one volume per edge, SlamOptions::frontend_corr) and handed to FromLevels.
   const std::vector<at::Tensor>& levels() const { return levels_; }
-  // A pyramid over stored levels (levels() of pyramids built with the same grid, their rows selected or
-  // concatenated): levels[l] must be [B*E, h, w, h >> l, w >> l], float32/float64, one dtype and device; batch B
-  // divides the rows (E = rows / B). Lookup then equals the constructor's pyramid's on those rows. No copy.
-  static CorrPyramid FromLevels(std::vector<at::Tensor> levels, int64_t radius = 3, int64_t batch = 1);
+  // A pyramid over stored levels (levels() of pyramids built with the same grid and first_level, their rows selected
+  // or concatenated): levels[k] must be [B*E, h, w, h >> l, w >> l] for l = first_level + k, float32/float64, one
+  // dtype and device, first_level + levels.size() <= 8; batch B divides the rows (E = rows / B). Lookup then equals
+  // the constructor's pyramid's on those rows. No copy.
+  static CorrPyramid FromLevels(std::vector<at::Tensor> levels, int64_t radius = 3, int64_t batch = 1,
+                                int64_t first_level = 0);
 
  private:
   CorrPyramid() = default;
-  int64_t num_levels_ = 0, radius_ = 0;
+  int64_t num_levels_ = 0, radius_ = 0, first_level_ = 0;
   int64_t batch_ = 0, edges_ = 0, ht_ = 0, wd_ = 0;
-  std::vector<at::Tensor> levels_;  // [B*E, h, w, h >> l, w >> l]
+  std::vector<at::Tensor> levels_;  // [B*E, h, w, h >> l, w >> l], l = first_level_..num_levels_-1
 };
 
 class AltCorrPyramid {
@@ -55,6 +65,8 @@ class AltCorrPyramid {
   AltCorrPyramid(const at::Tensor& fmaps, int64_t num_levels = 4, int64_t radius = 3, bool half_storage = false);
 
   // coords: [B, E, h, w, 2]; ii, jj: [E] int64 frame indices (source, target). returns [B, E, L*(2r+1)^2, h, w].
+  // num_levels = 1 builds and looks up level 0 only (no pooling; the fused kernel with one level): the on-the-fly
+  // part of SlamOptions::frontend_corr = "hybrid", whose levels 1.. come from a CorrPyramid with first_level = 1.
   // Without a gradient to carry (grad mode off or no level requiring one) and within AltCorrLevels' limits it is
   // one fused kernel (ops::AltCorrLevels); otherwise the per-level AltCorr ops with autograd. The environment
   // variable D3FLOW_FUSED_CORR=0 forces the per-level path (for side-by-side benchmarks).

@@ -182,6 +182,69 @@ TEST(CorrPyramid, FromStoredLevelsEqualsTheConstructorAndAltLookup) {
   EXPECT_THROW(CorrPyramid::FromLevels({levels[0].narrow(2, 0, 5)}, 3), c10::Error);  // not [N, h, w, h, w]
 }
 
+// SlamOptions::frontend_corr = "hybrid": level 0 on the fly (AltCorrPyramid with one level) and levels 1..3 stored
+// per edge (CorrPyramid with first_level = 1, built from the pooled target features: level 0's volume is never
+// made), their rows concatenated and index-selected as the factor graph does, the two channel blocks concatenated
+// level-major -- the full stored pyramid's lookup and the 4-level on-the-fly lookup to float32 rounding (odd pooled
+// sizes, a repeated frame and a (i, i) edge, coordinates beyond the target).
+TEST(CorrPyramid, HybridLevelsEqualTheVolumeAndAltLookup) {
+  torch::manual_seed(11);
+  const int64_t n = 4, c = 32, h = 9, w = 11, r = 3, win = (2 * r + 1) * (2 * r + 1);
+  auto fmaps = torch::randn({1, n, c, h, w});
+  auto ii = torch::tensor({0, 1, 2, 1, 3, 2}, torch::kLong), jj = torch::tensor({1, 0, 1, 2, 3, 0}, torch::kLong);
+  const int64_t e = ii.size(0);
+  auto coords = RandomCoords(e, h, w, h, w).to(torch::kFloat).reshape({1, e, 2, h, w}).permute({0, 1, 3, 4, 2})
+                    .contiguous();
+  const CorrPyramid whole(fmaps.index_select(1, ii), fmaps.index_select(1, jj), 4, r);
+  const auto ref = whole.Lookup(coords);  // [1, E, 196, h, w]
+  const auto alt4 = AltCorrPyramid(fmaps, 4, r).Lookup(coords, ii, jj);
+  // The stored part: levels 1..3 only, their sizes and values those of the full pyramid's levels 1..3.
+  const CorrPyramid upper(fmaps.index_select(1, ii), fmaps.index_select(1, jj), 4, r, 1);
+  ASSERT_EQ(upper.levels().size(), size_t(3));
+  EXPECT_EQ(upper.first_level(), 1);
+  EXPECT_EQ(upper.num_channels(), 3 * win);
+  for (int64_t l = 1; l < 4; ++l) {
+    const auto& lv = upper.levels()[size_t(l - 1)];
+    EXPECT_EQ(lv.sizes(), (std::vector<int64_t>{e, h, w, h >> l, w >> l}));
+    EXPECT_TRUE(torch::allclose(lv, whole.levels()[size_t(l)], 1e-5, 1e-5)) << "level " << l;
+  }
+  // The level-0 block alone: the full lookup's first 49 channels.
+  const auto l0 = AltCorrPyramid(fmaps, 1, r).Lookup(coords, ii, jj);
+  ASSERT_EQ(l0.sizes(), (std::vector<int64_t>{1, e, win, h, w}));
+  EXPECT_LT((l0 - ref.narrow(2, 0, win)).abs().max().item<double>(), 1e-5 * (1 + ref.abs().max().item<double>()));
+  // Edges added in two groups (rows concatenated), then reordered (index_select), as the factor graph keeps them.
+  auto a = torch::arange(0, 4), b = torch::arange(4, e);
+  CorrPyramid first(fmaps.index_select(1, ii.index({a})), fmaps.index_select(1, jj.index({a})), 4, r, 1);
+  CorrPyramid second(fmaps.index_select(1, ii.index({b})), fmaps.index_select(1, jj.index({b})), 4, r, 1);
+  auto order = torch::tensor({5, 0, 3, 1, 4, 2}, torch::kLong);
+  std::vector<torch::Tensor> levels;
+  for (size_t k = 0; k < 3; ++k)
+    levels.push_back(torch::cat({first.levels()[k], second.levels()[k]}, 0).index_select(0, order));
+  const auto stored = CorrPyramid::FromLevels(levels, r, 1, 1);
+  EXPECT_EQ(stored.num_channels(), 3 * win);
+  const auto co = coords.index_select(1, order);
+  const auto hybrid = torch::cat({AltCorrPyramid(fmaps, 1, r).Lookup(co, ii.index_select(0, order),
+                                                                     jj.index_select(0, order)),
+                                  stored.Lookup(co)},
+                                 2);
+  ASSERT_EQ(hybrid.sizes(), (std::vector<int64_t>{1, e, 4 * win, h, w}));
+  const double tol = 1e-5 * (1 + ref.abs().max().item<double>());
+  EXPECT_LT((hybrid - ref.index_select(1, order)).abs().max().item<double>(), tol);
+  EXPECT_LT((hybrid - alt4.index_select(1, order)).abs().max().item<double>(), tol);
+  EXPECT_GT(ref.narrow(2, win, 3 * win).abs().max().item<double>(), 0.1);  // the stored levels are not trivially 0
+  // A wrong channel order (the stored block first) is caught: the comparison can fail.
+  const auto swapped = torch::cat({stored.Lookup(co), AltCorrPyramid(fmaps, 1, r).Lookup(co, ii.index_select(0, order),
+                                                                                      jj.index_select(0, order))},
+                                  2);
+  EXPECT_GT((swapped - ref.index_select(1, order)).abs().max().item<double>(), 10 * tol);
+  // Bad first levels and sizes are named.
+  EXPECT_THROW(CorrPyramid(fmaps.index_select(1, ii), fmaps.index_select(1, jj), 4, r, 4), c10::Error);
+  EXPECT_THROW(CorrPyramid(fmaps.index_select(1, ii), fmaps.index_select(1, jj), 4, r, -1), c10::Error);
+  EXPECT_THROW(CorrPyramid::FromLevels(levels, r, 1, 0), c10::Error);       // level 1's sizes as level 0
+  EXPECT_THROW(CorrPyramid::FromLevels(levels, r, 1, 6), c10::Error);       // 6 + 3 > 8 levels
+  EXPECT_THROW(CorrPyramid::FromLevels(whole.levels(), r, 1, 1), c10::Error);  // level 0 given as level 1
+}
+
 // Central differences of L = sum(out * g) w.r.t. a few entries of x against autograd.
 template <typename F>
 double MaxGradError(torch::Tensor x, F fn, int probes = 40) {
