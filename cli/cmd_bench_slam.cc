@@ -107,8 +107,8 @@ class EveryK : public slam::UpdateOperator {
     return (e.index % k_ == 0) ? 1e9 : 0.0;
   }
   slam::EdgeState InitEdges(const slam::FrameBuffer& b, const at::Tensor& ii, const at::Tensor& jj,
-                            bool corr_volume) override {
-    return op_->InitEdges(b, ii, jj, corr_volume);
+                            slam::EdgeCorr corr) override {
+    return op_->InitEdges(b, ii, jj, corr);
   }
   slam::UpdateResult Update(const slam::FrameBuffer& b, const at::Tensor& ii, const at::Tensor& jj,
                             const at::Tensor& c, const at::Tensor& t, slam::EdgeState& s) override {
@@ -244,13 +244,15 @@ int RunBench(const BenchArgs& a) {
                   n / track_s, r.stats.seconds_backend, r.stats.seconds_filler, r.stats.buffer_bytes / 1048576.0,
                   peak / 1048576.0, rss.c_str());
       std::fprintf(stderr, "bench-slam %dx%d: frontend corr %s, net dtype %s, encoder graphs %s, alt corr kernel %s\n",
-                   h, w, ro.slam.FrontendCorrVolume(h / 8, w / 8) ? "volume" : "alt",
+                   h, w, ro.slam.ResolvedFrontendCorr(h / 8, w / 8).c_str(),
                    ro.slam.ResolvedNetDtype().c_str(), ro.slam.ResolvedEncoderGraphs() ? "on" : "off",
                    ops::GetAltCorrLevelsKernel().c_str());
-      if (ro.slam.FrontendCorrVolume(h / 8, w / 8)) {
-        // SlamOptions::frontend_corr = volume: the frontend's per-edge state (GRU state + volumes) at its largest.
-        std::fprintf(stderr, "bench-slam %dx%d: frontend edge state peak %.1f MB (volumes)\n", h, w,
-                     r.stats.frontend_state_peak_bytes / 1048576.0);
+      if (const std::string corr = ro.slam.ResolvedFrontendCorr(h / 8, w / 8); corr != "alt") {
+        // SlamOptions::frontend_corr = volume | hybrid: the frontend's per-edge state (GRU state + the stored volume
+        // levels) at its largest.
+        std::fprintf(stderr, "bench-slam %dx%d: frontend edge state peak %.1f MB (%s)\n", h, w,
+                     r.stats.frontend_state_peak_bytes / 1048576.0,
+                     corr == "volume" ? "volumes" : "volume levels 1..3");
       }
       if (ro.slam.ba_graphs) {
         // The frontend's DBA step graphs (SlamOptions::ba_graphs): how many BA calls a graph answered.

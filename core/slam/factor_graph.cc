@@ -281,7 +281,7 @@ void FactorGraph::AddFactors(std::vector<int64_t> ii, std::vector<int64_t> jj, b
   }
   auto ti = ToTensor(ni), tj = ToTensor(nj);
   auto coords = InducedCoords(ni, nj);
-  state_ = ConcatEdges(state_, op_->InitEdges(*buf_, ti, tj, cfg_.corr_volume));
+  state_ = ConcatEdges(state_, op_->InitEdges(*buf_, ti, tj, cfg_.corr));
   peak_state_bytes_ = std::max(peak_state_bytes_, state_bytes());
   target_ = CatRows(target_, coords);
   weight_ = CatRows(weight_, at::zeros_like(coords));
@@ -519,7 +519,7 @@ void FactorGraph::OperatorPass(const std::vector<int64_t>& sel) {
     coords1 = InducedCoordsOn(si, px.sj, px.pi, px.pj, nullptr);
   }
   // Over all edges in order (every frontend update) the operator gets the graph's state itself: no row copy of it
-  // (with GraphConfig::corr_volume the volumes are hundreds of MB) and nothing to copy back. A subset (the
+  // (with GraphConfig::corr = kVolume the volumes are hundreds of MB) and nothing to copy back. A subset (the
   // backend's chunks) gets its rows, and only the entries the operator replaced go back (UpdateOperator::Update:
   // changed entries are new tensors), so read-only ones (the volumes) are not copied either way.
   bool whole = sel.size() == ii_.size();

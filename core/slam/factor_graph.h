@@ -44,11 +44,12 @@ struct GraphConfig {
   // bounds and after a capture failure. false (the default): the loop, no cache. SlamOptions::ba_graphs (the
   // frontend's graph only).
   bool ba_graphs = false;
-  // New edges' operator state also keeps their correlation volume pyramids (UpdateOperator::InitEdges'
-  // corr_volume), built once per edge and looked up by every update instead of recomputing the correlation:
-  // SlamOptions::frontend_corr = "volume", the frontend's graph only (the backend's and the filler's have many
-  // edges: (h w)^2 * 4/3 * 4 bytes each, 7.7 MB at 240x320). false (the default): the on-the-fly lookup.
-  bool corr_volume = false;
+  // New edges' operator state also keeps their correlation volume pyramids (UpdateOperator::InitEdges' corr),
+  // built once per edge and looked up by every update instead of recomputing the correlation: EdgeCorr::kVolume
+  // (SlamOptions::frontend_corr = "volume") all levels, kHybrid ("hybrid") levels 1..L-1 with level 0 on the fly;
+  // the frontend's graph only (the backend's and the filler's have many edges: (h w)^2 * 4/3 * 4 bytes each for the
+  // whole pyramid, 7.7 MB at 240x320). kAlt (the default): the on-the-fly lookup.
+  EdgeCorr corr = EdgeCorr::kAlt;
   // Ba's full DBA steps through ba::Options::fused_step (SlamOptions::dba_fused; motion-only BAs ignore it).
   bool dba_fused = false;
 };

@@ -213,7 +213,7 @@ void NetUpdateOperator::SetMotionIterations(int64_t iters) {
 }
 
 EdgeState NetUpdateOperator::InitEdges(const FrameBuffer& buffer, const at::Tensor& ii, const at::Tensor& jj,
-                                       bool corr_volume) {
+                                       EdgeCorr corr) {
   torch::NoGradGuard ng;
   const auto dev = buffer.options().device();
   auto idx = ops::HostToDevice(ii, dev);
@@ -223,7 +223,10 @@ EdgeState NetUpdateOperator::InitEdges(const FrameBuffer& buffer, const at::Tens
   // SF weights (no dynamic branch): a fully static mask that the updates leave alone (D3FlowNet::Update's rule).
   const double logit = net_->options().dynamic_branch ? net_->options().initial_mask_logit : 20.0;
   EdgeState st{net, at::zeros({e, h, w, 2}, o), at::full({e, h, w, 2}, logit, o)};
-  if (!corr_volume) return st;
+  const auto& opt = net_->options();
+  // kHybrid: levels 1..L-1 (level 0 stays on the fly); a 1-level network has nothing to store.
+  const int64_t first_level = corr == EdgeCorr::kHybrid ? 1 : 0;
+  if (corr == EdgeCorr::kAlt || first_level >= opt.corr_levels) return st;
   // The edges' volume pyramids: sources' left fmaps against the targets' (stereo edges (i, i): frame i's right
   // fmap), float32 as ops::CorrIndex needs (the buffer keeps features as float16 on CUDA; the on-the-fly path
   // converts the same values).
@@ -245,10 +248,9 @@ EdgeState NetUpdateOperator::InitEdges(const FrameBuffer& buffer, const at::Tens
     };
     f2.index_copy_(0, to_dev(rows), buffer.Feature("fmap_right").index_select(0, to_dev(srcs)));
   }
-  const auto& opt = net_->options();
   ops::CorrPyramid vol(f1.to(at::kFloat).unsqueeze(0), f2.to(at::kFloat).unsqueeze(0), opt.corr_levels,
-                       opt.corr_radius);
-  for (const auto& lv : vol.levels()) st.push_back(lv);  // [E, h, w, h >> l, w >> l] (B = 1)
+                       opt.corr_radius, first_level);
+  for (const auto& lv : vol.levels()) st.push_back(lv);  // [E, h, w, h >> l, w >> l] (B = 1), l >= first_level
   return st;
 }
 
@@ -259,11 +261,14 @@ UpdateResult NetUpdateOperator::Update(const FrameBuffer& buffer, const at::Tens
   const auto o = buffer.options();
   const auto dev = o.device();
   const int64_t e = ii.size(0), h = buffer.ht(), w = buffer.wd();
-  // State entries beyond the first three: the edges' stored volume pyramids (InitEdges' corr_volume).
-  const bool volume = state.size() > 3;
-  TORCH_CHECK(!volume || int64_t(state.size()) == 3 + opt.corr_levels,
-              "NetUpdateOperator::Update: a state of ", state.size(), " tensors (3, or 3 + ", opt.corr_levels,
-              " volume levels)");
+  // State entries beyond the first three: the edges' stored volume levels (InitEdges' corr): all of them
+  // (kVolume), or levels 1.. (kHybrid: level 0 on the fly); the first `on_the_fly` levels come from the
+  // ops::AltCorrPyramid built below (all of them without stored levels).
+  const int64_t stored = int64_t(state.size()) - 3;
+  TORCH_CHECK(stored == 0 || stored == opt.corr_levels || stored == opt.corr_levels - 1,
+              "NetUpdateOperator::Update: a state of ", state.size(), " tensors (3, 3 + ", opt.corr_levels,
+              " or 3 + ", opt.corr_levels - 1, " volume levels)");
+  const int64_t on_the_fly = opt.corr_levels - stored;
   auto idx = [&](const std::vector<int64_t>& v) { return ops::HostToDevice(torch::tensor(v, torch::kLong), dev); };
   std::optional<profile::Scope> corr_scope(std::in_place, "corr");
   // The edge set's index tensors (EdgeIndex): made when ii, jj differ from the last call's, else reused.
@@ -282,7 +287,7 @@ UpdateResult NetUpdateOperator::Update(const FrameBuffer& buffer, const at::Tens
   }
   std::optional<ops::AltCorrPyramid> alt;
   at::Tensor li_dev, lj_dev;
-  if (!volume) {
+  if (on_the_fly > 0) {
     if (!ex.li.defined()) {
       // Local frame table: left fmaps of every referenced slot, then right fmaps of stereo sources.
       std::map<int64_t, int64_t> left, right;
@@ -312,7 +317,7 @@ UpdateResult NetUpdateOperator::Update(const FrameBuffer& buffer, const at::Tens
     std::vector<at::Tensor> fm{buffer.Feature("fmap").index_select(0, ex.left)};
     if (ex.right.defined()) fm.push_back(buffer.Feature("fmap_right").index_select(0, ex.right));
     auto fmaps = at::cat(fm, 0).to(at::kFloat).unsqueeze(0);
-    alt.emplace(fmaps, opt.corr_levels, opt.corr_radius, corr_half_);
+    alt.emplace(fmaps, on_the_fly, opt.corr_radius, corr_half_);
     li_dev = ex.li;
     lj_dev = ex.lj;
   }
@@ -340,13 +345,15 @@ UpdateResult NetUpdateOperator::Update(const FrameBuffer& buffer, const at::Tens
     auto optical_flow = static_flow + part(dyn_flow, s, n);
     Inputs in;
     auto coords = (coords0 + optical_flow).unsqueeze(0);
-    if (volume) {
+    // Level-major channels: the on-the-fly levels 0..on_the_fly-1, then the stored ones.
+    std::vector<at::Tensor> blocks;
+    if (alt) blocks.push_back(alt->Lookup(coords, part(li_dev, s, n), part(lj_dev, s, n)));
+    if (stored > 0) {
       std::vector<at::Tensor> levels;
       for (size_t l = 3; l < state.size(); ++l) levels.push_back(part(state[l], s, n));
-      in.corr = ops::CorrPyramid::FromLevels(std::move(levels), opt.corr_radius).Lookup(coords);
-    } else {
-      in.corr = alt->Lookup(coords, part(li_dev, s, n), part(lj_dev, s, n));
+      blocks.push_back(ops::CorrPyramid::FromLevels(std::move(levels), opt.corr_radius, 1, on_the_fly).Lookup(coords));
     }
+    in.corr = blocks.size() == 1 ? blocks[0] : at::cat(blocks, 2);
     in.motion =
         at::cat({optical_flow, part(prev, s, n) - part(c1, s, n)}, -1).permute({0, 3, 1, 2}).clamp(-64.0, 64.0);
     in.dyn = at::cat({static_flow.clamp(-64.0, 64.0), at::sigmoid(part(mask_logits, s, n))}, -1)

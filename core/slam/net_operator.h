@@ -93,15 +93,19 @@ class NetUpdateOperator : public UpdateOperator {
   EncodedFrame ForFiller(const EncodedFrame& e) const override;
   double MotionMagnitude(const FrameBuffer& buffer, int64_t ref_slot, const EncodedFrame& e) override;
   // The state per edge: {GRU hidden state [E, C, h, w], F_d [E, h, w, 2], mask logits [E, h, w, 2]}; with
-  // corr_volume (SlamOptions::frontend_corr = "volume", the frontend's edges) followed by the edge's correlation
+  // corr = kVolume (SlamOptions::frontend_corr = "volume", the frontend's edges) followed by the edge's correlation
   // volume pyramid (ops::CorrPyramid's levels, float32 [E, h, w, h >> l, w >> l] for l = 0..corr_levels-1: frame
   // ii's fmap against frame jj's, the right fmap for stereo edges (i, i)), built once here and only looked up by
-  // Update: (h w)^2 * 4/3 * 4 bytes per edge, 7.7 MB at 240x320.
+  // Update: (h w)^2 * 4/3 * 4 bytes per edge, 7.7 MB at 240x320; with corr = kHybrid ("hybrid") by its levels
+  // l = 1..corr_levels-1 only (ops::CorrPyramid's first_level 1; level 0 is not even built): 1.8 MB at 240x320,
+  // 11.6 MB at 240x808 (nothing is added for a 1-level network).
   EdgeState InitEdges(const FrameBuffer& buffer, const at::Tensor& ii, const at::Tensor& jj,
-                      bool corr_volume) override;
-  // A state carrying volumes (InitEdges' corr_volume) is looked up in them (ops::CorrPyramid: the same correlation
-  // as the on-the-fly path to float rounding; SetCorrHalf does not apply to it); otherwise the on-the-fly
-  // ops::AltCorrPyramid over the edges' frames is built for the call.
+                      EdgeCorr corr) override;
+  // A state carrying all the volume levels (kVolume) is looked up in them (ops::CorrPyramid: the same correlation
+  // as the on-the-fly path to float rounding; SetCorrHalf does not apply to it); one carrying levels 1.. (kHybrid)
+  // takes level 0 from an on-the-fly one-level ops::AltCorrPyramid over the edges' frames (SetCorrHalf applies to
+  // it) and levels 1.. from the state, concatenated level-major (the same channels); otherwise the on-the-fly
+  // ops::AltCorrPyramid over the edges' frames (all levels) is built for the call.
 
   UpdateResult Update(const FrameBuffer& buffer, const at::Tensor& ii, const at::Tensor& jj, const at::Tensor& coords1,
                       const at::Tensor& prev_target, EdgeState& state) override;

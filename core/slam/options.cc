@@ -109,8 +109,8 @@ void SlamOptions::Validate() const {
     throw InvalidArgument(OptionError("SlamOptions", "ba_graphs", "true",
                                       "CUDA graphs need a CUDA device (device = " + device +
                                           "): use --ba-graphs off on the CPU"));
-  if (frontend_corr != "auto" && frontend_corr != "alt" && frontend_corr != "volume")
-    throw InvalidArgument(OptionError("SlamOptions", "frontend_corr", frontend_corr, "auto | alt | volume"));
+  if (frontend_corr != "auto" && frontend_corr != "alt" && frontend_corr != "volume" && frontend_corr != "hybrid")
+    throw InvalidArgument(OptionError("SlamOptions", "frontend_corr", frontend_corr, "auto | alt | volume | hybrid"));
   SLAM_CHECK(height >= 0 && height % 8 == 0, "height", height);
   SLAM_CHECK(width >= 0 && width % 8 == 0, "width", width);
 }
@@ -163,15 +163,28 @@ bool SlamOptions::ResolvedEncoderGraphs() const {
   return device.rfind("cuda", 0) == 0 && amp == "off";
 }
 
-int64_t FrontendVolumeBytesPerEdge(int64_t h8, int64_t w8, int64_t levels) {
+namespace {
+// float32 bytes of the volume pyramid's levels first..levels-1 for one edge on the 1/8 grid h8 x w8.
+int64_t VolumeLevelsBytes(int64_t h8, int64_t w8, int64_t first, int64_t levels) {
   int64_t cells = 0;
-  for (int64_t l = 0; l < levels; ++l) cells += (h8 >> l) * (w8 >> l);
+  for (int64_t l = first; l < levels; ++l) cells += (h8 >> l) * (w8 >> l);
   return h8 * w8 * cells * int64_t(sizeof(float));
 }
+}  // namespace
 
-bool SlamOptions::FrontendCorrVolume(int64_t h8, int64_t w8) const {
-  if (frontend_corr != "auto") return frontend_corr == "volume";
-  return FrontendVolumeBytesPerEdge(h8, w8) <= kAutoVolumeMaxBytesPerEdge;
+int64_t FrontendVolumeBytesPerEdge(int64_t h8, int64_t w8, int64_t levels) {
+  return VolumeLevelsBytes(h8, w8, 0, levels);
+}
+
+int64_t FrontendHybridBytesPerEdge(int64_t h8, int64_t w8, int64_t levels) {
+  return VolumeLevelsBytes(h8, w8, 1, levels);
+}
+
+bool SlamOptions::FrontendCorrVolume(int64_t h8, int64_t w8) const { return ResolvedFrontendCorr(h8, w8) == "volume"; }
+
+std::string SlamOptions::ResolvedFrontendCorr(int64_t h8, int64_t w8) const {
+  if (frontend_corr != "auto") return frontend_corr;
+  return FrontendVolumeBytesPerEdge(h8, w8) <= kAutoVolumeMaxBytesPerEdge ? "volume" : "alt";
 }
 
 }  // namespace slam

@@ -173,11 +173,17 @@ struct SlamOptions {
   // when the edge is added (ops::CorrPyramid, DROID-SLAM's frontend) and only looks it up at each update: the same
   // correlation to float rounding, for (h/8 w/8) * sum_l (h/8 >> l)(w/8 >> l) * 4 bytes per edge of memory
   // (FrontendVolumeBytesPerEdge: 7.6 MB at 240x320, 48 MB at 240x808 -- times the frontend's edges, ~50-130), and
-  // corr_half does not apply to it. "auto" (the default): volume where one edge's volume is at most
-  // kAutoVolumeMaxBytesPerEdge (16 MiB: 240x320 and below), else alt. The frontend's graph and its initialisation
-  // only: the backend's global BA and the trajectory filler keep "alt" (many edges). CPU and CUDA. Measured on one
-  // H100 (docs/benchmarks.md, session 28): at 240x320 the corr stage 2.54 -> 0.62 ms per update call and the SLAM
-  // +6-10 %; at 240x808 +20 % fps but a 6.2 GB frontend edge state (12.7 GB peak), over issue 18's 4 GB: hence auto.
+  // corr_half does not apply to it. "hybrid": level 0 on the fly (the alt path's level 0: ops::AltCorrPyramid with
+  // one level, ~25 % of alt's on-the-fly work; corr_half applies to it) and levels 1..3 stored per edge when it is
+  // added (ops::CorrPyramid with first_level 1, built from the pooled target features), the two channel blocks
+  // concatenated level-major: the same correlation as alt and volume to float rounding, for the volume's bytes less
+  // level 0's (FrontendHybridBytesPerEdge: 1.8 MB at 240x320, 11.6 MB at 240x808 instead of 48 MB). Written and
+  // tested on the CPU only; not measured on a GPU yet. "auto" (the default): volume where one edge's volume is at
+  // most kAutoVolumeMaxBytesPerEdge (16 MiB: 240x320 and below), else alt (never hybrid). The frontend's graph and
+  // its initialisation only: the backend's global BA and the trajectory filler keep "alt" (many edges). CPU and
+  // CUDA. Measured on one H100 (docs/benchmarks.md, session 28): at 240x320 the corr stage 2.54 -> 0.62 ms per
+  // update call and the SLAM +6-10 %; at 240x808 +20 % fps but a 6.2 GB frontend edge state (12.7 GB peak), over
+  // issue 18's 4 GB: hence auto. Validate accepts auto | alt | volume | hybrid.
   std::string frontend_corr = "auto";
   // The DBA's no-grad steps (the frontend's and the backend's; the filler's motion-only BA is unchanged) through the
   // fused step of core/ba/fused_step.h (ba::Options::fused_step; issue 18: at 240x320 the steps are bound by ~450
@@ -198,13 +204,19 @@ struct SlamOptions {
   // encoder_graphs with "auto" resolved: true on a CUDA device when amp is off (the graphs run eagerly under amp
   // anyway), else false; "on" / "off" as they are.
   bool ResolvedEncoderGraphs() const;
-  // frontend_corr with "auto" resolved for the 1/8 grid h8 x w8: whether the frontend stores correlation volumes.
+  // frontend_corr with "auto" resolved for the 1/8 grid h8 x w8: whether the frontend stores whole correlation
+  // volume pyramids ("volume"; false for "hybrid", which stores levels 1..3 only).
   bool FrontendCorrVolume(int64_t h8, int64_t w8) const;
+  // frontend_corr with "auto" resolved for the 1/8 grid h8 x w8: "alt" | "volume" | "hybrid".
+  std::string ResolvedFrontendCorr(int64_t h8, int64_t w8) const;
 };
 
 // Bytes of one frontend edge's stored correlation volume pyramid (float32, 4 levels: ops::CorrPyramid) on the 1/8
 // grid h8 x w8, and the largest that frontend_corr = "auto" stores.
 int64_t FrontendVolumeBytesPerEdge(int64_t h8, int64_t w8, int64_t levels = 4);
+// Bytes of what frontend_corr = "hybrid" stores per frontend edge: the volume pyramid's levels 1..levels-1 (float32)
+// on the 1/8 grid h8 x w8, FrontendVolumeBytesPerEdge less level 0's (h8 w8)^2 * 4 (30x101: 11.6 MB, not 48 MB).
+int64_t FrontendHybridBytesPerEdge(int64_t h8, int64_t w8, int64_t levels = 4);
 constexpr int64_t kAutoVolumeMaxBytesPerEdge = int64_t(16) << 20;
 
 // DROID's defaults for a dataset kind (frontend/backend thresholds, warm-up, beta); other fields untouched.

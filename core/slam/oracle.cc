@@ -47,7 +47,7 @@ double OracleUpdateOperator::MotionMagnitude(const FrameBuffer& buffer, int64_t 
 }
 
 EdgeState OracleUpdateOperator::InitEdges(const FrameBuffer& buffer, const at::Tensor& ii, const at::Tensor& jj,
-                                          bool /*corr_volume*/) {
+                                          EdgeCorr /*corr*/) {
   const int64_t e = ii.size(0), h = buffer.ht(), w = buffer.wd();
   auto corr = at::zeros({e, h, w, 3});
   auto mask = at::ones({e, h, w});

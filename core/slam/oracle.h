@@ -45,9 +45,9 @@ class OracleUpdateOperator : public UpdateOperator {
   EncodedFrame Encode(const FrameInput& f) override;
   void Store(const EncodedFrame& e, FrameBuffer& buffer, int64_t slot) override;
   double MotionMagnitude(const FrameBuffer& buffer, int64_t ref_slot, const EncodedFrame& e) override;
-  // corr_volume is ignored (no correlation: the targets are cached per edge either way).
+  // corr is ignored (no correlation: the targets are cached per edge either way).
   EdgeState InitEdges(const FrameBuffer& buffer, const at::Tensor& ii, const at::Tensor& jj,
-                      bool corr_volume) override;
+                      EdgeCorr corr) override;
   UpdateResult Update(const FrameBuffer& buffer, const at::Tensor& ii, const at::Tensor& jj, const at::Tensor& coords1,
                       const at::Tensor& prev_target, EdgeState& state) override;
 

@@ -134,7 +134,9 @@ void Slam::Setup(const FrameInput& f) {
   c.fused_projection = opt_.fused_projection;
   c.ba_graphs = opt_.ba_graphs;
   c.dba_fused = opt_.dba_fused;
-  c.corr_volume = opt_.FrontendCorrVolume(H_ / 8, W_ / 8);  // the frontend's graph only (backend, filler: alt)
+  // The frontend's graph only (backend, filler: alt).
+  const std::string corr = opt_.ResolvedFrontendCorr(H_ / 8, W_ / 8);
+  c.corr = corr == "volume" ? EdgeCorr::kVolume : corr == "hybrid" ? EdgeCorr::kHybrid : EdgeCorr::kAlt;
   graph_ = std::make_unique<FactorGraph>(buf_.get(), op_.get(), c);
 }
 

@@ -38,6 +38,12 @@ struct EncodedFrame {
   std::vector<at::Tensor> tensors;  // operator-defined, per-frame (no batch dimension)
 };
 
+// What a new edge's operator state keeps of its correlation (UpdateOperator::InitEdges; GraphConfig::corr: the
+// frontend's edges, SlamOptions::frontend_corr resolved): nothing (kAlt: each update computes it on the fly from the
+// frames' feature maps), the edge's whole all-pairs volume pyramid (kVolume: each update only looks it up), or its
+// levels 1..L-1 (kHybrid: level 0, ~75 % of the volume's memory but ~25 % of the on-the-fly work, stays on the fly).
+enum class EdgeCorr { kAlt, kVolume, kHybrid };
+
 // Per-edge state the factor graph keeps for the operator (GRU hidden state, cached oracle targets, ...):
 // every tensor has the edges as its first dimension; the graph index_selects / concatenates them as edges come
 // and go and never looks inside.
@@ -68,12 +74,13 @@ class UpdateOperator {
   // frame in buffer slot `ref_slot`, assuming no motion (DROID: |delta| of one GRU pass at coords0).
   virtual double MotionMagnitude(const FrameBuffer& buffer, int64_t ref_slot, const EncodedFrame& e) = 0;
 
-  // New per-edge state for edges (ii, jj) (slots; CPU int64 [E]). corr_volume (GraphConfig::corr_volume: the
-  // frontend's edges under SlamOptions::frontend_corr = "volume"): the state also keeps what Update needs to look up
-  // the edges' correlation without recomputing it (the network: each edge's all-pairs volume pyramid,
-  // ops::CorrPyramid's levels); an operator without a correlation ignores it.
+  // New per-edge state for edges (ii, jj) (slots; CPU int64 [E]). corr (GraphConfig::corr: the frontend's edges
+  // under SlamOptions::frontend_corr = "volume" | "hybrid"; EdgeCorr::kAlt elsewhere): kVolume / kHybrid make the
+  // state also keep what Update needs to look up the edges' correlation (or its levels 1..L-1) without recomputing
+  // it (the network: each edge's all-pairs volume pyramid, ops::CorrPyramid's levels); an operator without a
+  // correlation ignores it.
   virtual EdgeState InitEdges(const FrameBuffer& buffer, const at::Tensor& ii, const at::Tensor& jj,
-                              bool corr_volume) = 0;
+                              EdgeCorr corr) = 0;
   // One update over edges (ii, jj) [E] (CPU int64). coords1: [E, h, w, 2] induced coordinates of the current
   // (poses, disps) (stereo edges: into the right image); prev_target: [E, h, w, 2] the previous targets (coords1
   // for new edges). `state` holds these edges' rows; an entry the update changes is REPLACED by a new tensor

@@ -156,7 +156,7 @@ class ShiftOperator : public UpdateOperator {
   EncodedFrame Encode(const FrameInput& f) override { return {f.index, {}}; }
   void Store(const EncodedFrame&, FrameBuffer&, int64_t) override {}
   double MotionMagnitude(const FrameBuffer&, int64_t, const EncodedFrame&) override { return 100.0; }
-  EdgeState InitEdges(const FrameBuffer&, const at::Tensor&, const at::Tensor&, bool) override { return {}; }
+  EdgeState InitEdges(const FrameBuffer&, const at::Tensor&, const at::Tensor&, EdgeCorr) override { return {}; }
   UpdateResult Update(const FrameBuffer& b, const at::Tensor&, const at::Tensor&, const at::Tensor& coords1,
                       const at::Tensor&, EdgeState&) override {
     auto t = coords1.clone();

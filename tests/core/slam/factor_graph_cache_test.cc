@@ -27,7 +27,7 @@ class DriftOperator : public UpdateOperator {
   EncodedFrame Encode(const FrameInput& f) override { return {f.index, {}}; }
   void Store(const EncodedFrame&, FrameBuffer&, int64_t) override {}
   double MotionMagnitude(const FrameBuffer&, int64_t, const EncodedFrame&) override { return 100.0; }
-  EdgeState InitEdges(const FrameBuffer& b, const at::Tensor& ii, const at::Tensor& jj, bool) override {
+  EdgeState InitEdges(const FrameBuffer& b, const at::Tensor& ii, const at::Tensor& jj, EdgeCorr) override {
     auto s = (ii.to(at::kFloat) * 0.1 + jj.to(at::kFloat) * 0.03).view({-1, 1, 1}).expand({ii.size(0), b.ht(), b.wd()});
     return {s.contiguous()};
   }

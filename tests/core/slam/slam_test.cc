@@ -206,7 +206,7 @@ class NullOperator : public UpdateOperator {
   EncodedFrame Encode(const FrameInput& f) override { return {f.index, {}}; }
   void Store(const EncodedFrame&, FrameBuffer&, int64_t) override {}
   double MotionMagnitude(const FrameBuffer&, int64_t, const EncodedFrame&) override { return 100.0; }
-  EdgeState InitEdges(const FrameBuffer&, const at::Tensor&, const at::Tensor&, bool) override { return {}; }
+  EdgeState InitEdges(const FrameBuffer&, const at::Tensor&, const at::Tensor&, EdgeCorr) override { return {}; }
   UpdateResult Update(const FrameBuffer& b, const at::Tensor&, const at::Tensor&, const at::Tensor& coords1,
                       const at::Tensor&, EdgeState&) override {
     return {coords1.clone(), at::ones_like(coords1), at::full({b.capacity(), b.ht(), b.wd()}, 1e-3), {}};
@@ -430,8 +430,8 @@ class EveryThird : public UpdateOperator {
     (void)op_->MotionMagnitude(b, ref, e);
     return e.index % 3 == 0 ? 1e9 : 0.0;
   }
-  EdgeState InitEdges(const FrameBuffer& b, const at::Tensor& ii, const at::Tensor& jj, bool volume) override {
-    return op_->InitEdges(b, ii, jj, volume);
+  EdgeState InitEdges(const FrameBuffer& b, const at::Tensor& ii, const at::Tensor& jj, EdgeCorr corr) override {
+    return op_->InitEdges(b, ii, jj, corr);
   }
   UpdateResult Update(const FrameBuffer& b, const at::Tensor& ii, const at::Tensor& jj, const at::Tensor& c1,
                       const at::Tensor& prev, EdgeState& st) override {
@@ -529,12 +529,16 @@ TEST(Slam, EdgeChunkGivesTheSamePoses) {
 // and the run gives the poses of the default on-the-fly correlation to float rounding (mono and stereo, whose (i, i)
 // edges take the right fmaps), while the frontend graph's edge state grows by exactly one volume pyramid per edge
 // (a run that ignored the option would keep the alt state's size). The backend and filler stay alt either way.
+// frontend_corr = "hybrid" (level 0 on the fly, levels 1..3 stored): the same poses within the same tolerance, and
+// the state grows by exactly the volume pyramid's levels 1..3 per edge.
 TEST(Slam, FrontendCorrVolumeGivesTheSamePoses) {
   net::D3FlowNet model = TinyNet();
   const int64_t n = 18, H = 64, W = 96, hw = (H / 8) * (W / 8);
   // Per edge: the alt state (GRU state 128 x hw, F_d and mask logits 2 x hw each, float32) and a 8x12 volume
   // pyramid (8x12, 4x6, 2x3, 1x1 target maps per source pixel).
   const int64_t alt_edge = (128 + 2 + 2) * hw * 4, vol_edge = hw * (96 + 24 + 6 + 1) * 4;
+  const int64_t hyb_edge = hw * (24 + 6 + 1) * 4;  // levels 1..3 only
+  ASSERT_EQ(FrontendHybridBytesPerEdge(H / 8, W / 8), hyb_edge);
   for (bool stereo : {false, true}) {
     SCOPED_TRACE(stereo ? "stereo" : "mono");
     auto run = [&](const std::string& corr, SlamStats* stats) {
@@ -557,23 +561,29 @@ TEST(Slam, FrontendCorrVolumeGivesTheSamePoses) {
       for (const auto& p : res.poses_cw) v.insert(v.end(), p.begin(), p.end());
       return v;
     };
-    SlamStats sa, sv, su;
-    const auto alt = run("alt", &sa), vol = run("volume", &sv), au = run("auto", &su);
+    SlamStats sa, sv, su, sh;
+    const auto alt = run("alt", &sa), vol = run("volume", &sv), au = run("auto", &su), hyb = run("hybrid", &sh);
     ASSERT_EQ(alt.size(), size_t(7 * n));
     // auto (the default) on this 8x12 grid (a 48 KB volume per edge, far under 16 MiB) stores volumes:
     // the same poses and edge state as volume, bit for bit (the same code path).
     EXPECT_EQ(au, vol);
     EXPECT_EQ(su.frontend_state_peak_bytes, sv.frontend_state_peak_bytes);
     ASSERT_EQ(vol.size(), alt.size());
-    double moved = 0, diff = 0;
+    ASSERT_EQ(hyb.size(), alt.size());
+    double moved = 0, diff = 0, diff_h = 0;
     for (size_t k = 0; k < alt.size(); ++k) {
       EXPECT_NEAR(vol[k], alt[k], 1e-4 * std::max(1.0, std::abs(alt[k]))) << "pose value " << k;
+      EXPECT_NEAR(hyb[k], alt[k], 1e-4 * std::max(1.0, std::abs(alt[k]))) << "hybrid pose value " << k;
+      EXPECT_NEAR(hyb[k], vol[k], 1e-4 * std::max(1.0, std::abs(vol[k]))) << "hybrid pose value " << k;
       diff = std::max(diff, std::abs(vol[k] - alt[k]));
+      diff_h = std::max(diff_h, std::abs(hyb[k] - alt[k]));
       if (k % 7 < 3) moved = std::max(moved, std::abs(alt[k]));
     }
     std::printf("frontend corr volume vs alt (%s): max pose difference %.3g, frontend state peak %lld vs %lld bytes\n",
                 stereo ? "stereo" : "mono", diff, (long long)sv.frontend_state_peak_bytes,
                 (long long)sa.frontend_state_peak_bytes);
+    std::printf("frontend corr hybrid vs alt (%s): max pose difference %.3g, frontend state peak %lld bytes\n",
+                stereo ? "stereo" : "mono", diff_h, (long long)sh.frontend_state_peak_bytes);
     EXPECT_GT(moved, 1e-4);  // the run is not trivially at rest
     EXPECT_EQ(sv.keyframes, sa.keyframes);
     ASSERT_GT(sa.frontend_state_peak_bytes, 0);
@@ -581,6 +591,8 @@ TEST(Slam, FrontendCorrVolumeGivesTheSamePoses) {
     const int64_t edges = sa.frontend_state_peak_bytes / alt_edge;  // the frontend's largest edge count
     EXPECT_GT(edges, 4);
     EXPECT_EQ(sv.frontend_state_peak_bytes, edges * (alt_edge + vol_edge));
+    EXPECT_EQ(sh.keyframes, sa.keyframes);
+    EXPECT_EQ(sh.frontend_state_peak_bytes, edges * (alt_edge + hyb_edge));  // levels 1..3 per edge, not level 0
   }
   SlamOptions bad = TinySlamOptions();
   bad.frontend_corr = "stored";
@@ -589,8 +601,15 @@ TEST(Slam, FrontendCorrVolumeGivesTheSamePoses) {
     ADD_FAILURE() << "frontend_corr = stored was accepted";
   } catch (const InvalidArgument& e) {
     EXPECT_NE(std::string(e.what()).find("SlamOptions::frontend_corr"), std::string::npos) << e.what();
-    EXPECT_NE(std::string(e.what()).find("alt | volume"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("alt | volume | hybrid"), std::string::npos) << e.what();
   }
+  SlamOptions good = TinySlamOptions();
+  for (const char* v : {"auto", "alt", "volume", "hybrid"}) {
+    good.frontend_corr = v;
+    EXPECT_NO_THROW(good.Validate()) << v;
+  }
+  good.frontend_corr = "Hybrid";  // values are case-sensitive
+  EXPECT_THROW(good.Validate(), InvalidArgument);
   EXPECT_EQ(SlamOptions().frontend_corr, "auto");  // the default since session 28's GPU measurements
 }
 
@@ -608,6 +627,17 @@ TEST(SlamOptions, FrontendCorrAutoStoresVolumesUpTo16MiBPerEdge) {
     EXPECT_EQ(FrontendVolumeBytesPerEdge(g.first, g.second), bytes);
   }
   EXPECT_NEAR(FrontendVolumeBytesPerEdge(30, 40) / 1e6, 7.608, 0.001);  // 1200 x (1200 + 300 + 70 + 15) x 4
+  // frontend_corr = "hybrid": what CorrPyramid stores from first_level 1 (levels 1..3; independent count).
+  for (const auto& g : std::vector<std::pair<int64_t, int64_t>>{{8, 12}, {30, 40}, {15, 20}, {9, 11}}) {
+    SCOPED_TRACE("hybrid " + std::to_string(g.first) + "x" + std::to_string(g.second));
+    const auto f1 = torch::randn({1, 1, 2, g.first, g.second}), f2 = torch::randn({1, 1, 2, g.first, g.second});
+    const ops::CorrPyramid pyr(f1, f2, 4, 3, 1);
+    int64_t bytes = 0;
+    for (const auto& l : pyr.levels()) bytes += l.numel() * int64_t(l.element_size());
+    EXPECT_EQ(FrontendHybridBytesPerEdge(g.first, g.second), bytes);
+  }
+  EXPECT_NEAR(FrontendHybridBytesPerEdge(30, 101) / 1e6, 11.647, 0.001);  // 3030 x (750 + 175 + 36) x 4
+  EXPECT_NEAR(FrontendHybridBytesPerEdge(30, 40) / 1e6, 1.848, 0.001);    // 1200 x (300 + 70 + 15) x 4
   SlamOptions o;
   ASSERT_EQ(o.frontend_corr, "auto");
   EXPECT_TRUE(o.FrontendCorrVolume(30, 40));    // 240x320
@@ -618,6 +648,16 @@ TEST(SlamOptions, FrontendCorrAutoStoresVolumesUpTo16MiBPerEdge) {
   EXPECT_FALSE(o.FrontendCorrVolume(30, 40));
   o.frontend_corr = "volume";
   EXPECT_TRUE(o.FrontendCorrVolume(30, 101));
+  // ResolvedFrontendCorr: auto by size (never hybrid), explicit values as they are.
+  o.frontend_corr = "auto";
+  EXPECT_EQ(o.ResolvedFrontendCorr(30, 40), "volume");
+  EXPECT_EQ(o.ResolvedFrontendCorr(30, 101), "alt");
+  o.frontend_corr = "hybrid";
+  EXPECT_EQ(o.ResolvedFrontendCorr(30, 40), "hybrid");
+  EXPECT_EQ(o.ResolvedFrontendCorr(30, 101), "hybrid");
+  EXPECT_FALSE(o.FrontendCorrVolume(30, 101));  // hybrid stores levels 1..3, not whole volumes
+  o.frontend_corr = "alt";
+  EXPECT_EQ(o.ResolvedFrontendCorr(30, 40), "alt");
 }
 
 // net_dtype = "auto" (the default): float16 on a CUDA device with amp off, float32 on the CPU or under amp (the two
@@ -676,7 +716,7 @@ TEST(NetUpdateOperator, EdgeChunksGiveTheSameUpdate) {
     auto prev = coords1 + 0.5 * torch::randn({e, h, w, 2});
     auto run = [&](int64_t chunk) {
       op->SetEdgeChunk(chunk);
-      EdgeState st = op->InitEdges(buf, ii, jj, false);
+      EdgeState st = op->InitEdges(buf, ii, jj, EdgeCorr::kAlt);
       UpdateResult r = op->Update(buf, ii, jj, coords1, prev, st);
       r = op->Update(buf, ii, jj, coords1 + 0.1, r.target, st);
       return std::make_pair(r, st);
@@ -701,11 +741,12 @@ TEST(NetUpdateOperator, EdgeChunksGiveTheSameUpdate) {
   }
 }
 
-// InitEdges' corr_volume (SlamOptions::frontend_corr = "volume"): the state carries each edge's volume pyramid
+// InitEdges' corr = kVolume (SlamOptions::frontend_corr = "volume"): the state carries each edge's volume pyramid
 // (float32 [E, h, w, h >> l, w >> l], the right fmaps for (i, i) edges), Update looks it up instead of building the
 // on-the-fly pyramid, leaves those entries as they are (the factor graph then copies nothing back), and gives the
 // targets, weights, eta, masks and GRU state of the alt path to float rounding -- whole and in edge chunks, two
-// updates in a row (a non-zero F_d at the second).
+// updates in a row (a non-zero F_d at the second). kHybrid ("hybrid"): the state carries levels 1..L-1 only (the
+// volume's to rounding), level 0 comes from the on-the-fly one-level pyramid, and the update is the same.
 TEST(NetUpdateOperator, CorrVolumeStateGivesTheSameUpdate) {
   torch::manual_seed(5);
   net::D3FlowNetOptions no;
@@ -733,10 +774,13 @@ TEST(NetUpdateOperator, CorrVolumeStateGivesTheSameUpdate) {
     torch::manual_seed(6);
     auto coords1 = geo::CoordsGrid(h, w, torch::TensorOptions()).unsqueeze(0) + torch::randn({e, h, w, 2});
     auto prev = coords1 + 0.5 * torch::randn({e, h, w, 2});
-    auto run = [&](bool volume, int64_t chunk) {
+    auto run = [&](EdgeCorr corr, int64_t chunk) {
       op->SetEdgeChunk(chunk);
-      EdgeState st = op->InitEdges(buf, ii, jj, volume);
-      EXPECT_EQ(st.size(), volume ? size_t(3 + no.corr_levels) : size_t(3));
+      EdgeState st = op->InitEdges(buf, ii, jj, corr);
+      const size_t stored = corr == EdgeCorr::kVolume   ? size_t(no.corr_levels)
+                            : corr == EdgeCorr::kHybrid ? size_t(no.corr_levels - 1)
+                                                        : size_t(0);
+      EXPECT_EQ(st.size(), 3 + stored);
       const EdgeState before = st;
       UpdateResult r = op->Update(buf, ii, jj, coords1, prev, st);
       r = op->Update(buf, ii, jj, coords1 + 0.1, r.target, st);
@@ -745,12 +789,20 @@ TEST(NetUpdateOperator, CorrVolumeStateGivesTheSameUpdate) {
       op->SetEdgeChunk(0);
       return std::make_pair(r, st);
     };
-    const auto ref = run(false, 0);
-    const auto vol = run(true, 0);
+    const auto ref = run(EdgeCorr::kAlt, 0);
+    const auto vol = run(EdgeCorr::kVolume, 0);
+    const auto hyb = run(EdgeCorr::kHybrid, 0);
     for (int64_t l = 0; l < no.corr_levels; ++l) {
       const auto& lv = vol.second[size_t(3 + l)];
       EXPECT_EQ(lv.sizes(), (std::vector<int64_t>{e, h, w, h >> l, w >> l}));
       EXPECT_EQ(lv.scalar_type(), at::kFloat);
+    }
+    // Hybrid (SlamOptions::frontend_corr = "hybrid"): levels 1..L-1 only, the volume's levels 1.. to rounding.
+    for (int64_t l = 1; l < no.corr_levels; ++l) {
+      const auto& lv = hyb.second[size_t(3 + l - 1)];
+      EXPECT_EQ(lv.sizes(), (std::vector<int64_t>{e, h, w, h >> l, w >> l}));
+      EXPECT_EQ(lv.scalar_type(), at::kFloat);
+      EXPECT_TRUE(torch::allclose(lv, vol.second[size_t(3 + l)], 1e-5, 1e-5)) << "hybrid level " << l;
     }
     // A stereo edge's volume is its frame's left fmap against its right one (edge 8 = (2, 2)).
     if (stereo) {
@@ -759,26 +811,31 @@ TEST(NetUpdateOperator, CorrVolumeStateGivesTheSameUpdate) {
       EXPECT_TRUE(torch::allclose(vol.second[3][8], p.levels()[0][0], 1e-5, 1e-6));
     }
     EXPECT_GT(ref.second.at(1).abs().max().item<double>(), 0.0);  // F_d is not all zero
-    for (int64_t chunk : {int64_t(0), int64_t(3)}) {
-      const auto got = chunk == 0 ? vol : run(true, chunk);
-      auto same = [&](const at::Tensor& a, const at::Tensor& b, const char* what) {
-        ASSERT_EQ(a.sizes(), b.sizes()) << what << " chunk " << chunk;
-        const double scale = std::max(1.0, b.abs().max().item<double>());
-        EXPECT_LT((a - b).abs().max().item<double>(), 1e-5 * scale) << what << " chunk " << chunk;
-      };
-      same(got.first.target, ref.first.target, "target");
-      same(got.first.weight, ref.first.weight, "weight");
-      same(got.first.eta, ref.first.eta, "eta");
-      same(got.first.mask, ref.first.mask, "mask");
-      for (size_t k = 0; k < ref.second.size(); ++k) same(got.second[k], ref.second[k], "state");
-    }
-    // The volume path really ran: its levels swapped for another edge's move the result.
-    EdgeState st = op->InitEdges(buf, ii, jj, true);
-    for (size_t k = 3; k < st.size(); ++k) st[k] = st[k].roll(1, 0);
-    const UpdateResult wrong = op->Update(buf, ii, jj, coords1, prev, st);
-    EdgeState st0 = op->InitEdges(buf, ii, jj, false);
+    for (EdgeCorr corr : {EdgeCorr::kVolume, EdgeCorr::kHybrid})
+      for (int64_t chunk : {int64_t(0), int64_t(3)}) {
+        SCOPED_TRACE(corr == EdgeCorr::kVolume ? "volume" : "hybrid");
+        const auto got = chunk == 0 ? (corr == EdgeCorr::kVolume ? vol : hyb) : run(corr, chunk);
+        auto same = [&](const at::Tensor& a, const at::Tensor& b, const char* what) {
+          ASSERT_EQ(a.sizes(), b.sizes()) << what << " chunk " << chunk;
+          const double scale = std::max(1.0, b.abs().max().item<double>());
+          EXPECT_LT((a - b).abs().max().item<double>(), 1e-5 * scale) << what << " chunk " << chunk;
+        };
+        same(got.first.target, ref.first.target, "target");
+        same(got.first.weight, ref.first.weight, "weight");
+        same(got.first.eta, ref.first.eta, "eta");
+        same(got.first.mask, ref.first.mask, "mask");
+        for (size_t k = 0; k < ref.second.size(); ++k) same(got.second[k], ref.second[k], "state");
+      }
+    // The volume and hybrid paths really ran: their stored levels swapped for another edge's move the result.
+    EdgeState st0 = op->InitEdges(buf, ii, jj, EdgeCorr::kAlt);
     const UpdateResult right = op->Update(buf, ii, jj, coords1, prev, st0);
-    EXPECT_GT((wrong.target - right.target).abs().max().item<double>(), 1e-4);
+    for (EdgeCorr corr : {EdgeCorr::kVolume, EdgeCorr::kHybrid}) {
+      EdgeState st = op->InitEdges(buf, ii, jj, corr);
+      for (size_t k = 3; k < st.size(); ++k) st[k] = st[k].roll(1, 0);
+      const UpdateResult wrong = op->Update(buf, ii, jj, coords1, prev, st);
+      EXPECT_GT((wrong.target - right.target).abs().max().item<double>(), 1e-4)
+          << (corr == EdgeCorr::kVolume ? "volume" : "hybrid");
+    }
   }
 }
 
@@ -805,7 +862,7 @@ TEST(NetUpdateOperator, IteratedMotionMagnitudeIsKUpdatesOnOneEdge) {
   for (int64_t k : {int64_t(1), int64_t(2), int64_t(4)}) {
     op->SetMotionIterations(k);
     const double m = op->MotionMagnitude(buf, 0, e1);
-    EdgeState st = op->InitEdges(buf, ii, jj, false);
+    EdgeState st = op->InitEdges(buf, ii, jj, EdgeCorr::kAlt);
     at::Tensor c1 = coords0.clone();
     for (int64_t it = 0; it < k; ++it) c1 = op->Update(buf, ii, jj, c1, c1, st).target;
     const double ref = (c1 - coords0).norm(2, -1).mean().item<double>();

@@ -282,7 +282,7 @@ TEST(NetUpdateOperatorCudaGraphs, UpdateMatchesEager) {
   auto run = [&](bool graphs, int64_t chunk) {
     op->SetCudaGraphs(graphs);
     op->SetEdgeChunk(chunk);
-    EdgeState st = op->InitEdges(buf, ii, jj, false);
+    EdgeState st = op->InitEdges(buf, ii, jj, EdgeCorr::kAlt);
     UpdateResult r = op->Update(buf, ii, jj, coords1, prev, st);
     r = op->Update(buf, ii, jj, coords1 + 0.1, r.target, st);
     if (graphs) {

@@ -78,7 +78,7 @@ OperatorRun RunOperator(const net::D3FlowNet& model, const std::string& amp, int
   torch::manual_seed(6);
   auto coords1 = (geo::CoordsGrid(h, w, torch::TensorOptions()).unsqueeze(0) + torch::randn({e, h, w, 2})).to(dev);
   auto prev = coords1 + 0.5 * torch::randn({e, h, w, 2}).to(dev);
-  r.state = op->InitEdges(buf, ii, jj, false);
+  r.state = op->InitEdges(buf, ii, jj, slam::EdgeCorr::kAlt);
   r.first = op->Update(buf, ii, jj, coords1, prev, r.state);
   r.second = op->Update(buf, ii, jj, coords1 + 0.1, r.first.target, r.state);
   return r;
