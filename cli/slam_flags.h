@@ -27,7 +27,7 @@ struct SlamSpeedFlags {
   std::string net_dtype = "auto";        // SlamOptions::net_dtype: auto | float32 | float16 | bfloat16
   std::string channels_last = "off";     // SlamOptions::channels_last: on | off
   std::string ba_graphs = "off";         // SlamOptions::ba_graphs: on | off
-  std::string frontend_corr = "auto";    // SlamOptions::frontend_corr: auto | alt | volume
+  std::string frontend_corr = "auto";    // SlamOptions::frontend_corr: auto | alt | volume | hybrid
   std::string dba_fused = "off";         // SlamOptions::dba_fused: on | off
   // The CUDA kernel of the on-the-fly correlation lookup (ops::AltCorrLevels): warp (default) | tiled. Process-wide,
   // set by ApplyTo; CUDA only: on the CPU the lookup is the CPU kernel whatever the value (a documented no-op).
@@ -110,11 +110,13 @@ inline void AddSlamSpeedFlags(CLI::App* cmd, SlamSpeedFlags* f, const SlamSpeedH
   cmd->add_option("--frontend-corr", f->frontend_corr,
                   "The frontend's correlation: recomputed from the feature maps at every update (alt) or each "
                   "edge's all-pairs volume pyramid built once and looked up (volume, DROID-SLAM's frontend; "
-                  "~(H/8 W/8)^2 * 4/3 * 4 bytes per edge: 7.6 MB at 240x320, 48 MB at 240x808); auto (default): "
+                  "~(H/8 W/8)^2 * 4/3 * 4 bytes per edge: 7.6 MB at 240x320, 48 MB at 240x808) or level 0 "
+                  "recomputed and levels 1..3 stored per edge (hybrid: 1.8 MB at 240x320, 11.6 MB at 240x808; "
+                  "CPU-tested only, not measured on a GPU yet); auto (default): "
                   "volume up to 16 MiB per edge (240x320 and below), else alt; the backend and filler stay alt "
                   "(SlamOptions::frontend_corr, docs/slam.md)")
       ->capture_default_str()
-      ->check(CLI::IsMember({"auto", "alt", "volume"}));
+      ->check(CLI::IsMember({"auto", "alt", "volume", "hybrid"}));
   on_off("--dba-fused", &f->dba_fused,
          "The DBA's steps (frontend and backend) through the fused step: a few custom CUDA kernels per step instead "
          "of ~450 ATen ops, the same arithmetic in host loops on the CPU (on), or the ATen step (off, default); equal "

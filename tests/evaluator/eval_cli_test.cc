@@ -278,11 +278,11 @@ TEST(EncoderGraphsCli, ValuesAreAutoOnOrOffAndOnIsCudaOnly) {
   EXPECT_NE(out.find("net dtype float32, encoder graphs off"), std::string::npos) << out;  // auto on the CPU: off
 }
 
-// --frontend-corr of `d3flow eval` and `d3flow bench-slam` (SlamOptions::frontend_corr): auto | alt | volume,
-// anything else is a usage error naming the flag and the value; bench-slam prints the setting in its header (auto by
-// default), what it resolved to per size (a 16x16 image: volume; and the net dtype auto's float32 on the CPU) and,
-// with volumes, the frontend's edge state peak.
-TEST(FrontendCorrCli, ValuesAreAutoAltOrVolume) {
+// --frontend-corr of `d3flow eval` and `d3flow bench-slam` (SlamOptions::frontend_corr): auto | alt | volume |
+// hybrid, anything else is a usage error naming the flag and the value; bench-slam prints the setting in its header
+// (auto by default), what it resolved to per size (a 16x16 image: volume; and the net dtype auto's float32 on the
+// CPU) and, with volumes (or hybrid's stored levels 1..3), the frontend's edge state peak.
+TEST(FrontendCorrCli, ValuesAreAutoAltVolumeOrHybrid) {
   std::string out;
   if (RunCmd(kBin + " bench-slam --help", &out) != 0) GTEST_SKIP() << "no bench-slam in this build";
   EXPECT_NE(out.find("--frontend-corr"), std::string::npos) << out;
@@ -306,6 +306,14 @@ TEST(FrontendCorrCli, ValuesAreAutoAltOrVolume) {
       << out;
   EXPECT_NE(out.find("frontend corr volume"), std::string::npos) << out;
   EXPECT_NE(out.find("frontend edge state peak"), std::string::npos) << out;
+  ASSERT_EQ(RunCmd(kBin + " bench-slam --device cpu --frames 2 --sizes 16x16 --frontend-corr hybrid", &out), 0)
+      << out;
+  EXPECT_NE(out.find("frontend corr hybrid"), std::string::npos) << out;  // the header
+  EXPECT_NE(out.find("16x16: frontend corr hybrid"), std::string::npos) << out;
+  EXPECT_NE(out.find("frontend edge state peak"), std::string::npos) << out;
+  EXPECT_NE(out.find("(volume levels 1..3)"), std::string::npos) << out;
+  ASSERT_EQ(RunCmd(kBin + " eval --help", &out), 0) << out;
+  EXPECT_NE(out.find("hybrid"), std::string::npos) << out;
 }
 
 // --dba-fused of `d3flow eval` and `d3flow bench-slam` (SlamOptions::dba_fused): on | off, anything else is a usage
