@@ -32,8 +32,9 @@ if(TARGET d3flow_evaluator_slam)
                   TIMEOUT 300)
   d3flow_add_test(NAME evaluator/slam_net_dtype_cuda_test TORCH SOURCES slam_net_dtype_test.cc
                   DEPS d3flow_evaluator_slam TIMEOUT 300 DEFINES D3FLOW_TEST_CUDA=1 LABELS cuda)
-  # SlamOptions::frontend_corr: the frontend's stored per-edge correlation volumes against the on-the-fly lookup, end
-  # to end (mono and stereo), on the CPU and (label cuda, skipped without one) on a GPU.
+  # SlamOptions::frontend_corr: the frontend's stored per-edge correlation volumes ("volume", and "hybrid"'s levels
+  # 1..3 with level 0 on the fly) against the on-the-fly lookup, end to end (mono and stereo), on the CPU and (label
+  # cuda, skipped without one) on a GPU.
   d3flow_add_test(NAME evaluator/slam_frontend_corr_test TORCH SOURCES slam_frontend_corr_test.cc
                   DEPS d3flow_evaluator_slam TIMEOUT 300)
   d3flow_add_test(NAME evaluator/slam_frontend_corr_cuda_test TORCH SOURCES slam_frontend_corr_test.cc

@@ -5,7 +5,9 @@
 // same trajectory to 1e-4 (relative to the path's scale), and the frontend's edge state holds the volumes (its peak
 // size grows by (h w)^2 * 4/3 * 4 bytes per edge: a run that ignored the option would not). Built twice: the CPU run
 // (everywhere) and, with D3FLOW_TEST_CUDA, on a GPU (label cuda, skipped without one; there the frame buffer's
-// float16 features are converted to float32 on both paths, and the volume is a float32 matmul).
+// float16 features are converted to float32 on both paths, and the volume is a float32 matmul). "hybrid" (level 0 on
+// the fly, levels 1..3 stored per edge) too: the same keyframes and trajectory, its edge state growing by levels
+// 1..3 per edge only (and at the same edge count as volume's).
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
@@ -53,10 +55,26 @@ void ExpectSameRun(slam::Mode mode) {
   EXPECT_GT(extra, 0);
   EXPECT_EQ(extra % volume_bytes, 0) << extra;
   EXPECT_GE(extra / volume_bytes, 4);  // edges at the frontend's peak
+  // Hybrid: levels 1..3 only, 300 x (7x10 + 3x5 + 1x2 = 87) float32 per edge.
+  const SequenceRun hyb = RunTiny("hybrid", mode, so);
+  ASSERT_TRUE(hyb.evaluated) << hyb.note;
+  ASSERT_EQ(hyb.result.poses_cw.size(), ref.result.poses_cw.size());
+  EXPECT_EQ(hyb.result.stats.keyframes, ref.result.stats.keyframes);
+  const double diff_h = testing::MaxRelativePoseDifference(ref, hyb);
+  EXPECT_LT(diff_h, 1e-4);
+  EXPECT_LT(testing::MaxRelativePoseDifference(got, hyb), 1e-4);
+  std::printf("[frontend corr] %s: hybrid max pose difference %.3g (relative)\n", slam::ToString(mode).c_str(),
+              diff_h);
+  EXPECT_LE(std::abs(hyb.ate_rmse - ref.ate_rmse), 1e-3 * ref.ate_rmse + 1e-6);
+  const int64_t hybrid_bytes = 300 * 87 * 4;
+  const int64_t extra_h = hyb.result.stats.frontend_state_peak_bytes - ref.result.stats.frontend_state_peak_bytes;
+  EXPECT_GT(extra_h, 0);
+  EXPECT_EQ(extra_h % hybrid_bytes, 0) << extra_h;
+  EXPECT_EQ(extra_h / hybrid_bytes, extra / volume_bytes);  // the same edges, a quarter-ish of the bytes each
 }
 
-TEST(SlamFrontendCorr, VolumeGivesTheAltTrajectoryMono) { ExpectSameRun(slam::Mode::kMono); }
-TEST(SlamFrontendCorr, VolumeGivesTheAltTrajectoryStereo) { ExpectSameRun(slam::Mode::kStereo); }
+TEST(SlamFrontendCorr, VolumeAndHybridGiveTheAltTrajectoryMono) { ExpectSameRun(slam::Mode::kMono); }
+TEST(SlamFrontendCorr, VolumeAndHybridGiveTheAltTrajectoryStereo) { ExpectSameRun(slam::Mode::kStereo); }
 
 }  // namespace
 }  // namespace eval
