@@ -97,7 +97,7 @@ class FactorGraph {
   // The DBA step graphs (GraphConfig::ba_graphs); null when off.
   const ba::StepGraphCache* ba_graphs() const { return ba_graphs_.get(); }
   // Bytes of the active edges' operator state (UpdateOperator's EdgeState), now and at its largest so far (after
-  // each AddFactors; GraphConfig::corr_volume: mostly the volumes).
+  // each AddFactors; GraphConfig::corr = kVolume / kHybrid: mostly the stored volume levels).
   int64_t state_bytes() const;
   int64_t peak_state_bytes() const { return peak_state_bytes_; }
   // Forgets the per-edge-set index tensors that the update calls reuse (PassIndex, BaIndex, InactiveRows below):

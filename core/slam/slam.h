@@ -68,7 +68,7 @@ struct SlamStats {
   // SlamOptions::ba_graphs: the frontend's ba::StepGraphCache at the end of the run (all 0 when off).
   int64_t ba_graphs = 0, ba_graph_replays = 0, ba_graph_eager = 0, ba_graph_failures = 0;
   // The frontend graph's per-edge operator state at its largest (FactorGraph::peak_state_bytes): the GRU state, and
-  // under SlamOptions::frontend_corr = "volume" the edges' correlation volumes.
+  // under SlamOptions::frontend_corr = "volume" the edges' correlation volumes ("hybrid": their levels 1..3).
   int64_t frontend_state_peak_bytes = 0;
 };
 
