@@ -63,7 +63,7 @@ if [ "$MODE" = long ]; then
 fi
 TESTS="core_ba_dba_fused_cuda_test evaluator_slam_dba_fused_cuda_test core_ops_correlation_cuda_test
   evaluator_slam_encoder_graphs_cuda_test core_slam_ba_graphs_cuda_test core_slam_update_graphs_cuda_test evaluator_slam_cuda_test
-  evaluator_slam_graphs_cuda_test"; TESTS=$(echo $TESTS)
+  evaluator_slam_graphs_cuda_test evaluator_slam_frontend_corr_cuda_test"; TESTS=$(echo $TESTS)
 op=""; if [ -n "$OLD" ]; then ( ev old $OLD $VAL/val_tum.h5 $OLDFLAGS ) & op=$!; fi
 PACK=/nonexistent; LAYERS="dataloader;evaluator"
 [ "$SERVICE" = 1 ] && { PACK=.deps/grpc; LAYERS="dataloader;evaluator;server"; }
@@ -75,7 +75,7 @@ stamp "built"
 [ -x "$NEW" ] && (cd build-gpu && tar czf "$O/gpubin_new.tgz" bin/d3flow $(find . -name '*.so*' -not -path './_deps/*'))
 [ -n "$op" ] && wait $op
 [ -x "$NEW" ] || { tar czf "$O/t.tgz" -C "$O" t; exit 1; }
-(cd build-gpu && timeout 200 ctest -R "dba_fused_cuda|correlation_cuda|encoder_graphs_cuda|ba_graphs_cuda|update_graphs_cuda|slam_graphs_cuda|evaluator/slam_cuda" \
+(cd build-gpu && timeout 200 ctest -R "dba_fused_cuda|correlation_cuda|encoder_graphs_cuda|ba_graphs_cuda|update_graphs_cuda|slam_graphs_cuda|frontend_corr_cuda|evaluator/slam_cuda" \
   --output-on-failure --timeout 150) > "$O/t/ctest.log" 2>&1
 stamp "cuda tests: $(grep -E "tests passed|tests failed" "$O/t/ctest.log")"; grep -E "\*\*\*Failed|FAILED|Failure|Not Run|Timeout" "$O/t/ctest.log" | head -20
 if "$NEW" bench-dba --help > /dev/null 2>&1; then
@@ -91,11 +91,14 @@ bs 320_def1 $NEW 200 --sizes 240x320
 bs 320_dba1 $NEW 200 --sizes 240x320 $DBA
 bs 808_def $NEW 200 --sizes 240x808
 [ -n "$TILED" ] && bs 808_tiled $NEW 200 --sizes 240x808 $TILED
+HYB=""; "$NEW" bench-slam --help 2>&1 | grep -q "hybrid" && HYB="--frontend-corr hybrid"
+[ -n "$HYB" ] && bs 808_hybrid $NEW 200 --sizes 240x808 $HYB
 bs 320_def2 $NEW 200 --sizes 240x320
 bs 320_dba2 $NEW 200 --sizes 240x320 $DBA
 [ -n "$OLD" ] && bs 320_old2 $OLD 200 --sizes 240x320 $OLDFLAGS
 bs 808_dba $NEW 200 --sizes 240x808 $DBA
 [ -n "$TILED" ] && bs 808_both $NEW 200 --sizes 240x808 $TILED $DBA
+[ -n "$HYB" ] && bs 808_hybrid_tiled $NEW 200 --sizes 240x808 $HYB $TILED
 ev tum_def $NEW $VAL/val_tum.h5
 ev tum_dba $NEW $VAL/val_tum.h5 $DBA
 for s in 240x320 240x808; do
