@@ -18,7 +18,8 @@
 #   OLD.tgz: e.g. .gpu/s29/gpubin_s29.tgz (session 29's call-1 build, 304ed33: give OLDFLAGS="--encoder-graphs on"
 #   to run it as the defaults run now).
 # Env: VAL (folder with val_tum.h5 / val_kitti.h5, default .gpu/s27/val), WEIGHTS (models/d3flow_h200_run16a.pt),
-#      LIMIT (seconds after which no new row starts, default 555), OLDFLAGS, FLAGS (MODE=long).
+#      END (seconds after the start by which every row ends, default 585), LIMIT (seconds after which no new row
+#      starts, default END - 30), OLDFLAGS, FLAGS (MODE=long).
 # SERVICE=1 (both modes; carry .deps/grpc.tar.xz and .deps/data/tum_fr1_rpy): MODE=ab builds the server too (the
 #   gRPC pack, the server layer), and MODE=long ends with the service on that binary (scripts/gpu_service_run.sh
 #   step 1, USE_BUILT: WatchJob's Progress.fps and /metrics d3flow_slam_fps against the in-process eval, issue 18
@@ -27,10 +28,10 @@
 set -uo pipefail
 cd "$(dirname "$0")/.."
 O=${1:?usage: gpu_issue18_s30.sh OUT [OLD.tgz]}; OLDTGZ=${2:-}; VAL=${VAL:-.gpu/s27/val}; M=${WEIGHTS:-models/d3flow_h200_run16a.pt}
-MODE=${MODE:-ab}; LIMIT=${LIMIT:-555}; OLDFLAGS=${OLDFLAGS:-}; FLAGS=${FLAGS:-}; SERVICE=${SERVICE:-0}
+MODE=${MODE:-ab}; LIMIT=${LIMIT:-$(( ${END:-585} - 30 ))}; OLDFLAGS=${OLDFLAGS:-}; FLAGS=${FLAGS:-}; SERVICE=${SERVICE:-0}
 mkdir -p "$O/t"; t0=$(date +%s); stamp() { echo "[s30 +$(( $(date +%s) - t0 )) s] $*"; }
 el() { echo $(( $(date +%s) - t0 )); }
-left() { echo $(( 585 - $(el) )); }
+END=${END:-585}; left() { echo $(( END - $(el) )); }
 wall() { python3 -c "print('%.1f' % ($(date +%s.%N) - $1))"; }
 stamp "$(nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.sm --format=csv,noheader); $(nproc) cpus; mode $MODE"
 OLD=""; if [ -n "$OLDTGZ" ]; then mkdir -p bo && tar xzf "$OLDTGZ" -C bo && OLD=$PWD/bo/bin/d3flow; fi
