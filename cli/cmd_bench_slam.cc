@@ -260,6 +260,17 @@ int RunBench(const BenchArgs& a) {
                      (long long)r.stats.ba_graphs, (long long)r.stats.ba_graph_replays,
                      (long long)r.stats.ba_graph_eager, (long long)r.stats.ba_graph_failures);
       }
+      if (ro.slam.cuda_graphs && net_op) {
+        // The update network's graphs (SlamOptions::cuda_graphs; net::UpdateGraphOptions::edge_bucket): how many
+        // update passes a graph answered, their mean edge count and the padding the buckets added.
+        const net::UpdateGraphStats g = net_op->graph_stats();
+        std::fprintf(stderr,
+                     "bench-slam %dx%d: update graphs %lld captured, %lld replays, %lld eager, %.1f edges per replay, "
+                     "%.1f %% padding edges\n",
+                     h, w, (long long)g.graphs, (long long)g.replays, (long long)g.eager,
+                     g.replays ? double(g.edges) / double(g.replays) : 0.0,
+                     g.edges ? 100.0 * double(g.padded) / double(g.edges + g.padded) : 0.0);
+      }
       if (ro.slam.ResolvedEncoderGraphs() && net_op) {
         // The encoder and motion-filter graphs (SlamOptions::encoder_graphs): how many frames a graph answered.
         for (const auto& [what, g] : {std::make_pair("encoder", net_op->encoder_graph_stats()),
@@ -314,8 +325,9 @@ Registrar reg{"bench-slam", [](CLI::App& app, CommandFn* fn) {
                                           "(on, the default) or geo::ProjectiveTransform's ATen ops (off); CPU: "
                                           "always ATen (SlamOptions::fused_projection)",
                      /*cuda_graphs=*/"The update network's per-edge pass through CUDA graphs captured per input "
-                                     "shape (on) or eagerly (off, default: the A/B baseline); eager anyway under "
-                                     "--amp and beyond 96 edges or 32 shapes; CUDA only (SlamOptions::cuda_graphs)",
+                                     "shape and edge-count bucket of 16 (on) or eagerly (off, default: the A/B "
+                                     "baseline); eager anyway under --amp and beyond 128 edges or 32 shapes; CUDA "
+                                     "only (SlamOptions::cuda_graphs; stderr: captured / replays / eager / padding)",
                      /*ba_graphs=*/"The frontend's DBA steps (all steps of one bundle adjustment) through CUDA "
                                    "graphs captured per shape (on) or eagerly (off, default: the A/B baseline); "
                                    "eager anyway beyond 256 edges or 64 shapes and after a capture failure; CUDA "

@@ -382,9 +382,9 @@ Registrar reg{"eval", [](CLI::App& app, CommandFn* fn) {
                                           "numbers to rounding; the CPU always takes the ATen path "
                                           "(SlamOptions::fused_projection)",
                      /*cuda_graphs=*/"The update network's per-edge pass through CUDA graphs captured per input "
-                                     "shape (on) or eagerly (off, default); eager anyway under --amp fp16|bf16 and "
-                                     "beyond 96 edges or 32 shapes; CUDA only (SlamOptions::cuda_graphs, "
-                                     "docs/slam.md)",
+                                     "shape and edge-count bucket of 16 (on) or eagerly (off, default); eager anyway "
+                                     "under --amp fp16|bf16 and beyond 128 edges or 32 shapes; CUDA only "
+                                     "(SlamOptions::cuda_graphs, docs/slam.md)",
                      /*ba_graphs=*/"The frontend's DBA steps (all steps of one bundle adjustment) through CUDA "
                                    "graphs captured per shape (on) or eagerly (off, default); eager anyway beyond "
                                    "256 edges or 64 shapes and after a capture failure; CUDA only "

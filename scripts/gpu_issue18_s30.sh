@@ -45,7 +45,7 @@ ev() {  # ev NAME BIN SEQ.h5 [flags]: one eval run, its table row
 bs() {  # bs NAME BIN FRAMES [flags]: one bench-slam row with the motion filter the weights record
   local n=$1 b=$2 f=$3; shift 3; [ "$(el)" -lt "$LIMIT" ] || return 0
   timeout "$(left)" "$b" bench-slam --device cuda --frames "$f" --keyframe-every 0 --max-keyframes 64 --weights $M "$@" \
-    > "$O/t/bench_$n.txt" 2>&1; stamp "bench $n rc=$? ($*)"; grep -E "^\| 240|rror|graphs .* captured|corr .* dtype" "$O/t/bench_$n.txt" | head -6
+    > "$O/t/bench_$n.txt" 2>&1; stamp "bench $n rc=$? ($*)"; grep -E "^\| 240|rror|graphs .* captured|corr .* dtype" "$O/t/bench_$n.txt" | head -7
 }
 if [ "$MODE" = long ]; then
   [ -x "$NEW" ] || { stamp "no $NEW: run MODE=ab first"; exit 1; }
@@ -90,18 +90,23 @@ DBA="--dba-fused on"
 [ -n "$OLD" ] && bs 320_old1 $OLD 200 --sizes 240x320 $OLDFLAGS
 bs 320_def1 $NEW 200 --sizes 240x320
 bs 320_dba1 $NEW 200 --sizes 240x320 $DBA
+UG="--cuda-graphs on"  # the update network's graphs with the edge-count buckets (net::UpdateGraphOptions::edge_bucket)
+bs 320_ug1 $NEW 200 --sizes 240x320 $UG
 bs 808_def $NEW 200 --sizes 240x808
 [ -n "$TILED" ] && bs 808_tiled $NEW 200 --sizes 240x808 $TILED
 HYB=""; "$NEW" bench-slam --help 2>&1 | grep -q "hybrid" && HYB="--frontend-corr hybrid"
 [ -n "$HYB" ] && bs 808_hybrid $NEW 200 --sizes 240x808 $HYB
+bs 808_ug $NEW 200 --sizes 240x808 $UG
 bs 320_def2 $NEW 200 --sizes 240x320
 bs 320_dba2 $NEW 200 --sizes 240x320 $DBA
+bs 320_ug2 $NEW 200 --sizes 240x320 $UG
 [ -n "$OLD" ] && bs 320_old2 $OLD 200 --sizes 240x320 $OLDFLAGS
 bs 808_dba $NEW 200 --sizes 240x808 $DBA
 [ -n "$TILED" ] && bs 808_both $NEW 200 --sizes 240x808 $TILED $DBA
 [ -n "$HYB" ] && bs 808_hybrid_tiled $NEW 200 --sizes 240x808 $HYB $TILED
 ev tum_def $NEW $VAL/val_tum.h5
 ev tum_dba $NEW $VAL/val_tum.h5 $DBA
+ev tum_ug $NEW $VAL/val_tum.h5 $UG
 for s in 240x320 240x808; do
   [ "$(el)" -lt "$LIMIT" ] || break
   timeout 40 "$NEW" bench-net --device cuda --slam-pass $s > "$O/t/net_$s.txt" 2>&1; stamp "bench-net --slam-pass $s rc=$?"

@@ -2,6 +2,8 @@
 // eager-only implementation of a build without CUDA. The graphs themselves: cuda/update_graphs_cuda.cc.
 #include "core/net/update_graphs.h"
 
+#include <algorithm>
+
 #include <ATen/core/grad_mode.h>
 
 #include "common/error.h"
@@ -24,6 +26,11 @@ std::string UpdateGraphCache::EagerReason(const at::Tensor& net, const at::Tenso
   return "";
 }
 
+int64_t BucketEdges(int64_t n, const UpdateGraphOptions& opts) {
+  const int64_t b = opts.edge_bucket;
+  return std::min(opts.max_edges, (n + b - 1) / b * b);
+}
+
 #ifndef D3FLOW_HAVE_CUDA
 struct UpdateGraphCache::Impl {};
 
@@ -33,6 +40,7 @@ UpdateGraphCache::UpdateGraphCache(UpdateModule module, UpdateGraphOptions opts)
     : module_(std::move(module)), opts_(opts) {
   D3FLOW_CHECK_OPTION(opts_.max_graphs >= 0, "UpdateGraphOptions", "max_graphs", std::to_string(opts_.max_graphs));
   D3FLOW_CHECK_OPTION(opts_.max_edges >= 1, "UpdateGraphOptions", "max_edges", std::to_string(opts_.max_edges));
+  D3FLOW_CHECK_OPTION(opts_.edge_bucket >= 1, "UpdateGraphOptions", "edge_bucket", std::to_string(opts_.edge_bucket));
 }
 UpdateGraphCache::~UpdateGraphCache() = default;
 

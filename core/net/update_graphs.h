@@ -3,8 +3,9 @@
 // speed it up: it is bound by the host's kernel launches, not by the GPU. A graph captures the pass once per input
 // shape and replays all its kernels with one launch.
 //
-// Per call: the five inputs are copied into static input buffers, the shape's graph is replayed on the current
-// stream, and CLONES of the static outputs are returned (a later replay of the same graph overwrites its static
+// Per call: the five inputs are copied into static input buffers, the graph of the call's edge-count bucket
+// (UpdateGraphOptions::edge_bucket) is replayed on the current stream, and CLONES of the static outputs' first n
+// edges are returned (a later replay of the same graph overwrites its static
 // outputs, so the caller must never hold them). A shape seen for the first time is run eagerly once on a side stream
 // (warm-up: cuDNN's algorithm choice, lazy initialisation, the allocator's blocks), then captured there; capture
 // fences with host synchronisations (rare), a replay adds none.
@@ -32,13 +33,27 @@ namespace net {
 
 struct UpdateGraphOptions {
   int64_t max_graphs = 32;  // at most this many captured shapes; new shapes beyond run eagerly (>= 0)
-  int64_t max_edges = 96;   // calls with more edges run eagerly (>= 1)
+  int64_t max_edges = 128;  // calls with more edges run eagerly (>= 1)
+  // Edge-count buckets (>= 1): a call of n edges replays the graph captured for BucketEdges(n) >= n edges, its first
+  // n edges holding the call's inputs and the rest whatever the static buffers hold (zeros or an earlier call's
+  // edges: every edge's result depends on that edge's inputs only, UpdateModule::ForwardEdges), and returns the
+  // first n edges' outputs. The frontend's edge count changes from call to call (its window and the keyframe
+  // removals), so exact shapes repeat too little for a capture per shape to pay (session 26: the graphs no faster,
+  // +1.4 GB); with buckets of 16 at most max_edges / 16 graphs answer every call, for at most 15 padded edges of GPU
+  // work per call. 1 = exact shapes, as before.
+  int64_t edge_bucket = 16;
 };
+
+// The edge count a call of n edges (1 <= n <= max_edges) is padded to: n rounded up to a multiple of edge_bucket,
+// at most max_edges.
+int64_t BucketEdges(int64_t n, const UpdateGraphOptions& opts);
 
 struct UpdateGraphStats {
   int64_t graphs = 0;    // captured shapes
   int64_t replays = 0;   // calls answered by a graph (including each capture's first replay)
   int64_t eager = 0;     // calls run eagerly (not eligible, or the cache full)
+  int64_t edges = 0;     // edges of the calls answered by a graph
+  int64_t padded = 0;    // padding edges those calls' graphs computed in addition (UpdateGraphOptions::edge_bucket)
 };
 
 class UpdateGraphCache {

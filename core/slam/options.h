@@ -116,9 +116,11 @@ struct SlamOptions {
   bool fused_projection = true;
   // The update network's per-edge pass (the frontend's and backend's updates, per edge chunk) through CUDA graphs
   // captured once per input shape and replayed (net::UpdateGraphCache, core/net/update_graphs.h; issue 18: at
-  // 240x320 that pass is bound by ~433 kernel launches per call, not by the GPU). Eager instead under amp != off,
-  // for more than 96 edges per call and beyond 32 shapes. CUDA only (Validate refuses it on the CPU). false (the
-  // default; measured in session 26: no faster, 1.4 GB more): the eager pass. Only the network operator reads it (NetUpdateOperator::
+  // 240x320 that pass is bound by ~433 kernel launches per call, not by the GPU). Each call replays the graph of its
+  // edge-count bucket (net::UpdateGraphOptions::edge_bucket, 16: the frontend's edge count changes from call to
+  // call). Eager instead under amp != off, for more than 128 edges per call and beyond 32 shapes. CUDA only (Validate
+  // refuses it on the CPU). false (the default; measured in session 26 with one graph per exact edge count and at
+  // most 96 edges: no faster, 1.4 GB more; the buckets are not measured yet): the eager pass. Only the network operator reads it (NetUpdateOperator::
   // SetCudaGraphs; the evaluator's MakeOperator passes it, as amp).
   bool cuda_graphs = false;
   // The per-frame encoder pass of each new frame (feature and context encoders, from the uploaded image to the

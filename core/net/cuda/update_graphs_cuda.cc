@@ -38,16 +38,17 @@ struct UpdateGraphCache::Impl {
   // One shape's graph. Member order matters at destruction: the static outputs (pool blocks) go before the graph.
   struct Graph {
     std::unique_ptr<at::cuda::CUDAGraph> graph;
-    std::array<at::Tensor, 5> in;  // views [1, n_e, C, h, w] of the family's buffers
+    std::array<at::Tensor, 5> in;  // views [1, n_b, C, h, w] of the family's buffers (n_b: the bucket's edges)
     UpdateOutput out;              // the captured pass's outputs, overwritten by every replay
   };
   // The static input buffers of one family (device, dtype, h, w, the five channel counts): [1, max_edges, C, h, w]
-  // each, allocated outside the pool; a graph of n_e edges reads their first n_e edges (contiguous: B = 1). The
-  // graphs of a family share them: every call copies its own inputs in just before its replay on the same stream.
+  // each, allocated outside the pool and zeroed (the padding edges of a bucket start finite); a graph of n_b edges
+  // reads their first n_b edges (contiguous: B = 1). The graphs of a family share them: every call copies its own n_e
+  // edges in just before its replay on the same stream (edges n_e..n_b-1 keep what an earlier call left).
   std::map<std::vector<int64_t>, std::array<at::Tensor, 5>> families;
   std::map<std::vector<int64_t>, std::unique_ptr<Graph>> graphs;
   cuda_graphs::SharedPool pool;
-  int64_t replays = 0;
+  int64_t replays = 0, edges = 0, padded = 0;
 };
 
 bool HaveUpdateGraphs() { return true; }
@@ -56,6 +57,7 @@ UpdateGraphCache::UpdateGraphCache(UpdateModule module, UpdateGraphOptions opts)
     : module_(std::move(module)), opts_(opts), impl_(std::make_unique<Impl>()) {
   D3FLOW_CHECK_OPTION(opts_.max_graphs >= 0, "UpdateGraphOptions", "max_graphs", std::to_string(opts_.max_graphs));
   D3FLOW_CHECK_OPTION(opts_.max_edges >= 1, "UpdateGraphOptions", "max_edges", std::to_string(opts_.max_edges));
+  D3FLOW_CHECK_OPTION(opts_.edge_bucket >= 1, "UpdateGraphOptions", "edge_bucket", std::to_string(opts_.edge_bucket));
 }
 
 UpdateGraphCache::~UpdateGraphCache() = default;
@@ -65,6 +67,8 @@ UpdateGraphStats UpdateGraphCache::stats() const {
   s.graphs = int64_t(impl_->graphs.size());
   s.replays = impl_->replays;
   s.eager = eager_;
+  s.edges = impl_->edges;
+  s.padded = impl_->padded;
   return s;
 }
 
@@ -91,8 +95,9 @@ UpdateOutput UpdateGraphCache::ForwardEdges(const at::Tensor& net, const at::Ten
     }
     family.push_back(x->size(2));
   }
+  const int64_t n_b = BucketEdges(n_e, opts_);
   std::vector<int64_t> key = family;
-  key.push_back(n_e);
+  key.push_back(n_b);
 
   c10::cuda::CUDAGuard device_guard(dev);
   Impl& m = *impl_;
@@ -100,7 +105,7 @@ UpdateOutput UpdateGraphCache::ForwardEdges(const at::Tensor& net, const at::Ten
   Impl::Graph* g = nullptr;
   if (it != m.graphs.end()) {
     g = it->second.get();
-    for (size_t k = 0; k < xs.size(); ++k) g->in[k].copy_(*xs[k]);
+    for (size_t k = 0; k < xs.size(); ++k) g->in[k].narrow(1, 0, n_e).copy_(*xs[k]);
   } else {
     if (int64_t(m.graphs.size()) >= opts_.max_graphs) {
       ++eager_;
@@ -110,14 +115,14 @@ UpdateOutput UpdateGraphCache::ForwardEdges(const at::Tensor& net, const at::Ten
     if (fam == m.families.end()) {
       std::array<at::Tensor, 5> bufs;
       for (size_t k = 0; k < xs.size(); ++k)
-        bufs[k] = at::empty({1, opts_.max_edges, xs[k]->size(2), h, w}, xs[k]->options());
+        bufs[k] = at::zeros({1, opts_.max_edges, xs[k]->size(2), h, w}, xs[k]->options());
       fam = m.families.emplace(family, std::move(bufs)).first;
     }
     auto owned = std::make_unique<Impl::Graph>();
     g = owned.get();
     for (size_t k = 0; k < xs.size(); ++k) {
-      g->in[k] = fam->second[k].narrow(1, 0, n_e);
-      g->in[k].copy_(*xs[k]);
+      g->in[k] = fam->second[k].narrow(1, 0, n_b);
+      g->in[k].narrow(1, 0, n_e).copy_(*xs[k]);
     }
     // Warm-up (twice) and capture on a side stream, the clean-up after a failed capture: core/ops/cuda/graph_capture.h.
     // A failed capture is an error of the call (this cache does not fall back to the eager pass).
@@ -133,12 +138,16 @@ UpdateOutput UpdateGraphCache::ForwardEdges(const at::Tensor& net, const at::Ten
   // replay() launches on the current stream, after the copies above; the clones follow it on the same stream.
   g->graph->replay();
   ++m.replays;
+  m.edges += n_e;
+  m.padded += n_b - n_e;
+  // The first n_e edges of each output ([1, n_b, ...], so the narrowed views are contiguous), cloned.
+  auto first = [n_e](const at::Tensor& t) { return t.narrow(1, 0, n_e).clone(); };
   UpdateOutput r;
-  r.net = g->out.net.clone();
-  r.delta = g->out.delta.clone();
-  r.weight = g->out.weight.clone();
-  r.dyn_flow = g->out.dyn_flow.clone();
-  r.mask_delta = g->out.mask_delta.clone();
+  r.net = first(g->out.net);
+  r.delta = first(g->out.delta);
+  r.weight = first(g->out.weight);
+  r.dyn_flow = first(g->out.dyn_flow);
+  r.mask_delta = first(g->out.mask_delta);
   return r;
 }
 

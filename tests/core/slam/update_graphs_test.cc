@@ -1,13 +1,13 @@
 // CUDA graphs of the update network's per-edge pass (net::UpdateGraphCache, SlamOptions::cuda_graphs; issue 18).
 // Built twice:
-//   - core/slam/update_graphs_test (CPU): the options (UpdateGraphOptions' bounds; SlamOptions::cuda_graphs off by
+//   - core/slam/update_graphs_test (CPU): the options (UpdateGraphOptions' bounds, BucketEdges; SlamOptions::cuda_graphs off by
 //     default and refused on a CPU device by Validate and NetUpdateOperator::SetCudaGraphs, naming the field), the
 //     cache's eager path on CPU tensors (bit for bit ForwardEdges, counted as eager, no graph) and its reasons.
 //   - core/slam/update_graphs_cuda_test (D3FLOW_TEST_CUDA, label cuda; skipped without a GPU or in a build without
 //     CUDA): graph replay against eager ForwardEdges on the same GPU (random weights; 1, 7 and 48 edges at two grid
 //     sizes; a second replay with other inputs must give their eager result, and the first call's result must
-//     survive it: inputs copied in, outputs cloned), the bounds (more edges than max_edges, a full cache, grad mode,
-//     autocast: eager), and NetUpdateOperator::Update with graphs on against off (whole and in edge chunks, two
+//     survive it: inputs copied in, outputs cloned), the edge-count buckets (padded replays against eager), the
+//     bounds (more edges than max_edges, a full cache, grad mode, autocast: eager), and NetUpdateOperator::Update with graphs on against off (whole and in edge chunks, two
 //     updates in a row).
 #include "core/net/update_graphs.h"
 
@@ -87,8 +87,33 @@ TEST(UpdateGraphOptions, BoundsNameTheField) {
   EXPECT_NE(InvalidMessage([&] { net::UpdateGraphCache c(m, o); }).find("UpdateGraphOptions::max_edges"),
             std::string::npos);
   o = {};
+  o.edge_bucket = 0;
+  EXPECT_NE(InvalidMessage([&] { net::UpdateGraphCache c(m, o); }).find("UpdateGraphOptions::edge_bucket"),
+            std::string::npos);
+  o = {};
   o.max_graphs = 0;  // a cache that never captures is allowed
   EXPECT_NO_THROW(net::UpdateGraphCache c(m, o));
+}
+
+// The edge-count buckets: n rounded up to a multiple of edge_bucket, never beyond max_edges; 1 = the exact count.
+TEST(UpdateGraphOptions, BucketEdges) {
+  net::UpdateGraphOptions o;
+  EXPECT_EQ(o.edge_bucket, 16);
+  EXPECT_EQ(o.max_edges, 128);
+  const std::vector<std::pair<int64_t, int64_t>> want{{1, 16}, {15, 16}, {16, 16}, {17, 32}, {100, 112}, {113, 128},
+                                                      {128, 128}};
+  for (const auto& [n, b] : want) EXPECT_EQ(net::BucketEdges(n, o), b) << n;
+  o.max_edges = 100;
+  EXPECT_EQ(net::BucketEdges(90, o), 96);
+  EXPECT_EQ(net::BucketEdges(97, o), 100);  // capped: the static buffers hold max_edges edges
+  o.edge_bucket = 1;
+  for (int64_t n = 1; n <= 100; ++n) EXPECT_EQ(net::BucketEdges(n, o), n);
+  // At most ceil(max_edges / edge_bucket) distinct graphs per grid size answer every edge count.
+  o = {};
+  std::vector<int64_t> seen;
+  for (int64_t n = 1; n <= o.max_edges; ++n) seen.push_back(net::BucketEdges(n, o));
+  std::sort(seen.begin(), seen.end());
+  EXPECT_EQ(std::unique(seen.begin(), seen.end()) - seen.begin(), 8);
 }
 
 TEST(SlamOptionsCudaGraphs, OffByDefaultAndRefusedOnTheCpu) {
@@ -163,7 +188,9 @@ TEST(UpdateGraphCacheCuda, ReplayMatchesEagerAndOutputsAreCopies) {
   D3FLOW_SKIP_WITHOUT_GRAPHS();
   torch::NoGradGuard ng;
   auto m = RandomModule(kDev);
-  net::UpdateGraphCache cache(m);
+  net::UpdateGraphOptions exact;
+  exact.edge_bucket = 1;  // one graph per edge count (the buckets: BucketsPadAndReplay)
+  net::UpdateGraphCache cache(m, exact);
   int64_t shapes = 0;
   for (const auto& hw : std::vector<std::pair<int64_t, int64_t>>{{6, 8}, {30, 40}}) {
     for (int64_t n : {int64_t(1), int64_t(7), int64_t(48)}) {
@@ -206,6 +233,7 @@ TEST(UpdateGraphCacheCuda, EagerBeyondTheBounds) {
   net::UpdateGraphOptions o;
   o.max_graphs = 1;
   o.max_edges = 8;
+  o.edge_bucket = 1;  // 2 and 3 edges: two shapes
   net::UpdateGraphCache cache(m, o);
   torch::NoGradGuard ng;
   const auto big = RandomInputs(9, 6, 8, 1, kDev);
@@ -240,6 +268,41 @@ TEST(UpdateGraphCacheCuda, EagerBeyondTheBounds) {
                               at::cat({two.corr, two.corr}, 0), at::cat({two.motion, two.motion}, 0),
                               at::cat({two.dyn, two.dyn}, 0)),
             "batch");
+}
+
+// The edge-count buckets (UpdateGraphOptions::edge_bucket): calls of 3, 5 and 8 edges replay one 8-edge graph, each
+// with its own eager result (the padding edges hold zeros or an earlier call's edges: no effect on the first n), and
+// 9 edges capture the next bucket; the stats count the calls' edges and the padding.
+TEST(UpdateGraphCacheCuda, BucketsPadAndReplay) {
+  D3FLOW_SKIP_WITHOUT_GRAPHS();
+  torch::NoGradGuard ng;
+  auto m = RandomModule(kDev);
+  net::UpdateGraphOptions o;
+  o.edge_bucket = 8;
+  o.max_edges = 16;
+  net::UpdateGraphCache cache(m, o);
+  int64_t edges = 0, padded = 0;
+  // 8 first (fills the buffers), then fewer: the stale edges 3..7 of the 8-edge call sit in the padding.
+  for (int64_t n : {int64_t(8), int64_t(3), int64_t(5), int64_t(3)}) {
+    SCOPED_TRACE(std::to_string(n) + " edges");
+    const auto x = RandomInputs(n, 6, 8, 40 + uint64_t(n) + uint64_t(edges), kDev);
+    ExpectClose(cache.ForwardEdges(x.net, x.inp, x.corr, x.motion, x.dyn),
+                m->ForwardEdges(x.net, x.inp, x.corr, x.motion, x.dyn), 1e-5, "bucket 8");
+    edges += n;
+    padded += 8 - n;
+    EXPECT_EQ(cache.stats().graphs, 1);
+  }
+  const auto nine = RandomInputs(9, 6, 8, 90, kDev);
+  const auto got = cache.ForwardEdges(nine.net, nine.inp, nine.corr, nine.motion, nine.dyn);
+  EXPECT_EQ(got.net.size(1), 9);
+  EXPECT_EQ(got.delta.size(1), 9);
+  ExpectClose(got, m->ForwardEdges(nine.net, nine.inp, nine.corr, nine.motion, nine.dyn), 1e-5, "bucket 16");
+  const auto s = cache.stats();
+  EXPECT_EQ(s.graphs, 2);
+  EXPECT_EQ(s.replays, 5);
+  EXPECT_EQ(s.eager, 0);
+  EXPECT_EQ(s.edges, edges + 9);
+  EXPECT_EQ(s.padded, padded + 7);
 }
 
 // A random-weight camera frame.
@@ -288,8 +351,11 @@ TEST(NetUpdateOperatorCudaGraphs, UpdateMatchesEager) {
     if (graphs) {
       const auto s = op->graph_stats();
       EXPECT_EQ(s.eager, 0) << "chunk " << chunk;
-      EXPECT_EQ(s.graphs, chunk == 4 ? 2 : 1) << "chunk " << chunk;  // 9 edges by 4: shapes 4 and 1
+      // 9 edges by 4: chunks of 4, 4 and 1 edges, all in the default bucket of 16 edges: one graph either way.
+      EXPECT_EQ(s.graphs, 1) << "chunk " << chunk;
       EXPECT_EQ(s.replays, chunk == 4 ? 6 : 2) << "chunk " << chunk;
+      EXPECT_EQ(s.edges, 18) << "chunk " << chunk;
+      EXPECT_EQ(s.padded, chunk == 4 ? 2 * (12 + 12 + 15) : 2 * 7) << "chunk " << chunk;
     }
     return std::make_pair(r, st);
   };
