@@ -84,14 +84,15 @@ if "$NEW" bench-dba --help > /dev/null 2>&1; then
 fi
 TILED=""; "$NEW" bench-slam --help 2>&1 | grep -q -- "--alt-corr-kernel" && TILED="--alt-corr-kernel tiled"
 stamp "tiled: '${TILED}'"
-# The rows in the order of what they decide (the build takes ~340 s of the call): old / new / fused DBA at 240x320,
-# the tiled correlation at 240x808, then the repeats, TUM, the per-kernel benches and the profile.
+# The rows in the order of what they decide (the build takes ~340 s of the call): the defaults / the fused DBA / the
+# update graphs at 240x320, the old binary, the tiled and hybrid correlation and the update graphs at 240x808, then
+# the repeats, TUM, the per-kernel benches and the profile.
 DBA="--dba-fused on"
-[ -n "$OLD" ] && bs 320_old1 $OLD 200 --sizes 240x320 $OLDFLAGS
 bs 320_def1 $NEW 200 --sizes 240x320
 bs 320_dba1 $NEW 200 --sizes 240x320 $DBA
 UG="--cuda-graphs on"  # the update network's graphs with the edge-count buckets (net::UpdateGraphOptions::edge_bucket)
 bs 320_ug1 $NEW 200 --sizes 240x320 $UG
+[ -n "$OLD" ] && bs 320_old1 $OLD 200 --sizes 240x320 $OLDFLAGS
 bs 808_def $NEW 200 --sizes 240x808
 [ -n "$TILED" ] && bs 808_tiled $NEW 200 --sizes 240x808 $TILED
 HYB=""; "$NEW" bench-slam --help 2>&1 | grep -q "hybrid" && HYB="--frontend-corr hybrid"
