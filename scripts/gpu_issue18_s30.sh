@@ -11,6 +11,8 @@
 #     `--cudnn-benchmark on` (the update network at fixed shapes after cuDNN's autotuner);
 #   - bench-slam 240x320 rows alternating OLD / defaults / --dba-fused on, a --profile row of --dba-fused on;
 #     240x808: defaults / tiled / fused / both; TUM with the defaults and with --dba-fused on.
+#  MODE=tests: only the core CUDA tests of the new code (the fused DBA, the correlation kernels, the update and BA
+#   graphs), built alone: for a call with less device time than MODE=ab needs.
 #  MODE=long (a second call on the warm machine, reusing build-gpu): 2,000 frames with the motion filter at both
 #   sizes with the defaults and with FLAGS (e.g. FLAGS="--dba-fused on --alt-corr-kernel tiled"), TUM and KITTI ATE
 #   with FLAGS.
@@ -47,6 +49,20 @@ bs() {  # bs NAME BIN FRAMES [flags]: one bench-slam row with the motion filter 
   timeout "$(left)" "$b" bench-slam --device cuda --frames "$f" --keyframe-every 0 --max-keyframes 64 --weights $M "$@" \
     > "$O/t/bench_$n.txt" 2>&1; stamp "bench $n rc=$? ($*)"; grep -E "^\| 240|rror|graphs .* captured|corr .* dtype" "$O/t/bench_$n.txt" | head -7
 }
+if [ "$MODE" = tests ]; then
+  # The core CUDA tests of the new GPU code alone (no d3flow binary, no evaluator tests): for a call with too little
+  # device time left for the build of MODE=ab (~340 s) and its rows.
+  D3FLOW_GRPC_PACK=/nonexistent \
+  D3FLOW_CMAKE_ARGS="-DD3FLOW_LAYERS=dataloader;evaluator -DD3FLOW_CORE_PARTS=ops;net;ba;slam -DD3FLOW_BUILD_TESTS=ON" \
+  D3FLOW_BUILD_ARGS="--target core_ba_dba_fused_cuda_test core_ops_correlation_cuda_test core_slam_update_graphs_cuda_test core_slam_ba_graphs_cuda_test" \
+    timeout $(( END - 40 )) scripts/gpu_build.sh build-gpu > "$O/t/build.log" 2>&1 || { tail -30 "$O/t/build.log"; stamp "build rc=$?"; }
+  stamp "built"
+  (cd build-gpu && timeout $(left) ctest -R "dba_fused_cuda|correlation_cuda|update_graphs_cuda|ba_graphs_cuda" --output-on-failure \
+    --timeout 120) > "$O/t/ctest.log" 2>&1
+  stamp "cuda tests: $(grep -E "tests passed|tests failed" "$O/t/ctest.log")"
+  grep -E "^\[ +(OK|FAILED|SKIPPED) +\]|Failure|Expected|Which is|actual|  [0-9]+/[0-9]+ Test" "$O/t/ctest.log" | head -60
+  tar czf "$O/t.tgz" -C "$O" t && rm -rf "$O/t"; stamp done; exit 0
+fi
 if [ "$MODE" = long ]; then
   [ -x "$NEW" ] || { stamp "no $NEW: run MODE=ab first"; exit 1; }
   bs 320_2000_def $NEW 2000 --sizes 240x320
