@@ -57,7 +57,7 @@ if [ "$MODE" = tests ]; then
   D3FLOW_BUILD_ARGS="--target core_ba_dba_fused_cuda_test core_ops_correlation_cuda_test core_slam_update_graphs_cuda_test core_slam_ba_graphs_cuda_test" \
     timeout $(( END - 40 )) scripts/gpu_build.sh build-gpu > "$O/t/build.log" 2>&1 || { tail -30 "$O/t/build.log"; stamp "build rc=$?"; }
   stamp "built"
-  (cd build-gpu && timeout $(left) ctest -R "dba_fused_cuda|correlation_cuda|update_graphs_cuda|ba_graphs_cuda" --output-on-failure \
+  (cd build-gpu && timeout $(left) ctest -R "core/(ba/dba_fused|ops/correlation|slam/update_graphs|slam/ba_graphs)_cuda" --output-on-failure \
     --timeout 120) > "$O/t/ctest.log" 2>&1
   stamp "cuda tests: $(grep -E "tests passed|tests failed" "$O/t/ctest.log")"
   grep -E "^\[ +(OK|FAILED|SKIPPED) +\]|Failure|Expected|Which is|actual|  [0-9]+/[0-9]+ Test" "$O/t/ctest.log" | head -60

@@ -169,7 +169,17 @@ TEST(CorrelationCuda, TiledLevelsMatchCpuAndTheWarpKernel) {
         const double mag = 1 + cpu.abs().max().item<double>();
         EXPECT_LT((tiled - cpu).abs().max().item<double>(), 2e-4 * mag);
         EXPECT_LT((tiled - warp).abs().max().item<double>(), 5e-5 * mag);
-        EXPECT_EQ(tiled.masked_select(cpu == 0).abs().sum().item<double>(), 0.0);  // zero windows stay exactly zero
+        // Structural zeros stay exactly zero: the entries whose bilinear corners with a nonzero weight all lie
+        // outside the target map (or whose window is empty). They are found with all-ones features on the CPU
+        // (every inside tap is then c > 0 and the weights are >= 0, so such an entry is 0 and no other is), not as
+        // cpu == 0: on the first GPU run (session 30, H200) the float16-storage case at r = 4 with random coordinates
+        // had entries where the CPU's sum is exactly 0 and the tiled kernel's is not (3.3e-8 in all), which a
+        // rounding difference of the dot products (fused multiply-adds on the GPU) can give at an accidental zero.
+        std::vector<torch::Tensor> ones;
+        for (const auto& t : lv) ones.push_back(torch::ones_like(t, t.options().dtype(torch::kFloat32)));
+        const auto structural = AltCorrLevels(ones, coords, ii, jj, k.r) == 0;
+        EXPECT_EQ(tiled.masked_select(structural).abs().sum().item<double>(), 0.0);
+        EXPECT_EQ(cpu.masked_select(structural).abs().sum().item<double>(), 0.0);
         if (kind == 2) {  // the NaN pixel: an all-zero window
           EXPECT_EQ(tiled[0][0].select(1, 0).select(1, 0).abs().sum().item<double>(), 0.0);
         }

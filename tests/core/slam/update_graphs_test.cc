@@ -282,21 +282,40 @@ TEST(UpdateGraphCacheCuda, BucketsPadAndReplay) {
   o.max_edges = 16;
   net::UpdateGraphCache cache(m, o);
   int64_t edges = 0, padded = 0;
+  // Two references per call: the eager pass over the call's n edges padded to the bucket with other random edges
+  // (the same convolution shapes as the graph: 1e-5 as the exact-shape tests), and the eager pass over the n edges
+  // alone, at 1e-4: cuDNN may pick another algorithm for another batch size, and on the first GPU run (session 30,
+  // H200) 9 edges against their 16-edge bucket differed by up to 4.5e-5 relative. A stale or misplaced edge gives O(1)
+  // differences (ReplayMatchesEagerAndOutputsAreCopies: the inputs matter by 1e-3).
+  auto check = [&](const EdgeInputs& x, int64_t bucket, uint64_t seed, const std::string& what) {
+    const int64_t n = x.net.size(1);
+    const auto pad = RandomInputs(bucket - n, 6, 8, seed, kDev);
+    auto cat = [](const at::Tensor& a, const at::Tensor& b) { return at::cat({a, b}, 1); };
+    auto first = [n](net::UpdateOutput o) {
+      for (at::Tensor* t : {&o.net, &o.delta, &o.weight, &o.dyn_flow, &o.mask_delta}) *t = t->narrow(1, 0, n);
+      return o;
+    };
+    const auto got = cache.ForwardEdges(x.net, x.inp, x.corr, x.motion, x.dyn);
+    EXPECT_EQ(got.net.size(1), n);
+    EXPECT_EQ(got.delta.size(1), n);
+    ExpectClose(got,
+                first(m->ForwardEdges(cat(x.net, pad.net), cat(x.inp, pad.inp), cat(x.corr, pad.corr),
+                                      cat(x.motion, pad.motion), cat(x.dyn, pad.dyn))),
+                1e-5, what + ", against the padded eager pass");
+    ExpectClose(got, m->ForwardEdges(x.net, x.inp, x.corr, x.motion, x.dyn), 1e-4, what + ", against n edges eagerly");
+  };
   // 8 first (fills the buffers), then fewer: the stale edges 3..7 of the 8-edge call sit in the padding.
   for (int64_t n : {int64_t(8), int64_t(3), int64_t(5), int64_t(3)}) {
     SCOPED_TRACE(std::to_string(n) + " edges");
     const auto x = RandomInputs(n, 6, 8, 40 + uint64_t(n) + uint64_t(edges), kDev);
-    ExpectClose(cache.ForwardEdges(x.net, x.inp, x.corr, x.motion, x.dyn),
-                m->ForwardEdges(x.net, x.inp, x.corr, x.motion, x.dyn), 1e-5, "bucket 8");
+    if (n < 8) check(x, 8, 70 + uint64_t(n), "bucket 8");
+    else ExpectClose(cache.ForwardEdges(x.net, x.inp, x.corr, x.motion, x.dyn),
+                     m->ForwardEdges(x.net, x.inp, x.corr, x.motion, x.dyn), 1e-5, "bucket 8, full");
     edges += n;
     padded += 8 - n;
     EXPECT_EQ(cache.stats().graphs, 1);
   }
-  const auto nine = RandomInputs(9, 6, 8, 90, kDev);
-  const auto got = cache.ForwardEdges(nine.net, nine.inp, nine.corr, nine.motion, nine.dyn);
-  EXPECT_EQ(got.net.size(1), 9);
-  EXPECT_EQ(got.delta.size(1), 9);
-  ExpectClose(got, m->ForwardEdges(nine.net, nine.inp, nine.corr, nine.motion, nine.dyn), 1e-5, "bucket 16");
+  check(RandomInputs(9, 6, 8, 90, kDev), 16, 91, "bucket 16");
   const auto s = cache.stats();
   EXPECT_EQ(s.graphs, 2);
   EXPECT_EQ(s.replays, 5);
