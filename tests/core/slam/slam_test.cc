@@ -5,6 +5,8 @@
 #include <cmath>
 #include <limits>
 #include <map>
+#include <string>
+#include <utility>
 
 #include <gtest/gtest.h>
 #include <torch/torch.h>
@@ -33,6 +35,24 @@ std::string InvalidMessage(F f) {
     return e.what();
   }
   return "";
+}
+
+// got against ref (an update's result and the edge state it left), each tensor within tol of max(1, max |ref|):
+// target, weight, eta, mask and ref's state tensors (got's state may carry more after them: a volume or hybrid
+// state's stored levels); `what` names the run in the failure messages.
+void ExpectSameUpdate(const std::pair<UpdateResult, EdgeState>& got, const std::pair<UpdateResult, EdgeState>& ref,
+                      double tol, const std::string& what) {
+  auto same = [&](const at::Tensor& a, const at::Tensor& b, const std::string& field) {
+    ASSERT_EQ(a.sizes(), b.sizes()) << field << ", " << what;
+    const double scale = std::max(1.0, b.abs().max().item<double>());
+    EXPECT_LT((a - b).abs().max().item<double>(), tol * scale) << field << ", " << what;
+  };
+  same(got.first.target, ref.first.target, "target");
+  same(got.first.weight, ref.first.weight, "weight");
+  same(got.first.eta, ref.first.eta, "eta");
+  same(got.first.mask, ref.first.mask, "mask");
+  ASSERT_GE(got.second.size(), ref.second.size()) << what;
+  for (size_t k = 0; k < ref.second.size(); ++k) same(got.second[k], ref.second[k], "state " + std::to_string(k));
 }
 
 TEST(SlamOptions, ValidateNamesTheField) {
@@ -725,17 +745,8 @@ TEST(NetUpdateOperator, EdgeChunksGiveTheSameUpdate) {
     EXPECT_GT(ref.second.at(1).abs().max().item<double>(), 0.0);  // F_d is not all zero
     for (int64_t chunk : {int64_t(1), int64_t(3), e}) {
       const auto got = run(chunk);
-      auto same = [&](const at::Tensor& a, const at::Tensor& b, const char* what) {
-        ASSERT_EQ(a.sizes(), b.sizes()) << what << " chunk " << chunk;
-        const double scale = std::max(1.0, b.abs().max().item<double>());
-        EXPECT_LT((a - b).abs().max().item<double>(), 1e-5 * scale) << what << " chunk " << chunk;
-      };
-      same(got.first.target, ref.first.target, "target");
-      same(got.first.weight, ref.first.weight, "weight");
-      same(got.first.eta, ref.first.eta, "eta");
-      same(got.first.mask, ref.first.mask, "mask");
-      ASSERT_EQ(got.second.size(), ref.second.size());
-      for (size_t k = 0; k < ref.second.size(); ++k) same(got.second[k], ref.second[k], "state");
+      EXPECT_EQ(got.second.size(), ref.second.size()) << "chunk " << chunk;
+      ExpectSameUpdate(got, ref, 1e-5, "chunk " + std::to_string(chunk));
     }
     op->SetEdgeChunk(0);
   }
@@ -815,16 +826,7 @@ TEST(NetUpdateOperator, CorrVolumeStateGivesTheSameUpdate) {
       for (int64_t chunk : {int64_t(0), int64_t(3)}) {
         SCOPED_TRACE(corr == EdgeCorr::kVolume ? "volume" : "hybrid");
         const auto got = chunk == 0 ? (corr == EdgeCorr::kVolume ? vol : hyb) : run(corr, chunk);
-        auto same = [&](const at::Tensor& a, const at::Tensor& b, const char* what) {
-          ASSERT_EQ(a.sizes(), b.sizes()) << what << " chunk " << chunk;
-          const double scale = std::max(1.0, b.abs().max().item<double>());
-          EXPECT_LT((a - b).abs().max().item<double>(), 1e-5 * scale) << what << " chunk " << chunk;
-        };
-        same(got.first.target, ref.first.target, "target");
-        same(got.first.weight, ref.first.weight, "weight");
-        same(got.first.eta, ref.first.eta, "eta");
-        same(got.first.mask, ref.first.mask, "mask");
-        for (size_t k = 0; k < ref.second.size(); ++k) same(got.second[k], ref.second[k], "state");
+        ExpectSameUpdate(got, ref, 1e-5, "chunk " + std::to_string(chunk));
       }
     // The volume and hybrid paths really ran: their stored levels swapped for another edge's move the result.
     EdgeState st0 = op->InitEdges(buf, ii, jj, EdgeCorr::kAlt);
