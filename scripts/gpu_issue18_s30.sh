@@ -117,6 +117,9 @@ bs 808_ug $NEW 200 --sizes 240x808 $UG
 bs 320_def2 $NEW 200 --sizes 240x320
 bs 320_dba2 $NEW 200 --sizes 240x320 $DBA
 bs 320_ug2 $NEW 200 --sizes 240x320 $UG
+# The buckets leave the update network at most 8 shapes per grid, so cuDNN's autotuner (process-wide) tunes each
+# graph's shapes once, in its warm-up (the eager backend and filler still meet new shapes).
+bs 320_ug_cudnn $NEW 200 --sizes 240x320 $UG --cudnn-benchmark on
 [ -n "$OLD" ] && bs 320_old2 $OLD 200 --sizes 240x320 $OLDFLAGS
 bs 808_dba $NEW 200 --sizes 240x808 $DBA
 [ -n "$TILED" ] && bs 808_both $NEW 200 --sizes 240x808 $TILED $DBA
